@@ -86,6 +86,7 @@ class AgentConfig:
     odometry: str = "commanded"
     odometry_noise: float = 1.0
     collision_resolution: float = 0.01
+    sweep_spacing: float = 0.05
 
     def __post_init__(self):
         _positive("agent.radius", self.radius)
@@ -103,6 +104,7 @@ class AgentConfig:
         _check(isinstance(self.odometry_noise, (int, float)) and self.odometry_noise >= 0,
                "agent.odometry_noise", "must be >= 0", self.odometry_noise)
         _positive("agent.collision_resolution", self.collision_resolution)
+        _positive("agent.sweep_spacing", self.sweep_spacing)
         if self.noise == "pyrobot":
             from . import noise as _noise  # late import: noise reads the package data
 
