@@ -1,0 +1,42 @@
+"""Independent geometry for tests: exact point-to-obstacle distances by brute force."""
+import numpy as np
+
+
+def exact_clearance(height, cell, origin, xy, clearance=0.05, window=6):
+    """Exact distance (m) from points xy (N, 2) to the union of obstacle cells (squares),
+    by brute force over a window of cells around each point (distances beyond
+    `window` cells are reported as >= window * cell)."""
+    height = np.asarray(height)
+    obst = height > clearance
+    h, w = obst.shape
+    xy = np.asarray(xy, np.float64)
+    rel = (xy - np.asarray(origin, np.float64)) / cell
+    ix0 = np.floor(rel[:, 0]).astype(int)
+    iy0 = np.floor(rel[:, 1]).astype(int)
+    best = np.full(len(xy), window * cell, np.float64)
+    for dy in range(-window, window + 1):
+        for dx in range(-window, window + 1):
+            ix, iy = ix0 + dx, iy0 + dy
+            inside = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
+            occ = np.zeros(len(xy), bool)
+            occ[inside] = obst[iy[inside], ix[inside]]
+            occ |= ~inside  # outside the grid counts as occupied
+            # point-to-square distance
+            x0 = origin[0] + ix * cell
+            y0 = origin[1] + iy * cell
+            ddx = np.maximum(np.maximum(x0 - xy[:, 0], 0), xy[:, 0] - (x0 + cell))
+            ddy = np.maximum(np.maximum(y0 - xy[:, 1], 0), xy[:, 1] - (y0 + cell))
+            d = np.hypot(ddx, ddy)
+            best = np.where(occ, np.minimum(best, d), best)
+    return best
+
+
+def room_scene_arrays(n=64, cell=0.05):
+    """A hand-made room: outer walls, a full-height shelf, a low table, a thin pillar."""
+    h = np.zeros((n, n), np.float32)
+    h[:2, :] = h[-2:, :] = h[:, :2] = h[:, -2:] = 2.6
+    h[10:14, 20:40] = 2.6      # shelf
+    h[35:45, 35:50] = 0.5      # low table
+    h[25, 10] = 1.0            # thin pillar (one cell)
+    h[50:52, 8:30] = 2.6       # a wall stub
+    return h
