@@ -1,0 +1,532 @@
+"""Import scenes from heightmaps and triangle meshes.
+
+`from_heightmap` wraps an array of heights; `from_mesh` turns a mesh file (OBJ, GLB,
+GLTF, PLY, STL) or a `trimesh.Trimesh` into a `Scene` heightfield:
+
+1. **Up axis.** The mesh is rotated so that `up_axis` becomes +z (proper rotations
+   only, so face winding is kept; Y-up maps (x, y, z) -> (x, -z, y) as Blender does
+   for glTF).
+2. **Floor.** Faces whose normal lies within 8 degrees of +z are binned by height
+   (2 cm bins, area weighted, 3-bin windows). The floor is the lowest level holding at
+   least 20 % of that upward horizontal area, 5 % of the mesh's xy bounding-box area and
+   0.25 m^2. If no upward level qualifies but a downward-facing one in the lowest quarter
+   of the mesh does, the mesh's winding is taken to be inverted and all normals are
+   flipped. The mesh is shifted so the floor lies at z = 0.
+3. **Ceiling.** Unless given, the lowest horizontal level (either facing) above
+   `body_height` holding at least half the floor's area; otherwise 2.6 m.
+4. **Rasterisation.** Every triangle is sampled deterministically: rows parallel to its
+   longest edge at most `cell / 2` apart, points along each row at most `cell / 2`
+   apart, plus its other two edges (so vertices, edges and thin or vertical faces all
+   get samples, about one per (cell/2)^2 of area). Each sample is binned into its cell
+   after a tiny nudge (1e-3 cell) against the face normal and towards the triangle's
+   centroid, so faces lying exactly on cell boundaries (lattice-aligned meshes, such as
+   `export.to_mesh` output) fall into the solid side. Per cell:
+
+   - *floor*: an upward sample within max(floor_clearance, 2 cm) of z = 0;
+   - *occupied*: a sample in the agent's band (floor_clearance, min(body_height,
+     ceiling)], or the band lies inside a solid: the nearest non-vertical surface above
+     the band faces up (its outward normal points up, so solid is beneath it; at equal
+     heights upward wins, so wall tops flush with a ceiling stay solid);
+   - *height* of an occupied cell: start at the highest in-band sample (or the band top)
+     and climb the column's sorted samples while they are connected: gaps up to
+     1.5 cells, or a gap under an upward face or over a downward face (inside a solid).
+     The top reached, capped at the ceiling, is the height. So a table top at 0.75 m gives
+     0.75 even with a lamp hanging above it, a wall gives the ceiling height, and a box
+     hanging entirely above the band is not an obstacle.
+
+   Unoccupied cells without floor (outside the mesh's footprint, holes) become VOID at
+   full height. The grid is the mesh's xy bounds snapped outwards to multiples of `cell`
+   plus a one-cell border, with the origin chosen so world x, y equal the rotated,
+   floor-shifted mesh's x, y.
+
+Errors are `SceneError`s whose message names the problem and the source.
+"""
+from __future__ import annotations
+
+import math
+import os
+from typing import Any, Sequence
+
+import numpy as np
+
+from . import materials as mat
+from .core import (DEFAULT_CEILING, DEFAULT_FLOOR_CLEARANCE, Scene, SceneError, fit_to_grid,
+                   make_scene)
+
+MESH_SUFFIXES = (".obj", ".glb", ".gltf", ".ply", ".stl")
+UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
+
+# rotations taking the named axis to +z (rows: new x, y, z in old coordinates)
+_UP_ROTATIONS = {
+    "z": np.eye(3),
+    "-z": np.array([[1, 0, 0], [0, -1, 0], [0, 0, -1]], float),
+    "y": np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]], float),
+    "-y": np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], float),
+    "x": np.array([[0, 0, -1], [0, 1, 0], [1, 0, 0]], float),
+    "-x": np.array([[0, 0, 1], [0, 1, 0], [-1, 0, 0]], float),
+}
+
+HORIZONTAL_COS = math.cos(math.radians(8.0))  # faces this close to +-z count as horizontal
+LEVEL_BIN = 0.02  # m, height bins for floor / ceiling detection
+FLOOR_SHARE = 0.2  # of the upward horizontal area
+FLOOR_FOOTPRINT_SHARE = 0.05  # of the xy bounding box area
+MIN_FLOOR_AREA = 0.25  # m^2
+CEILING_SHARE = 0.5  # of the floor level's area
+MAX_CELLS = 32_000_000  # refuse grids larger than this (mesh probably not in metres)
+_NONVERTICAL = 0.3  # |normal z| above this: a top (up) or a bottom (down) surface
+_CHUNK_POINTS = 2_000_000
+
+
+# ------------------------------------------------------------------ heightmaps
+def _default_material(height: np.ndarray, floor_clearance: float) -> np.ndarray:
+    return np.where(height > floor_clearance, mat.WALL_PLAIN, mat.FLOOR_WOOD).astype(np.int32)
+
+
+def _positive(name: str, value: Any, where: str = "") -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if not (math.isfinite(v) and v > 0):
+        raise SceneError(f"{name} must be a positive number of metres, got {value!r}{where}")
+    return v
+
+
+def _check_grid(grid: Any) -> tuple[int, int]:
+    try:
+        gh, gw = (int(g) for g in grid)
+    except (TypeError, ValueError):
+        raise SceneError(f"grid must be a pair of cell counts (H, W), got {grid!r}") from None
+    if gh < 3 or gw < 3 or (gh, gw) != tuple(grid):
+        raise SceneError(f"grid must be two integers >= 3, got {grid!r}")
+    return gh, gw
+
+
+def _pad(height: np.ndarray, material: np.ndarray, origin: np.ndarray, cell: float,
+         grid: Any, ceiling: float, what: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centre the heightfield in `grid` (VOID around it), shifting the origin to match."""
+    gh, gw = _check_grid(grid)
+    h, w = height.shape
+    if h > gh or w > gw:
+        raise SceneError(f"{what} of {h}x{w} cells ({h * cell:.2f} x {w * cell:.2f} m) is "
+                         f"larger than the grid {gh}x{gw}; use a larger grid or a coarser cell")
+    hp, mp = fit_to_grid(height, material, (gh, gw), ceiling=ceiling)
+    top, left = (gh - h) // 2, (gw - w) // 2
+    return hp, mp, origin - cell * np.array([left, top], np.float64)
+
+
+def from_heightmap(height: Any, cell: float, material: Any = None, *,
+                   origin: Sequence[float] = (0.0, 0.0), grid: tuple[int, int] | None = None,
+                   **make_scene_kwargs: Any) -> Scene:
+    """A `Scene` from an (H, W) array of heights (m above the floor, 0 = open floor).
+
+    cell: cell size (m). material: (H, W) int ids or None (plain wall / wood floor by
+    height). origin: world (x, y) of the array's lower corner. grid: optional (H, W) to
+    centre the heightmap in, padded with full-height VOID; the scene origin moves so the
+    heightmap keeps its world position. Other keywords go to `make_scene` (ceiling,
+    floor_clearance, agent_radius, max_dist, require_start).
+    """
+    cell = _positive("cell", cell)
+    try:
+        h = np.array(height, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise SceneError(f"height must be a numeric array: {e}") from None
+    if h.ndim != 2 or h.size == 0:
+        raise SceneError(f"height must be a non-empty 2-D array, got shape {h.shape}")
+    if not np.all(np.isfinite(h)):
+        raise SceneError(f"height contains {int((~np.isfinite(h)).sum())} NaN or infinite values")
+    if np.any(h < 0):
+        raise SceneError(f"height must be >= 0 m above the floor (min {h.min():.3f} m)")
+    org = np.asarray(origin, np.float64).reshape(-1)
+    if org.shape != (2,) or not np.all(np.isfinite(org)):
+        raise SceneError(f"origin must be a finite (x, y) pair, got {origin!r}")
+    fc = float(make_scene_kwargs.get("floor_clearance", DEFAULT_FLOOR_CLEARANCE))
+    ceiling = float(make_scene_kwargs.get("ceiling", DEFAULT_CEILING))
+    if material is None:
+        m = _default_material(h, fc)
+    else:
+        m = np.asarray(material)
+        if m.shape != h.shape:
+            raise SceneError(f"material shape {m.shape} differs from height shape {h.shape}")
+        if not np.issubdtype(m.dtype, np.integer):
+            raise SceneError(f"material must hold integer ids, got dtype {m.dtype}")
+    if grid is not None:
+        h, m, org = _pad(h, m, org, cell, grid, ceiling, "heightmap")
+    return make_scene(h, m, cell=cell, origin=tuple(org), **make_scene_kwargs)
+
+
+# ---------------------------------------------------------------------- loading
+def _describe(source: Any) -> str:
+    if isinstance(source, (str, os.PathLike)):
+        return os.fspath(source)
+    return f"<{type(source).__name__}>"
+
+
+def load_mesh(source: Any):
+    """`(trimesh.Trimesh, name)` from a path or a trimesh object; scenes are concatenated
+    with their node transforms applied. Raises `SceneError` naming the source."""
+    import trimesh
+
+    name = _describe(source)
+    if isinstance(source, (str, os.PathLike)):
+        path = os.fspath(source)
+        if not os.path.exists(path):
+            raise SceneError(f"mesh file not found: {path}")
+        if os.path.isdir(path):
+            raise SceneError(f"mesh path is a directory, not a file: {path}")
+        suffix = os.path.splitext(path)[1].lower()
+        if suffix not in MESH_SUFFIXES:
+            raise SceneError(f"unsupported mesh format {suffix!r} for {path}; "
+                             f"expected one of {', '.join(MESH_SUFFIXES)}")
+        try:
+            loaded = trimesh.load(path, force="mesh", process=False)
+        except Exception as e:  # trimesh raises many types for bad files
+            raise SceneError(f"cannot read mesh file {path} (corrupt or unreadable "
+                             f"{suffix[1:].upper()}): {type(e).__name__}: {e}") from None
+    else:
+        loaded = source
+    if isinstance(loaded, trimesh.Scene):
+        try:
+            loaded = loaded.to_mesh()
+        except Exception as e:
+            raise SceneError(f"cannot combine the meshes of scene {name}: {e}") from None
+    if not isinstance(loaded, trimesh.Trimesh):
+        raise SceneError(f"{name} holds no triangle mesh (got {type(loaded).__name__}); "
+                         f"corrupt file or point cloud / line data")
+    if len(loaded.faces) == 0 or len(loaded.vertices) == 0:
+        raise SceneError(f"empty mesh: no triangles in {name} (corrupt or empty file)")
+    return loaded, name
+
+
+# -------------------------------------------------------------- floor / ceiling
+def _levels(z: np.ndarray, area: np.ndarray):
+    """Area per height bin and its sums over 3-bin windows: (bins, window, area, face bin)."""
+    b = np.floor(z / LEVEL_BIN).astype(np.int64)
+    bins, inv = np.unique(b, return_inverse=True)
+    a = np.bincount(inv, weights=area)
+    win = a.copy()
+    for d in (-1, 1):
+        j = np.searchsorted(bins, bins + d)
+        ok = (j < bins.size) & (bins[np.minimum(j, bins.size - 1)] == bins + d)
+        win[ok] += a[j[ok]]
+    return bins, win, a, b
+
+
+def _level_height(z, area, bins, a, b, k) -> float:
+    """Area-weighted mean height of the faces around the densest bin next to bin k."""
+    near = np.flatnonzero(np.abs(bins - bins[k]) <= 1)
+    peak = bins[near[np.argmax(a[near])]]
+    sel = np.abs(b - peak) <= 1
+    return float(np.average(z[sel], weights=np.maximum(area[sel], 1e-30)))
+
+
+def _find_level(z, area, need) -> float | None:
+    """Lowest level whose 3-bin window holds at least `need` m^2, or None."""
+    if z.size == 0:
+        return None
+    bins, win, a, b = _levels(z, area)
+    ok = np.flatnonzero(win >= need)
+    if ok.size == 0:
+        return None
+    return _level_height(z, area, bins, a, b, int(ok[0]))
+
+
+def find_floor(tris: np.ndarray, normals: np.ndarray, areas: np.ndarray
+               ) -> tuple[float | None, bool, float]:
+    """(floor z, winding flipped, floor level area) of triangles (T, 3, 3); z None if none.
+
+    Levels are scored by their net upward horizontal area (upward minus downward), so the
+    undersides of furniture standing on a floor do not hide it and an inverted mesh is
+    not mistaken for an upright one.
+    """
+    zc = tris[:, :, 2].mean(axis=1)
+    lo, hi = tris[:, :, :2].reshape(-1, 2).min(0), tris[:, :, :2].reshape(-1, 2).max(0)
+    bbox_area = float(np.prod(hi - lo))
+    horiz = np.abs(normals[:, 2]) >= HORIZONTAL_COS
+    if not horiz.any():
+        return None, False, 0.0
+    z, a = zc[horiz], areas[horiz] * np.sign(normals[horiz, 2])
+    bins, win, net, b = _levels(z, a)  # net area per bin and per 3-bin window
+    z0, z1 = tris[:, :, 2].min(), tris[:, :, 2].max()
+    for flipped in (False, True):
+        sign = -1.0 if flipped else 1.0
+        total = float(np.clip(sign * a, 0, None).sum())
+        need = max(FLOOR_SHARE * total, FLOOR_FOOTPRINT_SHARE * bbox_area, MIN_FLOOR_AREA)
+        ok = np.flatnonzero(sign * win >= need)
+        if ok.size == 0:
+            continue
+        k = int(ok[0])
+        near = np.flatnonzero(np.abs(bins - bins[k]) <= 1)
+        peak = bins[near[np.argmax(sign * net[near])]]
+        sel = (np.abs(b - peak) <= 1) & (sign * a > 0)
+        level = float(np.average(z[sel], weights=np.abs(a[sel])))
+        if flipped and level > z0 + 0.25 * (z1 - z0) + 1e-9:
+            continue  # a downward face high up is a ceiling, not an inverted floor
+        return level, flipped, float(np.abs(a[sel]).sum())
+    return None, False, 0.0
+
+
+def find_ceiling(tris: np.ndarray, normals: np.ndarray, areas: np.ndarray, floor_area: float,
+                 above: float) -> float | None:
+    """Lowest horizontal level (either facing) above `above` with half the floor's area."""
+    zc = tris[:, :, 2].mean(axis=1)
+    sel = (np.abs(normals[:, 2]) >= HORIZONTAL_COS) & (zc > above)
+    return _find_level(zc[sel], areas[sel], max(CEILING_SHARE * floor_area, MIN_FLOOR_AREA))
+
+
+# ---------------------------------------------------------------- rasterisation
+def _segments(tris: np.ndarray, step: float):
+    """Sampling segments covering every triangle: (start, end, count, tri) arrays.
+
+    Rows parallel to the longest edge at most `step` apart, plus the two other edges.
+    """
+    t = tris.shape[0]
+    opp = np.stack([np.linalg.norm(tris[:, 1] - tris[:, 2], axis=1),
+                    np.linalg.norm(tris[:, 2] - tris[:, 0], axis=1),
+                    np.linalg.norm(tris[:, 0] - tris[:, 1], axis=1)], axis=1)
+    apex = np.argmax(opp, axis=1)
+    ar = np.arange(t)
+    c = tris[ar, apex]
+    a = tris[ar, (apex + 1) % 3]
+    b = tris[ar, (apex + 2) % 3]
+    base = b - a
+    blen = np.linalg.norm(base, axis=1)
+    cross = np.linalg.norm(np.cross(base, c - a), axis=1)
+    hgt = np.where(blen > 0, cross / np.maximum(blen, 1e-300), 0.0)
+    m = np.ceil(hgt / step).astype(np.int64)  # rows 0..m
+    nrow = m + 1
+    tri_r = np.repeat(ar, nrow)
+    k = np.arange(tri_r.size) - np.repeat(np.cumsum(nrow) - nrow, nrow)
+    frac = (k / np.maximum(m[tri_r], 1))[:, None]
+    start = a[tri_r] + frac * (c - a)[tri_r]
+    end = b[tri_r] + frac * (c - b)[tri_r]
+    # the two edges meeting at the apex
+    start = np.concatenate([start, a, b])
+    end = np.concatenate([end, c, c])
+    tri = np.concatenate([tri_r, ar, ar])
+    length = np.linalg.norm(end - start, axis=1)
+    count = np.ceil(length / step).astype(np.int64) + 1
+    return start, end, count, tri
+
+
+def _sample_points(start, end, count, sel):
+    """Points along the selected segments (sel: index array into the segment arrays)."""
+    cnt = count[sel]
+    seg = np.repeat(sel, cnt)
+    j = np.arange(seg.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    u = (j / np.maximum(count[seg] - 1, 1))[:, None]
+    return start[seg] + u * (end[seg] - start[seg]), seg
+
+
+def _rasterise(tris, normals, origin, cell, shape, fc, band_top, ceiling):
+    """Per-cell (occupied, height, has_floor) of floor-shifted triangles on the grid.
+
+    normals: (T, 3) unit outward normals (already flipped for inverted meshes)."""
+    h, w = shape
+    ncell = h * w
+    step = cell / 2.0
+    nudge = 1e-3 * cell
+    gap_tol = 1.5 * cell
+    floor_tol = max(fc, 0.02)
+    nz_tri = normals[:, 2].astype(np.float32)
+    n_xy = normals[:, :2]
+    centroid = tris.mean(axis=1)
+    start, end, count, seg_tri = _segments(tris, step)
+    bounds = np.concatenate([[0], np.cumsum(count)])
+    has_floor = np.zeros(ncell, bool)
+    keep_cell, keep_z, keep_nz = [], [], []
+    s0 = 0
+    nseg = count.size
+    while s0 < nseg:
+        s1 = int(np.searchsorted(bounds, bounds[s0] + _CHUNK_POINTS, side="right")) - 1
+        s1 = min(max(s1, s0 + 1), nseg)
+        p, seg = _sample_points(start, end, count, np.arange(s0, s1))
+        s0 = s1
+        tri = seg_tri[seg]
+        to_c = centroid[tri] - p
+        dist = np.linalg.norm(to_c, axis=1, keepdims=True)
+        xy = p[:, :2] - nudge * n_xy[tri] + np.where(dist > 0, to_c / np.maximum(dist, 1e-300),
+                                                     0.0)[:, :2] * np.minimum(nudge, dist)
+        ix = np.clip(np.floor((xy[:, 0] - origin[0]) / cell), 0, w - 1).astype(np.int64)
+        iy = np.clip(np.floor((xy[:, 1] - origin[1]) / cell), 0, h - 1).astype(np.int64)
+        cid = iy * w + ix
+        z = p[:, 2]
+        nz = nz_tri[tri]
+        has_floor[cid[(nz > 0.5) & (np.abs(z) <= floor_tol)]] = True
+        up = z > fc
+        keep_cell.append(cid[up])
+        keep_z.append(z[up])
+        keep_nz.append(nz[up])
+    cid = np.concatenate(keep_cell)
+    z = np.concatenate(keep_z)
+    nz = np.concatenate(keep_nz)
+    order = np.lexsort((z, cid))
+    cid, z, nz = cid[order], z[order], nz[order]
+    n = cid.size
+    height = np.zeros(ncell)
+    occupied = np.zeros(ncell, bool)
+    if n == 0:
+        return occupied.reshape(shape), height.reshape(shape), has_floor.reshape(shape)
+
+    seg_start = np.searchsorted(cid, np.arange(ncell), side="left")
+    seg_end = np.searchsorted(cid, np.arange(ncell), side="right")
+    in_band = z <= band_top  # z > fc already
+    # samples are sorted by z within a cell, so the band samples are each cell's prefix
+    n_band = np.bincount(cid[in_band], minlength=ncell)
+    band_cell = n_band > 0
+    # is the band inside a solid? nearest non-vertical surface above the band faces up
+    above = ~in_band & (np.abs(nz) > _NONVERTICAL)
+    ca, za = cid[above], z[above]
+    first_cell, first_idx = np.unique(ca, return_index=True)
+    z_first = np.full(ncell, np.inf)
+    z_first[first_cell] = za[first_idx]
+    tie = above & (nz > _NONVERTICAL)
+    tie_idx = np.flatnonzero(tie)
+    tie_idx = tie_idx[z[tie_idx] <= z_first[cid[tie_idx]] + 1e-3]
+    solid = np.zeros(ncell, bool)
+    solid[cid[tie_idx]] = True
+    occupied = band_cell | solid
+
+    # climb each occupied column through connected samples
+    link = np.zeros(n, bool)
+    same = cid[1:] == cid[:-1]
+    gap = z[1:] - z[:-1]
+    link[:-1] = same & ((gap <= gap_tol) | (nz[1:] > _NONVERTICAL) | (nz[:-1] < -_NONVERTICAL))
+    idx = np.where(link, n, np.arange(n))
+    run_end = np.minimum.accumulate(idx[::-1])[::-1]
+    cells = np.flatnonzero(occupied)
+    start_i = seg_start[cells] + n_band[cells] - np.where(band_cell[cells], 1, 0)
+    start_i = np.minimum(start_i, seg_end[cells] - 1)
+    height[cells] = np.minimum(z[run_end[start_i]], ceiling)
+    return occupied.reshape(shape), height.reshape(shape), has_floor.reshape(shape)
+
+
+def _classify(height, occupied, has_floor, body_height, ceiling, floor_material):
+    m = np.full(height.shape, floor_material, np.int32)
+    m[occupied & (height <= body_height)] = mat.TABLE
+    m[occupied & (height > body_height)] = mat.SHELF
+    m[occupied & (height >= ceiling - 1e-3)] = mat.WALL_PLAIN
+    m[~occupied & ~has_floor] = mat.VOID
+    return m
+
+
+def from_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z",
+              grid: tuple[int, int] | None = None,
+              floor_clearance: float = DEFAULT_FLOOR_CLEARANCE, body_height: float = 1.5,
+              ceiling: float | None = None, material: Any = None,
+              **make_scene_kwargs: Any) -> Scene:
+    """A `Scene` heightfield from a mesh file (OBJ/GLB/GLTF/PLY/STL) or a trimesh object.
+
+    cell: cell size (m). up_axis: the mesh's up direction, one of x, y, z, -x, -y, -z
+    ("y" for typical GLB/OBJ from Y-up tools). grid: optional fixed (H, W); the mesh is
+    centred in it with VOID around (SceneError if its footprint does not fit).
+    floor_clearance, body_height: the agent's height band (m above the floor); a cell is
+    an obstacle if geometry lies in (floor_clearance, body_height]. ceiling: m above the
+    floor; None detects it (see the module docstring) and falls back to 2.6.
+    material: None (VOID outside the floor, TABLE for obstacles up to body_height, SHELF
+    for taller ones, WALL_PLAIN at ceiling height, FLOOR_WOOD floor), an int id for the
+    open-floor cells (obstacles classified as for None) or an int array of the final grid
+    shape. Other keywords go to `make_scene` (agent_radius, max_dist, require_start).
+    World x, y of the scene equal the rotated mesh's x, y; z = 0 is the detected floor.
+    """
+    name = _describe(source)
+    where = f" (mesh {name})"
+    cell = _positive("cell", cell, where)
+    if not isinstance(up_axis, str) or up_axis.strip().lower() not in _UP_ROTATIONS:
+        raise SceneError(f"bad up_axis {up_axis!r} for mesh {name}: expected one of "
+                         f"{', '.join(UP_AXES)}")
+    body_height = _positive("body_height", body_height, where)
+    try:
+        fc = float(floor_clearance)
+    except (TypeError, ValueError):
+        fc = float("nan")
+    if not (math.isfinite(fc) and 0 <= fc < body_height):
+        raise SceneError(f"floor_clearance must be in [0, body_height={body_height}) m, got "
+                         f"{floor_clearance!r}{where}")
+    if ceiling is not None:
+        ceiling = _positive("ceiling", ceiling, where)
+        if ceiling <= fc:
+            raise SceneError(f"ceiling {ceiling} m must be above floor_clearance {fc} m{where}")
+    for k in ("cell", "origin", "ceiling"):
+        if k in make_scene_kwargs:
+            raise SceneError(f"from_mesh sets {k!r} itself; do not pass it{where}")
+    if grid is not None:
+        grid = _check_grid(grid)
+
+    mesh, name = load_mesh(source)
+    verts = np.asarray(mesh.vertices, np.float64)
+    faces = np.asarray(mesh.faces, np.int64)
+    if not np.all(np.isfinite(verts)):
+        raise SceneError(f"mesh {name} has NaN or infinite vertex coordinates")
+    if faces.min() < 0 or faces.max() >= len(verts):
+        raise SceneError(f"mesh {name} has face indices outside its vertex list")
+    verts = verts @ _UP_ROTATIONS[up_axis.strip().lower()].T
+    tris = verts[faces]
+    cr = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    dbl = np.linalg.norm(cr, axis=1)
+    areas = 0.5 * dbl
+    normals = np.where(dbl[:, None] > 0, cr / np.maximum(dbl, 1e-300)[:, None], 0.0)
+    if not np.any(areas > 0):
+        raise SceneError(f"empty mesh: all {len(faces)} triangles of {name} have zero area")
+
+    z_floor, flip, floor_area = find_floor(tris, normals, areas)
+    if z_floor is None:
+        raise SceneError(
+            f"no floor found in mesh {name}: no horizontal upward-facing surface holds "
+            f">= {FLOOR_SHARE:.0%} of the horizontal area and >= {MIN_FLOOR_AREA} m^2 "
+            f"(is up_axis={up_axis!r} right?)")
+    tris = tris.copy()
+    tris[:, :, 2] -= z_floor
+    if flip:
+        normals = -normals
+    if ceiling is None:
+        ceiling = find_ceiling(tris, normals, areas, floor_area, body_height)
+        if ceiling is None:
+            ceiling = DEFAULT_CEILING
+    band_top = min(body_height, ceiling)
+
+    lo = tris[:, :, :2].reshape(-1, 2).min(0)
+    hi = tris[:, :, :2].reshape(-1, 2).max(0)
+    n0 = np.floor(lo / cell + 1e-3).astype(np.int64)
+    n1 = np.maximum(np.ceil(hi / cell - 1e-3).astype(np.int64), n0 + 1)
+    fw, fh = (int(v) for v in (n1 - n0))  # footprint in cells (x, y)
+    if grid is not None and (fh > grid[0] or fw > grid[1]):
+        raise SceneError(f"mesh {name} footprint of {fh}x{fw} cells ({fh * cell:.2f} x "
+                         f"{fw * cell:.2f} m) is larger than the grid {grid[0]}x{grid[1]}; use "
+                         f"a larger grid or a coarser cell")
+    # one cell of border on each side, unless a fixed grid leaves no room for it
+    by = 1 if grid is None or fh + 2 <= grid[0] else 0
+    bx = 1 if grid is None or fw + 2 <= grid[1] else 0
+    shape = (fh + 2 * by, fw + 2 * bx)
+    if shape[0] * shape[1] > MAX_CELLS:
+        raise SceneError(f"mesh {name} spans {fw * cell:.1f} x {fh * cell:.1f} m = "
+                         f"{shape[0]}x{shape[1]} cells at cell {cell} m, more than {MAX_CELLS}; "
+                         f"is it in metres? use a coarser cell or scale it")
+    origin = (n0 - np.array([bx, by])) * cell
+
+    occupied, height, has_floor = _rasterise(tris, normals, origin, cell, shape, fc,
+                                             band_top, ceiling)
+    height = np.where(occupied, height, 0.0)
+    void = ~occupied & ~has_floor
+    height[void] = ceiling
+
+    if material is None or isinstance(material, (int, np.integer)):
+        fm = mat.FLOOR_WOOD if material is None else int(material)
+        if not 0 <= fm < mat.NUM_MATERIALS:
+            raise SceneError(f"material id {fm} outside [0, {mat.NUM_MATERIALS}){where}")
+        m = _classify(height, occupied, has_floor, body_height, ceiling, fm)
+        if grid is not None:
+            height, m, origin = _pad(height, m, origin, cell, grid, ceiling, f"mesh {name}")
+    else:
+        if grid is not None:
+            height, _, origin = _pad(height, np.zeros(shape, np.int32), origin, cell, grid,
+                                     ceiling, f"mesh {name}")
+        m = np.asarray(material)
+        if m.shape != height.shape:
+            raise SceneError(f"material shape {m.shape} differs from the scene grid "
+                             f"{height.shape}{where}")
+    try:
+        return make_scene(height, m, cell=cell, origin=tuple(float(v) for v in origin),
+                          ceiling=ceiling, floor_clearance=fc, **make_scene_kwargs)
+    except SceneError as e:
+        raise SceneError(f"{e}{where}") from None
