@@ -260,9 +260,11 @@ def test_y_up_matches_z_up():
         m.apply_transform(rot)
         np.testing.assert_allclose(np.asarray(from_mesh(m, cell=CELL, up_axis=axis).height),
                                    np.asarray(base.height), atol=1e-6, err_msg=axis)
+    np.testing.assert_array_equal(np.asarray(from_mesh(yup, cell=CELL, up_axis="+Y").height),
+                                  np.asarray(base.height))
 
 
-@pytest.mark.parametrize("suffix", ["obj", "glb", "ply", "stl"])
+@pytest.mark.parametrize("suffix", ["obj", "glb", "gltf", "ply", "stl"])
 def test_file_formats_load(tmp_path, suffix):
     room = _room()
     base = from_mesh(room, cell=CELL)

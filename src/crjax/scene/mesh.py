@@ -6,12 +6,14 @@ GLTF, PLY, STL) or a `trimesh.Trimesh` into a `Scene` heightfield:
 1. **Up axis.** The mesh is rotated so that `up_axis` becomes +z (proper rotations
    only, so face winding is kept; Y-up maps (x, y, z) -> (x, -z, y) as Blender does
    for glTF).
-2. **Floor.** Faces whose normal lies within 8 degrees of +z are binned by height
-   (2 cm bins, area weighted, 3-bin windows). The floor is the lowest level holding at
-   least 20 % of that upward horizontal area, 5 % of the mesh's xy bounding-box area and
-   0.25 m^2. If no upward level qualifies but a downward-facing one in the lowest quarter
-   of the mesh does, the mesh's winding is taken to be inverted and all normals are
-   flipped. The mesh is shifted so the floor lies at z = 0.
+2. **Floor.** Faces whose normal lies within 8 degrees of +-z are binned by height
+   (2 cm bins, 3-bin windows) with their net upward area (upward minus downward faces,
+   so the undersides of furniture standing on the floor cancel only a little of it).
+   The floor is the lowest level holding a net upward area of at least 20 % of all
+   upward horizontal area, 5 % of the mesh's xy bounding-box area and 0.25 m^2 (so a
+   sphere, a wall or a thin box has none). If no upward level qualifies but a downward
+   one in the lowest quarter of the mesh does, the whole mesh's winding is taken to be
+   inverted and all normals are flipped. The mesh is shifted so the floor lies at z = 0.
 3. **Ceiling.** Unless given, the lowest horizontal level (either facing) above
    `body_height` holding at least half the floor's area; otherwise 2.6 m.
 4. **Rasterisation.** Every triangle is sampled deterministically: rows parallel to its
@@ -418,7 +420,8 @@ def from_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z",
     """A `Scene` heightfield from a mesh file (OBJ/GLB/GLTF/PLY/STL) or a trimesh object.
 
     cell: cell size (m). up_axis: the mesh's up direction, one of x, y, z, -x, -y, -z
-    ("y" for typical GLB/OBJ from Y-up tools). grid: optional fixed (H, W); the mesh is
+    (case-insensitive, "+" allowed; "y" for typical GLB/OBJ from Y-up tools: trimesh
+    does not convert glTF's Y-up). grid: optional fixed (H, W); the mesh is
     centred in it with VOID around (SceneError if its footprint does not fit).
     floor_clearance, body_height: the agent's height band (m above the floor); a cell is
     an obstacle if geometry lies in (floor_clearance, body_height]. ceiling: m above the
@@ -432,7 +435,8 @@ def from_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z",
     name = _describe(source)
     where = f" (mesh {name})"
     cell = _positive("cell", cell, where)
-    if not isinstance(up_axis, str) or up_axis.strip().lower() not in _UP_ROTATIONS:
+    axis = up_axis.strip().lower().removeprefix("+") if isinstance(up_axis, str) else None
+    if axis not in _UP_ROTATIONS:
         raise SceneError(f"bad up_axis {up_axis!r} for mesh {name}: expected one of "
                          f"{', '.join(UP_AXES)}")
     body_height = _positive("body_height", body_height, where)
@@ -460,7 +464,7 @@ def from_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z",
         raise SceneError(f"mesh {name} has NaN or infinite vertex coordinates")
     if faces.min() < 0 or faces.max() >= len(verts):
         raise SceneError(f"mesh {name} has face indices outside its vertex list")
-    verts = verts @ _UP_ROTATIONS[up_axis.strip().lower()].T
+    verts = verts @ _UP_ROTATIONS[axis].T
     tris = verts[faces]
     cr = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     dbl = np.linalg.norm(cr, axis=1)
