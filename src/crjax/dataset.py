@@ -1,0 +1,759 @@
+"""Random-walk datasets on disk (`crjax data`): generation, resumption and loading.
+
+    from crjax import dataset
+    path = dataset.generate("data/crjax", splits={"train": 64, "val": 8, "test": 8})
+    train = dataset.load_split(path, "train")        # dict of NumPy arrays
+    scenes = dataset.scenes_from_chunk(train)         # stacked `Scene`, rebuilt exactly
+
+Generation is deterministic (the same arguments give byte-identical files), atomic
+(every file is written under a temporary name in its own directory and `os.replace`d,
+so no partial file is ever visible under its final name) and resumable (a re-run with
+the same arguments keeps every chunk whose SHA-256 matches the manifest and redoes the
+rest, e.g. after `kill -9`).
+
+<!-- FORMAT -->
+## Layout
+
+    <dataset>/
+      manifest.json          JSON; written first (status "incomplete"), final at the end
+      FORMAT.md              this description
+      train/chunk_00000.npz  scenes [0, C) of the split, C = scenes_per_chunk
+      train/chunk_00001.npz  scenes [C, 2C) ...
+      val/...  test/...
+
+Everything is readable with NumPy alone: `json.load` the manifest and
+`np.load(chunk, allow_pickle=False)` each chunk (a standard `.npz`, a zip archive of
+`.npy` files, deflate-compressed, with fixed timestamps so identical data gives
+identical bytes).
+
+## manifest.json
+
+- `format` = "crjax-dataset", `format_version` (int), `status` ("incomplete" while being
+  written, "complete" when every chunk is present and verified).
+- `fingerprint`: SHA-256 of the canonical JSON of everything that determines the
+  content (`format_version`, `config`, `seed`, `grid`, `cell`, `max_dist`, the scene
+  seeds of every split, `images`, `depth_dtype`, `scenes_per_chunk`). A re-run with the
+  same fingerprint resumes; a different one is refused unless forced.
+- `config`: the full `crjax.config.WalkConfig` as a dict (`WalkConfig.from_dict`
+  rebuilds it); `config.render` records whether images were stored.
+- `seed`, `grid` [H, W], `cell` (m), `max_dist` (m, the clip of the distance fields),
+  `walks_per_scene` N, `steps` T, `images`, `depth_dtype`, `scenes_per_chunk`.
+- `splits`: per split `num_scenes`, `scene_seeds` (procedural seeds, in order) and
+  `chunks`: a list of {`file`, `first`, `count`} (scene indices within the split).
+- `walk_keys`: how the walks' keys are derived (see below).
+- `versions`: crjax, jax, jaxlib, numpy, python used to write the dataset.
+- `files`: {relative path: {`sha256`, `bytes`}} for every chunk and FORMAT.md.
+
+## Chunk arrays (S = scenes in the chunk, N = walks, T = steps, H x W = grid)
+
+| name | shape | dtype | meaning |
+|---|---|---|---|
+| scene_seed | (S,) | int64 | procedural seed (`crjax.scene.procedural`) |
+| height | (S, H, W) | float32 | occupied height per cell (m), 0 = open floor, border sealed |
+| material | (S, H, W) | int8 | material id (`crjax.scene.materials`) |
+| cell | (S,) | float32 | cell size (m) |
+| origin | (S, 2) | float32 | world (x, y) of the grid's lower corner (m) |
+| ceiling | (S,) | float32 | ceiling height (m) |
+| floor_clearance | (S,) | float32 | obstacles are cells taller than this (m) |
+| agent_radius | (S,) | float32 | radius the start cells were computed for (m) |
+| max_dist | (S,) | float32 | clip of the distance field (m) |
+| pose | (S, N, T, 3) | float32 | true (x, y, yaw) at the start of each step (m, rad) |
+| est_pose | (S, N, T, 3) | float32 | dead-reckoned estimate of the same |
+| action | (S, N, T) | int8 | 0 forward, 1 left, 2 right, 3 turn around |
+| collided | (S, N, T) | bool | the step's motion was stopped by an obstacle |
+| final_pose | (S, N, 3) | float32 | true pose after the last step |
+| final_est_pose | (S, N, 3) | float32 | estimated pose after the last step |
+| rgb | (S, N, T, h, w, 3) | uint8 | only with images: the frame seen at `pose` |
+| depth | (S, N, T, h, w) | float16 | only with images: z-depth (m) |
+
+The scene's distance field and start cells are not stored: `make_scene(height,
+material, cell=..., origin=..., ceiling=..., floor_clearance=..., agent_radius=...,
+max_dist=...)` recomputes them exactly and deterministically
+(`crjax.dataset.scenes_from_chunk`). Images (h x w from `config.camera`) are rendered
+by `crjax.render.make_renderer(config.camera)`, jitted and vmapped over the T poses of
+one walk; `crjax.dataset.render_walks(scene, pose, camera)` re-renders them exactly
+from scene + pose, so storing them is optional (they dominate the size: about
+T x h x w x 5 bytes per walk).
+
+## Walks
+
+Walk w of the scene with seed s in split `split` uses the key
+`fold_in(fold_in(split_key, s), w)` with `split_key = fold_in(jax.random.key(seed),
+zlib.crc32(split.encode()))` (`crjax.walk.walk_keys`), so a scene's walks do not depend
+on chunking, on the other scenes or on the number of scenes in the split.
+<!-- /FORMAT -->
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import sys
+import tempfile
+import warnings
+import zipfile
+import zlib
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+
+from .config import WalkConfig
+from .scene.core import DEFAULT_MAX_DIST, Scene, make_scene, stack_scenes
+
+FORMAT_NAME = "crjax-dataset"
+FORMAT_VERSION = 1
+MANIFEST = "manifest.json"
+FORMAT_FILE = "FORMAT.md"
+SPLIT_NAMES = ("train", "val", "test")  # == crjax.scene.procedural.SPLITS
+DEFAULT_SPLITS = {"train": 64, "val": 8, "test": 8}
+PAPER_SPLITS = {"train": 360, "val": 35, "test": 35}
+DEFAULT_GRID = (256, 256)
+DEFAULT_CELL = 0.05
+DEPTH_DTYPE = "float16"
+_TMP_PREFIX = ".tmp-"
+_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+
+SCENE_KEYS = ("scene_seed", "height", "material", "cell", "origin", "ceiling",
+              "floor_clearance", "agent_radius", "max_dist")
+TRAJ_KEYS = ("pose", "est_pose", "action", "collided", "final_pose", "final_est_pose")
+IMAGE_KEYS = ("rgb", "depth")
+
+
+class DatasetError(ValueError):
+    """An invalid dataset request or an unusable dataset directory; names the problem."""
+
+
+# ------------------------------------------------------------------ file writing
+def _file_mode() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+_FILE_MODE = _file_mode()
+
+
+def _fsync_dir(d: Path) -> None:
+    try:
+        fd = os.open(d, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _atomic_write(path: Path, write) -> None:
+    """Call `write(fileobj)` on a temp file next to `path`, fsync, then `os.replace`."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=_TMP_PREFIX, suffix=path.suffix)
+    try:
+        with os.fdopen(fd, "w+b") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, _FILE_MODE)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    _fsync_dir(path.parent)
+
+
+def write_npz(path: str | os.PathLike, arrays: Mapping[str, Any], *,
+              compress: bool = True) -> None:
+    """Write `arrays` as a `.npz` atomically, with fixed zip metadata so that the same
+    arrays (names, order, dtypes, values) always give the same bytes. `np.load` reads it."""
+    def write(f):
+        ctype = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+        with zipfile.ZipFile(f, "w", compression=ctype, allowZip64=True) as zf:
+            for name, value in arrays.items():
+                arr = np.ascontiguousarray(value)
+                if arr.dtype.hasobject:
+                    raise DatasetError(f"array {name!r} has dtype object; not storable")
+                info = zipfile.ZipInfo(name + ".npy", date_time=_ZIP_TIME)
+                info.compress_type = ctype
+                info.create_system = 3
+                info.external_attr = 0o100644 << 16
+                with zf.open(info, "w", force_zip64=arr.nbytes > (1 << 30)) as out:
+                    np.lib.format.write_array(out, arr, allow_pickle=False)
+
+    _atomic_write(Path(path), write)
+
+
+def _write_text(path: Path, text: str) -> None:
+    _atomic_write(path, lambda f: f.write(text.encode("utf-8")))
+
+
+def _json_text(obj: Any) -> str:
+    return json.dumps(obj, indent=1, sort_keys=True) + "\n"
+
+
+def sha256_file(path: str | os.PathLike) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+# ------------------------------------------------------------------ scenes <-> arrays
+def scene_arrays(scene: Scene, *, max_dist: float = DEFAULT_MAX_DIST) -> dict[str, np.ndarray]:
+    """The arrays that rebuild an unbatched `scene` exactly with `make_scene`."""
+    return {
+        "height": np.asarray(scene.height, np.float32),
+        "material": np.asarray(scene.material).astype(np.int8),
+        "cell": np.asarray(scene.cell, np.float32),
+        "origin": np.asarray(scene.origin, np.float32).reshape(2),
+        "ceiling": np.asarray(scene.ceiling, np.float32),
+        "floor_clearance": np.asarray(scene.floor_clearance, np.float32),
+        "agent_radius": np.asarray(scene.agent_radius, np.float32),
+        "max_dist": np.asarray(max_dist, np.float32),
+    }
+
+
+def scene_from_arrays(a: Mapping[str, Any], i: int | None = None) -> Scene:
+    """Rebuild one scene with `make_scene` from `scene_arrays`-style arrays (entry `i` of
+    stacked arrays when `i` is given). The distance field and start cells are
+    recomputed (deterministic, exact)."""
+    def get(k, default=None):
+        if k not in a:
+            if default is None:
+                raise DatasetError(f"scene arrays lack {k!r}")
+            return default
+        v = np.asarray(a[k])
+        return v[i] if i is not None else v
+
+    return make_scene(get("height"), get("material").astype(np.int32),
+                      cell=float(get("cell")), origin=tuple(float(v) for v in get("origin")),
+                      ceiling=float(get("ceiling")),
+                      floor_clearance=float(get("floor_clearance")),
+                      agent_radius=float(get("agent_radius")),
+                      max_dist=float(get("max_dist", np.float32(DEFAULT_MAX_DIST))),
+                      require_start=False)
+
+
+def scenes_from_chunk(chunk: Mapping[str, Any]) -> Scene:
+    """A stacked `Scene` (S, ...) from a chunk (or a `load_split` dict)."""
+    s = np.asarray(chunk["height"]).shape[0]
+    if s == 0:
+        raise DatasetError("the chunk holds no scenes")
+    return stack_scenes([scene_from_arrays(chunk, i) for i in range(s)])
+
+
+def save_scene(scene: Scene, path: str | os.PathLike, **extra: Any) -> None:
+    """Save one scene's heightfield (`scene_arrays`, plus `extra` arrays) as a
+    deterministic `.npz`, atomically."""
+    arrays = scene_arrays(scene)
+    arrays.update({k: np.asarray(v) for k, v in extra.items()})
+    write_npz(path, arrays)
+
+
+def load_scene(path: str | os.PathLike) -> Scene:
+    """Load a scene written by `save_scene` (or `crjax scene import`)."""
+    with np.load(path, allow_pickle=False) as z:
+        return scene_from_arrays({k: z[k] for k in z.files})
+
+
+# ------------------------------------------------------------------ rendering
+_RENDER_CACHE: dict = {}
+
+
+def _walk_renderer(camera):
+    fn = _RENDER_CACHE.get(camera)
+    if fn is None:
+        import jax
+
+        from .render import make_renderer
+
+        r = make_renderer(camera)
+        fn = jax.jit(jax.vmap(lambda scene, p: (lambda o: (o.rgb, o.depth))(r(scene, p)),
+                              in_axes=(None, 0)))
+        _RENDER_CACHE[camera] = fn
+    return fn
+
+
+def render_walks(scene: Scene, pose: Any, camera) -> tuple[np.ndarray, np.ndarray]:
+    """RGB (N, T, h, w, 3) uint8 and depth (N, T, h, w) float32 for poses (N, T, 3) (or
+    (T, 3)) in one unbatched scene: exactly the images a dataset stores (depth there is
+    `depth.astype(float16)`). One jitted call per walk of T poses."""
+    import jax.numpy as jnp
+
+    pose = np.asarray(pose, np.float32)
+    single = pose.ndim == 2
+    if single:
+        pose = pose[None]
+    fn = _walk_renderer(camera)
+    rgbs, depths = [], []
+    for p in pose:
+        rgb, depth = fn(scene, jnp.asarray(p))
+        rgbs.append(np.asarray(rgb))
+        depths.append(np.asarray(depth))
+    rgb, depth = np.stack(rgbs), np.stack(depths)
+    return (rgb[0], depth[0]) if single else (rgb, depth)
+
+
+# ------------------------------------------------------------------ validation
+def _is_int(v: Any) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
+def _check_splits(splits: Any) -> dict[str, int]:
+    if not isinstance(splits, Mapping):
+        raise DatasetError(f"splits must be a mapping of split name to scene count, got "
+                           f"{type(splits).__name__}")
+    out = {}
+    for name, n in splits.items():
+        if name not in SPLIT_NAMES:
+            raise DatasetError(f"unknown split {name!r}; expected one of {', '.join(SPLIT_NAMES)}")
+        if not _is_int(n):
+            raise DatasetError(f"split {name!r}: scene count must be an integer, got {n!r}")
+        if n < 0:
+            raise DatasetError(f"split {name!r}: scene count must be >= 0, got {n}")
+        out[name] = int(n)
+    if sum(out.values()) == 0:
+        raise DatasetError("the dataset would hold no scenes: give at least one split a "
+                           "positive scene count")
+    return {k: out[k] for k in SPLIT_NAMES if k in out}
+
+
+def _check_grid(grid: Any, cell: float) -> tuple[int, int]:
+    if _is_int(grid):
+        grid = (grid, grid)
+    try:
+        g = tuple(grid)
+    except TypeError:
+        raise DatasetError(f"grid must be an integer or a pair (H, W) of integers, got {grid!r}")
+    if len(g) != 2 or not all(_is_int(v) for v in g):
+        raise DatasetError(f"grid must be an integer or a pair (H, W) of integers, got {grid!r}")
+    g = (int(g[0]), int(g[1]))
+    from .scene import procedural
+
+    need = procedural.min_grid_cells(cell) if hasattr(procedural, "min_grid_cells") else 3
+    if min(g) < need:
+        raise DatasetError(f"grid {g[0]}x{g[1]} is too small for a procedural home at cell "
+                           f"{cell} m: each side needs at least {need} cells")
+    if g[0] * g[1] > 4096 * 4096:
+        raise DatasetError(f"grid {g[0]}x{g[1]} is too large (at most 4096x4096 cells)")
+    return g
+
+
+def _check_args(splits, grid, cell, config, seed, scenes_per_chunk):
+    if not isinstance(config, WalkConfig):
+        raise DatasetError(f"config must be a crjax.config.WalkConfig, got {type(config).__name__}")
+    if not (isinstance(cell, (int, float, np.floating)) and not isinstance(cell, bool)
+            and math.isfinite(cell) and cell > 0):
+        raise DatasetError(f"cell must be a positive number of metres, got {cell!r}")
+    cell = float(cell)
+    splits = _check_splits(splits)
+    grid = _check_grid(grid, cell)
+    if not _is_int(seed) or not 0 <= seed < 2 ** 32:
+        raise DatasetError(f"seed must be an integer in [0, 2**32), got {seed!r}")
+    if not _is_int(scenes_per_chunk) or scenes_per_chunk < 1:
+        raise DatasetError(f"scenes_per_chunk must be a positive integer, got {scenes_per_chunk!r}")
+    return splits, grid, cell, int(seed), int(scenes_per_chunk)
+
+
+# ------------------------------------------------------------------ manifest
+def _versions() -> dict[str, str]:
+    import jax
+    import jaxlib
+
+    from . import __version__
+
+    return {"crjax": __version__, "jax": jax.__version__, "jaxlib": jaxlib.__version__,
+            "numpy": np.__version__,
+            "python": ".".join(str(v) for v in sys.version_info[:3])}
+
+
+def split_key(seed: int, split: str):
+    """The base key of a split's walks: fold_in(key(seed), crc32(split name))."""
+    import jax
+
+    return jax.random.fold_in(jax.random.key(seed), zlib.crc32(split.encode()))
+
+
+def _chunk_name(split: str, i: int) -> str:
+    return f"{split}/chunk_{i:05d}.npz"
+
+
+def _spec(config, seed, grid, cell, seeds, images, scenes_per_chunk) -> dict:
+    return {"format_version": FORMAT_VERSION, "config": config.to_dict(), "seed": seed,
+            "grid": list(grid), "cell": cell, "max_dist": DEFAULT_MAX_DIST,
+            "scene_seeds": seeds, "images": images,
+            "depth_dtype": DEPTH_DTYPE if images else None,
+            "scenes_per_chunk": scenes_per_chunk}
+
+
+def fingerprint(spec: Mapping[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(spec, sort_keys=True, separators=(",", ":"))
+                          .encode()).hexdigest()
+
+
+def _new_manifest(spec: dict, fp: str, config: WalkConfig) -> dict:
+    spc = spec["scenes_per_chunk"]
+    splits = {}
+    for name, seeds in spec["scene_seeds"].items():
+        chunks = [{"file": _chunk_name(name, i), "first": first,
+                   "count": min(spc, len(seeds) - first)}
+                  for i, first in enumerate(range(0, len(seeds), spc))]
+        splits[name] = {"num_scenes": len(seeds), "scene_seeds": seeds, "chunks": chunks}
+    return {
+        "format": FORMAT_NAME, "format_version": FORMAT_VERSION, "status": "incomplete",
+        "fingerprint": fp, "config": spec["config"], "seed": spec["seed"],
+        "grid": spec["grid"], "cell": spec["cell"], "max_dist": spec["max_dist"],
+        "walks_per_scene": config.walks_per_scene, "steps": config.steps,
+        "images": spec["images"], "depth_dtype": spec["depth_dtype"],
+        "scenes_per_chunk": spc, "splits": splits,
+        "walk_keys": "walk w of scene seed s: fold_in(fold_in(fold_in(jax.random.key(seed), "
+                     "zlib.crc32(split.encode())), s), w)",
+        "versions": _versions(), "files": {},
+    }
+
+
+def _read_manifest(out: Path) -> dict | None:
+    """The manifest of a crjax dataset in `out`, or None if there is none/unreadable."""
+    p = out / MANIFEST
+    if not p.is_file():
+        return None
+    try:
+        m = json.loads(p.read_text("utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+    if not isinstance(m, dict) or m.get("format") != FORMAT_NAME:
+        return None
+    return m
+
+
+def load_manifest(path: str | os.PathLike) -> dict:
+    """The manifest of the dataset in directory `path` (DatasetError if there is none)."""
+    m = _read_manifest(Path(path))
+    if m is None:
+        raise DatasetError(f"{path}: not a crjax dataset (no readable {MANIFEST})")
+    return m
+
+
+def _spec_diff(old: Mapping, new: Mapping, prefix: str = "") -> list[str]:
+    out = []
+    for k in sorted(set(old) | set(new)):
+        a, b = old.get(k, "<missing>"), new.get(k, "<missing>")
+        if isinstance(a, Mapping) and isinstance(b, Mapping):
+            out += _spec_diff(a, b, f"{prefix}{k}.")
+        elif a != b:
+            out.append(f"{prefix}{k}")
+    return out
+
+
+def _old_spec(m: Mapping) -> dict:
+    return {"format_version": m.get("format_version"), "config": m.get("config"),
+            "seed": m.get("seed"), "grid": m.get("grid"), "cell": m.get("cell"),
+            "max_dist": m.get("max_dist"),
+            "scene_seeds": {k: v.get("scene_seeds") for k, v in m.get("splits", {}).items()},
+            "images": m.get("images"), "depth_dtype": m.get("depth_dtype"),
+            "scenes_per_chunk": m.get("scenes_per_chunk")}
+
+
+# ------------------------------------------------------------------ directory handling
+def _own_files(out: Path, manifest: Mapping | None) -> list[Path]:
+    """Files of a (possibly partial) crjax dataset in `out`, temp files included."""
+    files = {out / MANIFEST, out / FORMAT_FILE}
+    if manifest:
+        files |= {out / f for f in manifest.get("files", {})}
+        for s in manifest.get("splits", {}).values():
+            files |= {out / c["file"] for c in s.get("chunks", []) if "file" in c}
+    for d in [out] + [out / s for s in SPLIT_NAMES]:
+        if d.is_dir():
+            files |= set(d.glob(_TMP_PREFIX + "*"))
+            if d != out:
+                files |= set(d.glob("chunk_*.npz"))
+    return sorted(f for f in files if f.is_file() and out in f.parents)
+
+
+def _remove_dataset(out: Path, manifest: Mapping | None) -> None:
+    for f in _own_files(out, manifest):
+        f.unlink()
+    for s in SPLIT_NAMES:
+        d = out / s
+        if d.is_dir() and not any(d.iterdir()):
+            d.rmdir()
+
+
+def _clean_temps(out: Path) -> None:
+    for d in [out] + [out / s for s in SPLIT_NAMES]:
+        if d.is_dir():
+            for f in d.glob(_TMP_PREFIX + "*"):
+                try:
+                    f.unlink()
+                except OSError:
+                    pass
+
+
+def _format_text(manifest: Mapping) -> str:
+    doc = __doc__ or ""
+    body = doc.split("<!-- FORMAT -->", 1)[-1].split("<!-- /FORMAT -->", 1)[0].strip()
+    counts = ", ".join(f"{k} {v['num_scenes']}" for k, v in manifest["splits"].items())
+    g = manifest["grid"]
+    head = (f"# crjax random-walk dataset (format {FORMAT_NAME} v{FORMAT_VERSION})\n\n"
+            f"Scenes per split: {counts}. Grid {g[0]} x {g[1]} cells of {manifest['cell']} m; "
+            f"{manifest['walks_per_scene']} walks of {manifest['steps']} steps per scene; "
+            f"images: {'yes' if manifest['images'] else 'no'}; "
+            f"{manifest['scenes_per_chunk']} scenes per chunk.\n"
+            f"Written by `crjax.dataset.generate` (`crjax data`).\n\n")
+    return head + body + "\n"
+
+
+# ------------------------------------------------------------------ generation
+def _make_scene(seed: int, grid: tuple[int, int], cell: float, radius: float) -> Scene:
+    """The procedural scene of `seed` (module-level so tests can substitute it)."""
+    from .scene import procedural
+
+    return procedural.procedural_scene(int(seed), grid=grid, cell=cell, agent_radius=radius,
+                                       max_dist=DEFAULT_MAX_DIST)
+
+
+def _chunk_arrays(seeds: list[int], key, config: WalkConfig, grid, cell, scenes_per_chunk,
+                  images: bool) -> dict[str, np.ndarray]:
+    import jax
+    import jax.numpy as jnp
+
+    from .walk import rollout
+
+    radius = config.agent.radius
+    scenes = [_make_scene(s, grid, cell, radius) for s in seeds]
+    per = [scene_arrays(sc) for sc in scenes]
+    arrays: dict[str, np.ndarray] = {"scene_seed": np.asarray(seeds, np.int64)}
+    for k in SCENE_KEYS[1:]:
+        arrays[k] = np.stack([p[k] for p in per])
+    # pad to a fixed number of scenes so every chunk reuses one compiled rollout; walks
+    # depend only on (key, scene seed, walk id), so the padding does not change them
+    n = len(seeds)
+    pad = scenes_per_chunk - n
+    ids = list(seeds) + [seeds[-1]] * pad
+    stacked = stack_scenes(scenes + [scenes[-1]] * pad)
+    traj = rollout(key, stacked, dataclasses.replace(config, render=False),
+                   scene_ids=jnp.asarray(ids, jnp.int32))
+    traj = jax.device_get(traj)
+    arrays["pose"] = np.asarray(traj.pose[:n], np.float32)
+    arrays["est_pose"] = np.asarray(traj.est_pose[:n], np.float32)
+    arrays["action"] = np.asarray(traj.action[:n]).astype(np.int8)
+    arrays["collided"] = np.asarray(traj.collided[:n]).astype(bool)
+    arrays["final_pose"] = np.asarray(traj.final_pose[:n], np.float32)
+    arrays["final_est_pose"] = np.asarray(traj.final_est_pose[:n], np.float32)
+    if images:
+        rgbs, depths = [], []
+        for i, sc in enumerate(scenes):
+            rgb, depth = render_walks(sc, arrays["pose"][i], config.camera)
+            rgbs.append(rgb)
+            depths.append(depth.astype(DEPTH_DTYPE))
+        arrays["rgb"] = np.stack(rgbs)
+        arrays["depth"] = np.stack(depths)
+    return arrays
+
+
+def generate(out_dir: str | os.PathLike, *, splits: Mapping[str, int] | None = None,
+             grid: int | tuple[int, int] = DEFAULT_GRID, cell: float = DEFAULT_CELL,
+             config: WalkConfig = WalkConfig(), seed: int = 0, images: bool = False,
+             force: bool = False, progress: bool = True, scenes_per_chunk: int = 8) -> Path:
+    """Generate (or resume, or verify) a random-walk dataset in `out_dir`; returns its path.
+
+    splits: {"train": n, "val": n, "test": n} scene counts (default `DEFAULT_SPLITS`;
+    omitted splits are absent; the paper used `PAPER_SPLITS`). Scene i of a split is the
+    procedural home `split_seeds(split, n)[i]` on a `grid` of `cell` m cells, built for
+    `config.agent.radius`. config: the walks (default 10 walks of 500 steps per scene).
+    seed: base of the walk keys. images: also store RGB-D frames for every step
+    (rendered from scene + pose; large). scenes_per_chunk: scenes per `.npz` file.
+
+    If `out_dir` already holds a dataset with the same fingerprint, verified chunks are
+    kept and missing or corrupt ones regenerated. A dataset with a different fingerprint,
+    or a non-empty directory that is not a crjax dataset, raises `DatasetError` unless
+    `force` (then the old dataset's files are removed; in a foreign directory nothing but
+    files named like a dataset's is touched). Raises `DatasetError`/`ConfigError` naming
+    the problem for invalid arguments.
+    """
+    splits = DEFAULT_SPLITS if splits is None else splits
+    splits, grid, cell, seed, spc = _check_args(splits, grid, cell, config, seed,
+                                                scenes_per_chunk)
+    images = bool(images or config.render)
+    config = dataclasses.replace(config, render=images)
+    from .scene import procedural
+
+    try:
+        seeds = {k: [int(s) for s in procedural.split_seeds(k, n)] for k, n in splits.items()}
+    except ValueError as e:
+        raise DatasetError(str(e)) from None
+    spec = _spec(config, seed, grid, cell, seeds, images, spc)
+    fp = fingerprint(spec)
+
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise DatasetError(f"{out} exists and is not a directory")
+    old = _read_manifest(out) if out.is_dir() else None
+    manifest = None
+    if old is not None:
+        if old.get("fingerprint") == fp:
+            manifest = old
+        elif force:
+            _remove_dataset(out, old)
+        else:
+            diff = _spec_diff(_old_spec(old), spec)
+            raise DatasetError(
+                f"{out} holds a crjax dataset with a different configuration (differs in: "
+                f"{', '.join(diff) or 'fingerprint'}); pass force=True (--force) to replace it")
+    elif out.is_dir() and any(out.iterdir()):
+        if not force:
+            raise DatasetError(f"{out} is not empty and not a crjax dataset; choose an empty "
+                               f"or new directory, or pass force=True (--force)")
+        _remove_dataset(out, None)
+    out.mkdir(parents=True, exist_ok=True)
+    _clean_temps(out)
+
+    if manifest is None:
+        manifest = _new_manifest(spec, fp, config)
+    else:
+        now = _versions()
+        if manifest.get("versions") != now:
+            warnings.warn(f"resuming a dataset written with {manifest.get('versions')} using "
+                          f"{now}; regenerated chunks may differ from kept ones", stacklevel=2)
+        manifest["versions"] = now
+        manifest["status"] = "incomplete"
+    # records of files written earlier stay in the manifest until they fail verification,
+    # so a crash during verification or generation never forgets a finished chunk
+    expected = {FORMAT_FILE} | {c["file"] for s in manifest["splits"].values()
+                                for c in s["chunks"]}
+    recorded = {k: v for k, v in manifest.get("files", {}).items() if k in expected}
+    manifest["files"] = dict(recorded)
+
+    def keep(rel: str) -> bool:
+        rec = recorded.get(rel)
+        p = out / rel
+        return bool(rec) and p.is_file() and p.stat().st_size == rec.get("bytes") \
+            and sha256_file(p) == rec.get("sha256")
+
+    def record(rel: str) -> None:
+        p = out / rel
+        manifest["files"][rel] = {"sha256": sha256_file(p), "bytes": p.stat().st_size}
+
+    def save_manifest() -> None:
+        manifest["files"] = dict(sorted(manifest["files"].items()))
+        _write_text(out / MANIFEST, _json_text(manifest))
+
+    save_manifest()  # first: claims the directory, status "incomplete"
+    if not keep(FORMAT_FILE):
+        manifest["files"].pop(FORMAT_FILE, None)
+        _write_text(out / FORMAT_FILE, _format_text(manifest))
+        record(FORMAT_FILE)
+        save_manifest()
+
+    from tqdm.auto import tqdm
+
+    total = sum(splits.values())
+    with tqdm(total=total, unit="scene", desc="crjax data", disable=not progress,
+              file=sys.stderr, dynamic_ncols=True) as bar:
+        for name in [k for k in SPLIT_NAMES if k in manifest["splits"]]:
+            info = manifest["splits"][name]
+            key = None
+            for c in info["chunks"]:
+                rel = c["file"]
+                bar.set_postfix_str(f"{name} {rel.rsplit('/', 1)[-1]}")
+                if keep(rel):
+                    bar.update(c["count"])
+                    continue
+                manifest["files"].pop(rel, None)
+                if key is None:
+                    key = split_key(seed, name)
+                chunk_seeds = info["scene_seeds"][c["first"]:c["first"] + c["count"]]
+                arrays = _chunk_arrays(chunk_seeds, key, config, grid, cell, spc, images)
+                write_npz(out / rel, arrays)
+                record(rel)
+                save_manifest()
+                bar.update(c["count"])
+    manifest["status"] = "complete"
+    save_manifest()
+    return out
+
+
+# ------------------------------------------------------------------ loading
+def load_chunk(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """All arrays of one chunk file as a dict of NumPy arrays."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+        raise DatasetError(f"cannot read chunk {path}: {e}") from None
+
+
+def verify(path: str | os.PathLike) -> list[str]:
+    """Relative paths of the dataset's files that are missing or fail their checksum."""
+    out = Path(path)
+    m = load_manifest(out)
+    bad = []
+    expected = {c["file"] for s in m["splits"].values() for c in s["chunks"]} | {FORMAT_FILE}
+    for rel in sorted(expected):
+        rec = m["files"].get(rel)
+        p = out / rel
+        if rec is None or not p.is_file() or sha256_file(p) != rec["sha256"]:
+            bad.append(rel)
+    return bad
+
+
+def _empty_split(m: Mapping) -> dict[str, np.ndarray]:
+    h, w = m["grid"]
+    n, t = m["walks_per_scene"], m["steps"]
+    a = {"scene_seed": np.zeros((0,), np.int64), "height": np.zeros((0, h, w), np.float32),
+         "material": np.zeros((0, h, w), np.int8), "origin": np.zeros((0, 2), np.float32),
+         "pose": np.zeros((0, n, t, 3), np.float32), "est_pose": np.zeros((0, n, t, 3), np.float32),
+         "action": np.zeros((0, n, t), np.int8), "collided": np.zeros((0, n, t), bool),
+         "final_pose": np.zeros((0, n, 3), np.float32),
+         "final_est_pose": np.zeros((0, n, 3), np.float32)}
+    for k in ("cell", "ceiling", "floor_clearance", "agent_radius", "max_dist"):
+        a[k] = np.zeros((0,), np.float32)
+    if m.get("images"):
+        cam = m["config"]["camera"]
+        a["rgb"] = np.zeros((0, n, t, cam["height"], cam["width"], 3), np.uint8)
+        a["depth"] = np.zeros((0, n, t, cam["height"], cam["width"]), m["depth_dtype"])
+    return a
+
+
+def load_split(path: str | os.PathLike, split: str, *, verify_checksums: bool = False,
+               keys: Iterable[str] | None = None) -> dict[str, np.ndarray]:
+    """All chunks of `split`, concatenated along the scene axis (dict of NumPy arrays).
+
+    keys: load only these arrays (e.g. skip "rgb"). verify_checksums: check each chunk's
+    SHA-256 against the manifest first. Raises `DatasetError` for an unknown split or an
+    incomplete dataset.
+    """
+    out = Path(path)
+    m = load_manifest(out)
+    if m.get("status") != "complete":
+        raise DatasetError(f"{out}: dataset is incomplete (status {m.get('status')!r}); "
+                           f"re-run the generation to finish it")
+    if split not in m["splits"]:
+        raise DatasetError(f"{out}: no split {split!r}; the dataset has "
+                           f"{', '.join(m['splits']) or 'no splits'}")
+    info = m["splits"][split]
+    if not info["chunks"]:
+        a = _empty_split(m)
+        return {k: v for k, v in a.items() if keys is None or k in set(keys)}
+    parts = []
+    for c in info["chunks"]:
+        p = out / c["file"]
+        if verify_checksums:
+            rec = m["files"].get(c["file"])
+            if rec is None or not p.is_file() or sha256_file(p) != rec["sha256"]:
+                raise DatasetError(f"{p}: checksum mismatch or missing file; re-run the "
+                                   f"generation to repair the dataset")
+        chunk = load_chunk(p)
+        if keys is not None:
+            chunk = {k: chunk[k] for k in keys if k in chunk}
+        parts.append(chunk)
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
