@@ -4,6 +4,9 @@ from .core import (Scene, SceneError, centre_clearance, clearance_lower_bound, d
                    distance_function, fit_to_grid, index_scene, lattice_edt, make_scene,
                    navigable, obstacle_mask, obstacle_vertices, stack_scenes)
 
-__all__ = ["Scene", "SceneError", "materials", "make_scene", "fit_to_grid", "stack_scenes",
+from .mesh import from_heightmap, from_mesh, load_mesh
+from .export import export_glb, to_mesh
+
+__all__ = ["from_heightmap", "from_mesh", "load_mesh", "export_glb", "to_mesh", "Scene", "SceneError", "materials", "make_scene", "fit_to_grid", "stack_scenes",
            "index_scene", "obstacle_mask", "navigable", "distance_function", "distance_at",
            "centre_clearance", "clearance_lower_bound", "lattice_edt", "obstacle_vertices"]
