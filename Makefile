@@ -1,0 +1,33 @@
+# crjax: every target sets up .venv in the repo root by itself (make setup).
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+DATA ?= data
+OUT ?= out
+
+.PHONY: setup test demo data bench clean
+
+$(STAMP): pyproject.toml
+	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "crjax needs Python >= 3.11"'
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev]'
+	@touch $(STAMP)
+
+setup: $(STAMP)
+
+test: setup
+	$(PY) -m pytest -q -n 2 --durations=10 tests
+
+demo: setup
+	$(PY) -m crjax demo $(OUT)/demo $(if $(FORCE),--force,)
+
+data: setup
+	$(PY) -m crjax data $(DATA) $(ARGS)
+
+bench: setup
+	$(PY) -m crjax.bench --out $(OUT)/bench.json
+
+clean:
+	rm -rf $(VENV) .cache .pytest_cache
