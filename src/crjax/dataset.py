@@ -1,7 +1,7 @@
 """Random-walk datasets on disk (`crjax data`): generation, resumption and loading.
 
     from crjax import dataset
-    path = dataset.generate("data/crjax", splits={"train": 64, "val": 8, "test": 8})
+    path = dataset.generate("data/crjax")                # the paper's 360/35/35 scenes
     train = dataset.load_split(path, "train")        # dict of NumPy arrays
     scenes = dataset.scenes_from_chunk(train)         # stacked `Scene`, rebuilt exactly
 
@@ -108,8 +108,8 @@ FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
 FORMAT_FILE = "FORMAT.md"
 SPLIT_NAMES = ("train", "val", "test")  # == crjax.scene.procedural.SPLITS
-DEFAULT_SPLITS = {"train": 64, "val": 8, "test": 8}
 PAPER_SPLITS = {"train": 360, "val": 35, "test": 35}
+DEFAULT_SPLITS = dict(PAPER_SPLITS)  # ~45 s on 2 CPU cores (10 x 500 steps per scene)
 DEFAULT_GRID = (256, 256)
 DEFAULT_CELL = 0.05
 DEPTH_DTYPE = "float16"
@@ -178,7 +178,9 @@ def write_npz(path: str | os.PathLike, arrays: Mapping[str, Any], *,
         ctype = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
         with zipfile.ZipFile(f, "w", compression=ctype, allowZip64=True) as zf:
             for name, value in arrays.items():
-                arr = np.ascontiguousarray(value)
+                arr = np.asarray(value)  # (np.ascontiguousarray would make 0-d arrays 1-d)
+                if not arr.flags.c_contiguous:
+                    arr = arr.copy(order="C")
                 if arr.dtype.hasobject:
                     raise DatasetError(f"array {name!r} has dtype object; not storable")
                 info = zipfile.ZipInfo(name + ".npy", date_time=_ZIP_TIME)
@@ -566,8 +568,8 @@ def generate(out_dir: str | os.PathLike, *, splits: Mapping[str, int] | None = N
              force: bool = False, progress: bool = True, scenes_per_chunk: int = 8) -> Path:
     """Generate (or resume, or verify) a random-walk dataset in `out_dir`; returns its path.
 
-    splits: {"train": n, "val": n, "test": n} scene counts (default `DEFAULT_SPLITS`;
-    omitted splits are absent; the paper used `PAPER_SPLITS`). Scene i of a split is the
+    splits: {"train": n, "val": n, "test": n} scene counts (default `DEFAULT_SPLITS`, the
+    paper's 360/35/35; omitted splits are absent). Scene i of a split is the
     procedural home `split_seeds(split, n)[i]` on a `grid` of `cell` m cells, built for
     `config.agent.radius`. config: the walks (default 10 walks of 500 steps per scene).
     seed: base of the walk keys. images: also store RGB-D frames for every step
