@@ -1,0 +1,66 @@
+"""`make bench`: agent steps/s and RGB-D frames/s, each beside a reference measured in the
+same run (a NumPy loop doing the same walk; trimesh + embree ray casting of the same mesh).
+
+    python -m crjax.bench [--out out/bench.json] [--quick]
+
+Prints a table and writes it as JSON (atomically). Figures are medians of repeats; the
+machine is shared, so compare the ratios.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+
+
+def _table(rows: list[dict], cols: list[str]) -> str:
+    def fmt(v):
+        if isinstance(v, float):
+            return f"{v:,.3g}" if abs(v) < 1000 else f"{v:,.0f}"
+        return str(v)
+
+    cells = [[fmt(r.get(c, "")) for c in cols] for r in rows]
+    w = [max(len(c), *(len(x[i]) for x in cells)) for i, c in enumerate(cols)]
+    line = lambda xs: "  ".join(x.rjust(n) for x, n in zip(xs, w))  # noqa: E731
+    return "\n".join([line(cols), line(["-" * n for n in w])] + [line(x) for x in cells])
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="crjax bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="out/bench.json", help="where to write the JSON table")
+    ap.add_argument("--quick", action="store_true", help="fewer repeats and smaller batches")
+    ap.add_argument("--host-devices", type=int, default=0,
+                    help="split the CPU into N XLA host devices (set before JAX starts)")
+    args = ap.parse_args(argv)
+    if args.host_devices:
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
+                                   f" --xla_force_host_platform_device_count={args.host_devices}")
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", os.path.join(".cache", "jax"))
+    from .bench_walk import bench_walk
+    from .render_bench import bench_render
+
+    result = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
+                          "jax": jax.__version__, "devices": [str(d) for d in jax.devices()]}}
+    walks = (1, 1024) if args.quick else (1, 1024, 16384)
+    print("agent steps per second without rendering (median of repeats)", flush=True)
+    result["walk"] = bench_walk(walks=walks)
+    print(_table(result["walk"], list(result["walk"][0].keys())), flush=True)
+    print("\nRGB-D frames per second", flush=True)
+    result["render"] = bench_render()
+    print(_table(result["render"], list(result["render"][0].keys())), flush=True)
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(args.out)), suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(result, f, indent=1)
+    os.replace(tmp, args.out)
+    print(f"\nwrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
