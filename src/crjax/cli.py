@@ -1,0 +1,333 @@
+"""Command line: `crjax ...` or `python -m crjax ...`.
+
+    crjax data OUT [--train 360 --val 35 --test 35 --grid 256 --cell 0.05 --walks 10
+                    --steps 500 --noise ans|pyrobot|none --turn-deg 10 | --egocentric
+                    --images --seed 0 --force --no-progress]
+    crjax scene export --seed S [--split train] [--grid 256] [--force] OUT.glb
+    crjax scene import MESH OUT.npz [--cell 0.05] [--up-axis z] [--grid H[xW]] [--force]
+    crjax demo OUT_DIR [--force]
+    crjax bench ...        (crjax.bench.main(argv), when that module is installed)
+
+Invalid values (configuration, scene or dataset errors) print one `error: ...` line to
+stderr and exit with status 2, without a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+from typing import Sequence
+
+EXIT_USAGE = 2
+
+
+class CLIError(Exception):
+    """A user-facing error of the command line (printed as `error: ...`, exit 2)."""
+
+
+def _expected_errors() -> tuple[type[BaseException], ...]:
+    from .config import ConfigError
+    from .dataset import DatasetError
+    from .scene.core import SceneError
+
+    return (ConfigError, SceneError, DatasetError, CLIError)
+
+
+# ------------------------------------------------------------------ argument types
+def _grid(text: str) -> tuple[int, int]:
+    parts = text.lower().replace(",", "x").split("x")
+    try:
+        vals = [int(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected N or HxW cells, got {text!r}") from None
+    if len(vals) == 1:
+        vals = vals * 2
+    if len(vals) != 2:
+        raise argparse.ArgumentTypeError(f"expected N or HxW cells, got {text!r}")
+    return vals[0], vals[1]
+
+
+def _counts(text: str) -> tuple[int, int, int]:
+    try:
+        vals = tuple(int(p) for p in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != 3:
+        raise argparse.ArgumentTypeError(f"expected TRAIN,VAL,TEST scene counts, got {text!r}")
+    return vals  # type: ignore[return-value]
+
+
+# ------------------------------------------------------------------ parser
+def _add_walk_args(p: argparse.ArgumentParser, *, hidden: bool = False) -> None:
+    h = (lambda s: argparse.SUPPRESS) if hidden else (lambda s: s)
+    p.add_argument("--walks", type=int, default=10, help=h("walks per scene (default 10)"))
+    p.add_argument("--steps", type=int, default=500, help=h("steps per walk (default 500)"))
+    p.add_argument("--grid", type=_grid, default=(256, 256), metavar="N|HxW",
+                   help=h("scene grid in cells (default 256)"))
+    p.add_argument("--cell", type=float, default=0.05, help=h("cell size in m (default 0.05)"))
+    p.add_argument("--seed", type=int, default=0, help=h("base seed of the walks (default 0)"))
+    p.add_argument("--scenes-per-chunk", type=int, default=8,
+                   help=h("scenes per .npz chunk (default 8)"))
+    p.add_argument("--no-progress", action="store_true", help=h("no progress bar"))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    ap = argparse.ArgumentParser(
+        prog="crjax", description="Collision Replay in JAX: random-walk datasets, scenes, "
+                                  "figures.")
+    ap.add_argument("--version", action="version", version=f"crjax {__version__}")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser("data", help="generate a random-walk dataset",
+                       description="Generate (or resume) a random-walk dataset in OUT; see "
+                                   "OUT/FORMAT.md for the layout.")
+    p.add_argument("out", metavar="OUT", help="dataset directory")
+    p.add_argument("--train", type=int, default=360, help="train scenes (default 360)")
+    p.add_argument("--val", type=int, default=35, help="val scenes (default 35)")
+    p.add_argument("--test", type=int, default=35, help="test scenes (default 35)")
+    _add_walk_args(p)
+    p.add_argument("--noise", default="ans", help="actuation noise: ans, pyrobot or none "
+                                                  "(default ans)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--turn-deg", type=float, default=None,
+                   help="left/right turn in degrees (default 10)")
+    g.add_argument("--egocentric", action="store_true",
+                   help="the egocentric variant: 45 degree turns")
+    p.add_argument("--images", action="store_true",
+                   help="also store RGB-D frames for every step (large; they can be "
+                        "re-rendered exactly from scene + pose instead)")
+    p.add_argument("--force", action="store_true",
+                   help="replace a different dataset in OUT / write into a non-empty directory")
+    p.set_defaults(func=cmd_data)
+
+    p = sub.add_parser("scene", help="export or import scenes")
+    ssub = p.add_subparsers(dest="scene_command", metavar="ACTION", required=True)
+    q = ssub.add_parser("export", help="procedural scene -> GLB mesh")
+    q.add_argument("out", metavar="OUT.glb")
+    q.add_argument("--seed", type=int, required=True,
+                   help="scene index S within --split (its procedural seed is "
+                        "split_seeds(split, 1, start=S)[0]; for train that is S)")
+    q.add_argument("--split", default="train", help="train, val or test (default train)")
+    q.add_argument("--grid", type=_grid, default=(256, 256), metavar="N|HxW")
+    q.add_argument("--cell", type=float, default=0.05)
+    q.add_argument("--force", action="store_true", help="overwrite OUT.glb")
+    q.set_defaults(func=cmd_scene_export)
+    q = ssub.add_parser("import", help="mesh (OBJ/GLB/GLTF/PLY/STL) -> heightfield .npz")
+    q.add_argument("mesh", metavar="MESH")
+    q.add_argument("out", metavar="OUT.npz")
+    q.add_argument("--cell", type=float, default=0.05, help="cell size in m (default 0.05)")
+    q.add_argument("--up-axis", default="z", help="the mesh's up axis: x, y, z, -x, -y, -z "
+                                                  "(default z; 'y' for most GLB/OBJ)")
+    q.add_argument("--grid", type=_grid, default=None, metavar="N|HxW",
+                   help="fixed grid (default: the mesh's footprint)")
+    q.add_argument("--force", action="store_true", help="overwrite OUT.npz")
+    q.set_defaults(func=cmd_scene_import)
+
+    p = sub.add_parser("demo", help="a small dataset plus figures",
+                       description="Generate a small dataset in OUT_DIR/data and write "
+                                   "figures (PNG) into OUT_DIR.")
+    p.add_argument("out", metavar="OUT_DIR")
+    p.add_argument("--force", action="store_true")
+    p.add_argument("--scenes", type=_counts, default=(4, 2, 2), help=argparse.SUPPRESS)
+    p.add_argument("--frames", type=int, default=32, help=argparse.SUPPRESS)
+    _add_walk_args(p, hidden=True)
+    p.set_defaults(func=cmd_demo)
+
+    # `crjax bench ARGS...` is dispatched in main() before parsing, so that every
+    # argument (options included) reaches crjax.bench.main unchanged
+    sub.add_parser("bench", help="benchmarks: runs crjax.bench.main(ARGS)", add_help=False)
+    return ap
+
+
+# ------------------------------------------------------------------ commands
+def _walk_config(args):
+    import dataclasses
+
+    from .config import AgentConfig, WalkConfig
+
+    agent = AgentConfig(noise=getattr(args, "noise", "ans"))
+    if getattr(args, "egocentric", False):
+        agent = dataclasses.replace(agent, turn_deg=45.0)
+    elif getattr(args, "turn_deg", None) is not None:
+        agent = dataclasses.replace(agent, turn_deg=args.turn_deg)
+    return WalkConfig(steps=args.steps, walks_per_scene=args.walks, agent=agent)
+
+
+def _generate(out, splits, args, *, force, images=False):
+    from .dataset import generate
+
+    return generate(out, splits=splits, grid=args.grid, cell=args.cell,
+                    config=_walk_config(args), seed=args.seed, images=images, force=force,
+                    progress=not args.no_progress, scenes_per_chunk=args.scenes_per_chunk)
+
+
+def cmd_data(args) -> int:
+    import time
+
+    t0 = time.perf_counter()
+    splits = {"train": args.train, "val": args.val, "test": args.test}
+    try:
+        out = _generate(args.out, splits, args, force=args.force, images=args.images)
+    except KeyboardInterrupt:
+        print(f"interrupted; run the same command again to resume ({args.out})",
+              file=sys.stderr)
+        return 130
+    from .dataset import load_manifest
+
+    m = load_manifest(out)
+    n = sum(s["num_scenes"] for s in m["splits"].values())
+    size = sum(f["bytes"] for f in m["files"].values())
+    print(f"wrote {out}: {n} scenes ({', '.join(f'{k} {v}' for k, v in splits.items())}), "
+          f"{m['walks_per_scene']} walks x {m['steps']} steps each, "
+          f"{size / 1e6:.1f} MB in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def _refuse_existing(path: str, force: bool) -> None:
+    if os.path.lexists(path) and not force:
+        raise CLIError(f"{path} exists; pass --force to overwrite it")
+    if os.path.isdir(path):
+        raise CLIError(f"{path} is a directory")
+
+
+def cmd_scene_export(args) -> int:
+    from .dataset import _check_grid, DatasetError  # noqa: F401
+    from .scene import procedural
+    from .scene.export import export_glb
+
+    _refuse_existing(args.out, args.force)
+    if not (args.cell > 0):
+        raise CLIError(f"--cell must be a positive number of metres, got {args.cell}")
+    grid = _check_grid(args.grid, args.cell)
+    if args.split not in procedural.SPLITS:
+        raise CLIError(f"unknown split {args.split!r}; expected one of "
+                       f"{', '.join(procedural.SPLITS)}")
+    if args.seed < 0:
+        raise CLIError(f"--seed must be >= 0, got {args.seed}")
+    try:
+        seed = procedural.split_seeds(args.split, 1, start=args.seed)[0]
+    except ValueError as e:
+        raise CLIError(str(e)) from None
+    scene = procedural.procedural_scene(seed, grid=grid, cell=args.cell)
+    export_glb(scene, args.out)
+    print(f"wrote {args.out}: {args.split} scene {args.seed} (procedural seed {seed}), "
+          f"grid {grid[0]}x{grid[1]} at {args.cell} m")
+    return 0
+
+
+def cmd_scene_import(args) -> int:
+    import numpy as np
+
+    from .dataset import save_scene
+    from .scene.mesh import from_mesh
+
+    _refuse_existing(args.out, args.force)
+    if not args.out.endswith(".npz"):
+        raise CLIError(f"output must be a .npz file, got {args.out}")
+    kw = {"cell": args.cell, "up_axis": args.up_axis}
+    if args.grid is not None:
+        kw["grid"] = args.grid
+    scene = from_mesh(args.mesh, **kw)
+    save_scene(scene, args.out)
+    h, w = scene.grid_shape
+    reach = float(np.asarray(scene.reachable).mean())
+    print(f"wrote {args.out}: {h}x{w} cells of {float(scene.cell):g} m from {args.mesh} "
+          f"({100 * reach:.1f}% of cells are start cells); load with "
+          f"crjax.dataset.load_scene")
+    return 0
+
+
+def _demo_figures(data: Path, out: Path, n_frames: int) -> list[Path]:
+    import numpy as np
+
+    from . import plots
+    from .config import WalkConfig
+    from .dataset import SPLIT_NAMES, load_manifest, load_split, render_walks, scene_from_arrays
+
+    m = load_manifest(data)
+    cfg = WalkConfig.from_dict(m["config"])
+    written, loaded = [], {}
+    for split in [k for k in SPLIT_NAMES if k in m["splits"]]:
+        if m["splits"][split]["num_scenes"] == 0:
+            continue
+        a = loaded[split] = load_split(data, split)
+        k = min(4, len(a["scene_seed"]))
+        sub = {key: v[:k] for key, v in a.items()}
+        p = out / f"topdown_{split}.png"
+        plots.topdown(sub, sub, p, max_walks=3, max_scenes=k,
+                      titles=[f"{split} scene {i} (seed {int(s)})"
+                              for i, s in enumerate(sub["scene_seed"])])
+        written.append(p)
+    first = loaded.get("train") or next(iter(loaded.values()))
+    # frames of walk 0 of the first scene, re-rendered exactly from scene + pose
+    scene = scene_from_arrays(first, 0)
+    rgb, depth = render_walks(scene, first["pose"][0, 0], cfg.camera)
+    t = first["pose"].shape[2]
+    idx = np.unique(np.linspace(0, t - 1, min(n_frames, t)).round().astype(int))
+    coll = first["collided"][0, 0]
+    titles = [f"t={i}" + (" bump" if coll[i] else "") for i in idx]
+    seed = int(first["scene_seed"][0])
+    p = out / "frames_rgb.png"
+    plots.contact_sheet(rgb[idx], p, ncols=8, titles=titles,
+                        suptitle=f"scene seed {seed}, walk 0: RGB, {len(idx)} of {t} steps")
+    written.append(p)
+    p = out / "frames_depth.png"
+    plots.contact_sheet(depth[idx], p, ncols=8, titles=titles, label="depth (m)",
+                        suptitle=f"scene seed {seed}, walk 0: depth")
+    written.append(p)
+    return written
+
+
+def cmd_demo(args) -> int:
+    from .dataset import MANIFEST
+
+    out = Path(args.out)
+    data = out / "data"
+    if out.exists() and not out.is_dir():
+        raise CLIError(f"{out} exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()) and not (data / MANIFEST).is_file() and not args.force:
+        raise CLIError(f"{out} is not empty and holds no crjax demo; choose another "
+                       f"directory or pass --force")
+    tr, va, te = args.scenes
+    _generate(data, {"train": tr, "val": va, "test": te}, args, force=args.force)
+    print(f"dataset: {data}")
+    for p in _demo_figures(data, out, args.frames):
+        print(f"wrote {p}")
+    return 0
+
+
+def cmd_bench(argv: Sequence[str]) -> int:
+    import importlib
+
+    try:
+        bench = importlib.import_module("crjax.bench")
+    except ModuleNotFoundError as e:
+        if e.name != "crjax.bench":
+            raise
+        raise CLIError("crjax bench is not available in this installation "
+                       "(no module crjax.bench)") from None
+    rc = bench.main(list(argv))
+    return int(rc or 0)
+
+
+# ------------------------------------------------------------------ entry point
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit status (0 ok, 2 invalid input)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    expected = _expected_errors()
+    try:
+        if argv and argv[0] == "bench":
+            return cmd_bench(argv[1:])
+        args = build_parser().parse_args(argv)
+        return int(args.func(args) or 0)
+    except expected as e:
+        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        print(f"error: {msg}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
