@@ -1,0 +1,554 @@
+"""A 2.5D column ray caster for heightfield scenes: RGB, z-depth and floor maps.
+
+`make_renderer(camera)` returns a pure `render_fn(scene, pose) -> RenderOutput` that
+jit-compiles once per image shape and vmaps over poses and scenes. Its cost grows with
+image width x (image height + march length), not with pixels x march steps:
+
+1. Vertical planes. With pitch 0 the rays of an image column lie in one vertical plane
+   through the camera, at the column's azimuth. With pitch != 0 they do not; there a set
+   of planes at azimuths densely covering the view is marched instead and every pixel
+   uses the two planes that bracket its own azimuth (see 4.).
+2. March. Each plane's 2-D ray crosses a fixed number `march_cells` of grid cells. The
+   crossing sequence is computed in closed form (no scan): the k-th cell boundary event
+   is the k-th smallest of the merged x- and y-crossing distances, and for straight lines
+   that merge position is min over i of max(tx_i, ty_(k-i)) with i at the floor or ceil of
+   a linear estimate. For each crossed cell with entry/exit horizontal distances s0 < s1
+   and height h, rays of slope tau = dz/|d_xy| are blocked by that column iff
+   tau <= T = max((h - cam)/s0, (h - cam)/s1). A running max of T over the march gives,
+   for every pixel's slope, the first cell that blocks it by binary search (log2 of the
+   march length gathers per pixel).
+3. Hit. At pitch 0 the found cell gives the exact hit: the cell's front face at s0 if the
+   ray is below the cell top there, else the top face where the ray descends to h. The
+   floor (z = 0) and the flat ceiling are intersected analytically and win where they
+   come first. Depth is z-depth (along the optical axis): rays are parameterised with a
+   unit forward component, so the ray parameter is the depth.
+4. Pitch != 0: the pixel's own ray is intersected exactly with the boxes of the cells the
+   two bracketing planes report (slab test); the nearest valid box hit, the floor and
+   the ceiling compete; if neither box is hit by the pixel's ray (only at silhouettes)
+   the nearer plane's hit is used.
+5. Shading. Procedural textures from world coordinates per material (floor patterns per
+   FLOOR_* id, wall patterns per WALL_* id, furniture colours with lighter tops), a fixed
+   directional light by face orientation and a distance falloff.
+
+Pixels whose ray hits nothing within the march (or beyond `max_depth`) get depth
+`max_depth`, floor False and a dark background colour.
+"""
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from .config import CameraConfig
+from .scene import materials as mat
+from .scene.core import Scene
+from .scene.export import CEILING_COLOR, MATERIAL_COLORS
+
+DEFAULT_MARCH_CELLS = 256
+PLANE_OVERSAMPLE = 4.0
+_BIG = 1e30
+
+
+@struct.dataclass
+class RenderOutput:
+    """rgb: (H, W, 3) uint8. depth: (H, W) float32 z-depth in m (max_depth where nothing
+    is hit). floor: (H, W) bool, the first hit is the floor plane. floor_xy: (H, W, 2)
+    float32 world (x, y) of the floor point seen (valid where `floor`)."""
+
+    rgb: jax.Array
+    depth: jax.Array
+    floor: jax.Array
+    floor_xy: jax.Array
+
+
+# ------------------------------------------------------------------ textures
+# Per-material pattern parameters, one row per material id:
+#  0-2 colour A (0..1), 3-5 colour B, 6 tile size u (m), 7 tile size v (m),
+#  8 row offset (fraction of a tile per row; <0: random per row), 9 grout width (m),
+#  10 grout brightness factor, 11 checker (alternate A/B by tile parity),
+#  12 per-tile tint amplitude, 13 speckle amplitude, 14 dado height (m; below it colour
+#  B, walls only), 15 top-face brightness factor.
+_NP = 16
+
+
+def _pattern_table() -> np.ndarray:
+    t = np.zeros((mat.NUM_MATERIALS, _NP), np.float32)
+    base = MATERIAL_COLORS.astype(np.float32) / 255.0
+    t[:, 0:3] = base
+    t[:, 3:6] = base * 0.8
+    t[:, 6:8] = 1e3  # no tiles
+    t[:, 10] = 1.0
+    t[:, 12] = 0.0
+    t[:, 13] = 0.03
+    t[:, 14] = -1.0
+    t[:, 15] = 1.0
+
+    def row(i, **kw):
+        keys = dict(a=(0, 3), b=(3, 6), su=6, sv=7, off=8, grout=9, gf=10, checker=11,
+                    tint=12, speckle=13, dado=14, top=15)
+        for k, v in kw.items():
+            sl = keys[k]
+            if isinstance(sl, tuple):
+                t[i, sl[0]:sl[1]] = np.asarray(v, np.float32) / 255.0
+            else:
+                t[i, sl] = v
+
+    # floors
+    row(mat.FLOOR_WOOD, su=1.2, sv=0.15, off=-1, grout=0.006, gf=0.55, tint=0.22,
+        speckle=0.04)
+    row(mat.FLOOR_TILE, su=0.3, sv=0.3, grout=0.012, gf=0.6, tint=0.04, speckle=0.02)
+    row(mat.FLOOR_CARPET, speckle=0.35)
+    row(mat.FLOOR_STONE, su=0.5, sv=0.33, off=0.5, grout=0.015, gf=0.5, tint=0.25,
+        speckle=0.08)
+    row(mat.FLOOR_PARQUET, b=(120, 80, 44), su=0.2, sv=0.2, grout=0.004, gf=0.6,
+        checker=1, tint=0.1, speckle=0.03)
+    row(mat.FLOOR_CONCRETE, su=1.0, sv=1.0, grout=0.004, gf=0.75, tint=0.06, speckle=0.15)
+    row(mat.FLOOR_LINO, b=(230, 230, 220), su=0.25, sv=0.25, checker=1, speckle=0.02)
+    row(mat.FLOOR_RUG, b=(200, 160, 60), su=0.12, sv=1e3, checker=1, speckle=0.2)
+    # walls (u runs along the wall, v is the height)
+    row(mat.WALL_PLAIN, speckle=0.03)
+    row(mat.WALL_STRIPED, b=(232, 236, 240), su=0.1, sv=1e3, checker=1, speckle=0.03)
+    row(mat.WALL_BRICK, su=0.22, sv=0.075, off=0.5, grout=0.012, gf=1.6, tint=0.15,
+        speckle=0.06)
+    row(mat.WALL_PANEL, b=(120, 90, 60), su=0.5, sv=1e3, grout=0.01, gf=0.6, dado=0.9,
+        speckle=0.03)
+    row(mat.VOID, speckle=0.0)
+    for i in mat.FURNITURE:
+        t[i, 15] = 1.18
+        t[i, 13] = 0.05
+    row(mat.SHELF, su=0.04, sv=0.4, grout=0.02, gf=0.6, top=1.15)  # shelf boards
+    row(mat.WARDROBE, su=0.5, sv=1e3, grout=0.01, gf=0.7)
+    row(mat.CLUTTER, tint=0.4, su=0.05, sv=0.05)
+    row(mat.PLANT, speckle=0.4)
+    row(mat.BED, b=(150, 150, 200), su=1e3, sv=0.3, checker=1)
+    return t
+
+
+def _hash2(a: jax.Array, b: jax.Array) -> jax.Array:
+    """Integer lattice hash -> float in [0, 1)."""
+    h = a.astype(jnp.uint32) * jnp.uint32(0x8DA6B343) ^ b.astype(jnp.uint32) * jnp.uint32(0xD8163841)
+    h = (h ^ (h >> 13)) * jnp.uint32(0x27D4EB2D)
+    h = h ^ (h >> 15)
+    return (h >> 8).astype(jnp.float32) * jnp.float32(1.0 / (1 << 24))
+
+
+_CEIL_ID = mat.NUM_MATERIALS  # colour-table row of the ceiling
+
+
+def _texture_scalar(table: jax.Array, m_id: jax.Array, u: jax.Array, v: jax.Array,
+                    z: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Procedural pattern of material `m_id` at surface coordinates u, v (m) and height z
+    (m): (weight of colour B in [0, 1], brightness factor)."""
+    p = [table[m_id, i] for i in range(6, 15)]
+    su, sv, off, gw, gf, checker, tint_a, speck_a, dado_h = p
+    tv = jnp.floor(v / sv)
+    row_off = jnp.where(off < 0, _hash2(tv.astype(jnp.int32), jnp.int32(7)), off * tv)
+    uu = u / su + row_off
+    tu = jnp.floor(uu)
+    fu = (uu - tu) * su
+    fv = (v - tv * sv)
+    grout = (fu < gw) | (fv < gw)
+    ti, tj = tu.astype(jnp.int32), tv.astype(jnp.int32)
+    parity = ((ti + tj) & 1).astype(jnp.float32) * checker
+    wb = jnp.maximum(parity, (z < dado_h).astype(jnp.float32))
+    tint = 1.0 + tint_a * (_hash2(ti, tj) - 0.5)
+    sp = 1.0 + speck_a * (_hash2(jnp.floor(u * 50.0).astype(jnp.int32) + 1013,
+                                 jnp.floor(v * 50.0).astype(jnp.int32)) - 0.5)
+    return wb, tint * sp * jnp.where(grout, gf, 1.0)
+
+
+def _colorize(colors: jax.Array, m_id: jax.Array, wb: jax.Array, lum: jax.Array) -> jax.Array:
+    """colors (ids, 2, 3) -> uint8 (..., 3) = lerp(A, B, wb) * lum."""
+    ca = colors[m_id, 0]
+    cb = colors[m_id, 1]
+    rgb = (ca + (cb - ca) * wb[..., None]) * lum[..., None]
+    return jnp.clip(rgb * 255.0 + 0.5, 0.0, 255.0).astype(jnp.uint8)
+
+
+# ------------------------------------------------------------------ the renderer
+def _camera_rays(camera: CameraConfig):
+    """Per-pixel ray constants (camera frame, yaw 0): forward-horizontal a, rightward b,
+    vertical dz, with a unit forward (optical axis) component, so the ray parameter of a
+    hit is its z-depth. World direction at yaw: (a cos - ... ) see `_world_dirs`."""
+    W, H = camera.width, camera.height
+    f = (W / 2.0) / math.tan(math.radians(camera.hfov_deg) / 2.0)
+    u = (np.arange(W) + 0.5 - W / 2.0) / f
+    v = (np.arange(H) + 0.5 - H / 2.0) / f
+    p = math.radians(camera.pitch_deg)
+    a = np.broadcast_to((math.cos(p) + v * math.sin(p))[:, None], (H, W))
+    b = np.broadcast_to(u[None, :], (H, W))
+    dz = np.broadcast_to((math.sin(p) - v * math.cos(p))[:, None], (H, W))
+    return a.astype(np.float64), b.astype(np.float64), dz.astype(np.float64)
+
+
+def ray_directions(camera: CameraConfig, yaw: float) -> np.ndarray:
+    """(H, W, 3) float64 world ray directions at `yaw`, scaled to a unit forward
+    component (a hit at parameter t has z-depth t). For tests and reference renderers."""
+    a, b, dz = _camera_rays(camera)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.stack([a * cy + b * sy, a * sy - b * cy, dz], -1)
+
+
+def _identity_cond(tree):
+    leaf = jax.tree.leaves(tree)[0]
+    pred = jnp.isnan(jnp.ravel(leaf)[0].astype(jnp.float32))
+    return jax.lax.cond(pred, lambda t: jax.tree.map(jnp.zeros_like, t), lambda t: t, tree)
+
+
+@jax.custom_batching.custom_vmap
+def _barrier(tree):
+    """Identity that makes XLA materialise `tree` (fusion cannot cross a conditional with
+    a data-dependent predicate; `optimization_barrier` is dropped before fusion on CPU).
+    Stops XLA from recomputing costly producers for every element of broadcasts/slices."""
+    return _identity_cond(tree)
+
+
+@_barrier.def_vmap
+def _barrier_vmap(axis_size, in_batched, tree):
+    return _barrier(tree), in_batched[0]
+
+
+_S = 16  # march chunk for the two-level first-blocker search
+
+
+def _auto_chunk(P: int, M: int, H: int, W: int) -> int:
+    """Poses per vmapped chunk: keep a chunk's intermediates (~P*M + 4*H*W floats per
+    pose) around 2 MB so they stay in cache; big batches run chunk after chunk."""
+    return int(np.clip(round((1 << 19) / (P * M + 4 * H * W)), 1, 64))
+
+
+def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
+                  planes: int | None = None, chunk: int | None = None):
+    """A pure render function `render_fn(scene, pose) -> RenderOutput` for `camera`.
+
+    scene: an unbatched `Scene`; pose: (3,) float32 (x, y, yaw) in m and radians.
+    march_cells: grid cells each plane's ray crosses (fixed trip count; default 256, at
+    least 9 m at 5 cm cells; rounded up to a multiple of 16). Rays that cross no blocking
+    cell within the march see nothing (depth max_depth). planes: vertical planes marched
+    when pitch != 0 (default about PLANE_OVERSAMPLE per pixel of azimuth); ignored at
+    pitch 0 (one per column). chunk: poses per chunk under vmap (default: automatic).
+
+    jit and vmap it freely (over poses and/or scenes; it closes over numpy constants
+    only). Under vmap it runs the batch in chunks of `chunk` poses (`lax.map` over
+    vmapped chunks) so intermediates stay in cache; outputs are identical.
+    """
+    W, H = camera.width, camera.height
+    M = int(march_cells or DEFAULT_MARCH_CELLS)
+    if M < 2:
+        raise ValueError(f"march_cells must be >= 2, got {M}")
+    M = -(-M // _S) * _S
+    NC = M // _S
+    cam_h = float(camera.height_m)
+    max_depth = float(camera.max_depth)
+    a, b, dz = _camera_rays(camera)
+    g = np.maximum(np.hypot(a, b), 1e-9)
+    phi = np.arctan2(-b, a)  # azimuth offset (ccw from yaw)
+    tau = dz / g  # slope of each pixel's ray
+    level = camera.pitch_deg == 0.0
+    if level:
+        P = W
+        plane_phi = phi[0]
+        lo_idx = hi_idx = near_idx = np.broadcast_to(np.arange(W)[None, :], (H, W))
+    else:
+        pmin, pmax = float(phi.min()), float(phi.max())
+        span = max(pmax - pmin, 1e-6)
+        hfov = math.radians(camera.hfov_deg)
+        P = int(planes or min(max(W, math.ceil(PLANE_OVERSAMPLE * W * span / hfov)), 16 * W))
+        plane_phi = np.linspace(pmin, pmax, P)
+        qf = (phi - pmin) / span * (P - 1)
+        lo_idx = np.clip(np.floor(qf), 0, P - 1).astype(np.int64)
+        hi_idx = np.clip(lo_idx + 1, 0, P - 1)
+        near_idx = np.clip(np.round(qf), 0, P - 1).astype(np.int64)
+    chunk = int(chunk or _auto_chunk(P, M, H, W))
+
+    f32 = np.float32
+    c_a, c_b, c_dz, c_tau = (jnp.asarray(x, f32) for x in (a, b, dz, tau))
+    c_inv_g = jnp.asarray(1.0 / g, f32)
+    c_cos_phi = jnp.asarray(np.cos(plane_phi), f32)
+    c_sin_phi = jnp.asarray(np.sin(plane_phi), f32)
+    c_lo, c_hi, c_near = (jnp.asarray(x, jnp.int32) for x in (lo_idx, hi_idx, near_idx))
+    tab = _pattern_table()
+    c_table = jnp.asarray(tab)
+    colors = np.zeros((mat.NUM_MATERIALS + 1, 2, 3), f32)
+    colors[:-1, 0], colors[:-1, 1] = tab[:, 0:3], tab[:, 3:6]
+    colors[-1] = CEILING_COLOR.astype(f32) / 255.0
+    c_colors = jnp.asarray(colors)
+    c_t_floor = jnp.asarray(np.where(dz < 0, -cam_h / np.where(dz < 0, dz, -1.0), _BIG), f32)
+    c_inv_dz_up = jnp.asarray(np.where(dz > 0, 1.0 / np.where(dz > 0, dz, 1.0), 0.0), f32)
+    c_inv_tau = jnp.asarray(1.0 / np.where(tau == 0, -1e-12, tau), f32)
+    ks = jnp.arange(M + 1, dtype=f32)
+
+    def plane_setup(scene: Scene, pose: jax.Array) -> dict:
+        """Per-plane constants of the closed-form cell crossing sequence."""
+        ny, nx = scene.height.shape
+        inv_c = 1.0 / scene.cell
+        px, py, yaw = pose[0], pose[1], pose[2]
+        cyaw, syaw = jnp.cos(yaw), jnp.sin(yaw)
+        cx = cyaw * c_cos_phi - syaw * c_sin_phi  # cos(yaw + phi)
+        cy = syaw * c_cos_phi + cyaw * c_sin_phi
+        gx = (px - scene.origin[0]) * inv_c
+        gy = (py - scene.origin[1]) * inv_c
+        ix0, iy0 = jnp.floor(gx), jnp.floor(gy)
+        fx, fy = gx - ix0, gy - iy0
+        al = jnp.maximum(jnp.abs(cx), 1e-9)
+        be = jnp.maximum(jnp.abs(cy), 1e-9)
+        sx = jnp.where(cx >= 0, 1.0, -1.0)
+        sy = jnp.where(cy >= 0, 1.0, -1.0)
+        # horizontal distance (m) at which the plane's ray leaves the grid
+        gxe = jnp.where(cx >= 0, nx - gx, gx) / al
+        gye = jnp.where(cy >= 0, ny - gy, gy) / be
+        one = jnp.ones_like(cx)
+        return dict(
+            ex=jnp.where(cx >= 0, fx, 1.0 - fx), ey=jnp.where(cy >= 0, fy, 1.0 - fy),
+            ial=1.0 / al, ibe=1.0 / be, wx=al / (al + be), wy=be / (al + be),
+            # flat cell index of the k-th cell: lin0 + lx * i + ly * (k - i)
+            lin0=(iy0 * nx + ix0) * one, lx=sx, ly=sy * nx,
+            ix0=ix0 * one, iy0=iy0 * one, sx=sx, sy=sy,
+            grid_exit=jnp.minimum(gxe, gye) * scene.cell,
+            cyaw=cyaw * one, syaw=syaw * one)
+
+    def event_count(ps: dict, k: jax.Array) -> jax.Array:
+        """Number of x-boundary crossings among the first k boundary events (k float,
+        broadcast against the plane constants): the merge position of the k-th smallest
+        of the x-crossing distances (i - ex)/al and y-crossing distances (j - ey)/be, at
+        the floor or ceil of the crossing point of the two lines."""
+        ex, ey, ial, ibe = ps["ex"], ps["ey"], ps["ial"], ps["ibe"]
+        ic = ps["wx"] * (k - ey) + ps["wy"] * ex
+        i0 = jnp.clip(jnp.floor(ic), 0.0, k)
+        i1 = jnp.minimum(i0 + 1.0, k)
+        v0 = jnp.maximum((i0 - ex) * ial, (k - i0 - ey) * ibe)
+        v1 = jnp.maximum((i1 - ex) * ial, (k - i1 - ey) * ibe)
+        return jnp.where(v1 < v0, i1, i0)
+
+    def event(ps: dict, k: jax.Array, i: jax.Array, ncell: int):
+        """Cell entered at the k-th event given its x-crossing count i: entry distance in
+        cells, flat cell index (clamped; cells past the grid exit are garbage and are
+        discarded by distance), entered through an x-face."""
+        tx = (i - ps["ex"]) * ps["ial"]
+        ty = (k - i - ps["ey"]) * ps["ibe"]
+        e = jnp.maximum(jnp.maximum(tx, ty), 0.0)
+        lin = ps["lin0"] + ps["lx"] * i + ps["ly"] * (k - i)
+        lin = jnp.clip(lin, 0.0, ncell - 1.0).astype(jnp.int32)
+        return e, lin, tx >= ty
+
+    def march(scene: Scene, ps: dict):
+        """Blocking slope T of every crossed cell (P, M), its running max over 16-cell
+        chunks (P, NC) and the horizontal reach of each plane (P,)."""
+        c = scene.cell
+        ncell = scene.height.size
+        col = {k_: v[:, None] for k_, v in ps.items()}
+        kr = ks[None, :]
+        # materialise: XLA would otherwise recompute the merge for every use below
+        i = _barrier(event_count(col, kr))
+        e, lin, _ = event(col, kr, i, ncell)
+        h = _barrier(scene.height.reshape(-1)[lin[:, :M]])
+        inv_e = 1.0 / (jnp.maximum(e, 1e-4) * c)
+        hr = h - cam_h
+        thr = hr * jnp.where(hr > 0, inv_e[:, :M], inv_e[:, 1:])
+        thr = jnp.where(h > 0, thr, -_BIG)
+        tc = jax.lax.cummax(thr.reshape(P, NC, _S).max(-1), axis=1)
+        s_end = jnp.minimum(e[:, M] * c, ps["grid_exit"])
+        return _barrier((thr, tc, s_end))
+
+    def search(thr, tc, pidx, tau_):
+        """First cell index k with T_k >= tau_ in plane pidx (M when none): count the
+        chunk maxima below tau_, then the cells below it within the first chunk above."""
+        tcp = tc[None] if level else tc[pidx]
+        ci = jnp.sum((tcp < tau_[..., None]).astype(jnp.int32), axis=-1)
+        cic = jnp.minimum(ci, NC - 1)
+        sl = thr.reshape(P * NC, _S)[pidx * NC + cic]
+        s = jnp.min(jnp.where(sl >= tau_[..., None], jnp.arange(_S, dtype=jnp.int32), _S), -1)
+        return jnp.where(ci >= NC, M, cic * _S + s)
+
+    def pixel_planes(ps, pidx):
+        if level:
+            return {k_: v[None, :] for k_, v in ps.items()}
+        return {k_: v[pidx] for k_, v in ps.items()}
+
+    def plane_hit(scene, ps, thr, tc, pidx):
+        """The pixel's first blocking cell in plane pidx and the hit on it from the plane's
+        distances (exact when the pixel's ray lies in that plane)."""
+        kk = _barrier(search(thr, tc, pidx, c_tau))
+        pp = pixel_planes(ps, pidx)
+        kf = jnp.minimum(kk, M - 1).astype(jnp.float32)
+        ii = event_count(pp, kf)
+        e, lin, xface = event(pp, kf, ii, scene.height.size)
+        s0 = e * scene.cell
+        ny, nx = scene.height.shape
+        cix = pp["ix0"] + pp["sx"] * ii
+        ciy = pp["iy0"] + pp["sy"] * (kf - ii)
+        found = (kk < M) & (cix >= 0) & (cix < nx) & (ciy >= 0) & (ciy < ny)
+        ch = scene.height.reshape(-1)[lin]
+        front = cam_h + c_tau * s0 <= ch
+        s_hit = jnp.where(front, s0, (ch - cam_h) * c_inv_tau)
+        t = jnp.where(found, s_hit * c_inv_g, _BIG)
+        return t, front, xface, lin, found, pp["grid_exit"]
+
+    def core(scene: Scene, pose: jax.Array) -> RenderOutput:
+        pose = jnp.asarray(pose, jnp.float32)
+        ps = _barrier(plane_setup(scene, pose))
+        thr, tc, s_end = march(scene, ps)
+        ps = dict(ps, grid_exit=s_end)
+        px, py = pose[0], pose[1]
+        cyaw, syaw = ps["cyaw"][0], ps["syaw"][0]
+        dxw = c_a * cyaw + c_b * syaw
+        dyw = c_a * syaw - c_b * cyaw
+        inv_c = 1.0 / scene.cell
+        ny, nx = scene.height.shape
+        if level:
+            t_cell, front, is_x, lin, found, s_e = plane_hit(scene, ps, thr, tc, c_lo)
+        else:
+            t_cell, front, is_x, lin, found, s_e = box_candidates(
+                scene, ps, thr, tc, pose, dxw, dyw)
+        # floor and ceiling, analytic, valid within the marched range
+        reach = s_e * c_inv_g
+        t_floor = jnp.where(c_t_floor <= reach, c_t_floor, _BIG)
+        t_ceil = (scene.ceiling - cam_h) * c_inv_dz_up
+        t_ceil = jnp.where((c_inv_dz_up > 0) & (t_ceil <= reach), t_ceil, _BIG)
+        t = jnp.minimum(jnp.minimum(t_cell, t_floor), t_ceil)
+        hit = t <= max_depth
+        is_floor = hit & (t_floor <= t) & (t_floor < t_cell)
+        is_ceil = hit & ~is_floor & (t_ceil <= t) & (t_ceil < t_cell)
+        is_cell = hit & ~is_floor & ~is_ceil
+        t, hit, is_floor, is_ceil, is_cell, front, is_x, lin = _barrier(
+            (t, hit, is_floor, is_ceil, is_cell, front, is_x, lin))
+        depth = jnp.where(hit, t, max_depth)
+        hx = px + t * dxw
+        hy = py + t * dyw
+        hz = cam_h + t * c_dz
+        floor_xy = jnp.stack([jnp.where(is_floor, hx, 0.0), jnp.where(is_floor, hy, 0.0)], -1)
+
+        # material and surface frame
+        fcell = (jnp.clip(jnp.floor((hy - scene.origin[1]) * inv_c), 0, ny - 1) * nx
+                 + jnp.clip(jnp.floor((hx - scene.origin[0]) * inv_c), 0, nx - 1))
+        m_id = scene.material.reshape(-1)[jnp.where(is_cell, lin, fcell.astype(jnp.int32))]
+        top = ~is_cell | ~front
+        side_x = ~top & is_x
+        # surface coordinates: tops (x, y); x-faces (y, z); y-faces (x, z)
+        su = jnp.where(side_x, hy, hx)
+        sv = jnp.where(top, hy, hz)
+        zz = jnp.where(top, 10.0, hz)
+        wb, tex = _texture_scalar(c_table, m_id, su, sv, zz)
+        # shading: fixed light by face orientation, tops of objects slightly lighter
+        lam = jnp.where(top, jnp.where(is_ceil, -0.84, 0.84),
+                        jnp.where(is_x, -0.30 * jnp.sign(dxw), -0.45 * jnp.sign(dyw)))
+        shade = 0.62 + 0.38 * jnp.maximum(lam, 0.0) - 0.12 * jnp.maximum(-lam, 0.0)
+        shade = shade * jnp.where(is_cell & top, c_table[m_id, 15], 1.0)
+        shade = jnp.where(is_ceil, 0.85, shade)
+        lum = tex * shade / (1.0 + 0.09 * depth)
+        lum = jnp.where(hit, lum, 0.0)
+        m_id = jnp.where(is_ceil, _CEIL_ID, m_id)
+        m_id, wb, lum = _barrier((m_id, wb, lum))
+        rgb = _colorize(c_colors, m_id, wb, lum)
+        return RenderOutput(rgb=rgb, depth=depth.astype(jnp.float32), floor=is_floor,
+                            floor_xy=floor_xy.astype(jnp.float32))
+
+    def box_candidates(scene, ps, thr, tc, pose, dxw, dyw):
+        """Pitch != 0: exact slab tests of the pixel's own ray against the cells found in
+        the two bracketing planes; the nearer plane's estimate where both miss."""
+        px, py = pose[0], pose[1]
+        c = scene.cell
+        nx = scene.height.shape[1]
+        hflat = scene.height.reshape(-1)
+
+        def inv(d):
+            return 1.0 / jnp.where(jnp.abs(d) < 1e-12, jnp.where(d < 0, -1e-12, 1e-12), d)
+
+        idx_, idy_, idz_ = inv(dxw), inv(dyw), inv(c_dz)
+
+        def box(lin, found):
+            cix, ciy = lin % nx, lin // nx
+            x0 = scene.origin[0] + cix.astype(jnp.float32) * c
+            y0 = scene.origin[1] + ciy.astype(jnp.float32) * c
+            hh = hflat[lin]
+            ta, tb = (x0 - px) * idx_, (x0 + c - px) * idx_
+            ua, ub = (y0 - py) * idy_, (y0 + c - py) * idy_
+            za, zb = (0.0 - cam_h) * idz_, (hh - cam_h) * idz_
+            txn, tyn, tzn = jnp.minimum(ta, tb), jnp.minimum(ua, ub), jnp.minimum(za, zb)
+            t_in = jnp.maximum(jnp.maximum(txn, tyn), tzn)
+            t_out = jnp.minimum(jnp.minimum(jnp.maximum(ta, tb), jnp.maximum(ua, ub)),
+                                jnp.maximum(za, zb))
+            ok = found & (t_in <= t_out + 1e-5) & (t_out > 0) & (hh > 0)
+            front = tzn < t_in  # entered through a side
+            t = jnp.where(ok, jnp.maximum(t_in, 0.0), _BIG)
+            return t, front, txn >= tyn, ok
+
+        rl = plane_hit(scene, ps, thr, tc, c_lo)
+        rh = plane_hit(scene, ps, thr, tc, c_hi)
+        tn, fn, xn, ln, foundn, s_e = plane_hit(scene, ps, thr, tc, c_near)
+        tl, fl_, xl, okl = box(rl[3], rl[4])
+        th_, fh, xh, okh = box(rh[3], rh[4])
+        use_h = th_ < tl
+        t = jnp.where(use_h, th_, tl)
+        front = jnp.where(use_h, fh, fl_)
+        xf = jnp.where(use_h, xh, xl)
+        lin = jnp.where(use_h, rh[3], rl[3])
+        ok = okl | okh
+        return (jnp.where(ok, t, tn), jnp.where(ok, front, fn), jnp.where(ok, xf, xn),
+                jnp.where(ok, lin, ln), ok | foundn, s_e)
+
+    render_fn = _chunked_vmap(core, chunk)
+    render_fn.march = lambda scene, pose: march(scene, plane_setup(scene, pose))
+    render_fn.camera = camera
+    render_fn.march_cells = M
+    render_fn.planes = P
+    render_fn.chunk = chunk
+    return render_fn
+
+
+def _chunked_vmap(core, chunk: int):
+    """`core` whose vmap runs `lax.map` over vmapped chunks of `chunk` elements."""
+    fn = jax.custom_batching.custom_vmap(core)
+
+    @fn.def_vmap
+    def _rule(axis_size, in_batched, scene, pose):
+        scene_b, pose_b = in_batched
+        if not pose_b:
+            pose = jnp.broadcast_to(pose, (axis_size,) + pose.shape)
+        any_scene = any(jax.tree.leaves(scene_b))
+        if any_scene:  # batch every scene leaf so the chunks can slice them
+            scene = jax.tree.map(
+                lambda x, bb: x if bb else jnp.broadcast_to(x, (axis_size,) + x.shape),
+                scene, scene_b)
+        s_ax = 0 if any_scene else None
+        inner = jax.vmap(core, in_axes=(s_ax, 0))
+        cs = min(chunk, axis_size)
+        if cs >= axis_size:
+            out = inner(scene, pose)
+        else:
+            n = -(-axis_size // cs)
+            pad = n * cs - axis_size
+
+            def split(x):
+                if pad:
+                    x = jnp.concatenate([x, jnp.broadcast_to(x[:1], (pad,) + x.shape[1:])])
+                return x.reshape((n, cs) + x.shape[1:])
+
+            poses = split(pose)
+            if any_scene:
+                scenes = jax.tree.map(split, scene)
+                out = jax.lax.map(lambda a: inner(a[0], a[1]), (scenes, poses))
+            else:
+                out = jax.lax.map(lambda q: inner(scene, q), poses)
+            out = jax.tree.map(lambda x: x.reshape((n * cs,) + x.shape[2:])[:axis_size], out)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return fn
+
+
+@functools.lru_cache(maxsize=32)
+def _jitted(camera: CameraConfig, march_cells: int | None, batched: bool):
+    fn = make_renderer(camera, march_cells=march_cells)
+    return jax.jit(jax.vmap(fn, in_axes=(None, 0)) if batched else fn)
+
+
+def render(scene: Scene, pose, camera: CameraConfig = CameraConfig(), *,
+           march_cells: int | None = None) -> RenderOutput:
+    """Render one pose (3,) or a batch of poses (N, 3) of one unbatched scene; the jitted
+    renderer is cached per (camera, march_cells)."""
+    pose = jnp.asarray(pose, jnp.float32)
+    return _jitted(camera, march_cells, pose.ndim == 2)(scene, pose)
