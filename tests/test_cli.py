@@ -3,7 +3,6 @@ import os
 import subprocess
 import sys
 import types
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -53,6 +52,8 @@ def test_data_writes_the_same_dataset_as_the_api(tmp_path, capsys):
     assert rc == 0
     m = dataset.load_manifest(out)
     assert m["seed"] == 5 and m["splits"]["train"]["num_scenes"] == 1
+    empty = dataset.load_split(out, "val")  # a split of 0 scenes loads as empty arrays
+    assert empty["pose"].shape == (0, 3, 30, 3) and empty["height"].shape == (0, 96, 96)
 
 
 @pytest.mark.parametrize("extra, match", [

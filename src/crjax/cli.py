@@ -169,6 +169,15 @@ def cmd_data(args) -> int:
 
     t0 = time.perf_counter()
     splits = {"train": args.train, "val": args.val, "test": args.test}
+    if args.images and args.walks > 0 and args.steps > 0:
+        from .config import CameraConfig
+
+        cam = CameraConfig()
+        frames = max(sum(splits.values()), 0) * args.walks * args.steps
+        gb = frames * cam.width * cam.height * 5 / 1e9
+        print(f"note: --images stores {frames:,} RGB-D frames (~{gb:.1f} GB before "
+              f"compression); they can instead be re-rendered exactly from scene + pose "
+              f"(crjax.dataset.render_walks)", file=sys.stderr)
     try:
         out = _generate(args.out, splits, args, force=args.force, images=args.images)
     except KeyboardInterrupt:
@@ -194,7 +203,7 @@ def _refuse_existing(path: str, force: bool) -> None:
 
 
 def cmd_scene_export(args) -> int:
-    from .dataset import _check_grid, DatasetError  # noqa: F401
+    from .dataset import _check_grid
     from .scene import procedural
     from .scene.export import export_glb
 
