@@ -212,6 +212,7 @@ def _barrier_vmap(axis_size, in_batched, tree):
     return _barrier(tree), in_batched[0]
 
 
+_MSCALE = 16.0  # packed per-cell value: height + _MSCALE * material (heights < 16 m)
 _S = 16  # march chunk for the two-level first-blocker search
 
 
@@ -277,7 +278,6 @@ def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
     colors[:-1, 0], colors[:-1, 1] = tab[:, 0:3], tab[:, 3:6]
     colors[-1] = CEILING_COLOR.astype(f32) / 255.0
     c_colors = jnp.asarray(colors)
-    c_t_floor = jnp.asarray(np.where(dz < 0, -cam_h / np.where(dz < 0, dz, -1.0), _BIG), f32)
     c_inv_dz_up = jnp.asarray(np.where(dz > 0, 1.0 / np.where(dz > 0, dz, 1.0), 0.0), f32)
     c_inv_tau = jnp.asarray(1.0 / np.where(tau == 0, -1e-12, tau), f32)
     ks = jnp.arange(M + 1, dtype=f32)
@@ -348,8 +348,8 @@ def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
         h = _barrier(scene.height.reshape(-1)[lin[:, :M]])
         inv_e = 1.0 / (jnp.maximum(e, 1e-4) * c)
         hr = h - cam_h
+        # h = 0 cells (open floor) block the rays that reach z = 0 inside them: the floor
         thr = hr * jnp.where(hr > 0, inv_e[:, :M], inv_e[:, 1:])
-        thr = jnp.where(h > 0, thr, -_BIG)
         tc = jax.lax.cummax(thr.reshape(P, NC, _S).max(-1), axis=1)
         s_end = jnp.minimum(e[:, M] * c, ps["grid_exit"])
         return _barrier((thr, tc, s_end))
@@ -369,9 +369,10 @@ def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
             return {k_: v[None, :] for k_, v in ps.items()}
         return {k_: v[pidx] for k_, v in ps.items()}
 
-    def plane_hit(scene, ps, thr, tc, pidx):
+    def plane_hit(scene, hm, ps, thr, tc, pidx):
         """The pixel's first blocking cell in plane pidx and the hit on it from the plane's
-        distances (exact when the pixel's ray lies in that plane)."""
+        distances (exact when the pixel's ray lies in that plane). hm: packed
+        height + _MSCALE * material per cell."""
         kk = _barrier(search(thr, tc, pidx, c_tau))
         pp = pixel_planes(ps, pidx)
         kf = jnp.minimum(kk, M - 1).astype(jnp.float32)
@@ -382,11 +383,14 @@ def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
         cix = pp["ix0"] + pp["sx"] * ii
         ciy = pp["iy0"] + pp["sy"] * (kf - ii)
         found = (kk < M) & (cix >= 0) & (cix < nx) & (ciy >= 0) & (ciy < ny)
-        ch = scene.height.reshape(-1)[lin]
-        front = cam_h + c_tau * s0 <= ch
+        chm = hm[lin]
+        cm = jnp.floor(chm * (1.0 / _MSCALE))
+        ch = chm - cm * _MSCALE
+        front = (cam_h + c_tau * s0 <= ch) & (ch > 0)
         s_hit = jnp.where(front, s0, (ch - cam_h) * c_inv_tau)
         t = jnp.where(found, s_hit * c_inv_g, _BIG)
-        return t, front, xface, lin, found, pp["grid_exit"]
+        return dict(t=t, front=front, is_x=xface, lin=lin, found=found, h=ch,
+                    m=cm.astype(jnp.int32), reach=pp["grid_exit"])
 
     def core(scene: Scene, pose: jax.Array) -> RenderOutput:
         pose = jnp.asarray(pose, jnp.float32)
@@ -399,33 +403,30 @@ def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
         dyw = c_a * syaw - c_b * cyaw
         inv_c = 1.0 / scene.cell
         ny, nx = scene.height.shape
+        hm = scene.height.reshape(-1) + _MSCALE * scene.material.reshape(-1).astype(jnp.float32)
         if level:
-            t_cell, front, is_x, lin, found, s_e = plane_hit(scene, ps, thr, tc, c_lo)
+            r = plane_hit(scene, hm, ps, thr, tc, c_lo)
         else:
-            t_cell, front, is_x, lin, found, s_e = box_candidates(
-                scene, ps, thr, tc, pose, dxw, dyw)
-        # floor and ceiling, analytic, valid within the marched range
-        reach = s_e * c_inv_g
-        t_floor = jnp.where(c_t_floor <= reach, c_t_floor, _BIG)
+            r = box_candidates(scene, hm, ps, thr, tc, pose, dxw, dyw)
+        # the flat ceiling, analytic, valid within the marched range (the floor is found
+        # by the march: open cells block the rays that reach z = 0 inside them)
+        t_cell = r["t"]
         t_ceil = (scene.ceiling - cam_h) * c_inv_dz_up
-        t_ceil = jnp.where((c_inv_dz_up > 0) & (t_ceil <= reach), t_ceil, _BIG)
-        t = jnp.minimum(jnp.minimum(t_cell, t_floor), t_ceil)
+        t_ceil = jnp.where((c_inv_dz_up > 0) & (t_ceil <= r["reach"] * c_inv_g), t_ceil, _BIG)
+        t = jnp.minimum(t_cell, t_ceil)
         hit = t <= max_depth
-        is_floor = hit & (t_floor <= t) & (t_floor < t_cell)
-        is_ceil = hit & ~is_floor & (t_ceil <= t) & (t_ceil < t_cell)
-        is_cell = hit & ~is_floor & ~is_ceil
-        t, hit, is_floor, is_ceil, is_cell, front, is_x, lin = _barrier(
-            (t, hit, is_floor, is_ceil, is_cell, front, is_x, lin))
+        is_ceil = hit & (t_ceil < t_cell)
+        is_floor = hit & ~is_ceil & (r["h"] <= 0)
+        is_cell = hit & ~is_ceil & ~is_floor
+        t, hit, is_floor, is_ceil, is_cell, front, is_x, m_id = _barrier(
+            (t, hit, is_floor, is_ceil, is_cell, r["front"], r["is_x"], r["m"]))
         depth = jnp.where(hit, t, max_depth)
         hx = px + t * dxw
         hy = py + t * dyw
         hz = cam_h + t * c_dz
         floor_xy = jnp.stack([jnp.where(is_floor, hx, 0.0), jnp.where(is_floor, hy, 0.0)], -1)
 
-        # material and surface frame
-        fcell = (jnp.clip(jnp.floor((hy - scene.origin[1]) * inv_c), 0, ny - 1) * nx
-                 + jnp.clip(jnp.floor((hx - scene.origin[0]) * inv_c), 0, nx - 1))
-        m_id = scene.material.reshape(-1)[jnp.where(is_cell, lin, fcell.astype(jnp.int32))]
+        # surface frame
         top = ~is_cell | ~front
         side_x = ~top & is_x
         # surface coordinates: tops (x, y); x-faces (y, z); y-faces (x, z)
@@ -447,24 +448,25 @@ def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
         return RenderOutput(rgb=rgb, depth=depth.astype(jnp.float32), floor=is_floor,
                             floor_xy=floor_xy.astype(jnp.float32))
 
-    def box_candidates(scene, ps, thr, tc, pose, dxw, dyw):
+    def box_candidates(scene, hm, ps, thr, tc, pose, dxw, dyw):
         """Pitch != 0: exact slab tests of the pixel's own ray against the cells found in
-        the two bracketing planes; the nearer plane's estimate where both miss."""
+        the two bracketing planes (a floor cell is its z = 0 square); the nearer plane's
+        estimate where the pixel's ray misses both."""
         px, py = pose[0], pose[1]
         c = scene.cell
         nx = scene.height.shape[1]
-        hflat = scene.height.reshape(-1)
 
         def inv(d):
             return 1.0 / jnp.where(jnp.abs(d) < 1e-12, jnp.where(d < 0, -1e-12, 1e-12), d)
 
         idx_, idy_, idz_ = inv(dxw), inv(dyw), inv(c_dz)
 
-        def box(lin, found):
+        def box(r):
+            lin = r["lin"]
             cix, ciy = lin % nx, lin // nx
             x0 = scene.origin[0] + cix.astype(jnp.float32) * c
             y0 = scene.origin[1] + ciy.astype(jnp.float32) * c
-            hh = hflat[lin]
+            hh = r["h"]
             ta, tb = (x0 - px) * idx_, (x0 + c - px) * idx_
             ua, ub = (y0 - py) * idy_, (y0 + c - py) * idy_
             za, zb = (0.0 - cam_h) * idz_, (hh - cam_h) * idz_
@@ -472,24 +474,19 @@ def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
             t_in = jnp.maximum(jnp.maximum(txn, tyn), tzn)
             t_out = jnp.minimum(jnp.minimum(jnp.maximum(ta, tb), jnp.maximum(ua, ub)),
                                 jnp.maximum(za, zb))
-            ok = found & (t_in <= t_out + 1e-5) & (t_out > 0) & (hh > 0)
-            front = tzn < t_in  # entered through a side
+            ok = r["found"] & (t_in <= t_out + 1e-5) & (t_out > 0)
+            front = (tzn < t_in) & (hh > 0)  # entered through a side
             t = jnp.where(ok, jnp.maximum(t_in, 0.0), _BIG)
-            return t, front, txn >= tyn, ok
+            return dict(r, t=t, front=front, is_x=txn >= tyn, found=ok)
 
-        rl = plane_hit(scene, ps, thr, tc, c_lo)
-        rh = plane_hit(scene, ps, thr, tc, c_hi)
-        tn, fn, xn, ln, foundn, s_e = plane_hit(scene, ps, thr, tc, c_near)
-        tl, fl_, xl, okl = box(rl[3], rl[4])
-        th_, fh, xh, okh = box(rh[3], rh[4])
-        use_h = th_ < tl
-        t = jnp.where(use_h, th_, tl)
-        front = jnp.where(use_h, fh, fl_)
-        xf = jnp.where(use_h, xh, xl)
-        lin = jnp.where(use_h, rh[3], rl[3])
-        ok = okl | okh
-        return (jnp.where(ok, t, tn), jnp.where(ok, front, fn), jnp.where(ok, xf, xn),
-                jnp.where(ok, lin, ln), ok | foundn, s_e)
+        rl = box(plane_hit(scene, hm, ps, thr, tc, c_lo))
+        rh = box(plane_hit(scene, hm, ps, thr, tc, c_hi))
+        rn = plane_hit(scene, hm, ps, thr, tc, c_near)
+        use_h = rh["t"] < rl["t"]
+        best = jax.tree.map(lambda x, y: jnp.where(use_h, y, x), rl, rh)
+        ok = rl["found"] | rh["found"]
+        out = jax.tree.map(lambda x, y: jnp.where(ok, x, y), best, rn)
+        return dict(out, reach=rn["reach"])
 
     render_fn = _chunked_vmap(core, chunk)
     render_fn.march = lambda scene, pose: march(scene, plane_setup(scene, pose))
