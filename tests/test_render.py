@@ -59,6 +59,7 @@ def _shelves(rng):
 def _clutter(rng):
     h, m = _base(rng, mat.FLOOR_LINO)
     free = rng.random(GRID) < 0.025
+    free[[0, -1], :] = free[:, [0, -1]] = False  # keep the sealed border gap-free
     h[free] = rng.uniform(0.05, 2.2, free.sum())
     m[free] = rng.choice([mat.CLUTTER, mat.PLANT, mat.CHAIR], free.sum())
     h[60:63, 10:80] = rng.uniform(0.1, 1.7, (3, 70)).round(1)  # a jagged low wall

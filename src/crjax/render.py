@@ -434,6 +434,8 @@ def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
         sv = jnp.where(top, hy, hz)
         zz = jnp.where(top, 10.0, hz)
         wb, tex = _texture_scalar(c_table, m_id, su, sv, zz)
+        wb = jnp.where(is_ceil, 0.0, wb)
+        tex = jnp.where(is_ceil, 1.0, tex)
         # shading: fixed light by face orientation, tops of objects slightly lighter
         lam = jnp.where(top, jnp.where(is_ceil, -0.84, 0.84),
                         jnp.where(is_x, -0.30 * jnp.sign(dxw), -0.45 * jnp.sign(dyw)))

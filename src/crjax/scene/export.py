@@ -28,7 +28,7 @@ from .core import Scene
 # Base RGB colour per material id (uint8), shared with the renderer.
 MATERIAL_COLORS = np.full((mat.NUM_MATERIALS, 3), 128, np.uint8)
 _C = {
-    mat.VOID: (70, 70, 78),
+    mat.VOID: (112, 112, 120),
     mat.WALL_PLAIN: (214, 208, 196),
     mat.WALL_STRIPED: (176, 196, 214),
     mat.WALL_BRICK: (170, 92, 70),

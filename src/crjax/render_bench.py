@@ -1,0 +1,189 @@
+"""Throughput of the JAX renderer against trimesh + embree ray casting of the same mesh.
+
+`python -m crjax.render_bench` prints a table; `bench_render()` returns its rows. Both
+sides render the same poses of one scene at the same resolution:
+
+- crjax: `jax.jit(jax.vmap(make_renderer(camera)))` over a batch of poses, full RGB-D
+  output (rgb, depth, floor, floor_xy), median wall time of several repeats after a
+  warm-up, `block_until_ready`.
+- embree (`embree_fps`): trimesh's embree-backed `RayMeshIntersector.intersects_location`
+  on `to_mesh(scene)`, depth only, every ray of every pose in one call, z-depth computed
+  from the hit locations.
+- embree raw (`embree_raw_fps`): the same rays through embreex's scene directly
+  (`EmbreeScene.run(..., output=1)`, hit distance only), the cheapest path trimesh's
+  embree backend has, as a stricter baseline.
+
+Both embree paths run on one thread (embreex casts rays one by one in a single thread);
+XLA runs its fusions on its own thread pool (all cores).
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+_CACHE_DIR = ".cache/jax"
+
+
+def _setup_jax():
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", _CACHE_DIR)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    return jax
+
+
+def bench_scene(seed: int = 0, grid: tuple[int, int] = (128, 128), cell: float = 0.05):
+    """A procedural home if `crjax.scene.procedural` is available, else a hand-made room."""
+    try:
+        from .scene.procedural import procedural_scene
+
+        return procedural_scene(seed, grid=grid, cell=cell), f"procedural home seed {seed} {grid}"
+    except ImportError:
+        from .scene import make_scene, materials as mat
+
+        rng = np.random.default_rng(seed)
+        h = np.zeros(grid)
+        m = np.full(grid, mat.FLOOR_WOOD, np.int32)
+        gy, gx = grid
+        h[gy // 2, 5:gx - 30] = 2.6
+        m[gy // 2, :] = mat.WALL_BRICK
+        h[gy // 5:gy // 5 + 10, gx // 6:gx // 6 + 20] = 0.75
+        h[3 * gy // 4:3 * gy // 4 + 4, gx // 2:gx // 2 + 20] = 1.9
+        c = rng.random(grid) < 0.01
+        h[c] = rng.uniform(0.1, 1.2, c.sum())
+        return make_scene(h, m, cell=cell), f"hand-made room {grid}"
+
+
+def bench_poses(scene, n: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    iy, ix = np.nonzero(np.asarray(scene.reachable))
+    sel = rng.integers(0, len(iy), n)
+    c = float(scene.cell)
+    o = np.asarray(scene.origin, np.float64)
+    x = o[0] + (ix[sel] + 0.2 + 0.6 * rng.random(n)) * c
+    y = o[1] + (iy[sel] + 0.2 + 0.6 * rng.random(n)) * c
+    return np.stack([x, y, rng.uniform(-np.pi, np.pi, n)], 1).astype(np.float32)
+
+
+def _rays(camera, poses):
+    from .render import ray_directions
+
+    dirs = np.stack([ray_directions(camera, float(p[2])) for p in poses]).reshape(-1, 3)
+    hw = camera.width * camera.height
+    org = np.repeat(np.concatenate([poses[:, :2], np.full((len(poses), 1), camera.height_m)], 1),
+                    hw, axis=0)
+    return org, dirs
+
+
+def _median_time(fn, repeats: int) -> float:
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts))
+
+
+def bench_render(resolutions=((32, 32), (64, 64), (128, 128), (160, 120)), n_poses: int = 256,
+                 seed: int = 0, repeats: int = 7, embree_repeats: int = 3, raw: bool = True,
+                 scene=None) -> list[dict]:
+    """RGB-D frames per second of the jitted, vmapped renderer and of embree depth ray
+    casting, per (width, height) in `resolutions`, for `n_poses` poses of one scene.
+
+    Returns rows {resolution, crjax_fps, embree_fps, ratio} (ratio = crjax / embree), plus
+    embree_raw_fps and ratio_raw when `raw`.
+    """
+    jax = _setup_jax()
+    import jax.numpy as jnp
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+    from .config import CameraConfig
+    from .render import make_renderer
+    from .scene.export import to_mesh
+
+    if scene is None:
+        scene, _ = bench_scene(seed)
+    poses = bench_poses(scene, n_poses, seed)
+    mesh = to_mesh(scene)
+    intersector = RayMeshIntersector(mesh)
+    raw_scene = None
+    if raw:
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+
+        raw_scene = rtcore_scene.EmbreeScene()
+        TriangleMesh(raw_scene, np.ascontiguousarray(mesh.vertices[mesh.faces], np.float32))
+    jposes = jnp.asarray(poses)
+    rows = []
+    for (w, h) in resolutions:
+        cam = CameraConfig(width=int(w), height=int(h))
+        fn = jax.jit(jax.vmap(make_renderer(cam), in_axes=(None, 0)))
+        jax.block_until_ready(fn(scene, jposes))  # compile + warm-up
+        jax.block_until_ready(fn(scene, jposes))
+        t_crjax = _median_time(lambda: jax.block_until_ready(fn(scene, jposes)), repeats)
+
+        org, d = _rays(cam, poses)
+        norm = np.linalg.norm(d, axis=1, keepdims=True)
+        unit = d / norm
+
+        def cast():
+            loc, ray, _ = intersector.intersects_location(org, unit, multiple_hits=False)
+            depth = np.full(len(d), cam.max_depth)
+            depth[ray] = np.minimum(np.einsum("ij,ij->i", loc - org[ray], unit[ray]) / norm[ray, 0],
+                                    cam.max_depth)
+            return depth
+
+        cast()
+        t_embree = _median_time(cast, embree_repeats)
+        row = dict(resolution=f"{w}x{h}", crjax_fps=n_poses / t_crjax,
+                   embree_fps=n_poses / t_embree, ratio=t_embree / t_crjax)
+        if raw_scene is not None:
+            o32, u32 = org.astype(np.float32), unit.astype(np.float32)
+
+            def cast_raw():
+                r = raw_scene.run(o32, u32, output=1)
+                return np.minimum(np.where(r["geomID"] >= 0, r["tfar"] / norm[:, 0], cam.max_depth),
+                                  cam.max_depth)
+
+            cast_raw()
+            t_raw = _median_time(cast_raw, embree_repeats)
+            row.update(embree_raw_fps=n_poses / t_raw, ratio_raw=t_raw / t_crjax)
+        rows.append(row)
+    return rows
+
+
+def format_table(rows: list[dict]) -> str:
+    cols = ["resolution", "crjax_fps", "embree_fps", "ratio", "embree_raw_fps", "ratio_raw"]
+    cols = [c for c in cols if any(c in r for r in rows)]
+    lines = ["  ".join(f"{c:>14s}" for c in cols)]
+    for r in rows:
+        cells = []
+        for c in cols:
+            v = r.get(c, "")
+            cells.append(f"{v:>14s}" if isinstance(v, str) else f"{v:14.1f}")
+        lines.append("  ".join(cells))
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--poses", type=int, default=256)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--res", nargs="*", default=["32x32", "64x64", "128x128", "160x120"],
+                    help="resolutions as WIDTHxHEIGHT")
+    args = ap.parse_args(argv)
+    res = [tuple(int(v) for v in r.lower().split("x")) for r in args.res]
+    scene, desc = bench_scene(args.seed)
+    rows = bench_render(res, n_poses=args.poses, seed=args.seed, repeats=args.repeats, scene=scene)
+    import jax
+
+    print(f"scene: {desc}; {args.poses} poses per batch; device: {jax.devices()[0].device_kind}")
+    print(format_table(rows))
+    return rows
+
+
+if __name__ == "__main__":
+    main()
