@@ -7,7 +7,9 @@ Write for one agent, vmap at the call site (brax/gymnax style):
 Collisions: the agent is a cylinder of `params.radius`. A motion translates the body
 along a straight segment (and rotates it, which never collides for a cylinder). The
 segment is swept at `spec.samples` evenly spaced points (at most `sweep_spacing`, 5 cm,
-apart) with a conservative clearance bound (`scene.clearance_lower_bound`). If one is
+apart) with a conservative clearance bound (`scene.clearance_lower_bound`, evaluated as
+`is_free`: the same bound compared with the radius in squared form, no square roots,
+from four 1-D gathers of the flat `obstacle_dist` table). If one is
 blocked, `spec.bisections` bisection steps between the last free and the first blocked
 sample locate the contact to within `collision_resolution` (1 cm); the body stops at the
 free end of that bracket and the step's collision flag is set. The rotation is always
@@ -22,11 +24,13 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from .config import FORWARD, AgentConfig, WalkConfig
-from .noise import NoiseParams, draw, make_noise_params, sample_actuation, sample_odometry_error
-from .scene.core import Scene, clearance_lower_bound
+from .noise import (NoiseParams, commanded, draw, make_noise_params, sample_actuation,
+                    sample_odometry_error)
+from .scene.core import Scene
 
 POLICY_PROBS = {"random": None, "rotation_heavy": (0.2, 0.4, 0.4), "laser": (1.0, 0.0, 0.0)}
 
@@ -94,14 +98,113 @@ def walk_params(config: WalkConfig) -> WalkParams:
                       noise=make_noise_params(config.agent))
 
 
+# ------------------------------------------------------------------ fusion control
+def _lowest(dtype) -> np.ndarray:
+    dtype = np.dtype(dtype)
+    if np.issubdtype(dtype, np.floating):
+        return np.array(-np.inf, dtype)
+    return np.array(np.iinfo(dtype).min, dtype)
+
+
+def _materialize_impl(xs: list[jax.Array]) -> list[jax.Array]:
+    """max over [x, lowest] for every leaf, in one variadic reduction (needs equal shapes:
+    leaves that extend the smallest leaf's shape are split along their trailing axes)."""
+    base = min((x.shape for x in xs), key=len)
+    if any(x.shape[:len(base)] != base for x in xs):  # unrelated shapes: one pass per shape
+        out = {}
+        for shape in {x.shape for x in xs}:
+            idx = [i for i, x in enumerate(xs) if x.shape == shape]
+            out.update(zip(idx, _materialize_impl([xs[i] for i in idx])))
+        return [out[i] for i in range(len(xs))]
+    nb = len(base)
+    parts = [[x] if x.shape == base else
+             [x.reshape(base + (-1,))[..., j] for j in range(int(np.prod(x.shape[nb:])))] for x in xs]
+    flat = [e for p in parts for e in p]
+    kinds = [x.dtype for x in flat]
+    flat = [x.astype(jnp.uint8) if x.dtype == jnp.bool_ else x for x in flat]
+    lows = [jnp.asarray(_lowest(x.dtype)) for x in flat]
+    # (XLA's simplifier removes a reduction over [x, x], not one over [x, lowest])
+    ops = tuple(jnp.stack([x, jnp.broadcast_to(lo, x.shape)]) for x, lo in zip(flat, lows))
+    inits = tuple(lows)
+    red = jax.lax.reduce(ops, inits, lambda a, b: tuple(jnp.maximum(u, v) for u, v in zip(a, b)), (0,))
+    red = iter([r.astype(jnp.bool_) if k == jnp.bool_ else r for r, k in zip(red, kinds)])
+    return [next(red) if x.shape == base else
+            jnp.stack([next(red) for _ in p], axis=-1).reshape(x.shape) for x, p in zip(xs, parts)]
+
+
+@jax.custom_batching.custom_vmap
+def _materialize_leaves(xs):
+    return tuple(_materialize_impl(list(xs)))
+
+
+@_materialize_leaves.def_vmap
+def _materialize_vmap(axis_size, in_batched, xs):
+    # batched leaves carry the batch as their leading axis: materialise them as they are
+    # (walks stay the vectorised axis); unbatched leaves need nothing
+    idx = [i for i, b in enumerate(in_batched[0]) if b]
+    out = list(xs)
+    for i, v in zip(idx, _materialize_leaves(tuple(xs[i] for i in idx))):
+        out[i] = v
+    return tuple(out), tuple(in_batched[0])
+
+
+def materialize(tree):
+    """The same values, computed once and stored: a fusion barrier for XLA's CPU backend.
+
+    XLA's CPU fusion emits one loop per output array and copies cheap producers into
+    every consumer, so a value read by several later stages (a sampled motion, the
+    collision bracket, a random word) is recomputed by each. Its optimization barrier is
+    dropped before fusion; a variadic reduction is not: max over [x, lowest value] is x
+    exactly (also for NaN and -0.0) and becomes ONE multi-output loop that computes every
+    leaf once.
+    Under vmap the batch stays the leading (vectorised) axis.
+    """
+    leaves, treedef = jax.tree.flatten(tree)
+    if not leaves:
+        return tree
+    out = _materialize_leaves(tuple(jnp.asarray(x) for x in leaves))
+    return jax.tree.unflatten(treedef, list(out))
+
+
+# ------------------------------------------------------------------- geometry
+_TWO_PI = np.float32(2 * np.pi)
+_PI = np.float32(np.pi)
+
+
 def wrap_angle(a: jax.Array) -> jax.Array:
-    """Wrap radians into [-pi, pi)."""
-    return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
+    """Wrap radians into [-pi, pi): (a + pi) mod 2 pi - pi, by floor (XLA's float
+    remainder is a scalar libm call on CPU)."""
+    x = a + _PI
+    m = x - _TWO_PI * jnp.floor(x * np.float32(1 / (2 * np.pi)))
+    m = jnp.where(m < 0, m + _TWO_PI, m)
+    m = jnp.where(m >= _TWO_PI, m - _TWO_PI, m)
+    return m - _PI
+
+
+# Cody-Waite split of pi/2 and Cephes' single-precision minimax polynomials on
+# [-pi/4, pi/4]; XLA's CPU sin/cos are scalar libm calls, this vectorises (about 1 ulp).
+_PIO2 = (np.float32(1.5703125), np.float32(4.837512969970703125e-4), np.float32(7.54978995489188216e-8))
+_SIN = (np.float32(-1.9515295891e-4), np.float32(8.3321608736e-3), np.float32(-1.6666654611e-1))
+_COS = (np.float32(2.443315711809948e-5), np.float32(-1.388731625493765e-3), np.float32(4.166664568298827e-2))
+
+
+def sincos(a: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(sin a, cos a) in float32, within ~2e-7 of the exact values for |a| < 1e4."""
+    a = jnp.asarray(a, jnp.float32)
+    q = jnp.round(a * np.float32(2 / np.pi))
+    r = ((a - q * _PIO2[0]) - q * _PIO2[1]) - q * _PIO2[2]
+    z = r * r
+    s = r + r * z * (_SIN[2] + z * (_SIN[1] + z * _SIN[0]))
+    c = 1.0 - 0.5 * z + z * z * (_COS[2] + z * (_COS[1] + z * _COS[0]))
+    k = q.astype(jnp.int32) & 3
+    sin = jnp.where(k == 0, s, jnp.where(k == 1, c, jnp.where(k == 2, -s, -c)))
+    cos = jnp.where(k == 0, c, jnp.where(k == 1, -s, jnp.where(k == 2, -c, s)))
+    return sin, cos
 
 
 def compose(pose: jax.Array, motion: jax.Array) -> jax.Array:
     """Apply a relative motion (forward, left, yaw) in `pose`'s frame: (3,) -> (3,)."""
-    c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
+    s, c = sincos(pose[2])
     return jnp.stack([pose[0] + c * motion[0] - s * motion[1],
                       pose[1] + s * motion[0] + c * motion[1],
                       wrap_angle(pose[2] + motion[2])])
@@ -110,39 +213,104 @@ def compose(pose: jax.Array, motion: jax.Array) -> jax.Array:
 def relative(pose0: jax.Array, pose1: jax.Array) -> jax.Array:
     """The motion (forward, left, yaw) taking pose0 to pose1, in pose0's frame."""
     d = pose1[:2] - pose0[:2]
-    c, s = jnp.cos(pose0[2]), jnp.sin(pose0[2])
+    s, c = sincos(pose0[2])
     return jnp.stack([c * d[0] + s * d[1], -s * d[0] + c * d[1], wrap_angle(pose1[2] - pose0[2])])
 
 
-def is_free(scene: Scene, xy: jax.Array, radius: jax.Array) -> jax.Array:
-    """True if a cylinder of `radius` at `xy` (2,) certainly overlaps no obstacle."""
-    return clearance_lower_bound(scene, xy) >= radius
+# ------------------------------------------------------------------- collisions
+@struct.dataclass
+class Grid:
+    """The collision view of a scene: its `obstacle_dist` lattice as a flat table.
+
+    table: (L,) float32, row-major half-lattice distances of one or several scenes.
+    base: () int32, offset of this scene's lattice in `table`. origin: (2,) world (x, y)
+    of the lattice's vertex (0, 0). half: () half a cell (m). shape: (rows, cols) of the
+    lattice (static). Rollouts put all scenes in one table with a per-walk `base`.
+    """
+
+    table: jax.Array
+    base: jax.Array
+    origin: jax.Array
+    half: jax.Array
+    shape: tuple = struct.field(pytree_node=False)
 
 
-def resolve_motion(scene: Scene, pose: jax.Array, motion: jax.Array, radius: jax.Array,
+def grid_of(scene: Scene | Grid) -> Grid:
+    """The `Grid` of an (unbatched) scene; a `Grid` is returned as it is."""
+    if isinstance(scene, Grid):
+        return scene
+    na, nb = scene.obstacle_dist.shape[-2:]
+    return Grid(table=scene.obstacle_dist.reshape(-1), base=jnp.int32(0), origin=scene.origin,
+                half=scene.cell * 0.5, shape=(int(na), int(nb)))
+
+
+def _free(g: Grid, x: jax.Array, y: jax.Array, radius: jax.Array) -> jax.Array:
+    """Elementwise over points (x, y): `clearance_lower_bound(scene, p) >= radius`.
+
+    The bound is max over the 4 lattice vertices v around p of D(v) - |p - v|, so the
+    point is free iff some vertex has e = D(v) - radius >= 0 and e^2 >= |p - v|^2: the
+    same test without square roots (equal up to float rounding, ~1e-7 m). Four scalar
+    gathers from the flat table (indices clipped to the lattice here, so the gathers
+    skip XLA's bounds handling).
+    """
+    na, nb = g.shape
+    a = (y - g.origin[1]) / g.half
+    b = (x - g.origin[0]) / g.half
+    a0 = jnp.clip(jnp.floor(a).astype(jnp.int32), 0, na - 2)
+    b0 = jnp.clip(jnp.floor(b).astype(jnp.int32), 0, nb - 2)
+    i = g.base + a0 * nb + b0
+    fa = a - a0.astype(a.dtype)
+    fb = b - b0.astype(b.dtype)
+    ga, gb = fa - 1.0, fb - 1.0
+    h2 = g.half * g.half
+
+    def corner(j, da, db):
+        e = g.table.at[j].get(mode="promise_in_bounds") - radius
+        return (e >= 0) & (e * e >= h2 * (da * da + db * db))
+
+    free = corner(i, fa, fb) | corner(i + 1, fa, gb) | corner(i + nb, ga, fb) | corner(i + nb + 1, ga, gb)
+    inside = (a >= 0) & (a <= na - 1) & (b >= 0) & (b <= nb - 1)
+    return free & inside
+
+
+def is_free(scene: Scene | Grid, xy: jax.Array, radius: jax.Array) -> jax.Array:
+    """True if a cylinder of `radius` at `xy` (2, ...) certainly overlaps no obstacle:
+    `clearance_lower_bound(scene, xy) >= radius` (see `_free`)."""
+    return _free(grid_of(scene), xy[0], xy[1], radius)
+
+
+def resolve_motion(scene: Scene | Grid, pose: jax.Array, motion: jax.Array, radius: jax.Array,
                    spec: StepSpec) -> tuple[jax.Array, jax.Array]:
     """Execute `motion` from `pose`, stopping before the first contact.
 
     Returns (new pose (3,), collided ()). Fixed trip count: `samples + bisections`
     clearance tests, no data-dependent loops.
+
+    Speed: the stages (motion, sweep count, each bisection step) are `materialize`d, so
+    that XLA computes each once instead of inside every later gather that reads it.
     """
+    g = grid_of(scene)
     target = compose(pose, motion)
-    delta = target[:2] - pose[:2]
-    free_at = lambda f: is_free(scene, pose[:2] + f * delta, radius)  # noqa: E731
+    yaw, dx, dy = materialize((target[2], target[0] - pose[0], target[1] - pose[1]))
     n = spec.samples
-    frac = jnp.arange(1, n + 1, dtype=jnp.float32) / n
-    free = jax.vmap(free_at)(frac)
-    k = jnp.sum(jnp.cumprod(free.astype(jnp.int32)))
+    run = jnp.bool_(True)
+    k = jnp.int32(0)
+    for i in range(n):  # number of leading free samples
+        f = np.float32(i + 1) / np.float32(n)
+        run = run & _free(g, pose[0] + f * dx, pose[1] + f * dy, radius)
+        k = k + run.astype(jnp.int32)
+    k = materialize(k)
     collided = k < n
     lo = k.astype(jnp.float32) / n
     hi = lo + 1.0 / n
-    for _ in range(spec.bisections):
+    for j in range(spec.bisections):
         mid = 0.5 * (lo + hi)
-        ok = free_at(mid)
-        lo = jnp.where(ok, mid, lo)
-        hi = jnp.where(ok, hi, mid)
-    f = jnp.where(collided, lo, 1.0)
-    return jnp.concatenate([pose[:2] + f * delta, target[2:]]), collided
+        ok = _free(g, pose[0] + mid * dx, pose[1] + mid * dy, radius)
+        lo, hi = jnp.where(ok, mid, lo), jnp.where(ok, hi, mid)
+        if j + 1 < spec.bisections:
+            lo, hi = materialize((lo, hi))
+    f = materialize(jnp.where(collided, lo, 1.0))
+    return jnp.stack([pose[0] + f * dx, pose[1] + f * dy, yaw]), collided
 
 
 def draw_step(key: jax.Array, spec: StepSpec, shape: tuple[int, ...] = ()) -> dict:
@@ -156,7 +324,7 @@ def step_with(rand: dict, scene: Scene, state: WalkState, action: jax.Array,
 
     Returns the new state and info {'motion': sampled motion (3,), 'collided': a forward
     move was stopped by an obstacle, 'clipped': any motion was stopped}.
-    scene: unbatched `Scene`; action: () int32 in 0..3.
+    scene: unbatched `Scene` (or its `Grid`); action: () int32 in 0..3.
     """
     motion = sample_actuation(rand, action, params.noise, spec.noise)
     pose, clipped = resolve_motion(scene, state.pose, motion, params.radius, spec)
@@ -169,7 +337,7 @@ def step_with(rand: dict, scene: Scene, state: WalkState, action: jax.Array,
     else:
         # dead reckoning from the commanded motion; a forward move that bumped is assumed
         # not to have moved (the bump sensor tells the agent it was stopped)
-        cmd = params.noise.commanded[action]
+        cmd = commanded(action, params.noise)
         reading = jnp.where(collided, cmd * jnp.array([0.0, 0.0, 1.0]), cmd)
     est = compose(state.est_pose, reading)
     new = WalkState(pose=pose, est_pose=est, collided=collided, t=state.t + 1)

@@ -172,60 +172,190 @@ def mixture_moments(w: np.ndarray, mu: np.ndarray, cov: np.ndarray) -> tuple[np.
     return mean, second - np.outer(mean, mean)
 
 
-# Randomness is drawn in bulk (one call per walk for all its steps, which is several times
-# faster than splitting keys every step) and handed to the samplers as uniforms/normals.
+# ------------------------------------------------------------------ random words
+# Rollouts draw their randomness inside the time loop, per walk and step, from a
+# counter-based generator: word j of step t of a walk is word j % 2 of
+# Threefry-2x32(seed, (t, j // 2)), where `seed` (2 uint32) is drawn once per walk from its
+# key. Nothing is stored per step, and a walk's numbers depend on its seed and the step
+# index only (not on the batch, nor on the number of steps).
+_TF_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
+
+
+def _rotl(x: jax.Array, d: int) -> jax.Array:
+    return (x << jnp.uint32(d)) | (x >> jnp.uint32(32 - d))
+
+
+def threefry2x32(k0: jax.Array, k1: jax.Array, x0: jax.Array, x1: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Threefry-2x32 with 20 rounds (Salmon et al. 2011), elementwise on uint32 arrays.
+
+    Bit-identical to `jax.extend.random.threefry_2x32` (tested), but written with plain
+    integer ops so that XLA fuses it into the surrounding loop (about 10x faster on CPU).
+    """
+    k0, k1, x0, x1 = (jnp.asarray(v, jnp.uint32) for v in (k0, k1, x0, x1))
+    ks = (k0, k1, k0 ^ k1 ^ jnp.uint32(0x1BD11BDA))
+    x0 = x0 + ks[0]
+    x1 = x1 + ks[1]
+    for i in range(5):
+        for r in _TF_ROTATIONS[i % 2]:
+            x0 = x0 + x1
+            x1 = _rotl(x1, r) ^ x0
+        x0 = x0 + ks[(i + 1) % 3]
+        x1 = x1 + ks[(i + 2) % 3] + jnp.uint32(i + 1)
+    return x0, x1
+
+
+def walk_seed(key: jax.Array) -> jax.Array:
+    """(2,) uint32 stream seed of a walk, from its typed key (any PRNG implementation)."""
+    return jax.random.bits(key, (2,), jnp.uint32)
+
+
+def step_words(seed: jax.Array, t: jax.Array, n: int) -> jax.Array:
+    """(n,) uint32 random words of step `t` of the walk with stream seed `seed` (2,)."""
+    t = jnp.asarray(t).astype(jnp.uint32)
+    out = []
+    for c in range((n + 1) // 2):
+        out.extend(threefry2x32(seed[0], seed[1], t, jnp.uint32(c)))
+    return jnp.stack(out[:n]) if n else jnp.zeros((0,), jnp.uint32)
+
+
+def words_per_step(model: str, odometry: str) -> int:
+    """Random 32-bit words one step of the noise samplers consumes."""
+    return (3 if model in ("ans", "pyrobot") else 0) + (3 if odometry == "ans" else 0)
+
+
+def uniform_from_bits(bits: jax.Array, minval=0.0, maxval=1.0) -> jax.Array:
+    """float32 uniforms in [minval, maxval) from the top 23 bits of uint32 words: the same
+    transform as `jax.random.uniform`."""
+    f = jax.lax.bitcast_convert_type((bits >> jnp.uint32(9)) | jnp.uint32(0x3F800000), jnp.float32) - 1.0
+    if minval == 0.0 and maxval == 1.0:
+        return f
+    lo, hi = jnp.float32(minval), jnp.float32(maxval)
+    return jnp.maximum(lo, f * (hi - lo) + lo)
+
+
+_NORMAL_LO = float(np.nextafter(np.float32(-1.0), np.float32(0.0)))
+
+
+def normal_from_bits(bits: jax.Array) -> jax.Array:
+    """Standard normals from uint32 words (top 23 bits): the transform of
+    `jax.random.normal`, sqrt(2) erfinv(u) with u uniform in (-1, 1)."""
+    u = uniform_from_bits(bits, _NORMAL_LO, 1.0)
+    return jnp.float32(np.sqrt(2.0)) * jax.lax.erf_inv(u)
+
+
+def _spare_uniform(w: jax.Array) -> jax.Array:
+    """A uniform from the 9 low bits of each of three words (whose top 23 bits make three
+    normals): 27 independent bits, of which the top 23 are used, as `uniform_from_bits`."""
+    m = jnp.uint32(0x1FF)
+    bits = ((w[..., 0] & m) << jnp.uint32(23)) | ((w[..., 1] & m) << jnp.uint32(14)) \
+        | ((w[..., 2] & m) << jnp.uint32(5))
+    return uniform_from_bits(bits)
+
+
+def rand_from_words(words: jax.Array, model: str, odometry: str) -> dict:
+    """The random numbers of `draw` from (..., words_per_step) uint32 words.
+
+    'ans' (actuation or odometry): three words give the normal z (3,) from their top 23
+    bits and the mixture uniform u from their 27 spare low bits, so a mixture sample costs
+    three words. 'pyrobot': three uniforms in (1e-7, 1 - 1e-7).
+    """
+    out = {}
+    i = 0
+    if model == "ans":
+        w = words[..., 0:3]
+        out["act_u"] = _spare_uniform(w)
+        out["act_z"] = normal_from_bits(w)
+        i = 3
+    elif model == "pyrobot":
+        out["act_z"] = uniform_from_bits(words[..., 0:3], 1e-7, 1 - 1e-7)
+        i = 3
+    if odometry == "ans":
+        w = words[..., i:i + 3]
+        out["odo_u"] = _spare_uniform(w)
+        out["odo_z"] = normal_from_bits(w)
+    return out
+
+
 def draw(key: jax.Array, model: str, odometry: str, shape: tuple[int, ...] = ()) -> dict:
     """All random numbers the noise samplers need for `shape` steps.
 
     Returns {'act_u': (...,), 'act_z': (..., 3), 'odo_u', 'odo_z'} as needed by the models
-    (entries a model does not use are omitted).
+    (entries a model does not use are omitted). Same distributions as the in-loop draws of
+    `crjax.walk` (`rand_from_words`), from `jax.random.bits(key)`.
     """
-    k_au, k_az, k_ou, k_oz = jax.random.split(key, 4)
-    out = {}
-    if model == "ans":
-        out["act_u"] = jax.random.uniform(k_au, shape)
-        out["act_z"] = jax.random.normal(k_az, shape + (3,))
-    elif model == "pyrobot":
-        out["act_z"] = jax.random.uniform(k_az, shape + (3,), minval=1e-7, maxval=1 - 1e-7)
-    if odometry == "ans":
-        out["odo_u"] = jax.random.uniform(k_ou, shape)
-        out["odo_z"] = jax.random.normal(k_oz, shape + (3,))
-    return out
+    n = words_per_step(model, odometry)
+    if n == 0:
+        return {}
+    return rand_from_words(jax.random.bits(key, tuple(shape) + (n,), jnp.uint32), model, odometry)
 
 
-def _mixture_sample(u, z, w, mu, chol):
-    k = jnp.minimum(jnp.sum(u >= jnp.cumsum(w)[:-1]), w.shape[0] - 1)
-    return mu[k] + chol[k] @ z
+# ------------------------------------------------------------------------ samplers
+# The per-action tables are read with flat 1-D gathers (one scalar per entry), the
+# pattern XLA's CPU backend does fastest under vmap, and the 3x3 product is unrolled.
+def _take(table: jax.Array, idx: jax.Array) -> jax.Array:
+    return jnp.take(table.reshape(-1), idx, mode="clip")
+
+
+def _action(action: jax.Array) -> jax.Array:
+    return jnp.clip(jnp.asarray(action, jnp.int32), 0, 3)
+
+
+def _mixture_sample(u, z, action, w, mu, chol):
+    """mu[a, k] + chol[a, k] @ z with component k chosen by u against the cumulative
+    weights of action a's mixture. w (4, K), mu (4, K, 3), chol (4, K, 3, 3)."""
+    kmax = w.shape[-1]
+    cw = jnp.cumsum(w, axis=-1)
+    k = jnp.int32(0)
+    for j in range(kmax - 1):
+        k = k + (u >= _take(cw, action * kmax + j)).astype(jnp.int32)
+    c = action * kmax + jnp.minimum(k, kmax - 1)
+    out = []
+    for i in range(3):
+        v = _take(mu, c * 3 + i)
+        for j in range(3):
+            v = v + _take(chol, c * 9 + 3 * i + j) * z[..., j]
+        out.append(v)
+    return jnp.stack(out, axis=-1)
 
 
 def _pyrobot_sample(u, action, p: NoiseParams):
     """Inverse-CDF sample of habitat-sim's truncated normals from uniforms u (3,)."""
     from jax.scipy.special import ndtr, ndtri
 
-    mean, std = p.py_mean[action], p.py_std[action]
-    safe = jnp.where(std > 0, std, 1.0)
-    a = ndtr((p.py_lo[action] - mean) / safe)
-    b = ndtr((p.py_hi[action] - mean) / safe)
+    safe_tab = jnp.where(p.py_std > 0, p.py_std, 1.0)
+    a_tab = ndtr((p.py_lo - p.py_mean) / safe_tab)  # per-action tables, not per sample
+    b_tab = ndtr((p.py_hi - p.py_mean) / safe_tab)
+    idx = [action * 3 + i for i in range(3)]
+    mean = jnp.stack([_take(p.py_mean, j) for j in idx])
+    std = jnp.stack([_take(p.py_std, j) for j in idx])
+    a = jnp.stack([_take(a_tab, j) for j in idx])
+    b = jnp.stack([_take(b_tab, j) for j in idx])
     z = ndtri(a + u * (b - a))
     n = jnp.where(std > 0, mean + std * z, mean) * p.multiplier
-    cmd = p.commanded[action]
+    cmd0, cmd2 = _take(p.commanded, action * 3), _take(p.commanded, action * 3 + 2)
     sign = jnp.where(action == 2, -1.0, 1.0)  # yaw noise follows the turn; ccw for moves
     # habitat-sim's lateral axis points right; ours points left
-    return jnp.stack([cmd[0] + n[0], -n[1], cmd[2] + sign * n[2]])
+    return jnp.stack([cmd0 + n[0], -n[1], cmd2 + sign * n[2]])
+
+
+def commanded(action: jax.Array, p: NoiseParams) -> jax.Array:
+    """The commanded motion (3,) of `action`."""
+    a = _action(action)
+    return jnp.stack([_take(p.commanded, a * 3 + i) for i in range(3)])
 
 
 def sample_actuation(rand: dict, action: jax.Array, p: NoiseParams, model: str) -> jax.Array:
     """Executed motion (3,) = (forward m, left m, yaw rad) of `action` under `model`,
     from one step's entries of `draw(...)`."""
+    a = _action(action)
     if model == "pyrobot":
-        return _pyrobot_sample(rand["act_z"], action, p)
+        return _pyrobot_sample(rand["act_z"], a, p)
     if model == "none":
-        return p.commanded[action]
-    return _mixture_sample(rand["act_u"], rand["act_z"], p.act_w[action], p.act_mu[action],
-                           p.act_chol[action])
+        return commanded(a, p)
+    return _mixture_sample(rand["act_u"], rand["act_z"], a, p.act_w, p.act_mu, p.act_chol)
 
 
 def sample_odometry_error(rand: dict, action: jax.Array, p: NoiseParams) -> jax.Array:
     """Odometry reading error (3,) of `action` (ANS odometry mixtures x odo_level)."""
-    return p.odo_level * _mixture_sample(rand["odo_u"], rand["odo_z"], p.odo_w[action],
-                                         p.odo_mu[action], p.odo_chol[action])
+    return p.odo_level * _mixture_sample(rand["odo_u"], rand["odo_z"], _action(action), p.odo_w,
+                                         p.odo_mu, p.odo_chol)

@@ -10,6 +10,14 @@ scenes, the batch axis sharded over all local devices.
 
 Walk keys are `fold_in(fold_in(key, scene_id), walk_id)`, so walk i of scene s is the same
 whatever the batch it runs in.
+
+Speed (CPU): the time loop runs over all walks of all scenes at once, walks as the minor
+axis of every array (a `lax.scan` over a vmapped step). Each walk's randomness is drawn
+inside the loop from a counter-based generator (`noise.step_words`: Threefry-2x32 of the
+walk's seed and the step index), so nothing is precomputed or stored per step, and a
+walk's numbers do not depend on the batch. Collision tests gather from one flat table of
+all scenes' lattices (`dynamics.Grid`). With several local devices the walks are split
+over them (`shard_map`).
 """
 from __future__ import annotations
 
@@ -23,8 +31,8 @@ from flax import struct
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from .config import FORWARD, TURN_AROUND, WalkConfig, AgentConfig, CameraConfig  # noqa: F401
-from .dynamics import (StepSpec, WalkParams, WalkState, draw_step, is_free, step_spec, step_with,
-                       walk_params)
+from .dynamics import Grid, StepSpec, materialize, WalkParams, WalkState, is_free, step_spec, step_with, walk_params
+from .noise import rand_from_words, step_words, uniform_from_bits, walk_seed, words_per_step
 from .scene.core import Scene, SceneError
 
 Policy = Callable[[jax.Array, WalkState, WalkParams], jax.Array]
@@ -79,30 +87,85 @@ def sample_start(key: jax.Array, scene: Scene, radius: jax.Array) -> jax.Array:
     return jnp.concatenate([xy, yaw[None]])
 
 
+def _num_uniforms(policy: Policy) -> int:
+    return int(getattr(policy, "num_uniforms", 1))
+
+
+_STATE_AXES = WalkState(pose=1, est_pose=1, collided=0, t=0)  # walks minor: pose (3, B)
+
+
+def _walks(seeds: jax.Array, pose0: jax.Array, base: jax.Array, origin: jax.Array,
+           half: jax.Array, table: jax.Array, shape: tuple[int, int], params: WalkParams,
+           spec: StepSpec, steps: int, policy: Policy):
+    """The time loop for B walks. seeds (B, 2) uint32, pose0 (B, 3); base (B,) int32,
+    origin (B, 2), half (B,) locate each walk's scene lattice in the flat `table`.
+    Returns (pose (B, T, 3), est (B, T, 3), action (B, T), collided (B, T), final pose,
+    final est pose)."""
+    m = _num_uniforms(policy)
+    n_words = m + words_per_step(spec.noise, spec.odometry)
+
+    def agent(seed, state, base, origin, half):
+        words = step_words(seed, state.t, n_words)
+        action = jnp.asarray(policy(uniform_from_bits(words[:m]), state, params), jnp.int32)
+        # one pass for the step's random numbers and action (threefry, erfinv) instead of
+        # one per consumer (see `dynamics.materialize`)
+        action, rand = materialize((action, rand_from_words(words[m:], spec.noise, spec.odometry)))
+        g = Grid(table=table, base=base, origin=origin, half=half, shape=shape)
+        new, info = step_with(rand, g, state, action, params, spec)
+        return new, action, info["collided"]
+
+    vstep = jax.vmap(agent, in_axes=(1, _STATE_AXES, 0, 1, 0), out_axes=(_STATE_AXES, 0, 0))
+    seeds_t, origin_t = seeds.T, origin.T
+    b = seeds.shape[0]
+    state0 = WalkState(pose=pose0.T, est_pose=pose0.T, collided=jnp.zeros((b,), bool),
+                       t=jnp.zeros((b,), jnp.int32))
+
+    def body(state, _):
+        new, action, coll = vstep(seeds_t, state, base, origin_t, half)
+        return new, (state.pose, state.est_pose, action, coll)
+
+    final, (pose, est, action, coll) = jax.lax.scan(body, state0, None, length=steps)
+    return (jnp.transpose(pose, (2, 0, 1)), jnp.transpose(est, (2, 0, 1)), action.T, coll.T,
+            final.pose.T, final.est_pose.T)
+
+
 def walk_one(key: jax.Array, scene: Scene, params: WalkParams, spec: StepSpec, steps: int,
              policy: Policy, start_pose: jax.Array | None = None) -> Trajectory:
-    """One walk of `steps` steps in one scene (no images)."""
-    key_start, key_policy, key_noise = jax.random.split(key, 3)
+    """One walk of `steps` steps in one scene (no images), from its walk key: the same
+    walk as the one `rollout` runs for that key."""
+    key_start, key_steps = jax.random.split(key)
     pose0 = sample_start(key_start, scene, params.radius) if start_pose is None else start_pose
-    state = WalkState(pose=pose0, est_pose=pose0, collided=jnp.array(False), t=jnp.int32(0))
-    u_policy = jax.random.uniform(key_policy, (steps, getattr(policy, "num_uniforms", 1)))
-    rand = draw_step(key_noise, spec, (steps,))
-
-    def body(state, xs):
-        u, r = xs
-        action = policy(u, state, params)
-        new, info = step_with(r, scene, state, action, params, spec)
-        return new, (state.pose, state.est_pose, action, info["collided"])
-
-    final, (pose, est, action, coll) = jax.lax.scan(body, state, (u_policy, rand))
-    return Trajectory(pose=pose, est_pose=est, action=action, collided=coll,
-                      final_pose=final.pose, final_est_pose=final.est_pose)
+    na, nb = scene.obstacle_dist.shape[-2:]
+    pose, est, action, coll, fp, fe = _walks(
+        walk_seed(key_steps)[None], jnp.asarray(pose0, jnp.float32)[None], jnp.zeros((1,), jnp.int32),
+        scene.origin[None], (scene.cell * 0.5)[None], scene.obstacle_dist.reshape(-1),
+        (int(na), int(nb)), params, spec, steps, policy)
+    return Trajectory(pose=pose[0], est_pose=est[0], action=action[0], collided=coll[0],
+                      final_pose=fp[0], final_est_pose=fe[0])
 
 
 def walk_keys(key: jax.Array, scene_ids: jax.Array, walk_ids: jax.Array) -> jax.Array:
     """(S, N) per-walk keys fold_in(fold_in(key, scene_id), walk_id)."""
     per_scene = jax.vmap(lambda s: jax.random.fold_in(key, s))(scene_ids)
     return jax.vmap(lambda ks: jax.vmap(lambda w: jax.random.fold_in(ks, w))(walk_ids))(per_scene)
+
+
+def policy_uniforms(key: jax.Array, steps: int, scene_ids, walk_ids, policy: Policy = random_walk):
+    """(S, N, steps, num_uniforms) the uniforms `rollout` hands `policy` (for references
+    and tests that replay a walk outside crjax)."""
+    m = _num_uniforms(policy)
+    keys = walk_keys(key, jnp.asarray(scene_ids), jnp.asarray(walk_ids))
+
+    def one(k):
+        seed = walk_seed(jax.random.split(k)[1])
+        return jax.vmap(lambda t: uniform_from_bits(step_words(seed, t, m)))(jnp.arange(steps))
+
+    return jax.vmap(jax.vmap(one))(keys)
+
+
+def _local_mesh():
+    devs = jax.local_devices()
+    return Mesh(np.array(devs), ("walks",)) if len(devs) > 1 else None
 
 
 @functools.lru_cache(maxsize=32)
@@ -114,35 +177,48 @@ def _compiled(config: WalkConfig, policy: Policy, with_start: bool):
         from .render import make_renderer
 
         renderer = make_renderer(config.camera)
+    mesh = _local_mesh()
 
     def run(key, scenes, params, scene_ids, walk_ids, start_poses):
+        s_, n_ = scene_ids.shape[0], walk_ids.shape[0]
         keys = walk_keys(key, scene_ids, walk_ids)
-
-        def per_scene(scene, ks, starts):
-            def per_walk(k, s):
-                return walk_one(k, scene, params, spec, steps, policy, s if with_start else None)
-
-            traj = jax.vmap(per_walk)(ks, starts)
-            if renderer is not None:
-                out = jax.vmap(jax.vmap(lambda p: renderer(scene, p)))(traj.pose)
-                traj = traj.replace(rgb=out.rgb, depth=out.depth)
-            return traj
-
-        return jax.vmap(per_scene)(scenes, keys, start_poses)
+        split = jax.vmap(jax.vmap(jax.random.split))(keys)  # (S, N, 2): start, steps
+        if with_start:
+            pose0 = start_poses
+        else:
+            pose0 = jax.vmap(lambda sc, ks: jax.vmap(lambda k: sample_start(k, sc, params.radius))(ks))(
+                scenes, split[:, :, 0])
+        seeds = jax.vmap(jax.vmap(walk_seed))(split[:, :, 1])
+        na, nb = scenes.obstacle_dist.shape[-2:]
+        lattice = na * nb
+        b = s_ * n_
+        per_walk = lambda x: jnp.broadcast_to(x[:, None], (s_, n_) + x.shape[1:]).reshape((b,) + x.shape[1:])  # noqa: E731
+        lanes = [seeds.reshape(b, 2), pose0.reshape(b, 3).astype(jnp.float32),
+                 per_walk(jnp.arange(s_, dtype=jnp.int32) * lattice), per_walk(scenes.origin),
+                 per_walk(scenes.cell * 0.5)]
+        table = scenes.obstacle_dist.reshape(-1)
+        kernel = functools.partial(_walks, shape=(int(na), int(nb)), spec=spec, steps=steps,
+                                   policy=policy)
+        if mesh is None:
+            out = kernel(*lanes, table=table, params=params)
+        else:
+            nd = mesh.devices.size
+            pad = (-b) % nd
+            if pad:  # walks are independent: pad with copies of walk 0, dropped below
+                lanes = [jnp.concatenate([x, jnp.broadcast_to(x[:1], (pad,) + x.shape[1:])]) for x in lanes]
+            lane, rep = PartitionSpec("walks"), PartitionSpec()
+            f = jax.shard_map(lambda *a: kernel(*a[:5], table=a[5], params=a[6]), mesh=mesh,
+                              in_specs=(lane,) * 5 + (rep, rep), out_specs=lane, check_vma=False)
+            out = [x[:b] for x in f(*lanes, table, params)]
+        pose, est, action, coll, fp, fe = (x.reshape((s_, n_) + x.shape[1:]) for x in out)
+        traj = Trajectory(pose=pose, est_pose=est, action=action, collided=coll, final_pose=fp,
+                          final_est_pose=fe)
+        if renderer is not None:
+            out = jax.vmap(lambda sc, p: jax.vmap(jax.vmap(lambda q: renderer(sc, q)))(p))(scenes, traj.pose)
+            traj = traj.replace(rgb=out.rgb, depth=out.depth)
+        return traj
 
     return jax.jit(run)
-
-
-def _batch_sharding(s: int, n: int):
-    devs = jax.local_devices()
-    if len(devs) == 1:
-        return None, None
-    mesh = Mesh(np.array(devs), ("batch",))
-    if s % len(devs) == 0:
-        return NamedSharding(mesh, PartitionSpec("batch")), NamedSharding(mesh, PartitionSpec("batch"))
-    if n % len(devs) == 0:
-        return NamedSharding(mesh, PartitionSpec()), NamedSharding(mesh, PartitionSpec(None, "batch"))
-    return None, None
 
 
 def rollout(key: jax.Array, scenes: Scene, config: WalkConfig = WalkConfig(), *,
@@ -156,7 +232,7 @@ def rollout(key: jax.Array, scenes: Scene, config: WalkConfig = WalkConfig(), *,
     seeds so a scene's walks do not depend on which batch it is in).
     walk_ids: (N,) ints per walk (default 0..walks_per_scene-1).
     start_poses: optional (S, N, 3) start poses (default: random, collision-free, in the
-    largest navigable component). policy: a pure `(key, state, params) -> action`.
+    largest navigable component). policy: a pure `(u, state, params) -> action`.
     Returns a `Trajectory` with leading axes (S, N).
     """
     single = scenes.height.ndim == 2
@@ -182,10 +258,6 @@ def rollout(key: jax.Array, scenes: Scene, config: WalkConfig = WalkConfig(), *,
     else:
         start_poses = jnp.zeros((s, n, 3), jnp.float32)
     params = walk_params(config) if params is None else params
-    sh_scene, sh_walk = _batch_sharding(s, n)
-    if sh_scene is not None:
-        scenes = jax.device_put(scenes, sh_scene)
-        start_poses = jax.device_put(start_poses, sh_walk)
     out = _compiled(config, policy, with_start)(key, scenes, params, scene_ids, walk_ids, start_poses)
     if single:
         out = jax.tree.map(lambda x: x[0], out)

@@ -282,17 +282,25 @@ def clearance_lower_bound(scene: Scene, xy: jax.Array) -> jax.Array:
     dist(v) - |xy - v| never exceeds it; it is exact at vertices and typically within a
     few millimetres elsewhere. Collisions use it, so a cylinder of radius r at a point
     with bound >= r never overlaps an obstacle. Points off the grid get -1.
+    (`crjax.dynamics.is_free` evaluates `bound >= r` without square roots.)
     """
     half = scene.cell * 0.5
-    ab = world_to_lattice(scene, xy)
     na, nb = scene.obstacle_dist.shape[-2:]
-    a0 = jnp.clip(jnp.floor(ab[0]), 0, na - 2).astype(jnp.int32)
-    b0 = jnp.clip(jnp.floor(ab[1]), 0, nb - 2).astype(jnp.int32)
-    patch = jax.lax.dynamic_slice(scene.obstacle_dist, (a0, b0), (2, 2))
-    da = ab[0] - a0.astype(ab.dtype) - jnp.array([[0.0], [1.0]])
-    db = ab[1] - b0.astype(ab.dtype) - jnp.array([[0.0, 1.0]])
-    lb = jnp.max(patch - half * jnp.sqrt(da * da + db * db))
-    inside = (ab[0] >= 0) & (ab[0] <= na - 1) & (ab[1] >= 0) & (ab[1] <= nb - 1)
+    a = (xy[1] - scene.origin[1]) / half
+    b = (xy[0] - scene.origin[0]) / half
+    a0 = jnp.clip(jnp.floor(a).astype(jnp.int32), 0, na - 2)
+    b0 = jnp.clip(jnp.floor(b).astype(jnp.int32), 0, nb - 2)
+    # four scalar gathers from the flat lattice (much faster under vmap than a 2x2
+    # dynamic_slice, which XLA's CPU backend turns into a slow row gather)
+    flat = scene.obstacle_dist.reshape(-1)
+    i = a0 * nb + b0
+    fa = a - a0.astype(a.dtype)
+    fb = b - b0.astype(b.dtype)
+    ga, gb = fa - 1.0, fb - 1.0
+    corner = lambda j, da, db: jnp.take(flat, j, mode="clip") - half * jnp.sqrt(da * da + db * db)  # noqa: E731
+    lb = jnp.maximum(jnp.maximum(corner(i, fa, fb), corner(i + 1, fa, gb)),
+                     jnp.maximum(corner(i + nb, ga, fb), corner(i + nb + 1, ga, gb)))
+    inside = (a >= 0) & (a <= na - 1) & (b >= 0) & (b <= nb - 1)
     return jnp.where(inside, lb, -1.0)
 
 
