@@ -128,6 +128,12 @@ def _pattern_table() -> np.ndarray:
     return t
 
 
+def _take(x: jax.Array, idx) -> jax.Array:
+    """x[idx] for indices known to be in bounds (no negative-index wrapping or clamping
+    code around XLA's gather)."""
+    return x.at[idx].get(mode="promise_in_bounds", wrap_negative_indices=False)
+
+
 def _hash2(a: jax.Array, b: jax.Array) -> jax.Array:
     """Integer lattice hash -> float in [0, 1)."""
     h = a.astype(jnp.uint32) * jnp.uint32(0x8DA6B343) ^ b.astype(jnp.uint32) * jnp.uint32(0xD8163841)
@@ -143,7 +149,7 @@ def _texture_scalar(table: jax.Array, m_id: jax.Array, u: jax.Array, v: jax.Arra
                     z: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Procedural pattern of material `m_id` at surface coordinates u, v (m) and height z
     (m): (weight of colour B in [0, 1], brightness factor)."""
-    p = [table[m_id, i] for i in range(6, 15)]
+    p = [_take(table, (m_id, i)) for i in range(6, 15)]
     su, sv, off, gw, gf, checker, tint_a, speck_a, dado_h = p
     tv = jnp.floor(v / sv)
     row_off = jnp.where(off < 0, _hash2(tv.astype(jnp.int32), jnp.int32(7)), off * tv)
@@ -163,8 +169,8 @@ def _texture_scalar(table: jax.Array, m_id: jax.Array, u: jax.Array, v: jax.Arra
 
 def _colorize(colors: jax.Array, m_id: jax.Array, wb: jax.Array, lum: jax.Array) -> jax.Array:
     """colors (ids, 2, 3) -> uint8 (..., 3) = lerp(A, B, wb) * lum."""
-    ca = colors[m_id, 0]
-    cb = colors[m_id, 1]
+    ca = _take(colors, (m_id, 0))
+    cb = _take(colors, (m_id, 1))
     rgb = (ca + (cb - ca) * wb[..., None]) * lum[..., None]
     return jnp.clip(rgb * 255.0 + 0.5, 0.0, 255.0).astype(jnp.uint8)
 
@@ -218,8 +224,8 @@ _S = 16  # march chunk for the two-level first-blocker search
 
 def _auto_chunk(P: int, M: int, H: int, W: int) -> int:
     """Poses per vmapped chunk: keep a chunk's intermediates (~P*M + 4*H*W floats per
-    pose) around 2 MB so they stay in cache; big batches run chunk after chunk."""
-    return int(np.clip(round((1 << 19) / (P * M + 4 * H * W)), 1, 64))
+    pose) around 4 MB so they stay in cache; big batches run chunk after chunk."""
+    return int(np.clip(round((1 << 20) / (P * M + 4 * H * W)), 1, 64))
 
 
 def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
@@ -336,8 +342,8 @@ def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
         return e, lin, tx >= ty
 
     def march(scene: Scene, ps: dict):
-        """Blocking slope T of every crossed cell (P, M), its running max over 16-cell
-        chunks (P, NC) and the horizontal reach of each plane (P,)."""
+        """Blocking slope T of every crossed cell (P, M), its maxima over 16-cell chunks
+        (P, NC) and the horizontal reach of each plane (P,)."""
         c = scene.cell
         ncell = scene.height.size
         col = {k_: v[:, None] for k_, v in ps.items()}
@@ -345,29 +351,30 @@ def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
         # materialise: XLA would otherwise recompute the merge for every use below
         i = _barrier(event_count(col, kr))
         e, lin, _ = event(col, kr, i, ncell)
-        h = _barrier(scene.height.reshape(-1)[lin[:, :M]])
+        h = _barrier(_take(scene.height.reshape(-1), lin[:, :M]))
         inv_e = 1.0 / (jnp.maximum(e, 1e-4) * c)
         hr = h - cam_h
         # h = 0 cells (open floor) block the rays that reach z = 0 inside them: the floor
         thr = hr * jnp.where(hr > 0, inv_e[:, :M], inv_e[:, 1:])
-        tc = jax.lax.cummax(thr.reshape(P, NC, _S).max(-1), axis=1)
+        t3 = thr.reshape(P, NC, _S)
+        tc = functools.reduce(jnp.maximum, [t3[:, :, j] for j in range(_S)])  # chunk maxima
         s_end = jnp.minimum(e[:, M] * c, ps["grid_exit"])
         return _barrier((thr, tc, s_end))
 
     def search(thr, tc, pidx, tau_):
-        """First cell index k with T_k >= tau_ in plane pidx (M when none): count the
-        chunk maxima below tau_, then the cells below it within the first chunk above."""
-        tcp = tc[None] if level else tc[pidx]
-        ci = jnp.sum((tcp < tau_[..., None]).astype(jnp.int32), axis=-1)
+        """First cell index k with T_k >= tau_ in plane pidx (M when none): the first
+        16-cell chunk whose maximum reaches tau_, then the first cell in it that does."""
+        tcp = tc[None] if level else _take(tc, pidx)
+        ci = jnp.min(jnp.where(tcp >= tau_[..., None], jnp.arange(NC, dtype=jnp.int32), NC), -1)
         cic = jnp.minimum(ci, NC - 1)
-        sl = thr.reshape(P * NC, _S)[pidx * NC + cic]
+        sl = _take(thr.reshape(P * NC, _S), pidx * NC + cic)
         s = jnp.min(jnp.where(sl >= tau_[..., None], jnp.arange(_S, dtype=jnp.int32), _S), -1)
         return jnp.where(ci >= NC, M, cic * _S + s)
 
     def pixel_planes(ps, pidx):
         if level:
             return {k_: v[None, :] for k_, v in ps.items()}
-        return {k_: v[pidx] for k_, v in ps.items()}
+        return {k_: _take(v, pidx) for k_, v in ps.items()}
 
     def plane_hit(scene, hm, ps, thr, tc, pidx):
         """The pixel's first blocking cell in plane pidx and the hit on it from the plane's
@@ -376,14 +383,14 @@ def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
         kk = _barrier(search(thr, tc, pidx, c_tau))
         pp = pixel_planes(ps, pidx)
         kf = jnp.minimum(kk, M - 1).astype(jnp.float32)
-        ii = event_count(pp, kf)
+        ii = _barrier(event_count(pp, kf))
         e, lin, xface = event(pp, kf, ii, scene.height.size)
         s0 = e * scene.cell
         ny, nx = scene.height.shape
         cix = pp["ix0"] + pp["sx"] * ii
         ciy = pp["iy0"] + pp["sy"] * (kf - ii)
         found = (kk < M) & (cix >= 0) & (cix < nx) & (ciy >= 0) & (ciy < ny)
-        chm = hm[lin]
+        chm = _barrier(_take(hm, lin))
         cm = jnp.floor(chm * (1.0 / _MSCALE))
         ch = chm - cm * _MSCALE
         front = (cam_h + c_tau * s0 <= ch) & (ch > 0)
@@ -418,8 +425,14 @@ def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
         is_ceil = hit & (t_ceil < t_cell)
         is_floor = hit & ~is_ceil & (r["h"] <= 0)
         is_cell = hit & ~is_ceil & ~is_floor
-        t, hit, is_floor, is_ceil, is_cell, front, is_x, m_id = _barrier(
-            (t, hit, is_floor, is_ceil, is_cell, r["front"], r["is_x"], r["m"]))
+        # materialise as depth + one packed code (one fusion each instead of one per flag)
+        code = (hit.astype(jnp.int32) | (is_floor.astype(jnp.int32) << 1)
+                | (is_ceil.astype(jnp.int32) << 2) | (r["front"].astype(jnp.int32) << 3)
+                | (r["is_x"].astype(jnp.int32) << 4) | (r["m"] << 8))
+        t, code = _barrier((t, code))
+        hit, is_floor, is_ceil = (code & 1) > 0, (code & 2) > 0, (code & 4) > 0
+        front, is_x, m_id = (code & 8) > 0, (code & 16) > 0, code >> 8
+        is_cell = hit & ~is_floor & ~is_ceil
         depth = jnp.where(hit, t, max_depth)
         hx = px + t * dxw
         hy = py + t * dyw
@@ -440,7 +453,7 @@ def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
         lam = jnp.where(top, jnp.where(is_ceil, -0.84, 0.84),
                         jnp.where(is_x, -0.30 * jnp.sign(dxw), -0.45 * jnp.sign(dyw)))
         shade = 0.62 + 0.38 * jnp.maximum(lam, 0.0) - 0.12 * jnp.maximum(-lam, 0.0)
-        shade = shade * jnp.where(is_cell & top, c_table[m_id, 15], 1.0)
+        shade = shade * jnp.where(is_cell & top, _take(c_table, (m_id, 15)), 1.0)
         shade = jnp.where(is_ceil, 0.85, shade)
         lum = tex * shade / (1.0 + 0.09 * depth)
         lum = jnp.where(hit, lum, 0.0)
