@@ -142,21 +142,70 @@ def _hash2(a: jax.Array, b: jax.Array) -> jax.Array:
     return (h >> 8).astype(jnp.float32) * jnp.float32(1.0 / (1 << 24))
 
 
-_CEIL_ID = mat.NUM_MATERIALS  # colour-table row of the ceiling
+_CEIL_ID = mat.NUM_MATERIALS  # table row of the ceiling (plain colour)
 
 
-def _texture_scalar(table: jax.Array, m_id: jax.Array, u: jax.Array, v: jax.Array,
-                    z: jax.Array) -> tuple[jax.Array, jax.Array]:
+def _packed_table(t: np.ndarray) -> np.ndarray:
+    """(NUM_MATERIALS + 1, 4) int32 per material: two words of quantised pattern
+    parameters and the two colours as RGB8, so shading needs four lookups per pixel.
+
+    word 0: tile u, tile v (5 mm units, 0 = untiled) | row offset code (0: none, 1: half,
+    2: random per row) << 16 | grout (mm) << 18 | checker << 23 | (top factor - 1) in
+    percent << 24. word 1: grout factor, tint, speckle (percent) | dado height (cm) << 24.
+    """
+    n = mat.NUM_MATERIALS
+    out = np.zeros((n + 1, 4), np.int64)
+
+    def q(v, unit, lo=0, hi=255, none=None):
+        if none is not None and v >= none:
+            return 0
+        r = int(round(v / unit))
+        assert lo <= r <= hi and abs(r * unit - v) < 1e-6 * max(1.0, v) + 1e-9, (v, unit)
+        return r
+
+    for i in range(n):
+        su, sv, off, gw, gf, chk, tint, speck, dado, top = t[i, 6:16]
+        offc = 2 if off < 0 else (1 if off > 0 else 0)
+        out[i, 0] = (q(su, 0.005, 1, 255, none=100.0) | q(sv, 0.005, 1, 255, none=100.0) << 8
+                     | offc << 16 | q(gw, 0.001, 0, 31) << 18 | int(chk) << 23
+                     | q(top - 1.0, 0.01, 0, 63) << 24)
+        out[i, 1] = (q(gf, 0.01) | q(tint, 0.01) << 8 | q(speck, 0.01) << 16
+                     | (q(dado, 0.01, 0, 127) if dado > 0 else 0) << 24)
+        for j, sl in ((2, slice(0, 3)), (3, slice(3, 6))):
+            rgb = np.clip(np.round(t[i, sl] * 255.0), 0, 255).astype(np.int64)
+            out[i, j] = rgb[0] | rgb[1] << 8 | rgb[2] << 16
+    cc = CEILING_COLOR.astype(np.int64)
+    out[n, 0] = 0
+    out[n, 1] = 100  # grout factor 1, no tint or speckle
+    out[n, 2] = out[n, 3] = cc[0] | cc[1] << 8 | cc[2] << 16
+    return out.astype(np.int32)
+
+
+def _texture(words: jax.Array, m_id: jax.Array, u: jax.Array, v: jax.Array,
+             z: jax.Array, lum: jax.Array, top_face: jax.Array) -> jax.Array:
     """Procedural pattern of material `m_id` at surface coordinates u, v (m) and height z
-    (m): (weight of colour B in [0, 1], brightness factor)."""
-    p = [_take(table, (m_id, i)) for i in range(6, 15)]
-    su, sv, off, gw, gf, checker, tint_a, speck_a, dado_h = p
+    (m), times `lum` (times the material's top factor where `top_face`), as packed RGB8
+    (int32: r | g << 8 | b << 16)."""
+    w0, w1 = _take(words, (m_id, 0)), _take(words, (m_id, 1))
+    ca, cb = _take(words, (m_id, 2)), _take(words, (m_id, 3))
+    su_q, sv_q = (w0 & 255).astype(jnp.float32), ((w0 >> 8) & 255).astype(jnp.float32)
+    su = jnp.where(su_q > 0, su_q * 0.005, 1e3)
+    sv = jnp.where(sv_q > 0, sv_q * 0.005, 1e3)
+    offc = (w0 >> 16) & 3
+    gw = ((w0 >> 18) & 31).astype(jnp.float32) * 0.001
+    checker = ((w0 >> 23) & 1).astype(jnp.float32)
+    top = 1.0 + ((w0 >> 24) & 63).astype(jnp.float32) * 0.01
+    gf = (w1 & 255).astype(jnp.float32) * 0.01
+    tint_a = ((w1 >> 8) & 255).astype(jnp.float32) * 0.01
+    speck_a = ((w1 >> 16) & 255).astype(jnp.float32) * 0.01
+    dado_h = ((w1 >> 24) & 127).astype(jnp.float32) * 0.01
     tv = jnp.floor(v / sv)
-    row_off = jnp.where(off < 0, _hash2(tv.astype(jnp.int32), jnp.int32(7)), off * tv)
+    row_off = jnp.where(offc == 2, _hash2(tv.astype(jnp.int32), jnp.int32(7)),
+                        0.5 * offc.astype(jnp.float32) * tv)
     uu = u / su + row_off
     tu = jnp.floor(uu)
     fu = (uu - tu) * su
-    fv = (v - tv * sv)
+    fv = v - tv * sv
     grout = (fu < gw) | (fv < gw)
     ti, tj = tu.astype(jnp.int32), tv.astype(jnp.int32)
     parity = ((ti + tj) & 1).astype(jnp.float32) * checker
@@ -164,15 +213,19 @@ def _texture_scalar(table: jax.Array, m_id: jax.Array, u: jax.Array, v: jax.Arra
     tint = 1.0 + tint_a * (_hash2(ti, tj) - 0.5)
     sp = 1.0 + speck_a * (_hash2(jnp.floor(u * 50.0).astype(jnp.int32) + 1013,
                                  jnp.floor(v * 50.0).astype(jnp.int32)) - 0.5)
-    return wb, tint * sp * jnp.where(grout, gf, 1.0)
+    f = tint * sp * jnp.where(grout, gf, 1.0) * jnp.where(top_face, top, 1.0) * lum
+    packed = jnp.zeros(m_id.shape, jnp.int32)
+    for c in range(3):
+        a_c = ((ca >> (8 * c)) & 255).astype(jnp.float32)
+        b_c = ((cb >> (8 * c)) & 255).astype(jnp.float32)
+        val = jnp.clip((a_c + (b_c - a_c) * wb) * f + 0.5, 0.0, 255.0).astype(jnp.int32)
+        packed = packed | (val << (8 * c))
+    return packed
 
 
-def _colorize(colors: jax.Array, m_id: jax.Array, wb: jax.Array, lum: jax.Array) -> jax.Array:
-    """colors (ids, 2, 3) -> uint8 (..., 3) = lerp(A, B, wb) * lum."""
-    ca = _take(colors, (m_id, 0))
-    cb = _take(colors, (m_id, 1))
-    rgb = (ca + (cb - ca) * wb[..., None]) * lum[..., None]
-    return jnp.clip(rgb * 255.0 + 0.5, 0.0, 255.0).astype(jnp.uint8)
+def _unpack_rgb(packed: jax.Array) -> jax.Array:
+    """int32 r | g << 8 | b << 16 -> uint8 (..., 3)."""
+    return jax.lax.bitcast_convert_type(packed, jnp.uint8)[..., :3]
 
 
 # ------------------------------------------------------------------ the renderer
@@ -278,12 +331,7 @@ def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
     c_cos_phi = jnp.asarray(np.cos(plane_phi), f32)
     c_sin_phi = jnp.asarray(np.sin(plane_phi), f32)
     c_lo, c_hi, c_near = (jnp.asarray(x, jnp.int32) for x in (lo_idx, hi_idx, near_idx))
-    tab = _pattern_table()
-    c_table = jnp.asarray(tab)
-    colors = np.zeros((mat.NUM_MATERIALS + 1, 2, 3), f32)
-    colors[:-1, 0], colors[:-1, 1] = tab[:, 0:3], tab[:, 3:6]
-    colors[-1] = CEILING_COLOR.astype(f32) / 255.0
-    c_colors = jnp.asarray(colors)
+    c_words = jnp.asarray(_packed_table(_pattern_table()))
     c_inv_dz_up = jnp.asarray(np.where(dz > 0, 1.0 / np.where(dz > 0, dz, 1.0), 0.0), f32)
     c_inv_tau = jnp.asarray(1.0 / np.where(tau == 0, -1e-12, tau), f32)
     ks = jnp.arange(M + 1, dtype=f32)
@@ -446,20 +494,14 @@ def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
         su = jnp.where(side_x, hy, hx)
         sv = jnp.where(top, hy, hz)
         zz = jnp.where(top, 10.0, hz)
-        wb, tex = _texture_scalar(c_table, m_id, su, sv, zz)
-        wb = jnp.where(is_ceil, 0.0, wb)
-        tex = jnp.where(is_ceil, 1.0, tex)
         # shading: fixed light by face orientation, tops of objects slightly lighter
         lam = jnp.where(top, jnp.where(is_ceil, -0.84, 0.84),
                         jnp.where(is_x, -0.30 * jnp.sign(dxw), -0.45 * jnp.sign(dyw)))
         shade = 0.62 + 0.38 * jnp.maximum(lam, 0.0) - 0.12 * jnp.maximum(-lam, 0.0)
-        shade = shade * jnp.where(is_cell & top, _take(c_table, (m_id, 15)), 1.0)
         shade = jnp.where(is_ceil, 0.85, shade)
-        lum = tex * shade / (1.0 + 0.09 * depth)
-        lum = jnp.where(hit, lum, 0.0)
+        lum = jnp.where(hit, 255.0 / 255.0 * shade / (1.0 + 0.09 * depth), 0.0)
         m_id = jnp.where(is_ceil, _CEIL_ID, m_id)
-        m_id, wb, lum = _barrier((m_id, wb, lum))
-        rgb = _colorize(c_colors, m_id, wb, lum)
+        rgb = _unpack_rgb(_texture(c_words, m_id, su, sv, zz, lum, is_cell & top))
         return RenderOutput(rgb=rgb, depth=depth.astype(jnp.float32), floor=is_floor,
                             floor_xy=floor_xy.astype(jnp.float32))
 
@@ -504,6 +546,7 @@ def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
         return dict(out, reach=rn["reach"])
 
     render_fn = _chunked_vmap(core, chunk)
+    render_fn.core = core  # the same function without the chunked vmap rule
     render_fn.march = lambda scene, pose: march(scene, plane_setup(scene, pose))
     render_fn.camera = camera
     render_fn.march_cells = M

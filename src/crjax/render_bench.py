@@ -5,7 +5,9 @@ sides render the same poses of one scene at the same resolution:
 
 - crjax: `jax.jit(jax.vmap(make_renderer(camera)))` over a batch of poses, full RGB-D
   output (rgb, depth, floor, floor_xy), median wall time of several repeats after a
-  warm-up, `block_until_ready`.
+  warm-up, `block_until_ready`. `crjax_fps` shards the batch over all JAX devices
+  (`python -m crjax.render_bench` starts one XLA host device per CPU core, the usual way to
+  use several cores with JAX on CPU); `crjax_1dev_fps` is the same on one device.
 - embree (`embree_fps`): trimesh's embree-backed `RayMeshIntersector.intersects_location`
   on `to_mesh(scene)`, depth only, every ray of every pose in one call, z-depth computed
   from the hit locations.
@@ -15,6 +17,11 @@ sides render the same poses of one scene at the same resolution:
 
 Both embree paths run on one thread (embreex casts rays one by one in a single thread);
 XLA runs its fusions on its own thread pool (all cores).
+
+With `steady_malloc` (default) glibc is told to keep freed memory instead of returning
+every large buffer to the OS (`mallopt` of the mmap and trim thresholds), so neither side
+pays page faults for fresh multi-megabyte output buffers on every call; both sides
+allocate large arrays per call, so this applies to both.
 """
 from __future__ import annotations
 
@@ -24,6 +31,17 @@ import time
 import numpy as np
 
 _CACHE_DIR = ".cache/jax"
+
+
+def steady_malloc() -> bool:
+    """Raise glibc's mmap/trim thresholds so large buffers are reused, not re-faulted."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        return bool(libc.mallopt(-3, 1 << 30)) and bool(libc.mallopt(-1, 1 << 31))  # M_MMAP_THRESHOLD, M_TRIM_THRESHOLD
+    except (OSError, AttributeError):
+        return False
 
 
 def _setup_jax():
@@ -88,13 +106,15 @@ def _median_time(fn, repeats: int) -> float:
 
 def bench_render(resolutions=((32, 32), (64, 64), (128, 128), (160, 120)), n_poses: int = 256,
                  seed: int = 0, repeats: int = 7, embree_repeats: int = 3, raw: bool = True,
-                 scene=None) -> list[dict]:
+                 scene=None, steady: bool = True) -> list[dict]:
     """RGB-D frames per second of the jitted, vmapped renderer and of embree depth ray
     casting, per (width, height) in `resolutions`, for `n_poses` poses of one scene.
 
     Returns rows {resolution, crjax_fps, embree_fps, ratio} (ratio = crjax / embree), plus
-    embree_raw_fps and ratio_raw when `raw`.
+    crjax_1dev_fps (one device), and embree_raw_fps and ratio_raw when `raw`.
     """
+    if steady:
+        steady_malloc()
     jax = _setup_jax()
     import jax.numpy as jnp
     from trimesh.ray.ray_pyembree import RayMeshIntersector
@@ -116,13 +136,27 @@ def bench_render(resolutions=((32, 32), (64, 64), (128, 128), (160, 120)), n_pos
         raw_scene = rtcore_scene.EmbreeScene()
         TriangleMesh(raw_scene, np.ascontiguousarray(mesh.vertices[mesh.faces], np.float32))
     jposes = jnp.asarray(poses)
+    devs = jax.devices()
+    ndev = len(devs) if n_poses % len(devs) == 0 else 1
     rows = []
     for (w, h) in resolutions:
         cam = CameraConfig(width=int(w), height=int(h))
-        fn = jax.jit(jax.vmap(make_renderer(cam), in_axes=(None, 0)))
-        jax.block_until_ready(fn(scene, jposes))  # compile + warm-up
-        jax.block_until_ready(fn(scene, jposes))
-        t_crjax = _median_time(lambda: jax.block_until_ready(fn(scene, jposes)), repeats)
+        batched = jax.vmap(make_renderer(cam), in_axes=(None, 0))
+        fn1 = jax.jit(batched)
+        jax.block_until_ready(fn1(scene, jposes))  # compile + warm-up
+        jax.block_until_ready(fn1(scene, jposes))
+        t_1dev = _median_time(lambda: jax.block_until_ready(fn1(scene, jposes)), repeats)
+        t_crjax = t_1dev
+        if ndev > 1:
+            from jax.sharding import Mesh, NamedSharding, PartitionSpec as PS
+
+            mesh = Mesh(np.array(devs[:ndev]), ("b",))
+            fnd = jax.jit(jax.shard_map(batched, mesh=mesh, in_specs=(PS(), PS("b")),
+                                        out_specs=PS("b")))
+            sp = jax.device_put(jposes, NamedSharding(mesh, PS("b")))
+            jax.block_until_ready(fnd(scene, sp))
+            jax.block_until_ready(fnd(scene, sp))
+            t_crjax = _median_time(lambda: jax.block_until_ready(fnd(scene, sp)), repeats)
 
         org, d = _rays(cam, poses)
         norm = np.linalg.norm(d, axis=1, keepdims=True)
@@ -138,7 +172,8 @@ def bench_render(resolutions=((32, 32), (64, 64), (128, 128), (160, 120)), n_pos
         cast()
         t_embree = _median_time(cast, embree_repeats)
         row = dict(resolution=f"{w}x{h}", crjax_fps=n_poses / t_crjax,
-                   embree_fps=n_poses / t_embree, ratio=t_embree / t_crjax)
+                   embree_fps=n_poses / t_embree, ratio=t_embree / t_crjax,
+                   crjax_1dev_fps=n_poses / t_1dev, devices=ndev)
         if raw_scene is not None:
             o32, u32 = org.astype(np.float32), unit.astype(np.float32)
 
@@ -155,7 +190,8 @@ def bench_render(resolutions=((32, 32), (64, 64), (128, 128), (160, 120)), n_pos
 
 
 def format_table(rows: list[dict]) -> str:
-    cols = ["resolution", "crjax_fps", "embree_fps", "ratio", "embree_raw_fps", "ratio_raw"]
+    cols = ["resolution", "crjax_fps", "embree_fps", "ratio", "crjax_1dev_fps",
+            "embree_raw_fps", "ratio_raw"]
     cols = [c for c in cols if any(c in r for r in rows)]
     lines = ["  ".join(f"{c:>14s}" for c in cols)]
     for r in rows:
@@ -174,13 +210,25 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--res", nargs="*", default=["32x32", "64x64", "128x128", "160x120"],
                     help="resolutions as WIDTHxHEIGHT")
+    ap.add_argument("--devices", type=int, default=None,
+                    help="XLA host devices to start (default: one per CPU core); only "
+                         "effective when jax is not initialised yet")
     args = ap.parse_args(argv)
+    import os
+    import sys
+
+    if "jax" not in sys.modules and "xla_force_host_platform_device_count" not in \
+            os.environ.get("XLA_FLAGS", ""):
+        n = args.devices or os.cpu_count() or 1
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
+                                   f" --xla_force_host_platform_device_count={n}").strip()
     res = [tuple(int(v) for v in r.lower().split("x")) for r in args.res]
     scene, desc = bench_scene(args.seed)
     rows = bench_render(res, n_poses=args.poses, seed=args.seed, repeats=args.repeats, scene=scene)
     import jax
 
-    print(f"scene: {desc}; {args.poses} poses per batch; device: {jax.devices()[0].device_kind}")
+    print(f"scene: {desc}; {args.poses} poses per batch; {len(jax.devices())} x "
+          f"{jax.devices()[0].device_kind} device(s); crjax_fps uses {rows[0]['devices']}")
     print(format_table(rows))
     return rows
 
