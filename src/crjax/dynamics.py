@@ -244,6 +244,13 @@ def grid_of(scene: Scene | Grid) -> Grid:
                 half=scene.cell * 0.5, shape=(int(na), int(nb)))
 
 
+def _take1d(table: jax.Array, idx: jax.Array) -> jax.Array:
+    """table[idx] for in-range int32 indices: a plain 1-D gather (no negative-index
+    wrapping or clamping; callers clip their indices)."""
+    dn = jax.lax.GatherDimensionNumbers(offset_dims=(), collapsed_slice_dims=(0,), start_index_map=(0,))
+    return jax.lax.gather(table, idx[..., None], dn, (1,), mode=jax.lax.GatherScatterMode.PROMISE_IN_BOUNDS)
+
+
 def _free(g: Grid, x: jax.Array, y: jax.Array, radius: jax.Array) -> jax.Array:
     """Elementwise over points (x, y): `clearance_lower_bound(scene, p) >= radius`.
 
@@ -265,7 +272,7 @@ def _free(g: Grid, x: jax.Array, y: jax.Array, radius: jax.Array) -> jax.Array:
     h2 = g.half * g.half
 
     def corner(j, da, db):
-        e = g.table.at[j].get(mode="promise_in_bounds") - radius
+        e = _take1d(g.table, j) - radius
         return (e >= 0) & (e * e >= h2 * (da * da + db * db))
 
     free = corner(i, fa, fb) | corner(i + 1, fa, gb) | corner(i + nb, ga, fb) | corner(i + nb + 1, ga, gb)
@@ -284,32 +291,31 @@ def resolve_motion(scene: Scene | Grid, pose: jax.Array, motion: jax.Array, radi
     """Execute `motion` from `pose`, stopping before the first contact.
 
     Returns (new pose (3,), collided ()). Fixed trip count: `samples + bisections`
-    clearance tests, no data-dependent loops.
+    clearance tests, no data-dependent loops. The sweep counts the leading free samples
+    k; the bisection then halves [k, k + 1] / samples `bisections` times, the bracket
+    after j halvings being [q, q + 1] / (samples 2^j) for an integer q.
 
-    Speed: the stages (motion, sweep count, each bisection step) are `materialize`d, so
-    that XLA computes each once instead of inside every later gather that reads it.
+    Speed: every stage (the motion, each sweep sample, each bisection step) is
+    `materialize`d, so XLA computes it once, in its own vectorised loop, instead of
+    inside every later gather that reads it (and one loop holding all the sweep's
+    gathers does not vectorise).
     """
     g = grid_of(scene)
     target = compose(pose, motion)
     yaw, dx, dy = materialize((target[2], target[0] - pose[0], target[1] - pose[1]))
     n = spec.samples
-    run = jnp.bool_(True)
     k = jnp.int32(0)
-    for i in range(n):  # number of leading free samples
+    for i in range(n):  # the number of leading free samples
         f = np.float32(i + 1) / np.float32(n)
-        run = run & _free(g, pose[0] + f * dx, pose[1] + f * dy, radius)
-        k = k + run.astype(jnp.int32)
-    k = materialize(k)
+        ok = _free(g, pose[0] + f * dx, pose[1] + f * dy, radius)
+        k = materialize(k + ((k == i) & ok).astype(jnp.int32))
     collided = k < n
-    lo = k.astype(jnp.float32) / n
-    hi = lo + 1.0 / n
+    q = k
     for j in range(spec.bisections):
-        mid = 0.5 * (lo + hi)
+        mid = (2 * q + 1).astype(jnp.float32) / np.float32(n * 2 ** (j + 1))
         ok = _free(g, pose[0] + mid * dx, pose[1] + mid * dy, radius)
-        lo, hi = jnp.where(ok, mid, lo), jnp.where(ok, hi, mid)
-        if j + 1 < spec.bisections:
-            lo, hi = materialize((lo, hi))
-    f = materialize(jnp.where(collided, lo, 1.0))
+        q = materialize(2 * q + ok.astype(jnp.int32))
+    f = jnp.where(collided, q.astype(jnp.float32) / np.float32(n * 2 ** spec.bisections), 1.0)
     return jnp.stack([pose[0] + f * dx, pose[1] + f * dy, yaw]), collided
 
 
