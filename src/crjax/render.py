@@ -404,8 +404,7 @@ def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
         hr = h - cam_h
         # h = 0 cells (open floor) block the rays that reach z = 0 inside them: the floor
         thr = hr * jnp.where(hr > 0, inv_e[:, :M], inv_e[:, 1:])
-        t3 = thr.reshape(P, NC, _S)
-        tc = functools.reduce(jnp.maximum, [t3[:, :, j] for j in range(_S)])  # chunk maxima
+        tc = thr.reshape(P, NC, _S).max(-1)  # chunk maxima
         s_end = jnp.minimum(e[:, M] * c, ps["grid_exit"])
         return _barrier((thr, tc, s_end))
 
