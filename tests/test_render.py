@@ -238,7 +238,7 @@ def test_shapes_dtypes_and_variety(scenes, wh):
     cam = CameraConfig(width=w, height=hh)
     s = scenes["walls"]
     poses = jnp.asarray(_poses(s, 3, np.random.default_rng(1)))
-    out = jax.vmap(make_renderer(cam), in_axes=(None, 0))(s, poses)
+    out = jax.jit(jax.vmap(make_renderer(cam), in_axes=(None, 0)))(s, poses)
     assert isinstance(out, RenderOutput)
     assert out.rgb.shape == (3, hh, w, 3) and out.rgb.dtype == jnp.uint8
     assert out.depth.shape == (3, hh, w) and out.depth.dtype == jnp.float32
@@ -319,6 +319,8 @@ def test_chunked_vmap_matches_single_and_scene_batches(scenes):
     o3 = jax.jit(jax.vmap(rf))(stack, p3)
     np.testing.assert_allclose(np.asarray(o3.depth[1]),
                                np.asarray(single(scenes["tables"], p3[1]).depth), atol=1e-5)
+    conv = render(s, poses[:3], cam)  # the convenience function takes a batch of poses too
+    np.testing.assert_allclose(np.asarray(conv.depth), np.asarray(batched.depth[:3]), atol=1e-5)
     nested = jax.jit(jax.vmap(jax.vmap(rf, in_axes=(None, 0)), in_axes=(0, None)))(stack, p3)
     assert nested.depth.shape == (3, 3, 32, 32)
     np.testing.assert_allclose(np.asarray(nested.depth[2, 1]),

@@ -535,9 +535,11 @@ def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
             t = jnp.where(ok, jnp.maximum(t_in, 0.0), _BIG)
             return dict(r, t=t, front=front, is_x=txn >= tyn, found=ok)
 
-        rl = box(plane_hit(scene, hm, ps, thr, tc, c_lo))
-        rh = box(plane_hit(scene, hm, ps, thr, tc, c_hi))
-        rn = plane_hit(scene, hm, ps, thr, tc, c_near)
+        pl = plane_hit(scene, hm, ps, thr, tc, c_lo)
+        ph = plane_hit(scene, hm, ps, thr, tc, c_hi)
+        rl, rh = box(pl), box(ph)
+        near_hi = c_near == c_hi
+        rn = jax.tree.map(lambda x, y: jnp.where(near_hi, y, x), pl, ph)
         use_h = rh["t"] < rl["t"]
         best = jax.tree.map(lambda x, y: jnp.where(use_h, y, x), rl, rh)
         ok = rl["found"] | rh["found"]
