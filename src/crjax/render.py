@@ -2,36 +2,50 @@
 
 `make_renderer(camera)` returns a pure `render_fn(scene, pose) -> RenderOutput` that
 jit-compiles once per image shape and vmaps over poses and scenes. Its cost grows with
-image width x (image height + march length), not with pixels x march steps:
+image width x (image height + march length), not with pixels x march steps, and not with
+the number of triangles:
 
 1. Vertical planes. With pitch 0 the rays of an image column lie in one vertical plane
-   through the camera, at the column's azimuth. With pitch != 0 they do not; there a set
-   of planes at azimuths densely covering the view is marched instead and every pixel
-   uses the two planes that bracket its own azimuth (see 4.).
+   through the camera at the column's azimuth: one plane per column. With pitch != 0
+   they do not; a set of PLANE_OVERSAMPLE x (azimuth span / pixel) planes covering the
+   view is marched and every pixel uses the two planes bracketing its own azimuth (5.).
 2. March. Each plane's 2-D ray crosses a fixed number `march_cells` of grid cells. The
    crossing sequence is computed in closed form (no scan): the k-th cell boundary event
-   is the k-th smallest of the merged x- and y-crossing distances, and for straight lines
-   that merge position is min over i of max(tx_i, ty_(k-i)) with i at the floor or ceil of
-   a linear estimate. For each crossed cell with entry/exit horizontal distances s0 < s1
-   and height h, rays of slope tau = dz/|d_xy| are blocked by that column iff
-   tau <= T = max((h - cam)/s0, (h - cam)/s1). A running max of T over the march gives,
-   for every pixel's slope, the first cell that blocks it by binary search (log2 of the
-   march length gathers per pixel).
-3. Hit. At pitch 0 the found cell gives the exact hit: the cell's front face at s0 if the
-   ray is below the cell top there, else the top face where the ray descends to h. The
-   floor (z = 0) and the flat ceiling are intersected analytically and win where they
-   come first. Depth is z-depth (along the optical axis): rays are parameterised with a
-   unit forward component, so the ray parameter is the depth.
-4. Pitch != 0: the pixel's own ray is intersected exactly with the boxes of the cells the
-   two bracketing planes report (slab test); the nearest valid box hit, the floor and
-   the ceiling compete; if neither box is hit by the pixel's ray (only at silhouettes)
-   the nearer plane's hit is used.
-5. Shading. Procedural textures from world coordinates per material (floor patterns per
+   is the k-th smallest of the merged x- and y-crossing distances (i - ex)/|cx| and
+   (j - ey)/|cy|; for two arithmetic sequences that merge position is the i minimising
+   max(tx_i, ty_(k-i)), the floor or ceil of a linear estimate. For a crossed cell with
+   entry/exit horizontal distances s0 < s1 and height h, rays of slope tau = dz/|d_xy|
+   are blocked iff tau <= T = max((h - cam)/s0, (h - cam)/s1). Open cells (h = 0) count
+   too: they block exactly the rays that reach the floor inside them, so the floor comes
+   out of the same search and the floor point's cell gives its material.
+3. Search. Per plane the maxima of T over 16-cell chunks; per pixel the first chunk whose
+   maximum reaches the pixel's slope, then the first cell in that chunk that does
+   (one 16-wide gather): O(march + rows x (march/16 + 16)) per column, no binary-search
+   gather chains.
+4. Hit. At pitch 0 the found cell gives the exact hit: its front face at s0 if the ray is
+   below the cell top there, else the top (or the floor, h = 0) where the ray descends to
+   h. The flat ceiling is intersected analytically and wins where it comes first. Depth
+   is z-depth: rays have a unit forward component, so the ray parameter is the depth.
+5. Pitch != 0: the pixel's own ray is intersected exactly with the boxes of the cells the
+   two bracketing planes report (slab test; a floor cell is its z = 0 square); the nearer
+   valid box hit wins; if the pixel's ray misses both (only at silhouettes) the nearer
+   plane's estimate is used. Errors are confined to silhouette pixels and shrink with
+   PLANE_OVERSAMPLE (about 1/k^2).
+6. Shading. Procedural textures from world coordinates per material (floor patterns per
    FLOOR_* id, wall patterns per WALL_* id, furniture colours with lighter tops), a fixed
-   directional light by face orientation and a distance falloff.
+   directional light by face orientation and a distance falloff; material parameters are
+   quantised into four int32 words per material (four lookups per pixel).
 
-Pixels whose ray hits nothing within the march (or beyond `max_depth`) get depth
-`max_depth`, floor False and a dark background colour.
+Pixels whose ray hits nothing within the march or the grid (or only beyond `max_depth`)
+get depth `max_depth`, floor False and black. Outside the grid there is nothing (as in
+`scene.export.to_mesh`); `make_scene` seals the border, so rays normally end on it.
+
+Performance notes (XLA:CPU): XLA recomputes a fused producer for every element of a
+broadcast or slice, and `optimization_barrier` is dropped before fusion on CPU, so stages
+are materialised with `_barrier` (an identity conditional on a data-dependent predicate);
+under vmap the batch runs as `lax.map` over vmapped chunks of `chunk` poses so the
+intermediates stay in cache (a `custom_vmap` rule; results are identical to a plain
+vmap). The renderer is not differentiable (custom_vmap has no JVP; outputs are discrete).
 """
 from __future__ import annotations
 
