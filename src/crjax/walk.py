@@ -92,6 +92,7 @@ def _num_uniforms(policy: Policy) -> int:
 
 
 _STATE_AXES = WalkState(pose=1, est_pose=1, collided=0, t=0)  # walks minor: pose (3, B)
+OUT_BLOCK = 16  # steps per block of recorded poses (see `_walks`)
 
 
 def _walks(seeds: jax.Array, pose0: jax.Array, base: jax.Array, origin: jax.Array,
@@ -124,9 +125,25 @@ def _walks(seeds: jax.Array, pose0: jax.Array, base: jax.Array, origin: jax.Arra
         new, action, coll = vstep(seeds_t, state, base, origin_t, half)
         return new, (state.pose, state.est_pose, action, coll)
 
-    final, (pose, est, action, coll) = jax.lax.scan(body, state0, None, length=steps)
-    return (jnp.transpose(pose, (2, 0, 1)), jnp.transpose(est, (2, 0, 1)), action.T, coll.T,
-            final.pose.T, final.est_pose.T)
+    # Steps run in blocks of OUT_BLOCK; each block's records (time-major, cache-sized) are
+    # transposed to walk-major and written into the (B, T, ...) outputs. One transpose of
+    # the whole (T, ...) record costs ~3x more: its strided reads miss cache and TLB.
+    def block(state, t0, k, bufs):
+        state, ys = jax.lax.scan(body, state, None, length=k)
+        ys = (jnp.transpose(ys[0], (2, 0, 1)), jnp.transpose(ys[1], (2, 0, 1)), ys[2].T, ys[3].T)
+        return state, tuple(jax.lax.dynamic_update_slice(bf, y, (0, t0) + (0,) * (y.ndim - 2))
+                            for bf, y in zip(bufs, ys))
+
+    bufs = (jnp.zeros((b, steps, 3), jnp.float32), jnp.zeros((b, steps, 3), jnp.float32),
+            jnp.zeros((b, steps), jnp.int32), jnp.zeros((b, steps), bool))
+    n_full, rest = divmod(steps, OUT_BLOCK)
+    state = state0
+    if n_full:
+        state, bufs = jax.lax.fori_loop(
+            0, n_full, lambda j, c: block(c[0], j * OUT_BLOCK, OUT_BLOCK, c[1]), (state, bufs))
+    if rest:
+        state, bufs = block(state, n_full * OUT_BLOCK, rest, bufs)
+    return bufs + (state.pose.T, state.est_pose.T)
 
 
 def walk_one(key: jax.Array, scene: Scene, params: WalkParams, spec: StepSpec, steps: int,
@@ -169,7 +186,12 @@ def _local_mesh():
 
 
 @functools.lru_cache(maxsize=32)
-def _compiled(config: WalkConfig, policy: Policy, with_start: bool):
+def _default_params(config: WalkConfig) -> WalkParams:
+    return walk_params(config)
+
+
+@functools.lru_cache(maxsize=32)
+def _compiled(config: WalkConfig, policy: Policy, with_start: bool, single: bool):
     spec = step_spec(config)
     steps = config.steps
     renderer = None
@@ -180,6 +202,9 @@ def _compiled(config: WalkConfig, policy: Policy, with_start: bool):
     mesh = _local_mesh()
 
     def run(key, scenes, params, scene_ids, walk_ids, start_poses):
+        if single:
+            scenes = jax.tree.map(lambda x: x[None], scenes)
+            start_poses = None if start_poses is None else start_poses[None]
         s_, n_ = scene_ids.shape[0], walk_ids.shape[0]
         keys = walk_keys(key, scene_ids, walk_ids)
         split = jax.vmap(jax.vmap(jax.random.split))(keys)  # (S, N, 2): start, steps
@@ -216,7 +241,7 @@ def _compiled(config: WalkConfig, policy: Policy, with_start: bool):
         if renderer is not None:
             out = jax.vmap(lambda sc, p: jax.vmap(jax.vmap(lambda q: renderer(sc, q)))(p))(scenes, traj.pose)
             traj = traj.replace(rgb=out.rgb, depth=out.depth)
-        return traj
+        return jax.tree.map(lambda x: x[0], traj) if single else traj
 
     return jax.jit(run)
 
@@ -231,18 +256,16 @@ def rollout(key: jax.Array, scenes: Scene, config: WalkConfig = WalkConfig(), *,
     scene_ids: (S,) ints folded into the key per scene (default 0..S-1; pass the scene
     seeds so a scene's walks do not depend on which batch it is in).
     walk_ids: (N,) ints per walk (default 0..walks_per_scene-1).
-    start_poses: optional (S, N, 3) start poses (default: random, collision-free, in the
-    largest navigable component). policy: a pure `(u, state, params) -> action`.
+    start_poses: optional (S, N, 3) start poses ((N, 3) for a single scene; default:
+    random, collision-free, in the largest navigable component).
+    policy: a pure `(u, state, params) -> action`.
     Returns a `Trajectory` with leading axes (S, N).
     """
     single = scenes.height.ndim == 2
-    if single:
-        scenes = jax.tree.map(lambda x: x[None], scenes)
-        if start_poses is not None:
-            start_poses = jnp.asarray(start_poses)[None]
-    s = scenes.height.shape[0]
+    s = 1 if single else scenes.height.shape[0]
     if not isinstance(scenes.reachable, jax.core.Tracer):
-        empty = ~np.asarray(jnp.any(scenes.reachable, axis=(-2, -1)))
+        reach = np.asarray(scenes.reachable).reshape(s, -1)
+        empty = ~reach.any(axis=1)
         if empty.any():
             raise SceneError(f"no free start position in scene(s) {np.flatnonzero(empty).tolist()}")
     scene_ids = jnp.arange(s) if scene_ids is None else jnp.asarray(scene_ids)
@@ -253,12 +276,12 @@ def rollout(key: jax.Array, scenes: Scene, config: WalkConfig = WalkConfig(), *,
     with_start = start_poses is not None
     if with_start:
         start_poses = jnp.asarray(start_poses, jnp.float32)
-        if start_poses.shape != (s, n, 3):
-            raise ValueError(f"start_poses must have shape ({s}, {n}, 3), got {start_poses.shape}")
-    else:
-        start_poses = jnp.zeros((s, n, 3), jnp.float32)
-    params = walk_params(config) if params is None else params
-    out = _compiled(config, policy, with_start)(key, scenes, params, scene_ids, walk_ids, start_poses)
-    if single:
-        out = jax.tree.map(lambda x: x[0], out)
+        want = (n, 3) if single else (s, n, 3)
+        if start_poses.shape != want:
+            raise ValueError(f"start_poses must have shape {want}, got {start_poses.shape}")
+    params = _default_params(config) if params is None else params
+    # the single-scene axis is added and removed inside the compiled function (adding it
+    # here would dispatch one op per scene field and output)
+    out = _compiled(config, policy, with_start, single)(key, scenes, params, scene_ids, walk_ids,
+                                                         start_poses)
     return out
