@@ -292,7 +292,8 @@ _S = 16  # march chunk for the two-level first-blocker search
 def _auto_chunk(P: int, M: int, H: int, W: int) -> int:
     """Poses per vmapped chunk: keep a chunk's intermediates (~P*M + 4*H*W floats per
     pose) around 4 MB so they stay in cache; big batches run chunk after chunk."""
-    return int(np.clip(round((1 << 20) / (P * M + 4 * H * W)), 1, 64))
+    n = (1 << 20) / (P * M + 4 * H * W)
+    return int(np.clip(2 ** round(math.log2(max(n, 1.0))), 1, 64))  # powers of two run best
 
 
 def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
