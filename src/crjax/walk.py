@@ -93,6 +93,7 @@ def _num_uniforms(policy: Policy) -> int:
 
 _STATE_AXES = WalkState(pose=1, est_pose=1, collided=0, t=0)  # walks minor: pose (3, B)
 OUT_BLOCK = 16  # steps per block of recorded poses (see `_walks`)
+MIN_WALKS_PER_DEVICE = 64  # smaller batches run on one device (splitting costs more)
 
 
 def _walks(seeds: jax.Array, pose0: jax.Array, base: jax.Array, origin: jax.Array,
@@ -224,7 +225,7 @@ def _compiled(config: WalkConfig, policy: Policy, with_start: bool, single: bool
         table = scenes.obstacle_dist.reshape(-1)
         kernel = functools.partial(_walks, shape=(int(na), int(nb)), spec=spec, steps=steps,
                                    policy=policy)
-        if mesh is None:
+        if mesh is None or b < MIN_WALKS_PER_DEVICE * mesh.devices.size:
             out = kernel(*lanes, table=table, params=params)
         else:
             nd = mesh.devices.size
