@@ -158,7 +158,8 @@ def make_scene(
 
     height: (H, W) m of occupied height per cell (0 = open floor); values are clipped
     to `ceiling`. material: (H, W) int ids, default plain floor/wall by height.
-    The outermost ring of cells is sealed as full-height VOID so no walk leaves the grid.
+    The outermost ring of cells is sealed at full height (open cells there become VOID)
+    so no walk and no camera ray leaves the grid.
     Raises `SceneError` naming the problem for bad shapes, values or (with
     `require_start`) a scene with no navigable start cell.
     """
@@ -191,8 +192,8 @@ def make_scene(
     border = np.zeros(height.shape, bool)
     border[0, :] = border[-1, :] = border[:, 0] = border[:, -1] = True
     open_border = border & (height <= floor_clearance)
-    height[open_border] = ceiling
     material[open_border] = mat.VOID
+    height[border] = ceiling  # full height, so no ray leaves the grid over low border cells
 
     obstacle = height > floor_clearance
     dist = np.asarray(lattice_edt(obstacle_vertices(obstacle), cell / 2.0, max_dist))
