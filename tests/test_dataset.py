@@ -266,6 +266,15 @@ def test_refuses_a_different_dataset_unless_forced(ref, tmp_path):
     assert not np.array_equal(tr["pose"][0], dataset.load_split(ref, "train")["pose"][0])
 
 
+def test_changed_simulator_code_is_a_different_dataset(ref, tmp_path, monkeypatch):
+    out = tmp_path / "ds"
+    shutil.copytree(ref, out)
+    monkeypatch.setattr(dataset, "code_hash", lambda images=False: "0" * 64)
+    with pytest.raises(DatasetError, match=r"different configuration.*code"):
+        dataset.generate(out, **KW)
+    assert all_files(out) == all_files(ref)
+
+
 def test_refuses_a_foreign_nonempty_directory(tmp_path):
     out = tmp_path / "mine"
     out.mkdir()

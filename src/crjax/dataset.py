@@ -31,9 +31,12 @@ identical bytes).
 - `format` = "crjax-dataset", `format_version` (int), `status` ("incomplete" while being
   written, "complete" when every chunk is present and verified).
 - `fingerprint`: SHA-256 of the canonical JSON of everything that determines the
-  content (`format_version`, `config`, `seed`, `grid`, `cell`, `max_dist`, the scene
-  seeds of every split, `images`, `depth_dtype`, `scenes_per_chunk`). A re-run with the
-  same fingerprint resumes; a different one is refused unless forced.
+  content (`format_version`, `code`, `config`, `seed`, `grid`, `cell`, `max_dist`, the
+  scene seeds of every split, `images`, `depth_dtype`, `scenes_per_chunk`). A re-run with
+  the same fingerprint resumes; a different one is refused unless forced.
+- `code`: SHA-256 of the source of the modules that decide the content (config, noise,
+  dynamics, walk, scene core and procedural generator, the noise-model numbers; the
+  renderer too with images), so chunks made by different code are never mixed.
 - `config`: the full `crjax.config.WalkConfig` as a dict (`WalkConfig.from_dict`
   rebuilds it); `config.render` records whether images were stored.
 - `seed`, `grid` [H, W], `cell` (m), `max_dist` (m, the clip of the distance fields),
@@ -389,8 +392,24 @@ def _chunk_name(split: str, i: int) -> str:
     return f"{split}/chunk_{i:05d}.npz"
 
 
+# the modules whose code decides a dataset's bytes: a change to any of them makes an
+# unfinished dataset non-resumable (no mixing of chunks made by different code)
+_CONTENT_MODULES = ("config.py", "noise.py", "dynamics.py", "walk.py", "scene/core.py",
+                    "scene/procedural.py", "data/noise_models.json")
+
+
+def code_hash(images: bool = False) -> str:
+    """SHA-256 over the source of the modules that decide a dataset's content."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for name in _CONTENT_MODULES + (("render.py",) if images else ()):
+        h.update(name.encode() + b"\0" + (root / name).read_bytes() + b"\0")
+    return h.hexdigest()
+
+
 def _spec(config, seed, grid, cell, seeds, images, scenes_per_chunk) -> dict:
-    return {"format_version": FORMAT_VERSION, "config": config.to_dict(), "seed": seed,
+    return {"format_version": FORMAT_VERSION, "code": code_hash(images),
+            "config": config.to_dict(), "seed": seed,
             "grid": list(grid), "cell": cell, "max_dist": DEFAULT_MAX_DIST,
             "scene_seeds": seeds, "images": images,
             "depth_dtype": DEPTH_DTYPE if images else None,
@@ -412,7 +431,7 @@ def _new_manifest(spec: dict, fp: str, config: WalkConfig) -> dict:
         splits[name] = {"num_scenes": len(seeds), "scene_seeds": seeds, "chunks": chunks}
     return {
         "format": FORMAT_NAME, "format_version": FORMAT_VERSION, "status": "incomplete",
-        "fingerprint": fp, "config": spec["config"], "seed": spec["seed"],
+        "fingerprint": fp, "code": spec["code"], "config": spec["config"], "seed": spec["seed"],
         "grid": spec["grid"], "cell": spec["cell"], "max_dist": spec["max_dist"],
         "walks_per_scene": config.walks_per_scene, "steps": config.steps,
         "images": spec["images"], "depth_dtype": spec["depth_dtype"],
@@ -457,7 +476,8 @@ def _spec_diff(old: Mapping, new: Mapping, prefix: str = "") -> list[str]:
 
 
 def _old_spec(m: Mapping) -> dict:
-    return {"format_version": m.get("format_version"), "config": m.get("config"),
+    return {"format_version": m.get("format_version"), "code": m.get("code"),
+            "config": m.get("config"),
             "seed": m.get("seed"), "grid": m.get("grid"), "cell": m.get("cell"),
             "max_dist": m.get("max_dist"),
             "scene_seeds": {k: v.get("scene_seeds") for k, v in m.get("splits", {}).items()},
