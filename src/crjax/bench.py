@@ -32,10 +32,11 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="crjax bench", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/bench.json", help="where to write the JSON table")
     ap.add_argument("--quick", action="store_true", help="fewer repeats and smaller batches")
-    ap.add_argument("--host-devices", type=int, default=0,
-                    help="split the CPU into N XLA host devices (set before JAX starts)")
+    ap.add_argument("--host-devices", type=int, default=os.cpu_count() or 1,
+                    help="split the CPU into N XLA host devices, one per core by default, so "
+                         "the batch axis is sharded over all cores (set before JAX starts)")
     args = ap.parse_args(argv)
-    if args.host_devices:
+    if args.host_devices > 1 and "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
         os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
                                    f" --xla_force_host_platform_device_count={args.host_devices}")
     import jax

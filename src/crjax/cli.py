@@ -323,9 +323,20 @@ def cmd_bench(argv: Sequence[str]) -> int:
 
 
 # ------------------------------------------------------------------ entry point
+def use_all_cores() -> None:
+    """Split the CPU into one XLA host device per core (before JAX starts), so rollouts
+    shard their batch axis over every core. Leaves an explicit XLA_FLAGS setting alone."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "jax" not in sys.modules and "xla_force_host_platform_device_count" not in flags:
+        n = os.cpu_count() or 1
+        if n > 1:
+            os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status (0 ok, 2 invalid input)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    use_all_cores()
     expected = _expected_errors()
     try:
         if argv and argv[0] == "bench":
