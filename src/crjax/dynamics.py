@@ -286,6 +286,9 @@ def is_free(scene: Scene | Grid, xy: jax.Array, radius: jax.Array) -> jax.Array:
     return _free(grid_of(scene), xy[0], xy[1], radius)
 
 
+SWEEP_GROUP = 2  # sweep samples per materialised loop (more than ~2 and LLVM stops vectorising)
+
+
 def resolve_motion(scene: Scene | Grid, pose: jax.Array, motion: jax.Array, radius: jax.Array,
                    spec: StepSpec) -> tuple[jax.Array, jax.Array]:
     """Execute `motion` from `pose`, stopping before the first contact.
@@ -295,7 +298,7 @@ def resolve_motion(scene: Scene | Grid, pose: jax.Array, motion: jax.Array, radi
     k; the bisection then halves [k, k + 1] / samples `bisections` times, the bracket
     after j halvings being [q, q + 1] / (samples 2^j) for an integer q.
 
-    Speed: every stage (the motion, each sweep sample, each bisection step) is
+    Speed: every stage (the motion, each pair of sweep samples, each bisection step) is
     `materialize`d, so XLA computes it once, in its own vectorised loop, instead of
     inside every later gather that reads it (and one loop holding all the sweep's
     gathers does not vectorise).
@@ -308,7 +311,9 @@ def resolve_motion(scene: Scene | Grid, pose: jax.Array, motion: jax.Array, radi
     for i in range(n):  # the number of leading free samples
         f = np.float32(i + 1) / np.float32(n)
         ok = _free(g, pose[0] + f * dx, pose[1] + f * dy, radius)
-        k = materialize(k + ((k == i) & ok).astype(jnp.int32))
+        k = k + ((k == i) & ok).astype(jnp.int32)
+        if (i % SWEEP_GROUP == SWEEP_GROUP - 1) or i == n - 1:
+            k = materialize(k)
     collided = k < n
     q = k
     for j in range(spec.bisections):
