@@ -209,13 +209,19 @@ def walk_seed(key: jax.Array) -> jax.Array:
     return jax.random.bits(key, (2,), jnp.uint32)
 
 
-def step_words(seed: jax.Array, t: jax.Array, n: int) -> jax.Array:
-    """(n,) uint32 random words of step `t` of the walk with stream seed `seed` (2,)."""
+def step_word_list(seed: jax.Array, t: jax.Array, n: int) -> list[jax.Array]:
+    """The n uint32 random words of step `t` of the walk with stream seed `seed` (2,), as a
+    list (no stacking: each word is an elementwise function of the seed and t)."""
     t = jnp.asarray(t).astype(jnp.uint32)
     out = []
     for c in range((n + 1) // 2):
         out.extend(threefry2x32(seed[0], seed[1], t, jnp.uint32(c)))
-    return jnp.stack(out[:n]) if n else jnp.zeros((0,), jnp.uint32)
+    return out[:n]
+
+
+def step_words(seed: jax.Array, t: jax.Array, n: int) -> jax.Array:
+    """(n,) uint32 random words of step `t` of the walk with stream seed `seed` (2,)."""
+    return jnp.stack(step_word_list(seed, t, n)) if n else jnp.zeros((0,), jnp.uint32)
 
 
 def words_per_step(model: str, odometry: str) -> int:
@@ -243,37 +249,45 @@ def normal_from_bits(bits: jax.Array) -> jax.Array:
     return jnp.float32(np.sqrt(2.0)) * jax.lax.erf_inv(u)
 
 
-def _spare_uniform(w: jax.Array) -> jax.Array:
+def _spare_uniform(w: list[jax.Array]) -> jax.Array:
     """A uniform from the 9 low bits of each of three words (whose top 23 bits make three
     normals): 27 independent bits, of which the top 23 are used, as `uniform_from_bits`."""
     m = jnp.uint32(0x1FF)
-    bits = ((w[..., 0] & m) << jnp.uint32(23)) | ((w[..., 1] & m) << jnp.uint32(14)) \
-        | ((w[..., 2] & m) << jnp.uint32(5))
+    bits = ((w[0] & m) << jnp.uint32(23)) | ((w[1] & m) << jnp.uint32(14)) | ((w[2] & m) << jnp.uint32(5))
     return uniform_from_bits(bits)
 
 
-def rand_from_words(words: jax.Array, model: str, odometry: str) -> dict:
-    """The random numbers of `draw` from (..., words_per_step) uint32 words.
+def rand_from_words(words, model: str, odometry: str, stacked: bool = True) -> dict:
+    """The random numbers of `draw` from (..., words_per_step) uint32 words (or a list of
+    words_per_step arrays, one per word).
 
     'ans' (actuation or odometry): three words give the normal z (3,) from their top 23
     bits and the mixture uniform u from their 27 spare low bits, so a mixture sample costs
     three words. 'pyrobot': three uniforms in (1e-7, 1 - 1e-7).
+    With `stacked=False` the 3-vectors are left as lists of arrays (see `stack_rand`).
     """
+    if not isinstance(words, (list, tuple)):
+        words = [words[..., j] for j in range(words.shape[-1])]
     out = {}
     i = 0
     if model == "ans":
-        w = words[..., 0:3]
+        w = words[0:3]
         out["act_u"] = _spare_uniform(w)
-        out["act_z"] = normal_from_bits(w)
+        out["act_z"] = [normal_from_bits(x) for x in w]
         i = 3
     elif model == "pyrobot":
-        out["act_z"] = uniform_from_bits(words[..., 0:3], 1e-7, 1 - 1e-7)
+        out["act_z"] = [uniform_from_bits(x, 1e-7, 1 - 1e-7) for x in words[0:3]]
         i = 3
     if odometry == "ans":
-        w = words[..., i:i + 3]
+        w = words[i:i + 3]
         out["odo_u"] = _spare_uniform(w)
-        out["odo_z"] = normal_from_bits(w)
-    return out
+        out["odo_z"] = [normal_from_bits(x) for x in w]
+    return stack_rand(out) if stacked else out
+
+
+def stack_rand(rand: dict) -> dict:
+    """`rand_from_words(..., stacked=False)` -> the arrays `draw` returns."""
+    return {k: jnp.stack(v, axis=-1) if isinstance(v, list) else v for k, v in rand.items()}
 
 
 def draw(key: jax.Array, model: str, odometry: str, shape: tuple[int, ...] = ()) -> dict:

@@ -32,7 +32,8 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from .config import FORWARD, TURN_AROUND, WalkConfig, AgentConfig, CameraConfig  # noqa: F401
 from .dynamics import Grid, StepSpec, materialize, WalkParams, WalkState, is_free, step_spec, step_with, walk_params
-from .noise import rand_from_words, step_words, uniform_from_bits, walk_seed, words_per_step
+from .noise import (rand_from_words, stack_rand, step_word_list, step_words, uniform_from_bits,
+                    walk_seed, words_per_step)
 from .scene.core import Scene, SceneError
 
 Policy = Callable[[jax.Array, WalkState, WalkParams], jax.Array]
@@ -107,11 +108,14 @@ def _walks(seeds: jax.Array, pose0: jax.Array, base: jax.Array, origin: jax.Arra
     n_words = m + words_per_step(spec.noise, spec.odometry)
 
     def agent(seed, state, base, origin, half):
-        words = step_words(seed, state.t, n_words)
-        action = jnp.asarray(policy(uniform_from_bits(words[:m]), state, params), jnp.int32)
+        words = step_word_list(seed, state.t, n_words)
+        u = jnp.stack([uniform_from_bits(w) for w in words[:m]])
+        action = jnp.asarray(policy(u, state, params), jnp.int32)
         # one pass for the step's random numbers and action (threefry, erfinv) instead of
         # one per consumer (see `dynamics.materialize`)
-        action, rand = materialize((action, rand_from_words(words[m:], spec.noise, spec.odometry)))
+        action, rand = materialize((action, rand_from_words(words[m:], spec.noise, spec.odometry,
+                                                             stacked=False)))
+        rand = stack_rand(rand)
         g = Grid(table=table, base=base, origin=origin, half=half, shape=shape)
         new, info = step_with(rand, g, state, action, params, spec)
         return new, action, info["collided"]
@@ -119,32 +123,41 @@ def _walks(seeds: jax.Array, pose0: jax.Array, base: jax.Array, origin: jax.Arra
     vstep = jax.vmap(agent, in_axes=(1, _STATE_AXES, 0, 1, 0), out_axes=(_STATE_AXES, 0, 0))
     seeds_t, origin_t = seeds.T, origin.T
     b = seeds.shape[0]
-    state0 = WalkState(pose=pose0.T, est_pose=pose0.T, collided=jnp.zeros((b,), bool),
-                       t=jnp.zeros((b,), jnp.int32))
 
-    def body(state, _):
-        new, action, coll = vstep(seeds_t, state, base, origin_t, half)
-        return new, (state.pose, state.est_pose, action, coll)
+    # The loop carries the state as rows (x, y, yaw, est x, est y, est yaw, collided, t),
+    # each (B,): the (3, B) poses the policy and step see are stacked and sliced inside
+    # the step, where XLA folds them away, instead of being stored every step.
+    def to_state(c):
+        return WalkState(pose=jnp.stack(c[0:3]), est_pose=jnp.stack(c[3:6]), collided=c[6], t=c[7])
+
+    def from_state(st):
+        return (st.pose[0], st.pose[1], st.pose[2], st.est_pose[0], st.est_pose[1], st.est_pose[2],
+                st.collided, st.t)
+
+    def body(c, _):
+        new, action, coll = vstep(seeds_t, to_state(c), base, origin_t, half)
+        return from_state(new), (c[0:6], action, coll)
 
     # Steps run in blocks of OUT_BLOCK; each block's records (time-major, cache-sized) are
     # transposed to walk-major and written into the (B, T, ...) outputs. One transpose of
     # the whole (T, ...) record costs ~3x more: its strided reads miss cache and TLB.
-    def block(state, t0, k, bufs):
-        state, ys = jax.lax.scan(body, state, None, length=k)
-        ys = (jnp.transpose(ys[0], (2, 0, 1)), jnp.transpose(ys[1], (2, 0, 1)), ys[2].T, ys[3].T)
-        return state, tuple(jax.lax.dynamic_update_slice(bf, y, (0, t0) + (0,) * (y.ndim - 2))
-                            for bf, y in zip(bufs, ys))
+    def block(c, t0, k, bufs):
+        c, (rows, action, coll) = jax.lax.scan(body, c, None, length=k)
+        ys = (jnp.stack([r.T for r in rows[0:3]], -1), jnp.stack([r.T for r in rows[3:6]], -1),
+              action.T, coll.T)
+        return c, tuple(jax.lax.dynamic_update_slice(bf, y, (0, t0) + (0,) * (y.ndim - 2))
+                        for bf, y in zip(bufs, ys))
 
     bufs = (jnp.zeros((b, steps, 3), jnp.float32), jnp.zeros((b, steps, 3), jnp.float32),
             jnp.zeros((b, steps), jnp.int32), jnp.zeros((b, steps), bool))
+    c = tuple(pose0[:, i] for i in range(3)) * 2 + (jnp.zeros((b,), bool), jnp.zeros((b,), jnp.int32))
     n_full, rest = divmod(steps, OUT_BLOCK)
-    state = state0
     if n_full:
-        state, bufs = jax.lax.fori_loop(
-            0, n_full, lambda j, c: block(c[0], j * OUT_BLOCK, OUT_BLOCK, c[1]), (state, bufs))
+        c, bufs = jax.lax.fori_loop(
+            0, n_full, lambda j, cb: block(cb[0], j * OUT_BLOCK, OUT_BLOCK, cb[1]), (c, bufs))
     if rest:
-        state, bufs = block(state, n_full * OUT_BLOCK, rest, bufs)
-    return bufs + (state.pose.T, state.est_pose.T)
+        c, bufs = block(c, n_full * OUT_BLOCK, rest, bufs)
+    return bufs + (jnp.stack(c[0:3], -1), jnp.stack(c[3:6], -1))
 
 
 def walk_one(key: jax.Array, scene: Scene, params: WalkParams, spec: StepSpec, steps: int,
