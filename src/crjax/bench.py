@@ -13,7 +13,6 @@ import json
 import os
 import platform
 import sys
-import tempfile
 
 
 def _table(rows: list[dict], cols: list[str]) -> str:
@@ -54,11 +53,9 @@ def main(argv: list[str] | None = None) -> int:
     print("\nRGB-D frames per second", flush=True)
     result["render"] = bench_render()
     print(_table(result["render"], list(result["render"][0].keys())), flush=True)
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(args.out)), suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(result, f, indent=1)
-    os.replace(tmp, args.out)
+    from .atomic import atomic_write_bytes
+
+    atomic_write_bytes(args.out, json.dumps(result, indent=1).encode())
     print(f"\nwrote {args.out}")
     return 0
 

@@ -94,11 +94,13 @@ import json
 import math
 import os
 import sys
-import tempfile
 import warnings
 import zipfile
 import zlib
 from pathlib import Path
+
+from .atomic import TMP_PREFIX as _TMP_PREFIX
+from .atomic import atomic_write as _atomic_write
 from typing import Any, Iterable, Mapping
 
 import numpy as np
@@ -116,7 +118,6 @@ DEFAULT_SPLITS = dict(PAPER_SPLITS)  # ~45 s on 2 CPU cores (10 x 500 steps per 
 DEFAULT_GRID = (256, 256)
 DEFAULT_CELL = 0.05
 DEPTH_DTYPE = "float16"
-_TMP_PREFIX = ".tmp-"
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 
 SCENE_KEYS = ("scene_seed", "height", "material", "cell", "origin", "ceiling",
@@ -130,47 +131,7 @@ class DatasetError(ValueError):
 
 
 # ------------------------------------------------------------------ file writing
-def _file_mode() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
-_FILE_MODE = _file_mode()
-
-
-def _fsync_dir(d: Path) -> None:
-    try:
-        fd = os.open(d, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def _atomic_write(path: Path, write) -> None:
-    """Call `write(fileobj)` on a temp file next to `path`, fsync, then `os.replace`."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=_TMP_PREFIX, suffix=path.suffix)
-    try:
-        with os.fdopen(fd, "w+b") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, _FILE_MODE)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    _fsync_dir(path.parent)
+# (atomic writes live in crjax.atomic, shared with plots, scene export and the bench)
 
 
 def write_npz(path: str | os.PathLike, arrays: Mapping[str, Any], *,

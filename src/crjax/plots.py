@@ -9,9 +9,10 @@ Both functions write their PNG atomically (a temp file in the same directory, th
 """
 from __future__ import annotations
 
+from .atomic import atomic_write_bytes
+
 import io
 import os
-from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -33,13 +34,11 @@ def _new_figure(w: float, h: float):
 
 
 def _save(fig, path: str | os.PathLike, dpi: int) -> str:
-    from .dataset import _atomic_write
-
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, facecolor="white", bbox_inches="tight",
                 pad_inches=0.08, metadata={"Software": None})
     data = buf.getvalue()
-    _atomic_write(Path(path), lambda f: f.write(data))
+    atomic_write_bytes(path, data)
     return os.fspath(path)
 
 

@@ -16,8 +16,9 @@ merging), two triangles per quad, so face i // 2 is quad i // 2.
 """
 from __future__ import annotations
 
+from ..atomic import atomic_write_bytes
+
 import os
-import tempfile
 
 import numpy as np
 import trimesh
@@ -154,19 +155,5 @@ def export_glb(scene: Scene, path: str | os.PathLike, *, floor: bool = True,
     """Write `to_mesh(scene)` as a binary glTF to `path` atomically; returns the path."""
     path = os.fspath(path)
     data = to_mesh(scene, floor=floor, ceiling=ceiling).export(file_type="glb")
-    d = os.path.dirname(os.path.abspath(path))
-    os.makedirs(d, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=".glb")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    atomic_write_bytes(path, data)
     return path
