@@ -136,14 +136,16 @@ def _walks(seeds: jax.Array, pose0: jax.Array, base: jax.Array, origin: jax.Arra
 
     def body(c, _):
         new, action, coll = vstep(seeds_t, to_state(c), base, origin_t, half)
-        return from_state(new), (c[0:6], action, coll)
+        # the new state, action and bump flag in one loop (not one per row)
+        new, action, coll = materialize((from_state(new), action, coll))
+        return new, (jnp.stack(c[0:6]), action, coll)
 
     # Steps run in blocks of OUT_BLOCK; each block's records (time-major, cache-sized) are
     # transposed to walk-major and written into the (B, T, ...) outputs. One transpose of
     # the whole (T, ...) record costs ~3x more: its strided reads miss cache and TLB.
     def block(c, t0, k, bufs):
-        c, (rows, action, coll) = jax.lax.scan(body, c, None, length=k)
-        ys = (jnp.stack([r.T for r in rows[0:3]], -1), jnp.stack([r.T for r in rows[3:6]], -1),
+        c, (rows, action, coll) = jax.lax.scan(body, c, None, length=k)  # rows (k, 6, B)
+        ys = (jnp.transpose(rows[:, 0:3], (2, 0, 1)), jnp.transpose(rows[:, 3:6], (2, 0, 1)),
               action.T, coll.T)
         return c, tuple(jax.lax.dynamic_update_slice(bf, y, (0, t0) + (0,) * (y.ndim - 2))
                         for bf, y in zip(bufs, ys))
