@@ -261,8 +261,9 @@ def _free(g: Grid, x: jax.Array, y: jax.Array, radius: jax.Array) -> jax.Array:
     skip XLA's bounds handling).
     """
     na, nb = g.shape
-    a = (y - g.origin[1]) / g.half
-    b = (x - g.origin[0]) / g.half
+    inv = 1.0 / g.half  # a multiply (a divide would be a separate XLA loop per test)
+    a = (y - g.origin[1]) * inv
+    b = (x - g.origin[0]) * inv
     a0 = jnp.clip(jnp.floor(a).astype(jnp.int32), 0, na - 2)
     b0 = jnp.clip(jnp.floor(b).astype(jnp.int32), 0, nb - 2)
     i = g.base + a0 * nb + b0

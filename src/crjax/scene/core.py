@@ -287,8 +287,9 @@ def clearance_lower_bound(scene: Scene, xy: jax.Array) -> jax.Array:
     """
     half = scene.cell * 0.5
     na, nb = scene.obstacle_dist.shape[-2:]
-    a = (xy[1] - scene.origin[1]) / half
-    b = (xy[0] - scene.origin[0]) / half
+    inv = 1.0 / half  # the same lattice coordinates as `crjax.dynamics.is_free`
+    a = (xy[1] - scene.origin[1]) * inv
+    b = (xy[0] - scene.origin[0]) * inv
     a0 = jnp.clip(jnp.floor(a).astype(jnp.int32), 0, na - 2)
     b0 = jnp.clip(jnp.floor(b).astype(jnp.int32), 0, nb - 2)
     # four scalar gathers from the flat lattice (much faster under vmap than a 2x2
