@@ -1,14 +1,11 @@
 """Renderer tests: depth against embree ray casting of the exported mesh, floor maps,
 shapes, texture variety, single tracing, chunked vmap and a hand-worked scene."""
-import dataclasses
-import math
 
 import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-import trimesh
 
 from crjax.config import CameraConfig
 from crjax.render import RenderOutput, make_renderer, ray_directions, render

@@ -470,7 +470,6 @@ def make_renderer(camera: CameraConfig, *, march_cells: int | None = None,
         cyaw, syaw = ps["cyaw"][0], ps["syaw"][0]
         dxw = c_a * cyaw + c_b * syaw
         dyw = c_a * syaw - c_b * cyaw
-        inv_c = 1.0 / scene.cell
         ny, nx = scene.height.shape
         hm = scene.height.reshape(-1) + _MSCALE * scene.material.reshape(-1).astype(jnp.float32)
         if level:
