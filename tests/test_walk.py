@@ -165,3 +165,32 @@ def test_hitting_times_match_absorbing_markov_chain():
         print("hitting-time TV at", s, "= %.4f" % tv)
         assert tv < 0.02, (s, tv)
         assert abs(exact[s].sum() - 1) < 1e-3
+
+
+def test_sharded_over_two_host_devices_gives_the_same_walks(scenes, tmp_path):
+    """The batch axis is sharded over all local devices; results do not depend on it."""
+    import os
+    import subprocess
+    import sys
+    import textwrap
+
+    script = textwrap.dedent(f"""
+        import os, sys
+        sys.path.insert(0, {os.path.dirname(__file__)!r})
+        os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+        import jax, numpy as np
+        from crjax import walk
+        from crjax.config import WalkConfig
+        from crjax.scene import make_scene, stack_scenes
+        from helpers import room_scene_arrays
+        assert len(jax.devices()) == 2
+        h = room_scene_arrays(); h2 = h.copy(); h2[30:34, 20:60] = 2.6
+        sc = stack_scenes([make_scene(h), make_scene(h2)])
+        tr = walk.rollout(jax.random.key(3), sc, WalkConfig(steps=64, walks_per_scene=128))
+        assert len(tr.pose.sharding.device_set) == 2
+        np.save({str(tmp_path / "pose.npy")!r}, np.asarray(tr.pose))
+    """)
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    subprocess.run([sys.executable, "-c", script], check=True, env=env, timeout=300)
+    here = walk.rollout(jax.random.key(3), scenes, WalkConfig(steps=64, walks_per_scene=128))
+    assert np.array_equal(np.load(tmp_path / "pose.npy"), np.asarray(here.pose))
