@@ -1,5 +1,5 @@
-"""Policies and parallel rollouts: `lax.scan` over time for one walk, vmap over walks and
-scenes, the batch axis sharded over all local devices.
+"""Policies and parallel rollouts: one time loop over all walks of all scenes (the step
+vmapped over walks), the walks split over all local devices.
 
     import jax
     from crjax import walk
@@ -14,10 +14,13 @@ whatever the batch it runs in.
 Speed (CPU): the time loop runs over all walks of all scenes at once, walks as the minor
 axis of every array (a `lax.scan` over a vmapped step). Each walk's randomness is drawn
 inside the loop from a counter-based generator (`noise.step_words`: Threefry-2x32 of the
-walk's seed and the step index), so nothing is precomputed or stored per step, and a
-walk's numbers do not depend on the batch. Collision tests gather from one flat table of
-all scenes' lattices (`dynamics.Grid`). With several local devices the walks are split
-over them (`shard_map`).
+walk's seed and the step index, 4 words a step), so nothing is precomputed or stored per
+step, and a walk's numbers depend on neither the batch nor the walk length. Collision
+tests gather from one flat table of all scenes' lattices (`dynamics.Grid`); the step's
+stages are `dynamics.materialize`d so XLA computes each once. Records are written
+walk-major in blocks of `OUT_BLOCK` steps. With several local devices the walks are split
+over them (`shard_map`; on CPU start JAX with
+XLA_FLAGS=--xla_force_host_platform_device_count=<cores>, see `crjax.bench_walk`).
 """
 from __future__ import annotations
 
@@ -28,10 +31,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from jax.sharding import Mesh, PartitionSpec
 
 from .config import FORWARD, TURN_AROUND, WalkConfig, AgentConfig, CameraConfig  # noqa: F401
-from .dynamics import Grid, StepSpec, materialize, WalkParams, WalkState, is_free, step_spec, step_with, walk_params
+from .dynamics import (Grid, StepSpec, WalkParams, WalkState, is_free, materialize, step_spec,
+                       step_with, walk_params)
 from .noise import (rand_from_words, stack_rand, step_word_list, step_words, uniform_from_bits,
                     walk_seed, words_per_step)
 from .scene.core import Scene, SceneError
