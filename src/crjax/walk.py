@@ -138,31 +138,40 @@ def _walks(seeds: jax.Array, pose0: jax.Array, base: jax.Array, origin: jax.Arra
         return (st.pose[0], st.pose[1], st.pose[2], st.est_pose[0], st.est_pose[1], st.est_pose[2],
                 st.collided, st.t)
 
-    def body(c, _):
+    def body(j, cr):
+        c, rec = cr
         new, action, coll = vstep(seeds_t, to_state(c), base, origin_t, half)
         # the new state, action and bump flag in one loop (not one per row)
         new, action, coll = materialize((from_state(new), action, coll))
-        return new, (jnp.stack(c[0:6]), action, coll)
+        # records go into a block buffer carried by the loop (scan outputs would be
+        # freshly allocated and zero-filled for every block)
+        row = (jnp.stack(c[0:6]), action, coll)
+        rec = tuple(jax.lax.dynamic_update_index_in_dim(r, x, j, 0) for r, x in zip(rec, row))
+        return new, rec
 
     # Steps run in blocks of OUT_BLOCK; each block's records (time-major, cache-sized) are
     # transposed to walk-major and written into the (B, T, ...) outputs. One transpose of
     # the whole (T, ...) record costs ~3x more: its strided reads miss cache and TLB.
-    def block(c, t0, k, bufs):
-        c, (rows, action, coll) = jax.lax.scan(body, c, None, length=k)  # rows (k, 6, B)
+    def block(c, t0, k, bufs, rec):
+        c, rec = jax.lax.fori_loop(0, k, body, (c, rec))
+        rows, action, coll = (r[:k] for r in rec)
         ys = (jnp.transpose(rows[:, 0:3], (2, 0, 1)), jnp.transpose(rows[:, 3:6], (2, 0, 1)),
               action.T, coll.T)
-        return c, tuple(jax.lax.dynamic_update_slice(bf, y, (0, t0) + (0,) * (y.ndim - 2))
-                        for bf, y in zip(bufs, ys))
+        bufs = tuple(jax.lax.dynamic_update_slice(bf, y, (0, t0) + (0,) * (y.ndim - 2))
+                     for bf, y in zip(bufs, ys))
+        return c, bufs, rec
 
+    kb = min(OUT_BLOCK, steps)
+    rec = (jnp.zeros((kb, 6, b), jnp.float32), jnp.zeros((kb, b), jnp.int32), jnp.zeros((kb, b), bool))
     bufs = (jnp.zeros((b, steps, 3), jnp.float32), jnp.zeros((b, steps, 3), jnp.float32),
             jnp.zeros((b, steps), jnp.int32), jnp.zeros((b, steps), bool))
     c = tuple(pose0[:, i] for i in range(3)) * 2 + (jnp.zeros((b,), bool), jnp.zeros((b,), jnp.int32))
-    n_full, rest = divmod(steps, OUT_BLOCK)
+    n_full, rest = divmod(steps, kb)
     if n_full:
-        c, bufs = jax.lax.fori_loop(
-            0, n_full, lambda j, cb: block(cb[0], j * OUT_BLOCK, OUT_BLOCK, cb[1]), (c, bufs))
+        c, bufs, rec = jax.lax.fori_loop(
+            0, n_full, lambda j, cb: block(cb[0], j * kb, kb, cb[1], cb[2]), (c, bufs, rec))
     if rest:
-        c, bufs = block(c, n_full * OUT_BLOCK, rest, bufs)
+        c, bufs, rec = block(c, n_full * kb, rest, bufs, rec)
     return bufs + (jnp.stack(c[0:3], -1), jnp.stack(c[3:6], -1))
 
 
