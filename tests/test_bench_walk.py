@@ -50,3 +50,32 @@ def test_bench_walk_rows():
         assert set(r) >= {"walks", "steps", "devices", "crjax_steps_per_s", "numpy_steps_per_s", "ratio"}
         assert r["crjax_steps_per_s"] > 0 and r["numpy_steps_per_s"] > 0
         assert abs(r["ratio"] - r["crjax_steps_per_s"] / r["numpy_steps_per_s"]) < 1e-9
+
+
+# ------------------------------------------------ building blocks of the fast rollout
+def test_fast_path_building_blocks():
+    import jax.numpy as jnp
+    from jax.extend.random import threefry_2x32
+
+    from crjax import dynamics, noise
+
+    # our fused Threefry-2x32 is the real one
+    k = jnp.array([7, 99], jnp.uint32)
+    c = jnp.arange(64, dtype=jnp.uint32)
+    assert np.array_equal(np.asarray(threefry_2x32(k, c)),
+                          np.concatenate([np.asarray(x) for x in noise.threefry2x32(k[0], k[1], c[:32], c[32:])]))
+    # materialize is the identity (NaN, -0, ints, bools, vectors), also under vmap
+    x = jnp.array([np.nan, -0.0, 1.5, -np.inf], jnp.float32)
+    tree = (x, jnp.array([3, -7, 0, 2 ** 31 - 1], jnp.int32), jnp.array([True, False, True, False]),
+            jnp.arange(12.0).reshape(4, 3))
+    for out in (dynamics.materialize(tree), jax.jit(jax.vmap(dynamics.materialize))(tree)):
+        for a, b in zip(tree, out):
+            assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
+    # vectorised sincos / wrap
+    a = np.random.default_rng(0).uniform(-100, 100, 10000).astype(np.float32)
+    s, co = jax.jit(dynamics.sincos)(a)
+    assert np.abs(np.asarray(s) - np.sin(a.astype(np.float64))).max() < 3e-7
+    assert np.abs(np.asarray(co) - np.cos(a.astype(np.float64))).max() < 3e-7
+    w = np.asarray(jax.jit(dynamics.wrap_angle)(a))
+    assert w.min() >= -np.pi - 1e-6 and w.max() < np.pi + 1e-6
+    assert np.abs(np.sin(w) - np.sin(a)).max() < 1e-4
