@@ -24,9 +24,10 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 
 import numpy as np
+
+from .benchutil import median_time, steady_malloc
 
 _CACHE_DIR = os.path.join(".cache", "jax")
 DEFAULT_STEPS = {1: 2000, 1024: 500, 16384: 200}
@@ -167,24 +168,6 @@ def bench_scene(seed: int = 0, grid: tuple[int, int] = (256, 256)):
         return make_scene(h), f"hand-made rooms {grid}"
 
 
-def _median_time(fn, repeats: int) -> float:
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
-
-
-def _steady_malloc() -> bool:
-    try:
-        from .render_bench import steady_malloc
-
-        return steady_malloc()
-    except ImportError:
-        return False
-
-
 def bench_walk(walks=(1, 1024, 16384), steps: int | dict | None = None, seed: int = 0, *,
                repeats: int = 3, numpy_repeats: int = 3, numpy_steps: int | None = None,
                scene=None, noise: str = "ans", steady: bool = True, verbose: bool = False) -> list[dict]:
@@ -194,12 +177,12 @@ def bench_walk(walks=(1, 1024, 16384), steps: int | dict | None = None, seed: in
     {walks: steps} dict, or None for `DEFAULT_STEPS`). numpy_steps: cap on the NumPy
     side's steps (its per-step cost does not depend on the walk length; default: the
     same steps). repeats: timed runs after a warm-up (median, >= 3 recommended).
-    steady: keep freed memory in glibc (`render_bench.steady_malloc`) so that neither
+    steady: keep freed memory in glibc (`benchutil.steady_malloc`) so that neither
     side pays page faults for fresh large output buffers on every call.
     Returns rows {walks, steps, devices, crjax_steps_per_s, numpy_steps_per_s, ratio}.
     """
     if steady:
-        _steady_malloc()
+        steady_malloc()
     import jax
 
     if not jax.config.jax_compilation_cache_dir:
@@ -222,7 +205,7 @@ def bench_walk(walks=(1, 1024, 16384), steps: int | dict | None = None, seed: in
         key = jax.random.key(seed)
         run = lambda: jax.block_until_ready(walk.rollout(key, scene, cfg))  # noqa: E731
         run()  # compile / warm up
-        t_jax = _median_time(run, repeats)
+        t_jax = median_time(run, repeats)
         tn = t if numpy_steps is None else min(t, int(numpy_steps))
         ncfg = WalkConfig(steps=tn, walks_per_scene=int(n), agent=AgentConfig(noise=noise))
         rng = np.random.default_rng(seed)
@@ -230,7 +213,7 @@ def bench_walk(walks=(1, 1024, 16384), steps: int | dict | None = None, seed: in
         c, o = float(scene.cell), np.asarray(scene.origin, np.float64)
         starts = np.stack([o[0] + (reach_ix[sel] + 0.5) * c, o[1] + (reach_iy[sel] + 0.5) * c,
                            rng.uniform(-np.pi, np.pi, n)], 1)
-        t_np = _median_time(lambda: numpy_walks(scene, ncfg, starts, rng=rng), numpy_repeats)
+        t_np = median_time(lambda: numpy_walks(scene, ncfg, starts, rng=rng), numpy_repeats)
         row = {"walks": int(n), "steps": t, "devices": len(jax.local_devices()),
                "crjax_steps_per_s": n * t / t_jax, "numpy_steps_per_s": n * tn / t_np}
         row["ratio"] = row["crjax_steps_per_s"] / row["numpy_steps_per_s"]

@@ -26,22 +26,12 @@ allocate large arrays per call, so this applies to both.
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 
+from .benchutil import median_time, steady_malloc
+
 _CACHE_DIR = ".cache/jax"
-
-
-def steady_malloc() -> bool:
-    """Raise glibc's mmap/trim thresholds so large buffers are reused, not re-faulted."""
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL("libc.so.6")
-        return bool(libc.mallopt(-3, 1 << 30)) and bool(libc.mallopt(-1, 1 << 31))  # M_MMAP_THRESHOLD, M_TRIM_THRESHOLD
-    except (OSError, AttributeError):
-        return False
 
 
 def _setup_jax():
@@ -95,15 +85,6 @@ def _rays(camera, poses):
     return org, dirs
 
 
-def _median_time(fn, repeats: int) -> float:
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
-
-
 def bench_render(resolutions=((32, 32), (64, 64), (128, 128), (160, 120)), n_poses: int = 256,
                  seed: int = 0, repeats: int = 7, embree_repeats: int = 3, raw: bool = True,
                  scene=None, steady: bool = True) -> list[dict]:
@@ -145,7 +126,7 @@ def bench_render(resolutions=((32, 32), (64, 64), (128, 128), (160, 120)), n_pos
         fn1 = jax.jit(batched)
         jax.block_until_ready(fn1(scene, jposes))  # compile + warm-up
         jax.block_until_ready(fn1(scene, jposes))
-        t_1dev = _median_time(lambda: jax.block_until_ready(fn1(scene, jposes)), repeats)
+        t_1dev = median_time(lambda: jax.block_until_ready(fn1(scene, jposes)), repeats)
         t_crjax = t_1dev
         if ndev > 1:
             from jax.sharding import Mesh, NamedSharding, PartitionSpec as PS
@@ -156,7 +137,7 @@ def bench_render(resolutions=((32, 32), (64, 64), (128, 128), (160, 120)), n_pos
             sp = jax.device_put(jposes, NamedSharding(mesh, PS("b")))
             jax.block_until_ready(fnd(scene, sp))
             jax.block_until_ready(fnd(scene, sp))
-            t_crjax = _median_time(lambda: jax.block_until_ready(fnd(scene, sp)), repeats)
+            t_crjax = median_time(lambda: jax.block_until_ready(fnd(scene, sp)), repeats)
 
         org, d = _rays(cam, poses)
         norm = np.linalg.norm(d, axis=1, keepdims=True)
@@ -170,7 +151,7 @@ def bench_render(resolutions=((32, 32), (64, 64), (128, 128), (160, 120)), n_pos
             return depth
 
         cast()
-        t_embree = _median_time(cast, embree_repeats)
+        t_embree = median_time(cast, embree_repeats)
         row = dict(resolution=f"{w}x{h}", crjax_fps=n_poses / t_crjax,
                    embree_fps=n_poses / t_embree, ratio=t_embree / t_crjax,
                    crjax_1dev_fps=n_poses / t_1dev, devices=ndev)
@@ -183,7 +164,7 @@ def bench_render(resolutions=((32, 32), (64, 64), (128, 128), (160, 120)), n_pos
                                   cam.max_depth)
 
             cast_raw()
-            t_raw = _median_time(cast_raw, embree_repeats)
+            t_raw = median_time(cast_raw, embree_repeats)
             row.update(embree_raw_fps=n_poses / t_raw, ratio_raw=t_raw / t_crjax)
         rows.append(row)
     return rows
