@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 test: setup
-	$(PY) -m pytest -q -n 2 --durations=10 tests
+	$(PY) -m pytest -n 2 --durations=10 tests
 
 demo: setup
 	$(PY) -m crjax demo $(OUT)/demo $(if $(FORCE),--force,)
