@@ -7,6 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from crjax.render_bench import bench_poses
+
 from crjax.config import CameraConfig
 from crjax.render import RenderOutput, make_renderer, ray_directions, render
 from crjax.scene import make_scene, materials as mat, stack_scenes
@@ -88,14 +90,8 @@ def scenes():
 
 
 def _poses(scene, n, rng):
-    """Collision-free poses: uniform in cells that are navigable for the agent radius."""
-    iy, ix = np.nonzero(np.asarray(scene.reachable))
-    sel = rng.integers(0, len(iy), n)
-    c = float(scene.cell)
-    o = np.asarray(scene.origin, np.float64)
-    x = o[0] + (ix[sel] + 0.15 + 0.7 * rng.random(n)) * c
-    y = o[1] + (iy[sel] + 0.15 + 0.7 * rng.random(n)) * c
-    return np.stack([x, y, rng.uniform(-np.pi, np.pi, n)], 1).astype(np.float32)
+    """Poses uniform in cells that are navigable for the agent radius."""
+    return bench_poses(scene, n, rng=rng, jitter=0.7)
 
 
 # ------------------------------------------------------------------ reference

@@ -64,14 +64,18 @@ def bench_scene(seed: int = 0, grid: tuple[int, int] = (128, 128), cell: float =
         return make_scene(h, m, cell=cell), f"hand-made room {grid}"
 
 
-def bench_poses(scene, n: int, seed: int = 0) -> np.ndarray:
-    rng = np.random.default_rng(seed)
+def bench_poses(scene, n: int, seed: int = 0, *, rng: np.random.Generator | None = None,
+                jitter: float = 0.6) -> np.ndarray:
+    """(n, 3) float32 camera poses: uniform in reachable cells (positions within the
+    middle `jitter` fraction of the cell), uniform yaw. `rng` overrides `seed`."""
+    rng = np.random.default_rng(seed) if rng is None else rng
     iy, ix = np.nonzero(np.asarray(scene.reachable))
     sel = rng.integers(0, len(iy), n)
     c = float(scene.cell)
     o = np.asarray(scene.origin, np.float64)
-    x = o[0] + (ix[sel] + 0.2 + 0.6 * rng.random(n)) * c
-    y = o[1] + (iy[sel] + 0.2 + 0.6 * rng.random(n)) * c
+    lo = 0.5 - jitter / 2
+    x = o[0] + (ix[sel] + lo + jitter * rng.random(n)) * c
+    y = o[1] + (iy[sel] + lo + jitter * rng.random(n)) * c
     return np.stack([x, y, rng.uniform(-np.pi, np.pi, n)], 1).astype(np.float32)
 
 
