@@ -266,6 +266,14 @@ def test_refuses_a_different_dataset_unless_forced(ref, tmp_path):
     assert not np.array_equal(tr["pose"][0], dataset.load_split(ref, "train")["pose"][0])
 
 
+def test_refusal_names_exactly_the_fields_that_differ(ref, tmp_path):
+    out = tmp_path / "ds"
+    shutil.copytree(ref, out)
+    with pytest.raises(DatasetError, match=r"differs in: config\.steps\)") as e:
+        dataset.generate(out, **dict(KW, config=WalkConfig(steps=31, walks_per_scene=3)))
+    assert "probs" not in str(e.value)
+
+
 def test_changed_simulator_code_is_a_different_dataset(ref, tmp_path, monkeypatch):
     out = tmp_path / "ds"
     shutil.copytree(ref, out)

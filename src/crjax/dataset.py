@@ -588,7 +588,7 @@ def generate(out_dir: str | os.PathLike, *, splits: Mapping[str, int] | None = N
         elif force:
             _remove_dataset(out, old)
         else:
-            diff = _spec_diff(_old_spec(old), spec)
+            diff = _spec_diff(_old_spec(old), json.loads(json.dumps(spec)))  # tuples as lists
             raise DatasetError(
                 f"{out} holds a crjax dataset with a different configuration (differs in: "
                 f"{', '.join(diff) or 'fingerprint'}); pass force=True (--force) to replace it")
