@@ -33,7 +33,7 @@ import numpy as np
 from flax import struct
 from jax.sharding import Mesh, PartitionSpec
 
-from .config import FORWARD, TURN_AROUND, WalkConfig, AgentConfig, CameraConfig  # noqa: F401
+from .config import TURN_AROUND, AgentConfig, CameraConfig, WalkConfig  # noqa: F401 (re-exported)
 from .dynamics import (Grid, StepSpec, WalkParams, WalkState, is_free, materialize, step_spec,
                        step_with, walk_params)
 from .noise import (rand_from_words, stack_rand, step_word_list, step_words, uniform_from_bits,
