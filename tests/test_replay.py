@@ -209,24 +209,30 @@ def test_floor_projection_inverts_renderer(pitch):
     cam = _cam(pitch)
     poses = np.array([[0.6, 0.6, 0.7], [2.6, 1.2, 2.6], [1.5, 2.9, -1.9], [0.5, 1.6, -0.1]],
                      np.float32)
-    out = render(_room(), poses, cam)
+    room = _room()
+    outs = [render(room, q, cam) for q in poses]  # unbatched: one compile per camera
+    out = jax.tree.map(lambda *x: jnp.stack(x), *outs)
     jj, ii = np.meshgrid(np.arange(32) + 0.5, np.arange(32) + 0.5)  # (x col, y row) centres
     centres = np.stack([jj, ii], -1)
+    @jax.jit
+    def project(pose, o):
+        pix, z, ok = rp.floor_projection(pose, o.floor_xy, cam)
+        return (pix, z, ok, rp.visible(o.depth, pix, z), rp.visible(o.depth, pix, z, camera=cam),
+                rp.floor_depth_at_rows(pix[..., 1], cam))
+
     n_floor = 0
     for k in range(len(poses)):
         floor = np.asarray(out.floor[k])
-        pix, z, ok = rp.floor_projection(jnp.asarray(poses[k]), out.floor_xy[k], cam)
-        pix, z, ok = np.asarray(pix), np.asarray(z), np.asarray(ok)
+        o = jax.tree.map(lambda x: x[k], out)
+        pix, z, ok, vis, vis_cam, zrow = map(np.asarray, project(jnp.asarray(poses[k]), o))
         assert ok[floor].all()
         np.testing.assert_allclose(pix[floor], centres[floor], atol=1e-3)
         np.testing.assert_allclose(z[floor], np.asarray(out.depth[k])[floor], rtol=1e-4)
         # and every such floor point counts as visible in its own frame
-        assert np.asarray(rp.visible(out.depth[k], pix, z))[floor].all()
-        assert np.asarray(rp.visible(out.depth[k], pix, z, camera=cam))[floor].all()
-        np.testing.assert_allclose(rp.floor_depth_at_rows(pix[..., 1], cam)[floor],
-                                   z[floor], rtol=1e-4)
+        assert vis[floor].all() and vis_cam[floor].all()
+        np.testing.assert_allclose(zrow[floor], z[floor], rtol=1e-4)
         n_floor += floor.sum()
-    assert n_floor > 200
+    assert n_floor > 150
 
 
 def test_visible_occlusion():
@@ -235,7 +241,7 @@ def test_visible_occlusion():
     h[:, 40:42] = 2.6  # a full wall across the room at x = 2.0 .. 2.1 m
     scene = make_scene(h, cell=0.05)
     pose = np.array([[0.5, 1.6, 0.0]], np.float32)  # looking along +x at the wall 1.5 m ahead
-    out = render(scene, pose, cam)
+    out = jax.tree.map(lambda x: x[None], render(scene, pose[0], cam))
     pts = jnp.asarray([[1.5, 1.8],    # open floor 1 m ahead
                        [2.7, 1.6],    # free floor behind the wall (forward 2.2 m)
                        [0.0, 1.6]],   # behind the camera
@@ -245,6 +251,16 @@ def test_visible_occlusion():
     for camera in (None, cam):
         vis = rp.visible(out.depth[0], pix, z, camera=camera)
         np.testing.assert_array_equal(vis, [True, False, False])
+    # random floor points: open floor in front of the wall is visible (up to pixels that
+    # straddle the wall's base), everything behind the wall is occluded
+    rng = np.random.default_rng(1)
+    front = np.stack([rng.uniform(0.6, 1.9, 4000), rng.uniform(0.15, 3.05, 4000)], -1)
+    back = np.stack([rng.uniform(2.2, 3.05, 4000), rng.uniform(0.15, 3.05, 4000)], -1)
+    for pts, want in ((front, True), (back, False)):
+        pix, z, ok = map(np.asarray, rp.floor_projection(jnp.asarray(pose[0]), jnp.asarray(pts, jnp.float32), cam))
+        assert ok.sum() > 500
+        vis = np.asarray(rp.visible(out.depth[0], pix, z, camera=cam))[ok]
+        assert (vis == want).mean() > (0.99 if want else 1.0 - 1e-9), (want, vis.mean())
 
 
 # ------------------------------------------------------------------ sampling

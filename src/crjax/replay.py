@@ -126,9 +126,12 @@ def steps_to_collision(action: jax.Array, collided: jax.Array, cap: int = 10):
 
 def sample_mask(action: jax.Array, known: jax.Array) -> jax.Array:
     """(..., T) bool: steps usable as samples: known labels, excluding turn-around steps.
-    The policy turns around right after every collision, so turn-around steps stand at
-    a bump (label >= 0 with the wall right behind them) and would bias the labels
-    towards short times at places the random walk itself does not choose."""
+
+    action, known: (..., T). The policy forces a turn-around right after every collision:
+    such a step starts facing the wall it just hit (its pose and image), but its label
+    counts the moves made after turning 180 degrees away, and its action is not a
+    random choice, so it would bias the labels (long times attached to headings that
+    face a wall one step away)."""
     return jnp.asarray(known, bool) & (jnp.asarray(action) != TURN_AROUND)
 
 
@@ -232,11 +235,13 @@ def visible(depth_image: jax.Array, pixel: jax.Array, depth: jax.Array, rel_tol:
     contains the point (floor(pixel)) is not much smaller than the point's depth.
 
     depth_image: (H, W) z-depth m; pixel: (..., 2) continuous (x, y) as from
-    `floor_projection`; depth: (...,) the point's z-depth. rel_tol: relative slack.
-    camera: if given, the reference depth is the unoccluded floor depth at the containing
-    pixel's centre row (what the renderer reports there; the point's own depth can differ
-    from it by ~depth^2 / (2 f h) within the pixel, several % far away), capped at
-    camera.max_depth (where the renderer stops); else the point's own depth.
+    `floor_projection`; depth: (...,) the point's z-depth m. rel_tol: relative slack.
+    camera: pass it (recommended). Then the reference depth is min(point depth,
+    unoccluded floor depth at the containing pixel's centre row, camera.max_depth): the
+    renderer reports the floor at the pixel centre, and within one pixel the floor depth
+    varies by about depth^2 cos(pitch) / (f h), 10-30 % several metres away, so without
+    `camera` (reference = the point's own depth) far visible points are often flagged
+    occluded at rel_tol 0.03 (use ~0.1 there).
     Returns (...,) bool, False outside the image. A flag, not a filter: the paper labels
     occluded points too.
     """
@@ -249,8 +254,8 @@ def visible(depth_image: jax.Array, pixel: jax.Array, depth: jax.Array, rel_tol:
     d = depth_image[jnp.clip(row, 0, H - 1), jnp.clip(col, 0, W - 1)]
     ref = jnp.asarray(depth, jnp.float32)
     if camera is not None:
-        ref = jnp.minimum(floor_depth_at_rows(row.astype(jnp.float32) + 0.5, camera),
-                          np.float32(camera.max_depth))
+        centre = floor_depth_at_rows(row.astype(jnp.float32) + 0.5, camera)
+        ref = jnp.minimum(jnp.minimum(ref, centre), np.float32(camera.max_depth))
     return inside & (d >= ref * (1.0 - rel_tol))
 
 
