@@ -5,6 +5,7 @@
                     --images --seed 0 --force --no-progress]
     crjax scene export --seed S [--split train] [--grid 256] [--force] OUT.glb
     crjax scene import MESH OUT.npz [--cell 0.05] [--up-axis z] [--grid H[xW]] [--force]
+    crjax train --config CFG.json [--data DATA] [--workdir DIR] [--steps N] [--force]
     crjax demo OUT_DIR [--force]
     crjax bench ...        (crjax.bench.main(argv), when that module is installed)
 
@@ -30,8 +31,9 @@ def _expected_errors() -> tuple[type[BaseException], ...]:
     from .config import ConfigError
     from .dataset import DatasetError
     from .scene.core import SceneError
+    from .train.loop import TrainError
 
-    return (ConfigError, SceneError, DatasetError, CLIError)
+    return (ConfigError, SceneError, DatasetError, TrainError, CLIError)
 
 
 # ------------------------------------------------------------------ argument types
@@ -126,6 +128,20 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--force", action="store_true", help="overwrite OUT.npz")
     q.set_defaults(func=cmd_scene_import)
 
+    p = sub.add_parser("train", help="train a model on a dataset (resumes after a kill)",
+                       description="Train the model of a TrainConfig JSON file on DATA, "
+                                   "checkpointing into WORKDIR; re-running the same command "
+                                   "resumes from the latest checkpoint.")
+    p.add_argument("--config", required=True, help="TrainConfig JSON (experiments/configs/)")
+    p.add_argument("--data", default="data", help="dataset directory (default data)")
+    p.add_argument("--workdir", default=None,
+                   help="run directory (default out/train/<config name>)")
+    p.add_argument("--steps", type=int, default=None, help="override config steps")
+    p.add_argument("--force", action="store_true",
+                   help="replace a different run in WORKDIR")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_train)
+
     p = sub.add_parser("demo", help="a small dataset plus figures",
                        description="Generate a small dataset in OUT_DIR/data and write "
                                    "figures (PNG) into OUT_DIR.")
@@ -193,6 +209,35 @@ def cmd_data(args) -> int:
           f"{m['walks_per_scene']} walks x {m['steps']} steps each, "
           f"{size / 1e6:.1f} MB in {time.perf_counter() - t0:.1f} s")
     return 0
+
+
+def cmd_train(args) -> int:
+    from .train import TrainConfig, train_and_evaluate
+
+    cfg = TrainConfig.load(args.config, steps=args.steps)
+    workdir = args.workdir or str(Path("out") / "train" / Path(args.config).stem)
+    try:
+        summary = train_and_evaluate(cfg, args.data, workdir, force=args.force,
+                                     progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print(f"interrupted; run the same command again to resume from the latest "
+              f"checkpoint in {workdir}", file=sys.stderr)
+        return 130
+    print(_train_summary(summary, workdir))
+    return 0
+
+
+def _train_summary(summary: dict, workdir) -> str:
+    v = summary.get("val", {})
+    lines = [f"trained {summary['step']} steps in {summary['train_seconds']:.0f} s "
+             f"on {summary['devices']} device(s); run directory {workdir}"]
+    if v:
+        lines.append(f"validation: loss {v['loss']:.4f} on {v['samples']:.0f} samples")
+    if "nll" in v:
+        verdict = "beats" if v["nll"] < v["prior_nll"] else "does NOT beat"
+        lines.append(f"validation NLL {v['nll']:.4f} vs label-frequency prior "
+                     f"{v['prior_nll']:.4f} on the same points: the model {verdict} the prior")
+    return "\n".join(lines)
 
 
 def _refuse_existing(path: str, force: bool) -> None:

@@ -1,0 +1,69 @@
+"""Write every training config of experiments/configs/ (run: python generate.py).
+
+cpu/   reduced scale: finishes on a 2-core CPU (the `make train` default is
+       cpu/remote_classification.json, about 20 minutes).
+paper/ the paper's scale for GPUs: ResNet-18 at width 64, FPN 256, 256 x 256 frames,
+       20 epochs over the 360 x 10 x 500 training frames (remote; egocentric 5 epochs).
+Every file is a `crjax.train.TrainConfig` as JSON; `crjax train --config FILE` runs it.
+"""
+import json
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+FRAMES = 360 * 10 * 500  # the paper's training frames
+
+REMOTE_LOSSES = ("classification", "regression_l1", "regression_l2")
+EGO_LOSSES = ("classification", "regression_l1", "regression_l2")
+
+
+def remote(loss, angle, scale):
+    cpu = scale == "cpu"
+    model = {"kind": "remote", "use_angle": angle,
+             "base_width": 16 if cpu else 64, "fpn_dim": 64 if cpu else 256,
+             "mlp": [128, 128, 64] if cpu else [512, 256, 128],
+             "image_size": [64, 64] if cpu else [256, 256]}
+    size = 64 if cpu else 256
+    batch = 32 if cpu else 64
+    steps = 2000 if cpu else 20 * FRAMES // batch
+    return {"comment": f"remote {loss}, {'with' if angle else 'without'} angle, {scale} scale",
+            "task": "remote", "loss": loss, "model": model,
+            "camera": {"width": size, "height": size, "hfov_deg": 90.0, "height_m": 1.5,
+                       "pitch_deg": -30.0},
+            "steps": steps, "batch_frames": batch, "points_per_frame": 64 if cpu else 128,
+            "checkpoint_every": 250 if cpu else 5000, "eval_every": 500 if cpu else 20000,
+            "log_every": 10 if cpu else 100, "val_frames": 256 if cpu else 2048}
+
+
+def egocentric(loss, scale):
+    cpu = scale == "cpu"
+    batch = 64 if cpu else 256
+    steps = 3000 if cpu else 5 * FRAMES // batch
+    return {"comment": f"egocentric {loss}, {scale} scale (32 x 32 RGB, use a 45-degree "
+                       f"turn dataset: crjax data --egocentric)",
+            "task": "egocentric", "loss": loss,
+            "model": {"kind": "egocentric", "base_width": 16 if cpu else 64},
+            "camera": {"width": 32, "height": 32, "hfov_deg": 90.0, "height_m": 1.5,
+                       "pitch_deg": 0.0},
+            "steps": steps, "batch_frames": batch, "checkpoint_every": 500 if cpu else 5000,
+            "eval_every": 1000 if cpu else 5000, "log_every": 10 if cpu else 100,
+            "val_frames": 1024 if cpu else 8192}
+
+
+def main():
+    for scale in ("cpu", "paper"):
+        out = HERE / scale
+        out.mkdir(exist_ok=True)
+        files = {}
+        for loss in REMOTE_LOSSES:
+            files[f"remote_{loss}.json"] = remote(loss, True, scale)
+            files[f"remote_{loss}_noangle.json"] = remote(loss, False, scale)
+        files["remote_free_space.json"] = remote("free_space", False, scale)
+        for loss in EGO_LOSSES:
+            files[f"egocentric_{loss}.json"] = egocentric(loss, scale)
+        for name, cfg in files.items():
+            (out / name).write_text(json.dumps(cfg, indent=1) + "\n")
+        print(f"{out}: {len(files)} configs")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,180 @@
+"""`TrainConfig`: everything that determines a training run, frozen and validated.
+
+A run is a pure function of its config and dataset: the model (`crjax.models`
+`ModelConfig`), the camera the frames are rendered with on the fly, the label geometry
+(`crjax.replay.ReplayConfig`), the optimiser schedule, the augmentations and the seed.
+Configs are JSON files (`experiments/configs/*.json`); `TrainConfig.from_dict` rejects
+unknown fields and invalid values with a `ConfigError` that names the field.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from ..config import CameraConfig, ConfigError
+
+TASKS = ("remote", "egocentric")
+LOSSES = {
+    "remote": ("classification", "regression_l1", "regression_l2", "free_space"),
+    "egocentric": ("classification", "regression_l1", "regression_l2"),
+}
+# the paper's remote camera is forward facing at 1.5 m; we pitch it down 30 degrees so
+# the 4 m x 4 m square in front of the agent (from 0.5 m) is mostly in view
+REMOTE_CAMERA = CameraConfig(width=64, height=64, hfov_deg=90.0, height_m=1.5, pitch_deg=-30.0)
+EGOCENTRIC_CAMERA = CameraConfig(width=32, height=32, hfov_deg=90.0, height_m=1.5, pitch_deg=0.0)
+
+
+def _check(cond: bool, field: str, msg: str, value: Any) -> None:
+    if not cond:
+        raise ConfigError(f"train.{field}: {msg} (got {value!r})")
+
+
+def _pos_int(field: str, v: Any) -> None:
+    _check(isinstance(v, int) and not isinstance(v, bool) and v >= 1, field,
+           "must be a positive integer", v)
+
+
+def _nonneg(field: str, v: Any) -> None:
+    _check(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+           and v >= 0, field, "must be a non-negative finite number", v)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """One training run.
+
+    task: 'remote' (PIFu model on floor points) or 'egocentric' (model on the frame
+    itself, one output per next action). loss: 'classification' (NLL over the 11 step
+    classes), 'regression_l1' (smoothed L1 on log(1 + steps)), 'regression_l2' (MSE on
+    steps) or, remote only, 'free_space' (BCE on the collision flag).
+    model: a `crjax.models.ModelConfig` as a dict. camera: the camera frames are
+    rendered with during training (fixes image size, pitch). replay: a
+    `crjax.replay.ReplayConfig` as a dict (label cap, square placement).
+    steps: optimiser steps. batch_frames: frames per step. points_per_frame: remote
+    samples drawn per frame (remote task only).
+    lr_init -> lr_peak at warmup_frac of training -> lr_end along a cosine (the paper:
+    2e-5, 2e-4 at 30 %, 1e-5). grad_clip: global-norm clip (0 = off).
+    flip: random horizontal flips (pixels, points and headings mirrored together).
+    shift_frac: std of the random horizontal image shift as a fraction of the width.
+    jitter_m: std (m) of the Gaussian jitter of remote points on the floor plane.
+    checkpoint_every / keep_checkpoints / log_every / eval_every: in steps.
+    val_frames: frames of the fixed validation set (val split). seed: data order,
+    augmentation and initialisation all derive from it.
+    """
+
+    task: str = "remote"
+    loss: str = "classification"
+    model: dict = dataclasses.field(default_factory=dict)
+    camera: CameraConfig | None = None
+    replay: dict = dataclasses.field(default_factory=dict)
+    steps: int = 3000
+    batch_frames: int = 32
+    points_per_frame: int = 32
+    lr_init: float = 2e-5
+    lr_peak: float = 2e-4
+    lr_end: float = 1e-5
+    warmup_frac: float = 0.3
+    grad_clip: float = 0.0
+    flip: bool = True
+    shift_frac: float = 0.1
+    jitter_m: float = 0.03
+    seed: int = 0
+    checkpoint_every: int = 250
+    keep_checkpoints: int = 2
+    log_every: int = 10
+    eval_every: int = 500
+    val_frames: int = 256
+
+    def __post_init__(self):
+        _check(self.task in TASKS, "task", f"unknown task; choose one of {TASKS}", self.task)
+        _check(self.loss in LOSSES[self.task], "loss",
+               f"unknown loss for task {self.task!r}; choose one of {LOSSES[self.task]}",
+               self.loss)
+        if self.camera is None:
+            cam = REMOTE_CAMERA if self.task == "remote" else EGOCENTRIC_CAMERA
+            object.__setattr__(self, "camera", cam)
+        _check(isinstance(self.camera, CameraConfig), "camera", "must be a CameraConfig",
+               self.camera)
+        for f in ("steps", "batch_frames", "points_per_frame", "checkpoint_every",
+                  "keep_checkpoints", "log_every", "eval_every", "val_frames"):
+            _pos_int(f, getattr(self, f))
+        _check(isinstance(self.seed, int) and not isinstance(self.seed, bool), "seed",
+               "must be an integer", self.seed)
+        for f in ("lr_init", "lr_peak", "lr_end", "grad_clip", "shift_frac", "jitter_m"):
+            _nonneg(f, getattr(self, f))
+        _check(self.lr_peak > 0, "lr_peak", "must be positive", self.lr_peak)
+        _check(isinstance(self.warmup_frac, (int, float)) and 0 <= self.warmup_frac < 1,
+               "warmup_frac", "must be in [0, 1)", self.warmup_frac)
+        _check(isinstance(self.flip, bool), "flip", "must be true or false", self.flip)
+        # build the nested configs once so invalid values fail here, named
+        mc = self.model_config()
+        self.replay_config()
+        size = (self.camera.height, self.camera.width)
+        _check(tuple(mc.image_size) == size, "model.image_size",
+               f"must equal the camera's (height, width) {size}", mc.image_size)
+
+    # nested configs (the dicts are what is saved; these are the typed views)
+    def model_config(self):
+        from ..models.config import ModelConfig
+
+        d = dict(self.model)
+        d.setdefault("kind", self.task)
+        cfg = ModelConfig.from_dict(d)
+        _check(cfg.kind == self.task, "model.kind", f"must match task {self.task!r}", cfg.kind)
+        return cfg
+
+    def replay_config(self):
+        from ..replay import ReplayConfig
+
+        known = {f.name for f in dataclasses.fields(ReplayConfig)}
+        unknown = set(self.replay) - known
+        _check(not unknown, "replay", f"unknown fields {sorted(unknown)}", dict(self.replay))
+        return ReplayConfig(**self.replay)
+
+    @property
+    def warmup_steps(self) -> int:
+        return int(round(self.warmup_frac * self.steps))
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["model"] = self.model_config().to_dict()
+        d["replay"] = dataclasses.asdict(self.replay_config())
+        return d
+
+    @staticmethod
+    def from_dict(d: dict) -> "TrainConfig":
+        if not isinstance(d, dict):
+            raise ConfigError(f"train: a config must be a JSON object (got {type(d).__name__})")
+        d = dict(d)
+        d.pop("comment", None)
+        known = {f.name for f in dataclasses.fields(TrainConfig)}
+        unknown = set(d) - known
+        if unknown:
+            raise ConfigError(f"train: unknown fields {sorted(unknown)}")
+        if "camera" in d:
+            cam = d["camera"]
+            if not isinstance(cam, dict):
+                raise ConfigError(f"train.camera: must be an object (got {cam!r})")
+            try:
+                d["camera"] = CameraConfig(**cam)
+            except TypeError as e:
+                raise ConfigError(f"train.camera: {e}") from None
+        return TrainConfig(**d)
+
+    @staticmethod
+    def load(path: str | Path, **overrides) -> "TrainConfig":
+        """Read a JSON config file; `overrides` replace top-level fields."""
+        p = Path(path)
+        try:
+            d = json.loads(p.read_text())
+        except FileNotFoundError:
+            raise ConfigError(f"train: no config file {p}") from None
+        except json.JSONDecodeError as e:
+            raise ConfigError(f"train: {p} is not valid JSON: {e}") from None
+        if not isinstance(d, dict):
+            raise ConfigError(f"train: {p} must hold a JSON object")
+        d.update({k: v for k, v in overrides.items() if v is not None})
+        return TrainConfig.from_dict(d)

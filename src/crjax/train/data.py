@@ -1,0 +1,245 @@
+"""Training batches rendered on the fly from stored walks.
+
+A dataset holds scenes and poses only; every batch renders its frames with the same
+jitted renderer that `crjax data --images` uses (so the pixels are bit-identical to
+materialised images) and computes its collision-replay samples with `crjax.replay`.
+A batch is a pure function of (walk data, key) and the key of step s is
+`fold_in(key(seed), s)`: a resumed run sees exactly the data an uninterrupted one
+would, whatever the number of devices.
+
+Remote batch (B frames, P points each): image (B,H,W,3) uint8; pixel (B,P,2) float32
+(x col, y row; pixel k's centre at k + 0.5); heading (B,P) rad, in camera i's frame;
+depth (B,P) m, z-depth of the floor point; label (B,P) int32 steps to collision
+(0..cap, cap = "cap or more"); collided (B,P) bool (free-space target); mask (B,P) bool
+(valid collision-replay sample); free_mask (B,P) bool (valid free-space sample);
+visible (B,P) bool (the point is not occluded in the frame).
+Egocentric batch: image (B,h,w,3) uint8; action (B,) int32 next action (0 left,
+1 forward, 2 right); label (B,) int32; mask (B,) bool.
+"""
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from .. import replay
+from ..config import TURN_AROUND
+from ..dataset import load_split, scenes_from_chunk
+from ..render import make_renderer
+from ..scene.core import Scene, index_scene
+from .config import TrainConfig
+
+_KEYS = ("pose", "est_pose", "action", "collided")
+
+
+@struct.dataclass
+class WalkData:
+    """One split's walks on the device. scenes: stacked `Scene` (S scenes); pose,
+    est_pose: (S,N,T,3); action (S,N,T) int32; collided (S,N,T) bool; label (S,N,T)
+    int32 steps to collision; valid (S,N,T) bool usable collision-replay samples;
+    free_valid (S,N,T) bool usable free-space samples (every step but turn-arounds);
+    ego_index (F,) int32 flat indices of the frames with a valid egocentric sample."""
+
+    scenes: Scene
+    pose: jax.Array
+    est_pose: jax.Array
+    action: jax.Array
+    collided: jax.Array
+    label: jax.Array
+    valid: jax.Array
+    free_valid: jax.Array
+    ego_index: jax.Array
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(self.action.shape)  # type: ignore[return-value]
+
+
+def load_walk_data(path: str | Path, split: str, config: TrainConfig, *,
+                   max_scenes: int | None = None) -> WalkData:
+    """Scenes, walks and labels of `split` of the dataset at `path` (first `max_scenes`)."""
+    arrays = load_split(path, split)
+    if max_scenes is not None:
+        arrays = {k: v[:max_scenes] for k, v in arrays.items()}
+    if arrays["pose"].shape[0] == 0:
+        from ..dataset import DatasetError
+
+        raise DatasetError(f"{path}: split {split!r} has no scenes to train on")
+    scenes = scenes_from_chunk(arrays)
+    rc = config.replay_config()
+    action = jnp.asarray(arrays["action"], jnp.int32)
+    collided = jnp.asarray(arrays["collided"], bool)
+    label, known = replay.steps_to_collision(action, collided, rc.cap)
+    valid = replay.sample_mask(action, known)
+    ego = replay.egocentric_samples(action, collided, rc.cap)
+    ego_index = np.flatnonzero(np.asarray(ego.valid).reshape(-1)).astype(np.int32)
+    if ego_index.size == 0:
+        ego_index = np.zeros((1,), np.int32)
+    return WalkData(scenes=scenes, pose=jnp.asarray(arrays["pose"]),
+                    est_pose=jnp.asarray(arrays["est_pose"]), action=action,
+                    collided=collided, label=label, valid=valid,
+                    free_valid=action != TURN_AROUND, ego_index=jnp.asarray(ego_index))
+
+
+# ------------------------------------------------------------------ augmentation
+def _shift_image(img: jax.Array, dx: jax.Array) -> jax.Array:
+    """Shift (H,W,C) right by integer dx pixels; uncovered columns are black."""
+    W = img.shape[1]
+    src = jnp.arange(W) - dx
+    ok = (src >= 0) & (src < W)
+    out = img[:, jnp.clip(src, 0, W - 1)]
+    return jnp.where(ok[None, :, None], out, jnp.zeros_like(out))
+
+
+def _flip_shift(key, config: TrainConfig, train: bool):
+    """(flip bool, dx int32) for one frame; no augmentation when not training."""
+    kf, ks = jax.random.split(key)
+    if not train:
+        return jnp.bool_(False), jnp.int32(0)
+    flip = jax.random.bernoulli(kf) if config.flip else jnp.bool_(False)
+    sd = config.shift_frac * config.camera.width
+    dx = jnp.round(sd * jax.random.normal(ks)).astype(jnp.int32) if sd > 0 else jnp.int32(0)
+    return flip, dx
+
+
+def _augment_image(img, flip, dx):
+    img = jnp.where(flip, img[:, ::-1], img)
+    return _shift_image(img, dx)
+
+
+# ------------------------------------------------------------------ batches
+FRAME_PROPOSALS = 8
+
+
+def _valid_for(data: WalkData, config: TrainConfig) -> jax.Array:
+    return data.free_valid if config.loss == "free_space" else data.valid
+
+
+def pick_remote_frame(key, data: WalkData, config: TrainConfig):
+    """(s, n, i, candidates) of one camera frame, drawn with probability close to
+    proportional to its number of remote candidates (among FRAME_PROPOSALS uniform
+    proposals), so that sampling frame then point approximates sampling the (frame,
+    point) pairs of the dataset uniformly, as an epoch over all pairs would."""
+    S, N, T = data.shape
+    cam, rc = config.camera, config.replay_config()
+    valid = _valid_for(data, config)
+    k_s, k_n, k_i, k_c = jax.random.split(key, 4)
+    K = FRAME_PROPOSALS
+    s = jax.random.randint(k_s, (K,), 0, S)
+    n = jax.random.randint(k_n, (K,), 0, N)
+    i = jax.random.randint(k_i, (K,), 0, T - 1)
+    cands = jax.vmap(lambda s_, n_, i_: replay.remote_candidates(
+        data.est_pose[s_, n_], data.label[s_, n_], valid[s_, n_], data.collided[s_, n_], i_,
+        cam, rc))(s, n, i)
+    count = cands.mask.sum(-1).astype(jnp.float32)
+    logits = jnp.where(count > 0, jnp.log(jnp.maximum(count, 1.0)), -1e9)
+    k = jax.random.categorical(k_c, logits)
+    return s[k], n[k], i[k], jax.tree.map(lambda x: x[k], cands)
+
+
+def _remote_frame(key, data: WalkData, config: TrainConfig, render_fn, train: bool):
+    cam, rc = config.camera, config.replay_config()
+    k_f, k_pts, k_aug, k_jit = jax.random.split(key, 4)
+    s, n, i, cand = pick_remote_frame(k_f, data, config)
+    out = render_fn(index_scene(data.scenes, s), data.pose[s, n, i])
+    smp = replay.sample_remote(k_pts, cand, config.points_per_frame)
+    ground = smp.ground
+    if train and config.jitter_m > 0:
+        ground = ground + config.jitter_m * jax.random.normal(k_jit, ground.shape)
+    pixel, depth, in_img = replay.floor_projection(jnp.zeros(3, jnp.float32), ground, cam)
+    inside = replay.in_square(ground[..., 0], ground[..., 1], rc)
+    mask = smp.mask & in_img & inside
+    visible = replay.visible(out.depth, pixel, depth)
+    heading = smp.heading
+    flip, dx = _flip_shift(k_aug, config, train)
+    W = cam.width
+    px = jnp.where(flip, W - pixel[..., 0], pixel[..., 0]) + dx.astype(jnp.float32)
+    heading = jnp.where(flip, -heading, heading)
+    mask = mask & (px >= 0) & (px < W)
+    image = _augment_image(out.rgb, flip, dx)
+    return {"image": image, "pixel": jnp.stack([px, pixel[..., 1]], -1),
+            "heading": heading, "depth": depth, "label": smp.label,
+            "collided": smp.collided, "mask": mask, "free_mask": mask, "visible": visible}
+
+
+def _ego_frame(key, data: WalkData, config: TrainConfig, render_fn, train: bool):
+    S, N, T = data.shape
+    k_f, k_aug = jax.random.split(key)
+    j = jax.random.randint(k_f, (), 0, data.ego_index.shape[0])
+    flat = data.ego_index[j]
+    s, rem = flat // (N * T), flat % (N * T)
+    n, i = rem // T, rem % T
+    rc = config.replay_config()
+    ego = replay.egocentric_samples(data.action[s, n], data.collided[s, n], rc.cap)
+    out = render_fn(index_scene(data.scenes, s), data.pose[s, n, i])
+    flip, dx = _flip_shift(k_aug, config, train)
+    a = ego.next_action[i]
+    a = jnp.where(flip, 2 - a, a)  # mirrored: a left turn looks like a right turn
+    return {"image": _augment_image(out.rgb, flip, dx), "action": a.astype(jnp.int32),
+            "label": ego.label[i], "mask": ego.valid[i]}
+
+
+@functools.lru_cache(maxsize=16)
+def _renderer(camera):
+    return make_renderer(camera)
+
+
+def make_batch_fn(config: TrainConfig, *, train: bool = True, batch: int | None = None):
+    """A jitted `batch_fn(data: WalkData, key) -> batch dict` of `batch` (default
+    `config.batch_frames`) frames. With `train`, augmentations are applied."""
+    B = int(batch or config.batch_frames)
+    render_fn = _renderer(config.camera)
+    frame = _remote_frame if config.task == "remote" else _ego_frame
+
+    def batch_fn(data: WalkData, key: jax.Array) -> dict:
+        keys = jax.random.split(key, B)
+        return jax.vmap(lambda k: frame(k, data, config, render_fn, train))(keys)
+
+    return jax.jit(batch_fn)
+
+
+def step_key(seed: int, step) -> jax.Array:
+    """The data key of optimiser step `step` (the same on every resume)."""
+    return jax.random.fold_in(jax.random.key(seed), step)
+
+
+def val_key(seed: int) -> jax.Array:
+    return jax.random.fold_in(jax.random.key(seed ^ 0x5EED), 0)
+
+
+# ------------------------------------------------------------------ label prior
+def label_prior(data: WalkData, config: TrainConfig, *, batches: int = 64,
+                key: jax.Array | None = None) -> np.ndarray:
+    """(cap+1,) log frequencies of the training labels, measured on samples drawn the
+    way training draws them (add-one smoothed): the label-frequency prior."""
+    rc = config.replay_config()
+    K = rc.cap + 1
+    key = jax.random.key(config.seed + 1) if key is None else key
+    if config.task == "egocentric":
+        lab = np.asarray(data.label).reshape(-1)[np.asarray(data.ego_index)]
+        counts = np.bincount(np.clip(lab, 0, K - 1), minlength=K).astype(np.float64)
+    else:
+        fn = _label_sampler(config)
+        counts = np.zeros(K, np.float64)
+        for b in range(batches):
+            lab, m = fn(data, jax.random.fold_in(key, b))
+            lab, m = np.asarray(lab), np.asarray(m)
+            counts += np.bincount(np.clip(lab[m], 0, K - 1), minlength=K)
+    p = (counts + 1.0) / (counts.sum() + K)
+    return np.log(p).astype(np.float32)
+
+
+def _label_sampler(config: TrainConfig):
+    B, P = config.batch_frames, config.points_per_frame
+
+    def one(key, data):
+        k_f, k_pts = jax.random.split(key)
+        s, n, i, cand = pick_remote_frame(k_f, data, config)
+        smp = replay.sample_remote(k_pts, cand, P)
+        return smp.label, smp.mask
+
+    return jax.jit(lambda data, key: jax.vmap(lambda k: one(k, data))(jax.random.split(key, B)))
