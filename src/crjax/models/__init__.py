@@ -18,6 +18,7 @@ from . import losses  # noqa: F401
 from .config import ModelConfig
 from .egocentric import EgocentricModel
 from .fpn import FPN
+from .initialize import variables_like
 from .pifu import RemoteModel
 from .resnet import ResNet
 from .supervised import SupervisedModel
@@ -50,13 +51,18 @@ def dummy_inputs(config: ModelConfig, image_shape=None, points: int = 1) -> tupl
 def init_params(model_config: ModelConfig, key, image_shape=None) -> dict:
     """Initial variables of `make_model(model_config)`.
 
+    Returns a dict of nested dicts of jax arrays, the same structure as
+    ``make_model(model_config).init(key, ...)``, drawn from the same distributions but
+    from one random draw (`crjax.models.initialize`: compiles in well under a second
+    instead of tens of seconds).
     image_shape: (H, W) or (B, H, W, 3); None -> (1, *model_config.image_size, 3). The
     parameters do not depend on it (convolutions are size-agnostic), only the check that
     the image size suits the encoder's stride does.
     """
     model = make_model(model_config)
-    variables = model.init(key, *dummy_inputs(model_config, image_shape), train=False)
-    return dict(variables)
+    inputs = dummy_inputs(model_config, image_shape)
+    shapes = jax.eval_shape(lambda k: model.init(k, *inputs, train=False), key)
+    return variables_like(shapes, key)
 
 
 def _image_shape(config: ModelConfig, image_shape) -> tuple[int, int, int, int]:

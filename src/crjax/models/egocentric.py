@@ -21,7 +21,7 @@ import flax.linen as nn
 import jax.numpy as jnp
 
 from .config import ModelConfig
-from .resnet import resnet_from_config
+from .resnet import HEAD_INIT, resnet_from_config
 
 NUM_ACTIONS = 3
 ACTIONS = ("turn_left", "forward", "turn_right")
@@ -35,8 +35,9 @@ class EgocentricModel(nn.Module):
         cfg = self.config
         feats = resnet_from_config(cfg, name="backbone")(images, train)[-1]
         pooled = jnp.mean(feats, axis=(1, 2))  # (B, C)
-        logits = nn.Dense(NUM_ACTIONS * cfg.num_classes, name="classify")(pooled)
-        regression = nn.Dense(NUM_ACTIONS, name="regress")(pooled)
+        logits = nn.Dense(NUM_ACTIONS * cfg.num_classes, kernel_init=HEAD_INIT,
+                          name="head_classify")(pooled)
+        regression = nn.Dense(NUM_ACTIONS, kernel_init=HEAD_INIT, name="head_regress")(pooled)
         return {
             "logits": logits.reshape(pooled.shape[0], NUM_ACTIONS, cfg.num_classes),
             "regression": regression,

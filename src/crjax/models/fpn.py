@@ -22,6 +22,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from .resnet import CONV_INIT
+
 
 def resize(x: jnp.ndarray, hw: tuple[int, int], method: str) -> jnp.ndarray:
     """(B, h, w, C) -> (B, H, W, C) with jax.image.resize ('nearest' or 'bilinear')."""
@@ -37,12 +39,14 @@ class FPN(nn.Module):
 
     @nn.compact
     def __call__(self, feats: Sequence[jnp.ndarray]) -> jnp.ndarray:
-        lat = [nn.Conv(self.dim, (1, 1), name=f"lateral{i}")(f) for i, f in enumerate(feats)]
+        lat = [nn.Conv(self.dim, (1, 1), kernel_init=CONV_INIT, name=f"lateral{i}")(f)
+               for i, f in enumerate(feats)]
         tops = [lat[-1]]
         for i in range(len(lat) - 2, -1, -1):
             tops.append(lat[i] + resize(tops[-1], lat[i].shape[1:3], "nearest"))
         tops = tops[::-1]  # finest first again
-        outs = [nn.Conv(self.dim, (3, 3), padding=((1, 1), (1, 1)), name=f"output{i}")(p)
+        outs = [nn.Conv(self.dim, (3, 3), padding=((1, 1), (1, 1)), kernel_init=CONV_INIT,
+                        name=f"output{i}")(p)
                 for i, p in enumerate(tops)]
         hw = outs[0].shape[1:3]
         merged = outs[0]

@@ -27,10 +27,18 @@ import jax
 import jax.numpy as jnp
 
 
+def _where_mask(mask, label, fill) -> jnp.ndarray:
+    """`label` with entries under a false mask replaced by `fill` (any garbage there,
+    e.g. -1, inf or NaN, then cannot leak NaN into the loss or its gradient)."""
+    label = jnp.asarray(label)
+    m = jnp.broadcast_to(jnp.asarray(mask), label.shape)
+    return jnp.where(m > 0, label, jnp.asarray(fill, label.dtype))
+
+
 def _masked_mean(per_elem: jnp.ndarray, mask) -> tuple[jnp.ndarray, jnp.ndarray]:
     m = jnp.broadcast_to(jnp.asarray(mask, jnp.float32), per_elem.shape)
     count = jnp.sum(m)
-    total = jnp.sum(jnp.where(m > 0, per_elem * m, 0.0))
+    total = jnp.sum(jnp.where(m > 0, per_elem, 0.0) * m)
     return total / jnp.maximum(count, 1.0), count
 
 
@@ -38,7 +46,7 @@ def classification_nll(logits, label, mask) -> tuple[jnp.ndarray, jnp.ndarray]:
     """logits (..., K) float, label (...) int steps (clipped to [0, K-1]), mask (...)."""
     logits = jnp.asarray(logits, jnp.float32)
     k = logits.shape[-1]
-    lab = jnp.clip(jnp.asarray(label).astype(jnp.int32), 0, k - 1)
+    lab = jnp.clip(_where_mask(mask, jnp.asarray(label).astype(jnp.int32), 0), 0, k - 1)
     logp = jax.nn.log_softmax(logits, axis=-1)
     nll = -jnp.take_along_axis(logp, lab[..., None], axis=-1)[..., 0]
     return _masked_mean(nll, mask)
@@ -53,7 +61,7 @@ def huber(r: jnp.ndarray, delta: float = 1.0) -> jnp.ndarray:
 
 def regression_l1(pred, label, mask) -> tuple[jnp.ndarray, jnp.ndarray]:
     """pred (...) in log(1 + steps) space, label (...) steps >= 0, mask (...)."""
-    lab = jnp.maximum(jnp.asarray(label, jnp.float32), 0.0)
+    lab = jnp.maximum(_where_mask(mask, jnp.asarray(label, jnp.float32), 0.0), 0.0)
     r = jnp.asarray(pred, jnp.float32) - jnp.log1p(lab)
     return _masked_mean(huber(r, 1.0), mask)
 
@@ -65,9 +73,7 @@ def decode_regression(pred) -> jnp.ndarray:
 
 def regression_l2(pred, label, mask) -> tuple[jnp.ndarray, jnp.ndarray]:
     """pred (...) in steps, label (...) steps, mask (...): mean (pred - label)**2."""
-    lab = jnp.asarray(label, jnp.float32)
-    m = jnp.asarray(mask)
-    lab = jnp.where(jnp.broadcast_to(m, lab.shape) > 0, lab, 0.0)
+    lab = _where_mask(mask, jnp.asarray(label, jnp.float32), 0.0)
     r = jnp.asarray(pred, jnp.float32) - lab
     return _masked_mean(r * r, mask)
 
@@ -81,9 +87,11 @@ def sigmoid_bce(logit, target) -> jnp.ndarray:
 
 def free_space_bce(logit, collided, mask) -> tuple[jnp.ndarray, jnp.ndarray]:
     """logit (...) = log-odds of occupied/collided, collided (...) bool or 0/1, mask."""
-    return _masked_mean(sigmoid_bce(logit, collided), mask)
+    t = _where_mask(mask, jnp.asarray(collided, jnp.float32), 0.0)
+    return _masked_mean(sigmoid_bce(logit, t), mask)
 
 
 def floorplan_bce(logits, target, mask) -> tuple[jnp.ndarray, jnp.ndarray]:
     """logits (B, S, S), target (B, S, S) in {0, 1} (1 = occupied), mask (B, S, S)."""
-    return _masked_mean(sigmoid_bce(logits, target), mask)
+    t = _where_mask(mask, jnp.asarray(target, jnp.float32), 0.0)
+    return _masked_mean(sigmoid_bce(logits, t), mask)

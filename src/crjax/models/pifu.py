@@ -43,7 +43,7 @@ import jax.numpy as jnp
 
 from .config import ModelConfig
 from .fpn import FPN
-from .resnet import resnet_from_config
+from .resnet import DENSE_INIT, HEAD_INIT, resnet_from_config
 from .sampling import sample_at_pixels
 
 MIN_LOG_DEPTH_M = 0.1
@@ -76,11 +76,15 @@ class PointDecoder(nn.Module):
         h = z
         for i, width in enumerate(self.widths):
             inp = z if i == 0 else jnp.concatenate([h, z], axis=-1)
-            h = nn.relu(nn.Dense(width, name=f"hidden{i}")(inp))
+            h = nn.relu(nn.Dense(width, kernel_init=DENSE_INIT, name=f"hidden{i}")(inp))
+
+        def head(n, name):
+            return nn.Dense(n, kernel_init=HEAD_INIT, name=name)(h)
+
         return {
-            "logits": nn.Dense(self.num_classes, name="classify")(h),
-            "regression": nn.Dense(1, name="regress")(h)[..., 0],
-            "free_logit": nn.Dense(1, name="free")(h)[..., 0],
+            "logits": head(self.num_classes, "head_classify"),
+            "regression": head(1, "head_regress")[..., 0],
+            "free_logit": head(1, "head_free")[..., 0],
         }
 
 

@@ -26,6 +26,14 @@ import jax.numpy as jnp
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
+# Weight initialisers of every crjax model (`crjax.models.init_params` draws the same
+# distributions from one random draw): convolution and transposed-convolution kernels
+# He-normal over fan-out (torchvision's ResNet init), dense kernels LeCun-normal over
+# fan-in; output heads (modules named head_*) zero; biases 0, norm scales 1.
+CONV_INIT = nn.initializers.variance_scaling(2.0, "fan_out", "normal")
+DENSE_INIT = nn.initializers.variance_scaling(1.0, "fan_in", "normal")
+HEAD_INIT = nn.initializers.zeros
+
 
 def normalize_images(images) -> jnp.ndarray:
     """(B, H, W, 3) values in [0, 255] (any dtype) -> float32 (x/255 - mean)/std."""
@@ -61,7 +69,7 @@ def conv(features: int, kernel: int, stride: int = 1, name: str | None = None) -
     p = kernel // 2
     return nn.Conv(features, (kernel, kernel), strides=(stride, stride),
                    padding=((p, p), (p, p)), use_bias=False,
-                   kernel_init=nn.initializers.variance_scaling(2.0, "fan_out", "normal"),
+                   kernel_init=CONV_INIT,
                    name=name)
 
 

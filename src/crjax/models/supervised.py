@@ -8,7 +8,8 @@ cross-entropy against dense ground truth (`crjax.models.losses.floorplan_bce`).
 Architecture: ResNet (C5) -> global average pool -> Dense(embed_dim) + ReLU ->
 Dense(4 * 4 * decoder_channels) + ReLU, reshaped to a 4 x 4 seed -> n = log2(out_size /
 4) upsampling stages, each a 4x4 stride-2 transposed conv + GroupNorm + ReLU (channels
-decoder_channels / 2**i, at least 8) -> 3x3 conv to one logit per cell.
+decoder_channels / 2**i, at least 8) -> 3x3 conv head to one logit per cell (zero-
+initialised like every output head, so a fresh model predicts logit 0 everywhere).
 
 __call__(images (B, H, W, 3) in [0, 255], train=False) ->
     dict(floorplan_logits (B, out_size, out_size)): a sigmoid logit per cell of the
@@ -24,7 +25,7 @@ import flax.linen as nn
 import jax.numpy as jnp
 
 from .config import ModelConfig
-from .resnet import Norm, resnet_from_config
+from .resnet import CONV_INIT, DENSE_INIT, HEAD_INIT, Norm, resnet_from_config
 
 SEED_SIZE = 4
 
@@ -37,15 +38,18 @@ class SupervisedModel(nn.Module):
         cfg = self.config
         feats = resnet_from_config(cfg, name="backbone")(images, train)[-1]
         b = feats.shape[0]
-        vec = nn.relu(nn.Dense(cfg.embed_dim, name="embed")(jnp.mean(feats, axis=(1, 2))))
+        pooled = jnp.mean(feats, axis=(1, 2))
+        vec = nn.relu(nn.Dense(cfg.embed_dim, kernel_init=DENSE_INIT, name="embed")(pooled))
         c0 = cfg.decoder_channels
-        x = nn.relu(nn.Dense(SEED_SIZE * SEED_SIZE * c0, name="seed")(vec))
+        x = nn.Dense(SEED_SIZE * SEED_SIZE * c0, kernel_init=DENSE_INIT, name="seed")(vec)
+        x = nn.relu(x)
         x = x.reshape(b, SEED_SIZE, SEED_SIZE, c0)
         n_up = int(round(math.log2(cfg.out_size // SEED_SIZE)))
         for i in range(n_up):
             ch = max(c0 // 2 ** i, 8)
             x = nn.ConvTranspose(ch, (4, 4), strides=(2, 2), padding="SAME",
-                                 name=f"up{i}")(x)
+                                 kernel_init=CONV_INIT, name=f"up{i}")(x)
             x = nn.relu(Norm(cfg.norm, name=f"up{i}_norm")(x, train))
-        logits = nn.Conv(1, (3, 3), padding=((1, 1), (1, 1)), name="out")(x)[..., 0]
+        logits = nn.Conv(1, (3, 3), padding=((1, 1), (1, 1)), kernel_init=HEAD_INIT,
+                         name="head_floorplan")(x)[..., 0]
         return {"floorplan_logits": logits}
