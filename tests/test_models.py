@@ -14,7 +14,7 @@ from crjax.models import (EgocentricModel, ModelConfig, RemoteModel, SupervisedM
                           init_params, losses, make_model)
 from crjax.models.initialize import variables_like
 from crjax.models.pifu import encode_depth, encode_heading
-from crjax.models.resnet import ResNet, num_groups
+from crjax.models.resnet import ResNet, normalize_images, num_groups
 from crjax.models.sampling import bilinear_sample, pixel_to_feature_coords, sample_at_pixels
 
 # ResNet-10 layout at width 8: the structure of ResNet-18 is checked with eval_shape.
@@ -22,16 +22,22 @@ TINY_REMOTE = dict(kind="remote", base_width=8, fpn_dim=16, mlp=(32, 32),
                    stage_sizes=(1, 1, 1, 1))
 
 
-def _images(key, b, h, w):
-    return jax.random.randint(key, (b, h, w, 3), 0, 256).astype(jnp.uint8)
+# Test inputs come from NumPy: eager jax.random compiles a program per shape.
+def _normal(seed, shape):
+    return jnp.asarray(np.random.default_rng(seed).normal(size=shape), jnp.float32)
 
 
-def _points(key, b, p, hw):
-    k1, k2, k3 = jax.random.split(key, 3)
-    pixel = jax.random.uniform(k1, (b, p, 2)) * jnp.array([hw[1], hw[0]], jnp.float32)
-    heading = jax.random.uniform(k2, (b, p), minval=-math.pi, maxval=math.pi)
-    depth = jax.random.uniform(k3, (b, p), minval=0.3, maxval=5.0)
-    return pixel, heading, depth
+def _images(seed, b, h, w):
+    return jnp.asarray(np.random.default_rng(seed).integers(0, 256, (b, h, w, 3), np.uint8))
+
+
+def _points(seed, b, p, hw):
+    """pixel (b, p, 2) inside an image of hw, heading (b, p) rad, depth (b, p) m."""
+    rng = np.random.default_rng(seed)
+    pixel = rng.uniform(size=(b, p, 2)) * np.array([hw[1], hw[0]])
+    heading = rng.uniform(-math.pi, math.pi, (b, p))
+    depth = rng.uniform(0.3, 5.0, (b, p))
+    return tuple(jnp.asarray(a, jnp.float32) for a in (pixel, heading, depth))
 
 
 def _jit(model, method=None, static=(), **kw):
@@ -46,16 +52,14 @@ def _decode(model, static_size=(64, 64)):
                                                      method=RemoteModel.decode))
 
 
-def _randomise_heads(variables, key, scale=0.3):
+def _randomise_heads(variables, seed, scale=0.3):
     """Output heads start at zero (every output constant); give them random weights so
     the outputs depend on the inputs."""
-    leaves = jax.tree_util.tree_flatten_with_path(variables)[0]
-    keys = iter(jax.random.split(key, len(leaves)))
+    rng = np.random.default_rng(seed)
 
     def f(path, x):
-        k = next(keys)
         is_head = any(getattr(p, "key", "").startswith("head") for p in path)
-        return x + scale * jax.random.normal(k, x.shape) if is_head else x
+        return x + jnp.asarray(scale * rng.normal(size=x.shape), x.dtype) if is_head else x
 
     return jax.tree_util.tree_map_with_path(f, variables)
 
@@ -65,7 +69,7 @@ def remote():
     cfg = ModelConfig(**TINY_REMOTE)
     model = make_model(cfg)
     variables = _randomise_heads(init_params(cfg, jax.random.key(0), (64, 64)),
-                                 jax.random.key(9))
+                                 9)
     return cfg, model, variables
 
 
@@ -120,6 +124,15 @@ def test_resnet18_parameter_count_matches_torchvision(norm):
     cfg = ModelConfig(norm=norm)
     full = jax.eval_shape(lambda k: init_params(cfg, k), jax.random.key(0))
     assert sum(x.size for x in jax.tree.leaves(full["params"]["backbone"])) == 11_176_512
+
+
+def test_images_are_pixel_values_whatever_the_dtype():
+    img = _images(0, 1, 4, 4)
+    a = normalize_images(img)
+    np.testing.assert_allclose(a, normalize_images(img.astype(jnp.float32)), atol=1e-6)
+    np.testing.assert_allclose(a[0, 0, 0], (np.asarray(img[0, 0, 0]) / 255.0
+                                             - np.array([0.485, 0.456, 0.406]))
+                               / np.array([0.229, 0.224, 0.225]), rtol=1e-5)
 
 
 def test_group_counts():
@@ -186,8 +199,8 @@ def test_sampling_gradient_reaches_only_the_four_neighbours():
 def test_remote_output_shapes_and_encode_decode(remote):
     cfg, model, variables = remote
     assert set(variables) == {"params"}
-    images = _images(jax.random.key(1), 2, 64, 64)
-    pixel, heading, depth = _points(jax.random.key(2), 2, 5, (64, 64))
+    images = _images(1, 2, 64, 64)
+    pixel, heading, depth = _points(2, 2, 5, (64, 64))
 
     @jax.jit
     def run(variables, images, pixel, heading, depth):
@@ -195,20 +208,17 @@ def test_remote_output_shapes_and_encode_decode(remote):
         out = model.apply(variables, feats, pixel, heading, depth, (64, 64),
                           method=RemoteModel.decode)
         both = model.apply(variables, images, pixel, heading, depth)
-        # float images in [0, 255] give the same outputs as the uint8 ones
-        as_float = model.apply(variables, images.astype(jnp.float32), pixel, heading, depth)
-        return feats, out, both, as_float
+        return feats, out, both
 
-    feats, out, both, as_float = run(variables, images, pixel, heading, depth)
+    feats, out, both = run(variables, images, pixel, heading, depth)
     assert feats.shape == (2, 16, 16, cfg.fpn_dim)
     assert {k: v.shape for k, v in out.items()} == {
         "logits": (2, 5, 11), "regression": (2, 5), "free_logit": (2, 5)}
     for k in out:
         np.testing.assert_allclose(both[k], out[k], atol=1e-5)
-        np.testing.assert_allclose(as_float[k], out[k], atol=1e-5)
     # other image sizes work too (e.g. 96 x 128: a 24 x 32 feature map)
     shapes = jax.eval_shape(model.apply, variables, jnp.zeros((1, 96, 128, 3), jnp.uint8),
-                            *_points(jax.random.key(4), 1, 3, (96, 128)))
+                            *_points(4, 1, 3, (96, 128)))
     assert shapes["logits"].shape == (1, 3, 11)
 
 
@@ -223,8 +233,8 @@ def test_heading_and_depth_encodings():
 @pytest.mark.parametrize("switch", ["use_angle", "use_depth"])
 def test_switching_off_a_condition_removes_the_dependence(remote, switch):
     _, _, variables = remote
-    feats = jax.random.normal(jax.random.key(1), (1, 16, 16, 16))
-    pixel, heading, depth = _points(jax.random.key(2), 1, 6, (64, 64))
+    feats = _normal(1, (1, 16, 16, 16))
+    pixel, heading, depth = _points(2, 1, 6, (64, 64))
     other = dict(heading=(heading + 1.3, depth), depth=(heading, depth * 2.0 + 0.5))
     name = "heading" if switch == "use_angle" else "depth"
     for on in (True, False):
@@ -238,7 +248,7 @@ def test_switching_off_a_condition_removes_the_dependence(remote, switch):
 
 def test_decoder_output_depends_only_on_the_pixel_neighbourhood(remote):
     _, model, variables = remote
-    feats = jax.random.normal(jax.random.key(5), (1, 16, 16, 16))
+    feats = _normal(5, (1, 16, 16, 16))
     # image pixel (10.3, 20.7) at stride 4 -> feature (u, v) = (2.075, 4.675):
     # neighbours u in {2, 3}, v in {4, 5}
     pixel = jnp.array([[[10.3, 20.7], [50.0, 50.0]]])
@@ -261,14 +271,18 @@ def test_decoder_output_depends_only_on_the_pixel_neighbourhood(remote):
 
 
 def test_batchnorm_variant_updates_running_statistics():
-    cfg = ModelConfig(**TINY_REMOTE, norm="batch")
+    # the egocentric model (small, cheap to compile) shares the encoder's Norm layers
+    cfg = ModelConfig(kind="egocentric", base_width=8, stage_sizes=(1, 1), norm="batch")
     model = make_model(cfg)
-    variables = init_params(cfg, jax.random.key(0), (2, 64, 64, 3))
+    variables = init_params(cfg, jax.random.key(0), (2, 32, 32, 3))
     assert set(variables) == {"params", "batch_stats"}
-    images = _images(jax.random.key(1), 2, 64, 64)
-    pts = _points(jax.random.key(2), 2, 3, (64, 64))
-    out, upd = _jit(model, train=True, mutable=["batch_stats"])(variables, images, *pts)
+    images = _images(1, 2, 32, 32)
+    out, upd = _jit(model, train=True, mutable=["batch_stats"])(variables, images)
     assert out["logits"].shape == (2, 3, 11)
+    # the remote model's BatchNorm variant has the same parameter tree plus batch_stats
+    rcfg = ModelConfig(**TINY_REMOTE, norm="batch")
+    shapes = jax.eval_shape(lambda k: init_params(rcfg, k), jax.random.key(0))
+    assert set(shapes) == {"params", "batch_stats"}
     old = jax.tree.leaves(variables["batch_stats"])
     new = jax.tree.leaves(upd["batch_stats"])
     assert any(float(jnp.abs(a - b).max()) > 0 for a, b in zip(old, new))
@@ -278,23 +292,30 @@ def test_batchnorm_variant_updates_running_statistics():
 
 
 def test_egocentric_shapes():
-    cfg = ModelConfig(kind="egocentric", base_width=8)
+    cfg = ModelConfig(kind="egocentric", base_width=8, stage_sizes=(1, 1, 1))
     model = make_model(cfg)
     assert isinstance(model, EgocentricModel)
     variables = init_params(cfg, jax.random.key(0))
-    out = _jit(model)(variables, _images(jax.random.key(1), 3, 32, 32))
+    out = _jit(model)(variables, _images(1, 3, 32, 32))
     assert {k: v.shape for k, v in out.items()} == {"logits": (3, 3, 11),
                                                      "regression": (3, 3)}
+    # zero-initialised heads: a fresh model predicts the uniform distribution
+    assert float(jnp.abs(out["logits"]).max()) == 0.0
+    # the default ResNet-14 at the paper's width, by shape only
+    full = ModelConfig(kind="egocentric")
+    shapes = jax.eval_shape(lambda k: make_model(full).apply(
+        init_params(full, k), jnp.zeros((5, 32, 32, 3), jnp.uint8)), jax.random.key(0))
+    assert shapes["logits"].shape == (5, 3, 11) and shapes["regression"].shape == (5, 3)
 
 
 def test_supervised_shapes():
     kw = dict(kind="supervised", base_width=8, embed_dim=32, decoder_channels=16,
-              stage_sizes=(1, 1, 1, 1))
+              stage_sizes=(1, 1))
     cfg = ModelConfig(**kw, out_size=16)
     model = make_model(cfg)
     assert isinstance(model, SupervisedModel)
     variables = init_params(cfg, jax.random.key(0), (2, 64, 64, 3))
-    out = _jit(model)(variables, _images(jax.random.key(1), 2, 64, 64))
+    out = _jit(model)(variables, _images(1, 2, 64, 64))
     assert out["floorplan_logits"].shape == (2, 16, 16)
     assert bool(jnp.isfinite(out["floorplan_logits"]).all())
     big = make_model(ModelConfig(**kw))  # the default 64 x 64 grid
@@ -310,7 +331,7 @@ def test_paper_supervised_embedding_is_2048():
 
 
 def test_init_params_matches_flax_init_structure_and_distributions():
-    cfg = ModelConfig(kind="supervised", base_width=32, norm="batch", embed_dim=1024)
+    cfg = ModelConfig(kind="supervised", base_width=16, norm="batch", embed_dim=512)
     model = make_model(cfg)
     ref = jax.eval_shape(lambda k: model.init(k, jnp.zeros((1, 64, 64, 3), jnp.uint8)),
                          jax.random.key(0))
@@ -319,11 +340,11 @@ def test_init_params_matches_flax_init_structure_and_distributions():
     assert jax.tree.map(lambda x: (x.shape, x.dtype), got) == jax.tree.map(
         lambda x: (x.shape, x.dtype), ref)
     p, bs = got["params"], got["batch_stats"]
-    k = p["backbone"]["stage4_block2"]["conv2"]["kernel"]  # 3 x 3 x 256 x 256
-    assert float(k.std()) == pytest.approx(math.sqrt(2 / (9 * 256)), rel=0.01)
+    k = p["backbone"]["stage4_block2"]["conv2"]["kernel"]  # 3 x 3 x 128 x 128
+    assert float(k.std()) == pytest.approx(math.sqrt(2 / (9 * 128)), rel=0.02)
     assert abs(float(k.mean())) < 1e-3
-    d = p["embed"]["kernel"]  # 256 x 1024
-    assert float(d.std()) == pytest.approx(math.sqrt(1 / 256), rel=0.01)
+    d = p["embed"]["kernel"]  # 128 x 512
+    assert float(d.std()) == pytest.approx(math.sqrt(1 / 128), rel=0.02)
     assert float(jnp.abs(p["head_floorplan"]["kernel"]).max()) == 0.0
     assert float(jnp.abs(p["embed"]["bias"]).max()) == 0.0
     norm = p["backbone"]["stem_norm"]["BatchNorm_0"]
@@ -421,20 +442,20 @@ def test_tiny_batch_overfits_and_jit_traces_once():
     cfg = ModelConfig(**TINY_REMOTE)
     model = make_model(cfg)
     params = init_params(cfg, jax.random.key(0), (4, 64, 64, 3))["params"]
-    images = _images(jax.random.key(1), 4, 64, 64)
-    pixel, heading, depth = _points(jax.random.key(2), 4, 8, (64, 64))
-    label = jax.random.randint(jax.random.key(3), (4, 8), 0, 11)
-    mask = jnp.ones((4, 8), bool)
+    batch = dict(images=_images(1, 4, 64, 64), label=jnp.asarray(
+        np.random.default_rng(3).integers(0, 11, (4, 8))), mask=jnp.ones((4, 8), bool))
+    batch["pixel"], batch["heading"], batch["depth"] = _points(2, 4, 8, (64, 64))
     opt = optax.adam(3e-3)
     traces = []
 
     @jax.jit
-    def step(params, state):
-        traces.append(1)
+    def step(params, state, b):
+        traces.append(1)  # runs once per trace
 
         def loss_fn(p):
-            out = model.apply({"params": p}, images, pixel, heading, depth, train=True)
-            return losses.classification_nll(out["logits"], label, mask)[0]
+            out = model.apply({"params": p}, b["images"], b["pixel"], b["heading"],
+                              b["depth"], train=True)
+            return losses.classification_nll(out["logits"], b["label"], b["mask"])[0]
 
         loss, g = jax.value_and_grad(loss_fn)(params)
         upd, state = opt.update(g, state, params)
@@ -442,9 +463,9 @@ def test_tiny_batch_overfits_and_jit_traces_once():
 
     state = opt.init(params)
     first = None
-    for _ in range(150):
-        params, state, loss = step(params, state)
+    for _ in range(100):
+        params, state, loss = step(params, state, batch)
         first = float(loss) if first is None else first
-    assert first == pytest.approx(math.log(11), abs=0.5)
-    assert float(loss) < 0.05, float(loss)
+    assert first == pytest.approx(math.log(11), abs=1e-5)  # zero-initialised heads
+    assert float(loss) < 0.01, float(loss)  # about 1e-4 after 50 steps
     assert len(traces) == 1

@@ -20,6 +20,7 @@ silently wrong. Values are deterministic for a given key (Threefry, the default)
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -56,24 +57,31 @@ def variables_like(shapes, key) -> dict:
     for kpath, leaf in flat:
         path = tuple(getattr(k, "key", str(k)) for k in kpath)
         kind, value = _rule(path, tuple(leaf.shape))
-        rules.append((path, leaf, kind, value, total))
+        rules.append((path, tuple(leaf.shape), jnp.dtype(leaf.dtype).name, kind, value,
+                      total))
         if kind == "normal":
-            total += leaf.size
+            total += math.prod(leaf.shape)
+    return _builder(tuple(rules), total)(key)
+
+
+@functools.lru_cache(maxsize=32)
+def _builder(rules: tuple, total: int):
+    """One small jitted XLA program per variable layout (one Threefry draw, then
+    slices), cached so repeated inits of the same model compile once; traceable, e.g.
+    under jax.eval_shape."""
 
     def build(key):
         draw = jax.random.normal(key, (max(total, 1),), jnp.float32)
         out: dict = {}
-        for path, leaf, kind, value, start in rules:
+        for path, shape, dtype, kind, value, start in rules:
             if kind == "normal":
-                arr = draw[start:start + leaf.size].reshape(leaf.shape) * value
+                arr = draw[start:start + math.prod(shape)].reshape(shape) * value
             else:
-                arr = jnp.full(leaf.shape, value, jnp.float32)
+                arr = jnp.full(shape, value, jnp.float32)
             node = out
             for p in path[:-1]:
                 node = node.setdefault(p, {})
-            node[path[-1]] = arr.astype(leaf.dtype)
+            node[path[-1]] = arr.astype(dtype)
         return out
 
-    # one small XLA program (one Threefry draw, then slices); traceable, e.g. under
-    # jax.eval_shape
-    return jax.jit(build)(key)
+    return jax.jit(build)
