@@ -138,6 +138,11 @@ class TrainConfig:
     def warmup_steps(self) -> int:
         return int(round(self.warmup_frac * self.steps))
 
+    def key(self) -> str:
+        """Canonical JSON of the config: equal configs give equal keys (for caches of
+        compiled functions and for comparing runs)."""
+        return json.dumps(self.to_dict(), sort_keys=True)
+
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["model"] = self.model_config().to_dict()

@@ -12,9 +12,10 @@ Remote batch (B frames, P points each): image (B,H,W,3) uint8; pixel (B,P,2) flo
 depth (B,P) m, z-depth of the floor point; label (B,P) int32 steps to collision
 (0..cap, cap = "cap or more"); collided (B,P) bool (free-space target); mask (B,P) bool
 (valid collision-replay sample); free_mask (B,P) bool (valid free-space sample);
-visible (B,P) bool (the point is not occluded in the frame).
+visible (B,P) bool (the point is not occluded in the frame); frame (B,3) int32 the
+(scene, walk, step) the frame was rendered from.
 Egocentric batch: image (B,h,w,3) uint8; action (B,) int32 next action (0 left,
-1 forward, 2 right); label (B,) int32; mask (B,) bool.
+1 forward, 2 right); label (B,) int32; mask (B,) bool; frame (B,3) int32.
 """
 from __future__ import annotations
 
@@ -32,6 +33,7 @@ from ..dataset import load_split, scenes_from_chunk
 from ..render import make_renderer
 from ..scene.core import Scene, index_scene
 from .config import TrainConfig
+from .step import cached
 
 _KEYS = ("pose", "est_pose", "action", "collided")
 
@@ -153,7 +155,7 @@ def _remote_frame(key, data: WalkData, config: TrainConfig, render_fn, train: bo
     pixel, depth, in_img = replay.floor_projection(jnp.zeros(3, jnp.float32), ground, cam)
     inside = replay.in_square(ground[..., 0], ground[..., 1], rc)
     mask = smp.mask & in_img & inside
-    visible = replay.visible(out.depth, pixel, depth)
+    visible = replay.visible(out.depth, pixel, depth, camera=cam)
     heading = smp.heading
     flip, dx = _flip_shift(k_aug, config, train)
     W = cam.width
@@ -163,7 +165,8 @@ def _remote_frame(key, data: WalkData, config: TrainConfig, render_fn, train: bo
     image = _augment_image(out.rgb, flip, dx)
     return {"image": image, "pixel": jnp.stack([px, pixel[..., 1]], -1),
             "heading": heading, "depth": depth, "label": smp.label,
-            "collided": smp.collided, "mask": mask, "free_mask": mask, "visible": visible}
+            "collided": smp.collided, "mask": mask, "free_mask": mask, "visible": visible,
+            "frame": jnp.stack([s, n, i]).astype(jnp.int32)}
 
 
 def _ego_frame(key, data: WalkData, config: TrainConfig, render_fn, train: bool):
@@ -180,7 +183,8 @@ def _ego_frame(key, data: WalkData, config: TrainConfig, render_fn, train: bool)
     a = ego.next_action[i]
     a = jnp.where(flip, 2 - a, a)  # mirrored: a left turn looks like a right turn
     return {"image": _augment_image(out.rgb, flip, dx), "action": a.astype(jnp.int32),
-            "label": ego.label[i], "mask": ego.valid[i]}
+            "label": ego.label[i], "mask": ego.valid[i],
+            "frame": jnp.stack([s, n, i]).astype(jnp.int32)}
 
 
 @functools.lru_cache(maxsize=16)
@@ -188,9 +192,12 @@ def _renderer(camera):
     return make_renderer(camera)
 
 
-def make_batch_fn(config: TrainConfig, *, train: bool = True, batch: int | None = None):
+@cached
+def make_batch_fn(config: TrainConfig, *, train: bool = True, batch: int | None = None,
+                  sharded: bool = False):
     """A jitted `batch_fn(data: WalkData, key) -> batch dict` of `batch` (default
-    `config.batch_frames`) frames. With `train`, augmentations are applied."""
+    `config.batch_frames`) frames. With `train`, augmentations are applied. sharded:
+    the batch axis of the outputs is split over all local devices (data parallel)."""
     B = int(batch or config.batch_frames)
     render_fn = _renderer(config.camera)
     frame = _remote_frame if config.task == "remote" else _ego_frame
@@ -199,6 +206,11 @@ def make_batch_fn(config: TrainConfig, *, train: bool = True, batch: int | None 
         keys = jax.random.split(key, B)
         return jax.vmap(lambda k: frame(k, data, config, render_fn, train))(keys)
 
+    if sharded:
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+        mesh = Mesh(np.array(jax.devices()), ("data",))
+        return jax.jit(batch_fn, out_shardings=NamedSharding(mesh, PartitionSpec("data")))
     return jax.jit(batch_fn)
 
 
@@ -233,6 +245,7 @@ def label_prior(data: WalkData, config: TrainConfig, *, batches: int = 64,
     return np.log(p).astype(np.float32)
 
 
+@cached
 def _label_sampler(config: TrainConfig):
     B, P = config.batch_frames, config.points_per_frame
 

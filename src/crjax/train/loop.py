@@ -228,9 +228,7 @@ def train_and_evaluate(config: TrainConfig, data_dir: str | Path, workdir: str |
     start = int(jax.device_get(state.step))
     log = _Log(workdir, start, tensorboard)
 
-    batch_fn = make_batch_fn(config, train=True)
-    if batch_sharding is not None:
-        batch_fn = jax.jit(batch_fn, out_shardings=batch_sharding)
+    batch_fn = make_batch_fn(config, train=True, sharded=batch_sharding is not None)
     step_fn = make_train_step(config)
     eval_step = make_eval_step(config)
     eval_batch = make_batch_fn(config, train=False)

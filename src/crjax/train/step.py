@@ -20,7 +20,7 @@ import optax
 from flax import struct
 
 from ..models import losses as L
-from ..models import make_model
+from ..models import init_params, make_model
 from .config import TrainConfig
 
 
@@ -72,10 +72,9 @@ def example_inputs(config: TrainConfig, batch: int = 1) -> tuple:
     return (img,)
 
 
-def init_state(config: TrainConfig, key: jax.Array) -> TrainState:
-    """A fresh state: parameters from `key`, Adam moments at zero."""
-    model = make_model(config.model_config())
-    variables = model.init(key, *example_inputs(config), train=False)
+def _init(config: TrainConfig, key: jax.Array) -> TrainState:
+    mc = config.model_config()
+    variables = init_params(mc, key, (1, config.camera.height, config.camera.width, 3))
     params = variables["params"]
     batch_stats = variables.get("batch_stats", {})
     opt_state = optimizer(config).init(params)
@@ -83,9 +82,30 @@ def init_state(config: TrainConfig, key: jax.Array) -> TrainState:
                       batch_stats=batch_stats, opt_state=opt_state)
 
 
+def cached(build):
+    """Memoise a factory of compiled functions on the config's canonical key, so runs
+    with equal configs in one process (resumes, tests, sweeps) share compilations."""
+    cache: dict = {}
+
+    @functools.wraps(build)
+    def get(config: TrainConfig, *args, **kw):
+        k = (config.key(), args, tuple(sorted(kw.items())))
+        if k not in cache:
+            cache[k] = build(config, *args, **kw)
+        return cache[k]
+
+    return get
+
+
+def init_state(config: TrainConfig, key: jax.Array) -> TrainState:
+    """A fresh state: parameters from `key` (`crjax.models.init_params`), Adam moments
+    at zero."""
+    return _init(config, key)
+
+
 def abstract_state(config: TrainConfig) -> TrainState:
     """Shapes and dtypes of `init_state` without computing it (for restoring)."""
-    return jax.eval_shape(lambda: init_state(config, jax.random.key(0)))
+    return jax.eval_shape(lambda k: _init(config, k), jax.random.key(0))
 
 
 def param_count(params) -> int:
@@ -129,6 +149,7 @@ def _norm(tree) -> jax.Array:
     return optax.global_norm(tree)
 
 
+@cached
 def make_train_step(config: TrainConfig):
     """`train_step(state, batch) -> (state, metrics)`, jitted with the state donated.
 
@@ -161,6 +182,7 @@ def make_train_step(config: TrainConfig):
     return jax.jit(train_step, donate_argnums=0)
 
 
+@cached
 def make_eval_step(config: TrainConfig):
     """`eval_step(state, batch) -> dict(loss_sum, count, nll_sum, prior_nll_sum)`:
     sums over the valid samples of `batch` (no augmentation, no state change).

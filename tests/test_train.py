@@ -1,0 +1,242 @@
+"""Training: schedule, one step per head, overfitting, checkpoints, resume, bad input."""
+import dataclasses
+import json
+import shutil
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from crjax import dataset
+from crjax.config import ConfigError, WalkConfig
+from crjax.models import losses as L
+from crjax.train import TrainConfig, TrainError, train_and_evaluate
+from crjax.train.data import load_walk_data, make_batch_fn, step_key
+from crjax.train.loop import CKPT_DIR, METRICS_FILE
+from crjax.train.step import init_state, make_train_step, schedule
+
+TINY_MODEL = {"base_width": 4, "stage_sizes": [1, 1, 1, 1], "fpn_dim": 8, "mlp": [16, 16]}
+TINY_EGO = {"kind": "egocentric", "base_width": 4, "stage_sizes": [1, 1]}
+
+
+def tiny(**kw) -> TrainConfig:
+    base = dict(model=TINY_MODEL, steps=6, batch_frames=4, points_per_frame=8,
+                checkpoint_every=3, eval_every=100, log_every=2, val_frames=4)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory):
+    return dataset.generate(tmp_path_factory.mktemp("train") / "ds",
+                            splits={"train": 3, "val": 1, "test": 1}, grid=(96, 96),
+                            config=WalkConfig(steps=120, walks_per_scene=2), progress=False)
+
+
+@pytest.fixture(scope="module")
+def walks(data_dir):
+    return load_walk_data(data_dir, "train", tiny())
+
+
+# ------------------------------------------------------------------ schedule
+def test_schedule_values():
+    cfg = tiny(steps=1000)
+    lr = schedule(cfg)
+    assert float(lr(0)) == pytest.approx(2e-5, rel=1e-6)
+    assert float(lr(300)) == pytest.approx(2e-4, rel=1e-6)
+    assert float(lr(1000)) == pytest.approx(1e-5, rel=1e-6)
+    vals = np.array([float(lr(s)) for s in range(0, 1001, 10)])
+    assert np.all(np.diff(vals[:31]) > 0) and np.all(np.diff(vals[30:]) < 0)
+    # the half-cosine midpoints
+    assert float(lr(150)) == pytest.approx((2e-5 + 2e-4) / 2, rel=1e-5)
+    assert float(lr(650)) == pytest.approx((2e-4 + 1e-5) / 2, rel=1e-5)
+
+
+def test_config_errors_name_the_field(tmp_path):
+    with pytest.raises(ConfigError, match="train.loss"):
+        TrainConfig(loss="hinge")
+    with pytest.raises(ConfigError, match="train.loss"):
+        TrainConfig(task="egocentric", loss="free_space", model={"kind": "egocentric"})
+    with pytest.raises(ConfigError, match="model.image_size"):
+        TrainConfig(model={"image_size": [128, 128]})
+    with pytest.raises(ConfigError, match="replay"):
+        TrainConfig(replay={"cap": 0})
+    with pytest.raises(ConfigError, match="unknown fields"):
+        TrainConfig.from_dict({"stpes": 3})
+    p = tmp_path / "bad.json"
+    p.write_text("{not json")
+    with pytest.raises(ConfigError, match="not valid JSON"):
+        TrainConfig.load(p)
+    cfg = tiny()
+    assert TrainConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == TrainConfig.from_dict(
+        cfg.to_dict())
+
+
+# ------------------------------------------------------------------ batches
+def test_batches_are_deterministic_and_rendered_exactly(walks, data_dir):
+    cfg = tiny()
+    fn = make_batch_fn(cfg, train=False)
+    a = fn(walks, step_key(0, 5))
+    b = fn(walks, step_key(0, 5))
+    for k in a:
+        np.testing.assert_array_equal(np.asarray(a[k]), np.asarray(b[k]))
+    c = fn(walks, step_key(0, 6))
+    assert not np.array_equal(np.asarray(a["frame"]), np.asarray(c["frame"]))
+    # frames are exactly what the dataset's renderer gives for the stored pose
+    arrays = dataset.load_split(data_dir, "train")
+    for f, img in zip(np.asarray(a["frame"]), np.asarray(a["image"])):
+        s, n, i = f
+        scene = dataset.scene_from_arrays(arrays, int(s))
+        rgb, _ = dataset.render_walks(scene, arrays["pose"][s, n, i:i + 1], cfg.camera)
+        np.testing.assert_array_equal(rgb[0], img)
+    m = np.asarray(a["mask"])
+    assert m.any()
+    lab = np.asarray(a["label"])[m]
+    assert lab.min() >= 0 and lab.max() <= 10
+    px = np.asarray(a["pixel"])[m]
+    assert (px >= 0).all() and (px[:, 0] < cfg.camera.width).all()
+
+
+def test_flip_mirrors_pixels_headings_and_image(walks):
+    cfg = tiny(shift_frac=0.0, jitter_m=0.0)
+    plain = make_batch_fn(cfg, train=False)(walks, step_key(1, 0))
+    aug = make_batch_fn(cfg, train=True)(walks, step_key(1, 0))
+    np.testing.assert_array_equal(np.asarray(plain["frame"]), np.asarray(aug["frame"]))
+    W = cfg.camera.width
+    flipped = 0
+    for b in range(cfg.batch_frames):
+        pi, ai = np.asarray(plain["image"][b]), np.asarray(aug["image"][b])
+        m = np.asarray(plain["mask"][b])
+        if np.array_equal(pi, ai) and not np.array_equal(pi, pi[:, ::-1]):
+            np.testing.assert_allclose(aug["pixel"][b][m], plain["pixel"][b][m], atol=1e-5)
+            continue
+        flipped += 1
+        np.testing.assert_array_equal(ai, pi[:, ::-1])
+        np.testing.assert_allclose(aug["pixel"][b][m, 0], W - plain["pixel"][b][m, 0], atol=1e-4)
+        np.testing.assert_allclose(aug["pixel"][b][m, 1], plain["pixel"][b][m, 1], atol=1e-5)
+        np.testing.assert_allclose(aug["heading"][b][m], -plain["heading"][b][m], atol=1e-6)
+    assert flipped >= 1  # 4 fair coins: P(no flip) = 1/16 for this fixed key; it flips
+
+
+# ------------------------------------------------------------------ steps
+@pytest.mark.parametrize("loss", ["classification", "regression_l1", "regression_l2",
+                                  "free_space"])
+def test_one_remote_step_per_head(walks, loss):
+    cfg = tiny(loss=loss, model={**TINY_MODEL, "use_angle": loss != "free_space"})
+    if loss == "free_space":
+        w = load_walk_data  # free-space uses the same walks, a different validity mask
+        del w
+    batch = make_batch_fn(cfg)(walks, step_key(0, 0))
+    state = init_state(cfg, jax.random.key(0))
+    p0 = jax.tree.map(np.asarray, state.params)
+    step = make_train_step(cfg)
+    state, m = step(state, batch)
+    assert int(state.step) == 1
+    assert np.isfinite(float(m["loss"])) and float(m["count"]) > 0
+    assert float(m["grad_norm"]) > 0 and float(m["update_norm"]) > 0
+    changed = jax.tree.map(lambda a, b: not np.array_equal(a, np.asarray(b)), p0, state.params)
+    assert any(jax.tree.leaves(changed))
+
+
+@pytest.mark.parametrize("loss", ["classification", "regression_l1"])
+def test_one_egocentric_step(walks, data_dir, loss):
+    cfg = TrainConfig(task="egocentric", loss=loss, model=TINY_EGO, steps=4, batch_frames=4)
+    ego = load_walk_data(data_dir, "train", cfg)
+    batch = make_batch_fn(cfg)(ego, step_key(0, 0))
+    assert batch["image"].shape == (4, 32, 32, 3)
+    assert set(np.asarray(batch["action"]).tolist()) <= {0, 1, 2}
+    state = init_state(cfg, jax.random.key(0))
+    state, m = make_train_step(cfg)(state, batch)
+    assert np.isfinite(float(m["loss"])) and float(m["count"]) == 4
+
+
+def test_tiny_batch_overfits_and_traces_once(walks):
+    cfg = tiny(steps=150, lr_init=3e-3, lr_peak=3e-3, lr_end=3e-3,
+               model={**TINY_MODEL, "base_width": 8, "fpn_dim": 16, "mlp": [32, 32]})
+    batch = make_batch_fn(cfg, train=False)(walks, step_key(0, 0))
+    state = init_state(cfg, jax.random.key(0))
+    step = make_train_step(cfg)
+    losses = []
+    for _ in range(150):
+        state, m = step(state, batch)
+        losses.append(float(m["loss"]))
+    assert losses[0] > 1.0
+    assert losses[-1] < 0.3 * losses[0], (losses[0], losses[-1])
+    assert step._cache_size() == 1  # one compilation for 150 calls
+
+
+# ------------------------------------------------------------------ the loop
+def _params(state):
+    return jax.tree.map(np.asarray, jax.device_get(state.params))
+
+
+def test_resume_equals_uninterrupted_and_checkpoints_round_trip(data_dir, tmp_path):
+    cfg = tiny()
+    full = train_and_evaluate(cfg, data_dir, tmp_path / "full", progress=False,
+                              tensorboard=False)
+    part = train_and_evaluate(cfg, data_dir, tmp_path / "part", progress=False,
+                              stop_after=3, tensorboard=False)
+    assert int(part["state"].step) == 3 and "val" not in part
+    steps = sorted(int(p.name) for p in (tmp_path / "part" / CKPT_DIR).iterdir() if p.name.isdigit())
+    assert steps == [3]
+    # the log of a killed run's extra steps is dropped on resume
+    with open(tmp_path / "part" / METRICS_FILE, "a") as f:
+        f.write(json.dumps({"step": 5, "kind": "train", "loss": 9.0}) + "\n")
+    resumed = train_and_evaluate(cfg, data_dir, tmp_path / "part", progress=False,
+                                 tensorboard=False)
+    assert int(resumed["state"].step) == cfg.steps
+    a, b = _params(full["state"]), _params(resumed["state"])
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+        np.testing.assert_array_equal(x, y)
+    assert resumed["val"] == full["val"]
+    recs = [json.loads(l) for l in (tmp_path / "part" / METRICS_FILE).read_text().splitlines()]
+    assert [r["step"] for r in recs if r["kind"] == "train"] == [2, 3, 4, 6]
+    # round trip: a finished run restores its last checkpoint bit for bit
+    again = train_and_evaluate(cfg, data_dir, tmp_path / "full", progress=False,
+                               tensorboard=False)
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(_params(again["state"]))):
+        np.testing.assert_array_equal(x, y)
+    assert (tmp_path / "full" / "final.json").is_file()
+    assert list((tmp_path / "full").glob("events.out.tfevents.*")) == []
+
+
+def test_refuses_other_runs_and_bad_checkpoints(data_dir, tmp_path):
+    cfg = tiny(steps=3)
+    wd = tmp_path / "run"
+    train_and_evaluate(cfg, data_dir, wd, progress=False, stop_after=3)
+    assert list(wd.glob("events.out.tfevents.*"))  # TensorBoard scalars were written
+    with pytest.raises(TrainError, match="different training run"):
+        train_and_evaluate(tiny(steps=4), data_dir, wd, progress=False)
+    other = tmp_path / "junk"
+    other.mkdir()
+    (other / "x.txt").write_text("x")
+    with pytest.raises(TrainError, match="not empty"):
+        train_and_evaluate(cfg, data_dir, other, progress=False)
+    # corrupt the checkpoint's arrays
+    ck = wd / CKPT_DIR / "3" / "state"
+    for p in ck.rglob("*"):
+        if p.is_file() and p.stat().st_size > 0 and "METADATA" not in p.name:
+            p.write_bytes(b"garbage")
+    with pytest.raises(TrainError, match="corrupt"):
+        train_and_evaluate(cfg, data_dir, wd, progress=False)
+    # --force starts over
+    out = train_and_evaluate(tiny(steps=4), data_dir, wd, progress=False, force=True,
+                             tensorboard=False)
+    assert int(out["state"].step) == 4
+
+
+def test_non_finite_loss_stops_and_keeps_last_good_checkpoint(data_dir, tmp_path):
+    cfg = tiny(steps=40, lr_init=1e6, lr_peak=1e6, lr_end=1e6, checkpoint_every=1)
+    wd = tmp_path / "nan"
+    with pytest.raises(TrainError, match="non-finite"):
+        train_and_evaluate(cfg, data_dir, wd, progress=False, tensorboard=False)
+    saved = sorted(int(p.name) for p in (wd / CKPT_DIR).iterdir() if p.name.isdigit())
+    assert saved, "the good steps before the blow-up were checkpointed"
+    from crjax.train.loop import _manager, restore_checkpoint, run_record
+
+    mngr = _manager(wd, cfg)
+    state = restore_checkpoint(mngr, cfg, run_record(cfg, data_dir), saved[-1])
+    mngr.close()
+    finite = [bool(np.all(np.isfinite(x))) for x in jax.tree.leaves(state.params)]
+    assert all(finite)
