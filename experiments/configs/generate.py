@@ -24,11 +24,12 @@ def remote(loss, angle, scale):
              "image_size": [64, 64] if cpu else [256, 256]}
     size = 64 if cpu else 256
     batch = 32 if cpu else 64
-    steps = 2000 if cpu else 20 * FRAMES // batch
+    steps = 3000 if cpu else 20 * FRAMES // batch
     return {"comment": f"remote {loss}, {'with' if angle else 'without'} angle, {scale} scale",
             "task": "remote", "loss": loss, "model": model,
             "camera": {"width": size, "height": size, "hfov_deg": 90.0, "height_m": 1.5,
-                       "pitch_deg": -30.0},
+                       "pitch_deg": 0.0},
+            "replay": {"cap": 10, "square_near": 1.5, "square_size": 4.0},
             "steps": steps, "batch_frames": batch, "points_per_frame": 64 if cpu else 128,
             "checkpoint_every": 250 if cpu else 5000, "eval_every": 500 if cpu else 20000,
             "log_every": 10 if cpu else 100, "val_frames": 256 if cpu else 2048}

@@ -1,5 +1,6 @@
 """`make bench`: agent steps/s and RGB-D frames/s, each beside a reference measured in the
-same run (a NumPy loop doing the same walk; trimesh + embree ray casting of the same mesh).
+same run (a NumPy loop doing the same walk; trimesh + embree ray casting of the same mesh),
+and training throughput per model with the share of time spent waiting for input.
 
     python -m crjax.bench [--out out/bench.json] [--quick]
 
@@ -53,6 +54,13 @@ def main(argv: list[str] | None = None) -> int:
     print("\nRGB-D frames per second", flush=True)
     result["render"] = bench_render()
     print(_table(result["render"], list(result["render"][0].keys())), flush=True)
+    print("\ntraining throughput (CPU-scale configs; input wait = share of loop time the "
+          "step waits for its batch)", flush=True)
+    from .bench_train import bench_train
+
+    result["train"] = bench_train(steps=6 if args.quick else 12, repeats=3 if args.quick else 5)
+    cols = list(dict.fromkeys(k for r in result["train"] for k in r))
+    print(_table(result["train"], cols), flush=True)
     from .atomic import atomic_write_bytes
 
     atomic_write_bytes(args.out, json.dumps(result, indent=1).encode())

@@ -17,7 +17,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["contact_sheet", "topdown", "scene_image"]
+__all__ = ["contact_sheet", "topdown", "scene_image", "training_curves"]
 
 _WALK_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#17becf", "#e377c2",
                 "#8c564b", "#bcbd22", "#7f7f7f", "#d62728")
@@ -290,3 +290,48 @@ def topdown(scene: Any, trajectories: Any, path: str | os.PathLike, max_walks: i
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8,
                    frameon=False, bbox_to_anchor=(0.5, 0.0))
     return _save(fig, path, dpi)
+
+
+def training_curves(metrics_jsonl: str | os.PathLike, path: str | os.PathLike,
+                    title: str = "") -> str:
+    """Training loss and learning rate per step, and validation NLL against the
+    label-frequency prior, from a run's metrics.jsonl (`crjax.train`)."""
+    import json
+
+    recs = []
+    with open(metrics_jsonl) as f:
+        for line in f:
+            line = line.strip()
+            if line:
+                recs.append(json.loads(line))
+    tr = [r for r in recs if r.get("kind") == "train"]
+    va = [r for r in recs if r.get("kind") == "val"]
+    fig = _new_figure(10, 3.6)
+    ax1, ax2 = fig.subplots(1, 2, gridspec_kw={"wspace": 0.5})
+    if tr:
+        steps = np.array([r["step"] for r in tr])
+        loss = np.array([r["loss"] for r in tr])
+        ax1.plot(steps, loss, color="#9ecae1", lw=0.8, label="train loss")
+        k = max(1, len(loss) // 20)
+        if len(loss) >= 2 * k and k > 1:
+            sm = np.convolve(loss, np.ones(k) / k, mode="valid")
+            ax1.plot(steps[k - 1:], sm, color="#08519c", lw=1.5, label=f"mean of {k}")
+        ax1.set_xlabel("step")
+        ax1.set_ylabel("loss")
+        lr = ax1.twinx()
+        lr.plot(steps, [r["lr"] for r in tr], color="#999999", lw=1, ls="--")
+        lr.set_ylabel("learning rate", color="#777777")
+        ax1.legend(loc="upper right", fontsize=8)
+    ax1.set_title("training")
+    if va:
+        vs = [r["step"] for r in va]
+        ax2.plot(vs, [r["loss"] for r in va], "o-", color="#08519c", label="validation loss")
+        if "prior_nll" in va[0]:
+            ax2.plot(vs, [r["prior_nll"] for r in va], "--", color="#d62728",
+                     label="label-frequency prior NLL")
+        ax2.legend(fontsize=8)
+        ax2.set_xlabel("step")
+    ax2.set_title("validation (fixed frames and points)")
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path, 100)

@@ -21,9 +21,12 @@ LOSSES = {
     "remote": ("classification", "regression_l1", "regression_l2", "free_space"),
     "egocentric": ("classification", "regression_l1", "regression_l2"),
 }
-# the paper's remote camera is forward facing at 1.5 m; we pitch it down 30 degrees so
-# the 4 m x 4 m square in front of the agent (from 0.5 m) is mostly in view
-REMOTE_CAMERA = CameraConfig(width=64, height=64, hfov_deg=90.0, height_m=1.5, pitch_deg=-30.0)
+# the paper's camera: forward facing (pitch 0), 1.5 m above the floor, 90 degree field of
+# view. Its floor is in view from 1.5 m ahead, so the 4 m x 4 m label / evaluation square
+# starts there (REMOTE_REPLAY: forward 1.5 .. 5.5 m, left -2 .. 2 m; 98 % of it projects
+# into the image). A pitched camera sees more floor per pixel but renders about 4x slower.
+REMOTE_CAMERA = CameraConfig(width=64, height=64, hfov_deg=90.0, height_m=1.5, pitch_deg=0.0)
+REMOTE_REPLAY = {"cap": 10, "square_near": 1.5, "square_size": 4.0}
 EGOCENTRIC_CAMERA = CameraConfig(width=32, height=32, hfov_deg=90.0, height_m=1.5, pitch_deg=0.0)
 
 
@@ -69,7 +72,7 @@ class TrainConfig:
     loss: str = "classification"
     model: dict = dataclasses.field(default_factory=dict)
     camera: CameraConfig | None = None
-    replay: dict = dataclasses.field(default_factory=dict)
+    replay: dict = dataclasses.field(default_factory=lambda: dict(REMOTE_REPLAY))
     steps: int = 3000
     batch_frames: int = 32
     points_per_frame: int = 32

@@ -245,8 +245,12 @@ def train_and_evaluate(config: TrainConfig, data_dir: str | Path, workdir: str |
     last_eval: dict = {}
     try:
         nxt = batch_fn(train, step_key(config.seed, start)) if start < end else None
+        wait = 0.0
         for s in range(start, end):
             batch = nxt
+            tw = time.perf_counter()  # time the step waits for its input batch
+            jax.block_until_ready(batch)
+            wait += time.perf_counter() - tw
             state, metrics = step_fn(state, batch)
             if s + 1 < end:  # dispatch the next batch before waiting on this step
                 nxt = batch_fn(train, step_key(config.seed, s + 1))
@@ -261,7 +265,9 @@ def train_and_evaluate(config: TrainConfig, data_dir: str | Path, workdir: str |
             if done % config.log_every == 0 or done == end:
                 now = time.perf_counter()
                 rate = n_log * B / max(now - t_log, 1e-9)
-                log.write(done, "train", {**m, "frames_per_s": rate})
+                log.write(done, "train", {**m, "frames_per_s": rate,
+                                          "input_wait_frac": wait / max(now - t_log, 1e-9)})
+                wait = 0.0
                 if bar is not None:
                     bar.set_postfix(loss=f"{float(m['loss']):.3f}", fps=f"{rate:.0f}")
                 t_log, n_log = now, 0

@@ -1,0 +1,128 @@
+"""Training throughput: samples per second per model and the share of step time spent
+waiting for input (goal: under 5 %), measured on the CPU-scale configs.
+
+`python -m crjax.bench_train` prints a table; `bench_train()` returns its rows. For each
+config it builds a small dataset (procedural homes, the default walks), then measures,
+as medians of repeats after a warm-up:
+
+- `batch_ms`: one batch alone (render the frames on the fly + collision-replay samples +
+  augmentation), `block_until_ready`;
+- `step_ms`: one jitted train step alone on a ready batch;
+- the training loop exactly as `crjax.train` runs it (the next batch is dispatched before
+  the host waits on the current step, and the time the step waits for its batch is
+  summed): `frames_per_s`, `points_per_s` (remote: valid floor points trained on) and
+  `input_wait_frac` = waiting time / loop time.
+"""
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .benchutil import median_time
+
+CONFIGS = ("cpu/remote_classification.json", "cpu/egocentric_classification.json")
+
+
+def _configs_dir() -> Path:
+    return Path(__file__).resolve().parents[2] / "experiments" / "configs"
+
+
+def _dataset(root: Path, scenes: int, egocentric: bool) -> Path:
+    from .config import WalkConfig
+    from .dataset import generate
+
+    cfg = WalkConfig.egocentric() if egocentric else WalkConfig()
+    return generate(root / ("ego" if egocentric else "remote"),
+                    splits={"train": scenes, "val": 1, "test": 1}, config=cfg,
+                    progress=False)
+
+
+def bench_one(config, data_dir: Path, *, steps: int = 12, repeats: int = 5) -> dict:
+    import jax
+
+    from .train.data import load_walk_data, make_batch_fn, step_key
+    from .train.step import init_state, make_train_step
+
+    ndev = len(jax.devices())
+    sharded = config.batch_frames % ndev == 0
+    data = load_walk_data(data_dir, "train", config)
+    batch_fn = make_batch_fn(config, train=True, sharded=sharded)
+    step_fn = make_train_step(config)
+    state = init_state(config, jax.random.key(0))
+    batch = jax.block_until_ready(batch_fn(data, step_key(0, 0)))
+    state, m = step_fn(state, batch)  # compile
+    jax.block_until_ready(m)
+    k = iter(range(1, 10 ** 6))
+    batch_s = median_time(lambda: jax.block_until_ready(batch_fn(data, step_key(0, next(k)))),
+                          repeats)
+    holder = {"state": state}
+
+    def one_step():
+        holder["state"], mm = step_fn(holder["state"], batch)
+        jax.block_until_ready(mm)
+
+    step_s = median_time(one_step, repeats)
+    # the loop as crjax.train runs it
+    state = holder["state"]
+    wait, points = 0.0, 0.0
+    t0 = time.perf_counter()
+    nxt = batch_fn(data, step_key(0, 100))
+    for s in range(steps):
+        b = nxt
+        tw = time.perf_counter()
+        jax.block_until_ready(b)
+        wait += time.perf_counter() - tw
+        state, mm = step_fn(state, b)
+        if s + 1 < steps:
+            nxt = batch_fn(data, step_key(0, 101 + s))
+        mm = jax.device_get(mm)
+        points += float(mm["count"])
+    loop_s = time.perf_counter() - t0
+    row = {"model": config.task + "/" + config.loss,
+           "params": int(sum(x.size for x in jax.tree.leaves(state.params))),
+           "image": f"{config.camera.height}x{config.camera.width}",
+           "batch": config.batch_frames, "devices": ndev,
+           "batch_ms": 1e3 * batch_s, "step_ms": 1e3 * step_s,
+           "loop_ms": 1e3 * loop_s / steps,
+           "frames_per_s": steps * config.batch_frames / loop_s,
+           "input_wait_frac": wait / loop_s}
+    if config.task == "remote":
+        row["points_per_s"] = points / loop_s
+    return row
+
+
+def bench_train(configs=CONFIGS, *, scenes: int = 8, steps: int = 12, repeats: int = 5) -> list[dict]:
+    from .train.config import TrainConfig
+
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="crjax-bench-train-") as tmp:
+        made: dict[bool, Path] = {}
+        for name in configs:
+            cfg = TrainConfig.load(_configs_dir() / name)
+            ego = cfg.task == "egocentric"
+            if ego not in made:
+                made[ego] = _dataset(Path(tmp), scenes, ego)
+            rows.append({"config": name, **bench_one(cfg, made[ego], steps=steps,
+                                                     repeats=repeats)})
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m crjax.bench_train",
+                                 description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=12)
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args(argv)
+    from .bench import _table
+
+    rows = bench_train(steps=args.steps, repeats=args.repeats)
+    print(_table(rows, list(rows[0].keys())))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
