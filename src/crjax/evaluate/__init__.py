@@ -1,0 +1,21 @@
+"""Evaluation core: the evaluation grid and its ground truth (`grid`), decoding model
+outputs into distance functions and floorplans (`decode`), and the metrics with exact
+test-set accumulation (`metrics`). See each module's docstring for conventions."""
+from .decode import (STEP, choose_epsilon, choose_threshold, df_from_distribution,
+                     df_from_floorplan, df_from_regression, first_step, floorplan_from_df,
+                     headings)
+from .grid import (DEFAULT_GRID, coverage, eval_grid, frame_points, frame_targets, grid_cell,
+                   project_grid)
+from .metrics import (DEFAULT_WITHIN, Accumulator, batch_sums, chance_baseline, df_from_sums,
+                      df_metrics, df_sums, floorplan_counts, floorplan_iou, frame_iou,
+                      iou_from_counts, mean_frame_iou)
+
+__all__ = [
+    "STEP", "choose_epsilon", "choose_threshold", "df_from_distribution", "df_from_floorplan",
+    "df_from_regression", "first_step", "floorplan_from_df", "headings",
+    "DEFAULT_GRID", "coverage", "eval_grid", "frame_points", "frame_targets", "grid_cell",
+    "project_grid",
+    "DEFAULT_WITHIN", "Accumulator", "batch_sums", "chance_baseline", "df_from_sums",
+    "df_metrics", "df_sums", "floorplan_counts", "floorplan_iou", "frame_iou",
+    "iou_from_counts", "mean_frame_iou",
+]
