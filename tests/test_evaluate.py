@@ -303,3 +303,9 @@ def test_frame_targets_distance_free_and_occlusion(cam):
     front = cov & (x < 3.5)
     assert behind.sum() > 100 and occ[behind].all()
     assert front.sum() > 1000 and (~occ[front]).mean() > 0.99
+    # vmap over frames (here the same frame twice) gives the per-frame result
+    poses = jnp.stack([pose, pose])
+    tv = jax.vmap(lambda q, d: frame_targets(scene, q, cam, g, d))(poses, jnp.stack([out.depth] * 2))
+    np.testing.assert_allclose(tv["gt_distance"][1], tg["gt_distance"], atol=1e-5)
+    for k in ("occluded", "covered"):
+        assert np.mean(np.asarray(tv[k][1]) == np.asarray(tg[k])) > 0.995, k

@@ -110,6 +110,8 @@ def frame_targets(scene: Scene, cam_pose: jax.Array, camera: CameraConfig, grid:
       occluded (n, n) bool (only when depth_image is given): covered but not visible
         in the rendered depth (`not replay.visible(..., camera=camera)`); False where
         not covered.
+    The paper's "occluded and free" subset is covered & occluded & gt_free. vmap over
+    frames (cam_pose, depth_image) for a batch.
     """
     world = frame_points(cam_pose, grid)
     pixel, depth, covered = floor_projection(cam_pose, world, camera)
