@@ -303,11 +303,11 @@ def location_types(free, cell: float, points, near: float = 0.75, open_radius: f
     navigable mask free (H, W) bool with cells of `cell` m (the frame of `ray_profile`).
 
     Rule (deterministic, rotation invariant up to the ray spacing and the map's
-    rasterisation), from the ray profile d (`rays` rays, marched to open_radius) and its
+    rasterisation), from the ray profile d (`rays` exact rays cast to open_radius) and its
     obstacle directions within `near` (`obstacle_directions`: walls extracted from the
     hit points as lines; the vertex tolerance tol defaults to one cell, the
     rasterisation's scale; directions within 30 degrees merged):
-    1. the point's cell is blocked -> none;
+    1. the point's cell is blocked or off the map -> none;
     2. no ray hits anything within open_radius -> open space;
     3. no obstacle direction within near (something lies between near and open_radius)
        -> none (ambiguous: neither open nor against anything);
