@@ -5,8 +5,9 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 DATA ?= data
 OUT ?= out
+CONFIG ?= experiments/configs/cpu/remote_classification.json
 
-.PHONY: setup test demo data bench clean
+.PHONY: setup test demo data train bench clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "crjax needs Python >= 3.11"'
@@ -25,6 +26,11 @@ demo: setup
 
 data: setup
 	$(PY) -m crjax data $(DATA) $(ARGS)
+
+# generates (or verifies) the default dataset first, then trains; re-run to resume
+train: setup
+	$(PY) -m crjax data $(DATA)
+	$(PY) -m crjax train --config $(CONFIG) --data $(DATA) $(if $(FORCE),--force,) $(ARGS)
 
 bench: setup
 	$(PY) -m crjax.bench --out $(OUT)/bench.json

@@ -140,7 +140,7 @@ def test_scene_export_and_import(tmp_path, capsys):
 # ------------------------------------------------------------------ crjax demo
 def test_demo_writes_figures(tmp_path, capsys):
     out = tmp_path / "demo"
-    argv = ["demo", out, "--scenes", "3,1,1", "--frames", "8"] + TINY
+    argv = ["demo", out, "--scenes", "3,1,1", "--frames", "8", "--train-steps", "0"] + TINY
     rc, stdout, _ = run_main(argv, capsys)
     assert rc == 0
     names = ["topdown_train.png", "topdown_val.png", "topdown_test.png", "frames_rgb.png",

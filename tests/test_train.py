@@ -240,3 +240,25 @@ def test_non_finite_loss_stops_and_keeps_last_good_checkpoint(data_dir, tmp_path
     mngr.close()
     finite = [bool(np.all(np.isfinite(x))) for x in jax.tree.leaves(state.params)]
     assert all(finite)
+
+
+def test_cli_train_trains_resumes_and_reports(data_dir, tmp_path, capsys):
+    from crjax.cli import main
+
+    cfg_file = tmp_path / "tiny.json"
+    cfg_file.write_text(json.dumps(tiny(steps=4).to_dict()))
+    wd = tmp_path / "cli"
+    argv = ["train", "--config", str(cfg_file), "--data", str(data_dir), "--workdir", str(wd),
+            "--no-progress"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "trained 4 steps" in out and "label-frequency prior" in out
+    final = json.loads((wd / "final.json").read_text())
+    assert final["step"] == 4 and final["val"]["samples"] > 0
+    # a different config in the same workdir is refused with one error line
+    assert main(argv + ["--steps", "5"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and "different training run" in err[0]
+    cfg_file.write_text('{"loss": "hinge"}')
+    assert main(argv) == 2
+    assert "train.loss" in capsys.readouterr().err

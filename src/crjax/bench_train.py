@@ -8,6 +8,8 @@ as medians of repeats after a warm-up:
 - `batch_ms`: one batch alone (render the frames on the fly + collision-replay samples +
   augmentation), `block_until_ready`;
 - `step_ms`: one jitted train step alone on a ready batch;
+- rows `...@paper_width` use the paper's ResNet-18 width (64, FPN 256) at the same
+  image size and batch, to show the input share at a realistic model cost;
 - the training loop exactly as `crjax.train` runs it (the next batch is dispatched before
   the host waits on the current step, and the time the step waits for its batch is
   summed): `frames_per_s`, `points_per_s` (remote: valid floor points trained on) and
@@ -24,7 +26,10 @@ import numpy as np
 
 from .benchutil import median_time
 
-CONFIGS = ("cpu/remote_classification.json", "cpu/egocentric_classification.json")
+CONFIGS = ("cpu/remote_classification.json", "cpu/egocentric_classification.json",
+           "cpu/remote_classification.json@paper_width")
+# name@paper_width: the same config with the paper's ResNet-18 width (64) and FPN (256)
+PAPER_WIDTH = {"base_width": 64, "fpn_dim": 256, "mlp": [512, 256, 128]}
 
 
 def _configs_dir() -> Path:
@@ -102,7 +107,12 @@ def bench_train(configs=CONFIGS, *, scenes: int = 8, steps: int = 12, repeats: i
     with tempfile.TemporaryDirectory(prefix="crjax-bench-train-") as tmp:
         made: dict[bool, Path] = {}
         for name in configs:
-            cfg = TrainConfig.load(_configs_dir() / name)
+            file, _, variant = name.partition("@")
+            cfg = TrainConfig.load(_configs_dir() / file)
+            if variant == "paper_width":
+                import dataclasses
+
+                cfg = dataclasses.replace(cfg, model={**cfg.model, **PAPER_WIDTH})
             ego = cfg.task == "egocentric"
             if ego not in made:
                 made[ego] = _dataset(Path(tmp), scenes, ego)

@@ -147,8 +147,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "figures (PNG) into OUT_DIR.")
     p.add_argument("out", metavar="OUT_DIR")
     p.add_argument("--force", action="store_true")
-    p.add_argument("--scenes", type=_counts, default=(4, 2, 2), help=argparse.SUPPRESS)
+    p.add_argument("--scenes", type=_counts, default=(16, 4, 2), help=argparse.SUPPRESS)
     p.add_argument("--frames", type=int, default=32, help=argparse.SUPPRESS)
+    p.add_argument("--train-steps", type=int, default=400,
+                   help="steps of the short training run (0: no training; default 400)")
     _add_walk_args(p, hidden=True)
     p.set_defaults(func=cmd_demo)
 
@@ -350,6 +352,20 @@ def cmd_demo(args) -> int:
     print(f"dataset: {data}")
     for p in _demo_figures(data, out, args.frames):
         print(f"wrote {p}")
+    if args.train_steps > 0:
+        from . import plots
+        from .train import train_and_evaluate
+        from .train.config import demo_config
+        from .train.loop import METRICS_FILE
+
+        cfg = demo_config(args.train_steps)
+        run = out / "train"
+        summary = train_and_evaluate(cfg, data, run, force=args.force,
+                                     progress=not args.no_progress)
+        p = plots.training_curves(run / METRICS_FILE, out / "training.png",
+                                  title=f"demo: remote classification, {cfg.steps} steps")
+        print(f"wrote {p}")
+        print(_train_summary(summary, run))
     return 0
 
 

@@ -186,3 +186,13 @@ class TrainConfig:
             raise ConfigError(f"train: {p} must hold a JSON object")
         d.update({k: v for k, v in overrides.items() if v is not None})
         return TrainConfig.from_dict(d)
+
+
+def demo_config(steps: int = 400) -> TrainConfig:
+    """The short remote classification run of `crjax demo` (a few minutes on 2 cores):
+    the CPU-scale model of experiments/configs/cpu/remote_classification.json, fewer
+    steps, smaller batches."""
+    return TrainConfig(model={"kind": "remote", "base_width": 16, "fpn_dim": 64,
+                              "mlp": [128, 128, 64]},
+                       steps=steps, batch_frames=16, points_per_frame=64,
+                       checkpoint_every=100, eval_every=200, log_every=10, val_frames=128)

@@ -88,12 +88,16 @@ def load_walk_data(path: str | Path, split: str, config: TrainConfig, *,
 
 
 # ------------------------------------------------------------------ augmentation
-def _shift_image(img: jax.Array, dx: jax.Array) -> jax.Array:
-    """Shift (H,W,C) right by integer dx pixels; uncovered columns are black."""
+def _augment_image(img: jax.Array, flip: jax.Array, dx: jax.Array) -> jax.Array:
+    """(H,W,C) mirrored left-right if `flip`, then shifted right by integer dx pixels
+    (uncovered columns black). One gather of the source columns, so XLA computes every
+    rendered pixel once (a `where` between the image and its mirror would render twice)."""
     W = img.shape[1]
     src = jnp.arange(W) - dx
     ok = (src >= 0) & (src < W)
-    out = img[:, jnp.clip(src, 0, W - 1)]
+    src = jnp.clip(src, 0, W - 1)
+    src = jnp.where(flip, W - 1 - src, src)
+    out = jnp.take(img, src, axis=1)
     return jnp.where(ok[None, :, None], out, jnp.zeros_like(out))
 
 
@@ -106,11 +110,6 @@ def _flip_shift(key, config: TrainConfig, train: bool):
     sd = config.shift_frac * config.camera.width
     dx = jnp.round(sd * jax.random.normal(ks)).astype(jnp.int32) if sd > 0 else jnp.int32(0)
     return flip, dx
-
-
-def _augment_image(img, flip, dx):
-    img = jnp.where(flip, img[:, ::-1], img)
-    return _shift_image(img, dx)
 
 
 # ------------------------------------------------------------------ batches
