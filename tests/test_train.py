@@ -262,3 +262,30 @@ def test_cli_train_trains_resumes_and_reports(data_dir, tmp_path, capsys):
     cfg_file.write_text('{"loss": "hinge"}')
     assert main(argv) == 2
     assert "train.loss" in capsys.readouterr().err
+
+
+def test_checkpoint_from_two_devices_resumes_on_one(data_dir, tmp_path):
+    """A run saved by a process with 2 XLA host devices (batch sharded) resumes in a
+    process with 1 device (restored replicated onto the devices at hand)."""
+    import os
+    import subprocess
+    import sys
+
+    cfg = tiny()
+    cfg_file = tmp_path / "tiny.json"
+    cfg_file.write_text(json.dumps(cfg.to_dict()))
+    wd = tmp_path / "two"
+    code = ("import json, sys; from crjax.train import TrainConfig, train_and_evaluate; "
+            "import jax; assert len(jax.devices()) == 2; "
+            "cfg = TrainConfig.from_dict(json.load(open(sys.argv[1]))); "
+            "train_and_evaluate(cfg, sys.argv[2], sys.argv[3], progress=False, stop_after=3)")
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               JAX_PLATFORMS="cpu")
+    r = subprocess.run([sys.executable, "-c", code, str(cfg_file), str(data_dir), str(wd)],
+                       env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert len(jax.devices()) == 1
+    out = train_and_evaluate(TrainConfig.from_dict(json.loads(cfg_file.read_text())), data_dir,
+                             wd, progress=False, tensorboard=False)
+    assert int(out["state"].step) == cfg.steps
+    assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(_params(out["state"])))

@@ -90,7 +90,10 @@ def restore_checkpoint(mngr, config: TrainConfig, record: dict, step: int) -> Tr
     if saved_record != record:
         raise TrainError(f"checkpoint {where} belongs to a different run (config or "
                          f"dataset differ); use another workdir or --force")
-    target = abstract_state(config)
+    # restore onto this process's devices (replicated), whatever devices saved it
+    rep = NamedSharding(_mesh(), PS())
+    target = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=rep),
+                          abstract_state(config))
     try:
         restored = mngr.restore(step, args=ocp.args.Composite(
             state=ocp.args.StandardRestore(target)))
