@@ -6,8 +6,9 @@ STAMP := $(VENV)/.installed
 DATA ?= data
 OUT ?= out
 CONFIG ?= experiments/configs/cpu/remote_classification.json
+RUN ?= out/train/remote_classification
 
-.PHONY: setup test demo data train bench clean
+.PHONY: setup test demo data train eval bench clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "crjax needs Python >= 3.11"'
@@ -31,6 +32,10 @@ data: setup
 train: setup
 	$(PY) -m crjax data $(DATA)
 	$(PY) -m crjax train --config $(CONFIG) --data $(DATA) $(if $(FORCE),--force,) $(ARGS)
+
+# evaluates the latest checkpoint of $(RUN) on the test split of $(DATA)
+eval: setup
+	$(PY) -m crjax eval --workdir $(RUN) --data $(DATA) $(ARGS)
 
 bench: setup
 	$(PY) -m crjax.bench --out $(OUT)/bench.json

@@ -6,6 +6,8 @@
     crjax scene export --seed S [--split train] [--grid 256] [--force] OUT.glb
     crjax scene import MESH OUT.npz [--cell 0.05] [--up-axis z] [--grid H[xW]] [--force]
     crjax train --config CFG.json [--data DATA] [--workdir DIR] [--steps N] [--force]
+    crjax eval --workdir DIR [--data DATA] [--split test] [--frames 256] [--grid 64]
+               [--headings 32] [--seed 0] [--recalibrate]
     crjax demo OUT_DIR [--force]
     crjax bench ...        (crjax.bench.main(argv), when that module is installed)
 
@@ -30,10 +32,11 @@ class CLIError(Exception):
 def _expected_errors() -> tuple[type[BaseException], ...]:
     from .config import ConfigError
     from .dataset import DatasetError
+    from .evaluate.run import EvalError
     from .scene.core import SceneError
     from .train.loop import TrainError
 
-    return (ConfigError, SceneError, DatasetError, TrainError, CLIError)
+    return (ConfigError, SceneError, DatasetError, TrainError, EvalError, CLIError)
 
 
 # ------------------------------------------------------------------ argument types
@@ -142,6 +145,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 
+    p = sub.add_parser("eval", help="evaluate a trained run (DF and floorplan metrics)",
+                       description="Evaluate the latest checkpoint of the run in WORKDIR on "
+                                   "a split of DATA (epsilon / thresholds chosen on val and "
+                                   "stored in WORKDIR/eval/calibration.json); prints a "
+                                   "Markdown table and writes WORKDIR/eval/<split>_metrics.json.")
+    p.add_argument("--workdir", required=True, help="run directory of `crjax train`")
+    p.add_argument("--data", default="data", help="dataset directory (default data)")
+    p.add_argument("--split", default="test", help="split to evaluate (default test)")
+    p.add_argument("--frames", type=int, default=256, help="test frames (default 256)")
+    p.add_argument("--grid", type=int, default=64, help="evaluation grid n x n (default 64)")
+    p.add_argument("--headings", type=int, default=32,
+                   help="headings decoded per point (default 32)")
+    p.add_argument("--seed", type=int, default=0, help="frame selection seed (default 0)")
+    p.add_argument("--recalibrate", action="store_true",
+                   help="choose epsilon / thresholds on val again")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_eval)
+
     p = sub.add_parser("demo", help="a small dataset plus figures",
                        description="Generate a small dataset in OUT_DIR/data and write "
                                    "figures (PNG) into OUT_DIR.")
@@ -226,6 +247,16 @@ def cmd_train(args) -> int:
               f"checkpoint in {workdir}", file=sys.stderr)
         return 130
     print(_train_summary(summary, workdir))
+    return 0
+
+
+def cmd_eval(args) -> int:
+    from .evaluate.run import evaluate_run, format_table
+
+    res = evaluate_run(args.workdir, args.data, split=args.split, frames=args.frames,
+                       grid=args.grid, headings=args.headings, seed=args.seed,
+                       recalibrate=args.recalibrate, progress=not args.no_progress)
+    print(format_table(res))
     return 0
 
 

@@ -1,0 +1,630 @@
+"""Evaluating a trained run on a dataset split (the paper's Sec. 4.2 and 4.4 metrics).
+
+    from crjax.evaluate.run import evaluate_run, format_table
+    res = evaluate_run("out/train/remote_classification", "data")      # the test split
+    print(format_table(res))
+
+or `crjax eval --workdir W --data DATA`. Results go to W/eval/<split>_metrics.json, the
+validation choices to W/eval/calibration.json (both written atomically).
+
+Frames. The evaluated camera frames are `eval_frames(shape, frames, seed, split)`: a
+seeded random subset, without replacement, of all (scene, walk, step) triples of the
+split (every step of every walk is equally likely, turn-arounds and the last step
+included), a pure function of (shape, seed, split); the first k of `frames` frames are
+the set of `k` frames. Each frame is rendered with the run's camera at the true pose.
+
+Remote models (task 'remote'). Per frame: one encoding of the image, then the decoder at
+the n x n `grid.eval_grid(n, config.replay_config())` points (pixels and depths from
+`grid.frame_targets`) x A headings (`decode.headings(A)`; A = 1, heading 0, for a
+model without angle conditioning and for free-space models). The model's pixel and
+depth inputs and the coverage mask come from `grid.project_grid` (pose independent, so
+every frame scores the same points); the ground truth (gt_distance, gt_free, occluded)
+from `grid.frame_targets` with the rendered depth. Decoding:
+  classification: DF = `decode.df_from_distribution` of the softmax probabilities with
+    epsilon chosen on the validation split (`decode.choose_epsilon` over EPS_CANDIDATES,
+    DF MAE on covered points); floorplan: free where DF > threshold, the threshold of
+    DF_THRESHOLDS with the best mean per-frame IoU on val (`decode.choose_threshold`);
+  regression_l1 / regression_l2: steps = `losses.decode_regression(out)` (log space) /
+    max(out, 0); DF = `decode.df_from_regression` (min over headings); floorplan as
+    for classification (threshold chosen on val);
+  free_space: P(occupied) = sigmoid(free_logit); floorplan: free where P < threshold
+    (P_THRESHOLDS, best val IoU); DF = `decode.df_from_floorplan` of the floorplan on the
+    grid (cells that are not covered count as free/unknown, like the outside of the
+    square).
+Only covered points (projecting inside the image) are scored. Metrics
+(`metrics.Accumulator`, pooled over all covered points of all test frames): MAE, RMSE,
+within (|err| < 0.25 m), overestimate, floorplan IoU (`iou`: the mean per-frame IoU, the
+paper's headline; `pooled_iou` beside it), precision, recall; `occluded_free`: the same
+DF metrics on covered points that are occluded in the rendered view and free
+(the paper's ~22 % subset), with their share of the covered points; `chance`: the DF
+metrics of the constant prediction of the training-set mean GT distance, measured over
+the covered grid points of CHANCE_FRAMES seeded train frames (`eval_frames(..., seed,
+'train')`).
+
+Egocentric models (task 'egocentric'). Per frame the GT is the DF at the camera,
+`scene.core.distance_at(scene, pose_xy)`; classification: DF = 0.25 m x the first t at
+which the maximum over the 3 next actions of the cumulative probability reaches epsilon
+(`df_from_distribution` with A = 3; epsilon chosen on val); regression: 0.25 m x the
+minimum over actions of the decoded steps. Metrics: MAE, RMSE, within 0.25 m,
+overestimate; chance = the mean DF at the camera over CHANCE_FRAMES train frames.
+
+Calibration (epsilon, thresholds, the chance mean) is stored in calibration.json and
+reused by later evaluations of the same checkpoint with the same grid, headings, frames
+and seed; `recalibrate=True` recomputes it; a stored calibration made for anything else
+is recomputed (and replaced) automatically.
+
+The compiled per-batch functions are cached per (config, grid, headings, batch,
+outputs hook); frames go through them in fixed batches of EVAL_BATCH (the last batch is
+padded and masked) and remote decoder queries in chunks of at most QUERY_CHUNK, so memory
+stays bounded whatever `frames` and `grid` are.
+
+`outputs_fn` (keyword of `evaluate_run`) replaces the model's outputs, for oracles and
+baselines: remote `outputs_fn(decode, query) -> dict` with decode(pixel, heading, depth)
+the model's decoder on this batch's features and query a dict of (B, Q) arrays (one chunk
+of Q = points x headings queries, the heading fastest) pixel (+2), heading, depth,
+gt_distance, gt_free, covered, frame (+3, the (scene, walk, step) of the query's frame);
+egocentric `outputs_fn(decode, query)` with
+decode() the model's outputs and query dict(image, gt_distance). It returns the model's
+output dict (logits / regression / free_logit).
+"""
+from __future__ import annotations
+
+import json
+import math
+import zlib
+from pathlib import Path
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..atomic import atomic_write_bytes
+from ..scene.core import distance_at, index_scene
+from .decode import (STEP, choose_epsilon, choose_threshold, df_from_distribution,
+                     df_from_floorplan, df_from_regression, floorplan_from_df)
+from .decode import headings as heading_grid
+from .grid import eval_grid, frame_targets, grid_cell, project_grid
+from .metrics import DEFAULT_WITHIN, Accumulator, batch_sums, df_sums
+
+EVAL_DIR = "eval"
+CALIBRATION_FILE = "calibration.json"
+EVAL_BATCH = 8
+"""Frames per compiled evaluation batch."""
+QUERY_CHUNK = 1 << 15
+"""At most this many remote decoder queries (frames x points x headings) at once."""
+CHANCE_FRAMES = 256
+"""Train frames the chance baseline's mean GT distance is measured on."""
+EPS_CANDIDATES = tuple(round(k / 100, 2) for k in range(1, 100))
+DF_THRESHOLDS = tuple(round(k * 0.0625, 4) for k in range(0, 41))
+P_THRESHOLDS = tuple(round(k / 20, 2) for k in range(1, 20))
+
+
+class EvalError(ValueError):
+    """An evaluation cannot run: no run or no checkpoint in the workdir, a bad split."""
+
+
+# ------------------------------------------------------------------ runs
+def load_run(workdir):
+    """(TrainConfig, TrainState, record) of the latest checkpoint of the run in `workdir`
+    (record: the run's {"config", "dataset_fingerprint"} from workdir/config.json).
+    `EvalError` if the directory holds no run or no checkpoint; `TrainError` if the
+    checkpoint is unreadable or belongs to another run."""
+    from ..config import ConfigError
+    from ..train.config import TrainConfig
+    from ..train.loop import CKPT_DIR, CONFIG_FILE, _manager, restore_checkpoint
+
+    workdir = Path(workdir)
+    cfg_file = workdir / CONFIG_FILE
+    if not cfg_file.is_file():
+        raise EvalError(f"{workdir} holds no crjax training run (no {CONFIG_FILE})")
+    try:
+        record = json.loads(cfg_file.read_text())
+        config = TrainConfig.from_dict(record["config"])
+    except (json.JSONDecodeError, KeyError, TypeError, ConfigError) as e:
+        raise EvalError(f"{cfg_file} is not a crjax run record: {e}") from None
+    ckpt = workdir / CKPT_DIR
+    if not ckpt.is_dir() or not any(p.name.isdigit() for p in ckpt.iterdir()):
+        raise EvalError(f"{workdir} holds no checkpoint yet (train first)")
+    mngr = _manager(workdir, config)
+    try:
+        step = mngr.latest_step()
+        if step is None:
+            raise EvalError(f"{workdir} holds no checkpoint yet (train first)")
+        state = restore_checkpoint(mngr, config, record, step)
+    finally:
+        mngr.close()
+    return config, state, record
+
+
+def _variables(state) -> dict:
+    v = {"params": state.params}
+    if state.batch_stats:
+        v["batch_stats"] = state.batch_stats
+    return v
+
+
+# ------------------------------------------------------------------ frames
+def eval_frames(shape, frames: int, seed: int = 0, split: str = "test") -> np.ndarray:
+    """(F, 3) int32 (scene, walk, step) of F = min(frames, S*N*T) frames of a split of
+    shape (S, N, T): a seeded uniform subset without replacement of all steps of all
+    walks (prefix of one permutation: fewer frames give a subset), a pure function of
+    (shape, frames, seed, split), sorted by (scene, walk, step)."""
+    S, N, T = (int(x) for x in shape)
+    total = S * N * T
+    if total == 0:
+        raise EvalError(f"split {split!r} has no frames")
+    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, zlib.crc32(split.encode())])
+    idx = np.sort(rng.permutation(total)[:max(int(frames), 0)])
+    s, rem = np.divmod(idx, N * T)
+    n, i = np.divmod(rem, T)
+    return np.stack([s, n, i], -1).astype(np.int32)
+
+
+def _batches(frames: np.ndarray, B: int):
+    """(frames (B,3), valid (B,) bool) batches; the last one padded with frame 0."""
+    for k in range(0, len(frames), B):
+        f = frames[k:k + B]
+        valid = np.zeros(B, bool)
+        valid[:len(f)] = True
+        if len(f) < B:
+            f = np.concatenate([f, np.repeat(frames[:1], B - len(f), 0)])
+        yield jnp.asarray(f), jnp.asarray(valid)
+
+
+# ------------------------------------------------------------------ outputs
+def model_outputs(decode: Callable, query: dict) -> dict:
+    """The default outputs hook: the model itself."""
+    if "pixel" in query:
+        return decode(query["pixel"], query["heading"], query["depth"])
+    return decode()
+
+
+def _num_headings(config, A: int) -> int:
+    if config.loss == "free_space" or not config.model_config().use_angle:
+        return 1
+    return int(A)
+
+
+_CACHE: dict = {}
+_project = jax.jit(project_grid, static_argnums=1)  # one compilation, not one per op
+
+
+class SplitData:
+    """What evaluation needs of a split: scenes (stacked `Scene`), pose (S, N, T, 3) true
+    poses (the frames are rendered and scored there), shape (S, N, T)."""
+
+    def __init__(self, scenes, pose):
+        self.scenes, self.pose = scenes, pose
+
+    @property
+    def shape(self):
+        return tuple(self.pose.shape[:3])
+
+
+def load_split_data(data_dir, split: str) -> SplitData:
+    """Scenes and true poses of `split` of the dataset at `data_dir` (no labels needed)."""
+    from ..dataset import DatasetError, load_split, scenes_from_chunk
+
+    a = load_split(data_dir, split)
+    if a["pose"].shape[0] == 0:
+        raise DatasetError(f"{data_dir}: split {split!r} has no scenes to evaluate on")
+    return SplitData(scenes_from_chunk(a), jnp.asarray(a["pose"], jnp.float32))
+
+
+def _cached(kind, config, *args):
+    k = (kind, config.key()) + args
+    if k not in _CACHE:
+        _CACHE[k] = _BUILDERS[kind](config, *args)
+    return _CACHE[k]
+
+
+def _summary(config, out: dict, shape):
+    """Per-query model outputs (B, Q', ...) -> the per-point summary (B, Q, ...) that
+    decoding needs: classification: max over headings of the cumulative probability
+    (B, Q, K); regression: min over headings of the steps (B, Q); free space:
+    P(occupied) (B, Q). shape = (B, Q, A)."""
+    B, Q, A = shape
+    if config.loss == "classification":
+        p = jax.nn.softmax(out["logits"].astype(jnp.float32), -1)
+        p = p.reshape(B, Q, A, -1)
+        return jnp.max(jnp.cumsum(p, -1), axis=2)
+    if config.loss == "free_space":
+        return jax.nn.sigmoid(out["free_logit"].astype(jnp.float32)).reshape(B, Q, A)[..., 0]
+    return jnp.min(_steps(config, out["regression"]).reshape(B, Q, A), axis=2)
+
+
+def _steps(config, reg):
+    from ..models.losses import decode_regression
+
+    reg = jnp.asarray(reg, jnp.float32)
+    if config.loss == "regression_l1":
+        return decode_regression(reg)
+    return jnp.maximum(reg, 0.0)
+
+
+def _build_remote(config, n: int, A: int, B: int, outputs_fn):
+    """jit fn(variables, scenes, pose, frames (B,3)) -> dict(summary (B, n*n, ...),
+    gt_distance, gt_free, covered, occluded (B, n*n))."""
+    from ..models import make_model
+    from ..models.pifu import RemoteModel
+    from ..train.data import _renderer
+
+    cam, rc = config.camera, config.replay_config()
+    model = make_model(config.model_config())
+    render = _renderer(cam)
+    grid = eval_grid(n, rc).reshape(-1, 2)
+    Q = n * n
+    hd = heading_grid(A) if A > 1 else jnp.zeros((1,), jnp.float32)
+    pc = max(1, min(Q, QUERY_CHUNK // (B * A)))
+    nc = -(-Q // pc)
+    size = (cam.height, cam.width)
+    # pixels, depths and coverage of grid points do not depend on the pose: computed
+    # once from the ground frame (exact for the grid's symmetric points, e.g. the ones on
+    # the field of view's edge, whose coverage would otherwise flip with the rounding of
+    # each pose's world coordinates)
+    g_pix, g_depth, g_cov = _project(grid, cam)
+    g_pix = jnp.stack([jnp.clip(g_pix[..., 0], 0.0, cam.width),
+                       jnp.clip(g_pix[..., 1], 0.0, cam.height)], -1)
+
+    def one_frame(scenes, pose, f):
+        scene = index_scene(scenes, f[0])
+        p = pose[f[0], f[1], f[2]]
+        out = render(scene, p)
+        t = frame_targets(scene, p, cam, grid, out.depth)
+        return out.rgb, t
+
+    def fn(variables, scenes, pose, frames):
+        rgb, t = jax.vmap(lambda f: one_frame(scenes, pose, f))(frames)
+        feats = model.apply(variables, rgb, False, method=RemoteModel.encode)
+        pix = jnp.broadcast_to(g_pix, (B, Q, 2))
+        covered = jnp.broadcast_to(g_cov, (B, Q))
+        pad = nc * pc - Q
+        padq = lambda x: jnp.pad(x, [(0, 0), (0, pad)] + [(0, 0)] * (x.ndim - 2))  # noqa: E731
+        q = dict(pixel=padq(pix), depth=padq(jnp.broadcast_to(g_depth, (B, Q))),
+                 gt_distance=padq(t["gt_distance"]), gt_free=padq(t["gt_free"]),
+                 covered=padq(covered),
+                 frame=padq(jnp.broadcast_to(frames[:, None, :], (B, Q, 3))))
+        q = {k: jnp.moveaxis(v.reshape((B, nc, pc) + v.shape[2:]), 1, 0) for k, v in q.items()}
+
+        def decode(pixel, heading, depth):
+            return model.apply(variables, feats, pixel, heading, depth, size,
+                               method=RemoteModel.decode)
+
+        def chunk(c):
+            # (B, pc) points x A headings -> (B, pc * A) queries, heading fastest
+            rep = lambda x: jnp.repeat(x, A, axis=1)  # noqa: E731
+            query = {k: rep(v) for k, v in c.items()}
+            query["heading"] = jnp.tile(hd, (B, pc))
+            out = outputs_fn(decode, query)
+            return _summary(config, out, (B, pc, A))
+
+        s = jax.lax.map(chunk, q)                                  # (nc, B, pc, ...)
+        s = jnp.moveaxis(s, 0, 1).reshape((B, nc * pc) + s.shape[3:])[:, :Q]
+        return dict(summary=s, gt_distance=t["gt_distance"], gt_free=t["gt_free"],
+                    covered=covered, occluded=t["occluded"] & covered)
+
+    return jax.jit(fn)
+
+
+def _build_ego(config, B: int, outputs_fn):
+    """jit fn(variables, scenes, pose, frames) -> dict(probs (B,3,K) or steps (B,3),
+    gt_distance (B,))."""
+    from ..models import make_model
+    from ..train.data import _renderer
+
+    model = make_model(config.model_config())
+    render = _renderer(config.camera)
+
+    def one_frame(scenes, pose, f):
+        scene = index_scene(scenes, f[0])
+        p = pose[f[0], f[1], f[2]]
+        return render(scene, p).rgb, distance_at(scene, p[:2])
+
+    def fn(variables, scenes, pose, frames):
+        rgb, gt = jax.vmap(lambda f: one_frame(scenes, pose, f))(frames)
+        out = outputs_fn(lambda: model.apply(variables, rgb, train=False),
+                         dict(image=rgb, gt_distance=gt))
+        if config.loss == "classification":
+            s = jax.nn.softmax(out["logits"].astype(jnp.float32), -1)
+        else:
+            s = _steps(config, out["regression"])
+        return dict(summary=s, gt_distance=gt)
+
+    return jax.jit(fn)
+
+
+def _build_chance(config, n: int, B: int):
+    """jit fn(scenes, pose, frames) -> (sum of GT distance over covered points, count)."""
+    cam, rc = config.camera, config.replay_config()
+    grid = eval_grid(n, rc)
+    cov = _project(grid, cam)[2]
+
+    def one(scenes, pose, f, ok):
+        scene = index_scene(scenes, f[0])
+        p = pose[f[0], f[1], f[2]]
+        if config.task == "egocentric":
+            d = distance_at(scene, p[:2])
+            return jnp.where(ok, d, 0.0), ok.astype(jnp.int32)
+        t = frame_targets(scene, p, cam, grid)
+        m = cov & ok
+        return jnp.sum(jnp.where(m, t["gt_distance"], 0.0)), jnp.sum(m, dtype=jnp.int32)
+
+    def fn(scenes, pose, frames, valid):
+        s, c = jax.vmap(lambda f, ok: one(scenes, pose, f, ok))(frames, valid)
+        return jnp.sum(s), jnp.sum(c)
+
+    return jax.jit(fn)
+
+
+def _build_score(config, n: int):
+    """jit fn(summary, gt_distance, gt_free, covered, occluded, valid, eps, thr, chance)
+    -> (sums of all points, sums of occluded-free points, sums of the chance baseline)."""
+    cell = grid_cell(n, config.replay_config())
+
+    def fn(s, gt, gt_free, covered, occluded, valid, eps, thr, chance):
+        B = gt.shape[0]
+        mask = covered & valid[:, None]
+        if config.loss == "classification":
+            df = df_from_distribution(s[:, :, None, :], eps, cumulative=False)
+            free = floorplan_from_df(df, thr)
+        elif config.loss == "free_space":
+            free = (s < thr) | ~covered
+            df = df_from_floorplan(free.reshape(B, n, n), cell).reshape(B, -1)
+        else:
+            df = df_from_regression(s[..., None])
+            free = floorplan_from_df(df, thr)
+        g = lambda x: x.reshape(B, n, n)  # noqa: E731
+        main = batch_sums(g(df), g(gt), g(mask), g(free), g(gt_free), g(mask))
+        occ = df_sums(df, gt, mask & occluded & gt_free)
+        ch = df_sums(chance, gt, mask)
+        return main, occ, ch
+
+    return jax.jit(fn)
+
+
+def _build_ego_score(config):
+    def fn(s, gt, valid, eps, chance):
+        if config.loss == "classification":
+            df = df_from_distribution(s, eps)
+        else:
+            df = df_from_regression(s)
+        return df_sums(df, gt, valid), df_sums(chance, gt, valid)
+
+    return jax.jit(fn)
+
+
+_BUILDERS = {"remote": _build_remote, "ego": _build_ego, "chance": _build_chance,
+             "score": _build_score, "ego_score": _build_ego_score}
+
+
+# ------------------------------------------------------------------ passes
+def _bar(total, desc, progress):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, unit="frame", dynamic_ncols=True,
+                disable=not progress, leave=False)
+
+
+def _predict(config, variables, data, frames, n, A, outputs_fn, desc, progress):
+    """Run the model over `frames`: a generator of (batch output dict (host), valid)."""
+    B = EVAL_BATCH
+    if config.task == "remote":
+        fn = _cached("remote", config, n, A, B, outputs_fn)
+    else:
+        fn = _cached("ego", config, B, outputs_fn)
+    with _bar(len(frames), desc, progress) as bar:
+        for f, valid in _batches(frames, B):
+            out = fn(variables, data.scenes, data.pose, f)
+            yield out, valid
+            bar.update(int(valid.sum()))
+
+
+def _train_mean(config, data_dir, n, seed, progress) -> dict:
+    train = load_split_data(data_dir, "train")
+    frames = eval_frames(train.shape, CHANCE_FRAMES, seed, "train")
+    fn = _cached("chance", config, n, EVAL_BATCH)
+    total, count = 0.0, 0
+    with _bar(len(frames), "chance (train)", progress) as bar:
+        for f, valid in _batches(frames, EVAL_BATCH):
+            s, c = fn(train.scenes, train.pose, f, valid)
+            total += float(s)
+            count += int(c)
+            bar.update(int(valid.sum()))
+    return {"train_mean": total / max(count, 1), "train_frames": int(len(frames)),
+            "train_points": count}
+
+
+def _calibrate(config, variables, data_dir, n, A, frames, seed, outputs_fn, progress) -> dict:
+    """The validation choices (epsilon, floorplan threshold) of a remote or egocentric
+    model, measured on `frames` seeded val frames."""
+    val = load_split_data(data_dir, "val")
+    vf = eval_frames(val.shape, frames, seed, "val")
+    parts: dict[str, list] = {}
+    for out, valid in _predict(config, variables, val, vf, n, A, outputs_fn, "calibrate (val)",
+                               progress):
+        v = np.asarray(valid)
+        for k, x in out.items():
+            parts.setdefault(k, []).append(np.asarray(x)[v])
+    d = {k: np.concatenate(v) for k, v in parts.items()}
+    cal: dict = {"val_frames": int(len(vf))}
+    s, gt = d["summary"], d["gt_distance"]
+    if config.task == "egocentric":
+        if config.loss == "classification":
+            eps, maes = choose_epsilon(jnp.asarray(s), jnp.asarray(gt), None, EPS_CANDIDATES)
+            cal["epsilon"] = float(eps)
+            cal["val_mae"] = float(np.min(np.asarray(maes)))
+        else:
+            cal["val_mae"] = float(np.mean(np.abs(np.asarray(df_from_regression(s)) - gt)))
+        return cal
+    F = s.shape[0]
+    covered, gt_free = d["covered"], d["gt_free"]
+    g = lambda x: jnp.asarray(x).reshape(F, n, n)  # noqa: E731
+    if config.loss == "classification":
+        # s holds the max over headings of the cumulative probability: with
+        # cumulative=False the rule "first t with s >= eps" is the published one
+        eps, maes = choose_epsilon(jnp.asarray(s)[:, :, None, :], jnp.asarray(gt),
+                                   jnp.asarray(covered), EPS_CANDIDATES, cumulative=False)
+        cal["epsilon"] = float(eps)
+        cal["val_mae"] = float(np.min(np.asarray(maes)))
+        df = df_from_distribution(jnp.asarray(s)[:, :, None, :], eps, cumulative=False)
+    elif config.loss == "free_space":
+        # free = P(occupied) < thr  <=>  -P > -thr
+        thr, ious = choose_threshold(g(-s), g(gt_free), g(covered), [-t for t in P_THRESHOLDS])
+        cal["threshold"] = -float(thr)
+        cal["val_iou"] = float(np.max(np.asarray(ious)))
+        return cal
+    else:
+        df = df_from_regression(jnp.asarray(s)[..., None])
+    thr, ious = choose_threshold(g(df), g(gt_free), g(covered), DF_THRESHOLDS)
+    cal["threshold"] = float(thr)
+    cal["val_iou"] = float(np.max(np.asarray(ious)))
+    return cal
+
+
+# ------------------------------------------------------------------ evaluation
+def _clean(x):
+    """JSON-safe copy: NaN / inf -> None, numpy scalars -> Python."""
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return float(x) if math.isfinite(float(x)) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def _write_json(path: Path, obj) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, (json.dumps(_clean(obj), indent=1, sort_keys=True) + "\n").encode())
+
+
+def _df_part(r: dict) -> dict:
+    return {k: r[k] for k in ("mae", "rmse", "within", "overestimate", "count")}
+
+
+def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, grid: int = 64,
+                 headings: int = 32, seed: int = 0, recalibrate: bool = False,
+                 progress: bool = True, outputs_fn: Callable | None = None) -> dict:
+    """Evaluate the latest checkpoint of the run in `workdir` on `split` of the dataset at
+    `data_dir` (see the module docstring). Returns a dict:
+      run, task, loss, step, split, frames, grid, headings (used), seed;
+      metrics: mae, rmse, within, overestimate, count (points) and, remote, iou (mean
+        per-frame), pooled_iou, precision, recall, iou_frames;
+      occluded_free (remote): mae, rmse, within, overestimate, count, share (of the
+        covered points);
+      chance: train_mean (m) and the DF metrics of predicting it;
+      calibration: epsilon / threshold and their validation scores, reused (bool);
+      covered_fraction (remote: covered / all grid points of the test frames), points;
+      dataset_fingerprint, trained_fingerprint.
+    Also written to workdir/eval/<split>_metrics.json."""
+    from ..dataset import load_manifest
+
+    workdir = Path(workdir)
+    config, state, record = load_run(workdir)
+    if config.task not in ("remote", "egocentric"):
+        raise EvalError(f"evaluating task {config.task!r} is not supported (remote and "
+                        f"egocentric runs are)")
+    if split not in ("train", "val", "test"):
+        raise EvalError(f"unknown split {split!r}; expected train, val or test")
+    for name, v in (("frames", frames), ("grid", grid), ("headings", headings)):
+        if not (isinstance(v, (int, np.integer)) and v >= 1):
+            raise EvalError(f"{name} must be a positive integer (got {v!r})")
+    outputs_fn = outputs_fn or model_outputs
+    variables = _variables(state)
+    step = int(jax.device_get(state.step))
+    n = int(grid)
+    A = _num_headings(config, headings) if config.task == "remote" else 3
+    manifest = load_manifest(data_dir)
+
+    # calibration: reuse when made for this checkpoint and these settings
+    cal_file = workdir / EVAL_DIR / CALIBRATION_FILE
+    want = {"step": step, "grid": n, "headings": A, "frames": int(frames), "seed": int(seed),
+            "task": config.task, "loss": config.loss,
+            "dataset_fingerprint": manifest.get("fingerprint")}
+    cal = None
+    if cal_file.is_file() and not recalibrate:
+        try:
+            old = json.loads(cal_file.read_text())
+        except json.JSONDecodeError:
+            old = None
+        if isinstance(old, dict) and old.get("settings") == want:
+            cal = old
+    reused = cal is not None
+    if cal is None:
+        cal = {"settings": want}
+        cal.update(_calibrate(config, variables, data_dir, n, A, frames, seed, outputs_fn,
+                              progress))
+        cal["chance"] = _train_mean(config, data_dir, n, seed, progress)
+        _write_json(cal_file, cal)
+    eps = float(cal.get("epsilon", 0.5))
+    thr = float(cal.get("threshold", 0.0))
+    chance = float(cal["chance"]["train_mean"])
+
+    data = load_split_data(data_dir, split)
+    tf = eval_frames(data.shape, frames, seed, split)
+    acc, occ, ch = Accumulator(), Accumulator(), Accumulator()
+    grid_points = 0
+    if config.task == "remote":
+        score = _cached("score", config, n)
+    else:
+        score = _cached("ego_score", config)
+    for out, valid in _predict(config, variables, data, tf, n, A, outputs_fn,
+                               f"eval ({split})", progress):
+        if config.task == "remote":
+            m, o, c = score(out["summary"], out["gt_distance"], out["gt_free"],
+                            out["covered"], out["occluded"], valid, eps, thr, chance)
+            occ.add(o)
+            grid_points += int(valid.sum()) * n * n
+        else:
+            m, c = score(out["summary"], out["gt_distance"], valid, eps, chance)
+        acc.add(jax.device_get(m))
+        ch.add(jax.device_get(c))
+    r = acc.result()
+    metrics = _df_part(r)
+    res = {"run": str(workdir), "task": config.task, "loss": config.loss, "step": step,
+           "split": split, "frames": int(len(tf)), "seed": int(seed), "metrics": metrics,
+           "chance": {"train_mean": chance, **_df_part(ch.result())},
+           "calibration": {**{k: v for k, v in cal.items() if k != "chance"},
+                           "reused": reused},
+           "dataset_fingerprint": manifest.get("fingerprint"),
+           "trained_fingerprint": record.get("dataset_fingerprint"),
+           "within_m": DEFAULT_WITHIN, "step_m": STEP}
+    if config.task == "remote":
+        metrics.update(iou=r["iou"], pooled_iou=r["pooled_iou"], precision=r["precision"],
+                       recall=r["recall"], iou_frames=r["frames"])
+        o = _df_part(occ.result())
+        o["share"] = o["count"] / r["count"] if r["count"] else float("nan")
+        res.update(grid=n, headings=A, occluded_free=o, points=grid_points,
+                   covered_fraction=r["count"] / grid_points if grid_points else float("nan"))
+    else:
+        res.update(points=int(len(tf)))
+    _write_json(workdir / EVAL_DIR / f"{split}_metrics.json", res)
+    return res
+
+
+# ------------------------------------------------------------------ tables
+def _fmt(x, digits=3) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    return f"{x:.{digits}f}"
+
+
+def format_table(results) -> str:
+    """Markdown table of one or several `evaluate_run` results, one row each."""
+    if isinstance(results, dict):
+        results = [results]
+    head = ["run", "model", "split", "frames", "MAE", "RMSE", "% <= 0.25 m", "over",
+            "floor IoU", "pooled IoU", "occl.+free MAE (share)", "chance MAE", "covered"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in results:
+        m, o = r["metrics"], r.get("occluded_free")
+        occ = f"{_fmt(o['mae'])} ({_fmt(o['share'], 2)})" if o else "-"
+        row = [Path(r["run"]).name, f"{r['task']}/{r['loss']}", r["split"], str(r["frames"]),
+               _fmt(m["mae"]), _fmt(m["rmse"]), _fmt(m["within"]), _fmt(m["overestimate"]),
+               _fmt(m.get("iou")), _fmt(m.get("pooled_iou")), occ, _fmt(r["chance"]["mae"]),
+               _fmt(r.get("covered_fraction"))]
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)

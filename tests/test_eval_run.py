@@ -1,0 +1,212 @@
+"""crjax.evaluate.run: evaluating trained runs (remote and egocentric), calibration reuse,
+a ground-truth oracle end to end, the frame selection and `crjax eval`."""
+import json
+import math
+import shutil
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from crjax import cli, dataset
+from crjax.config import WalkConfig
+from crjax.evaluate import grid as G
+from crjax.evaluate.run import (CALIBRATION_FILE, EVAL_DIR, EvalError, eval_frames,
+                                evaluate_run, format_table, load_run)
+from crjax.scene.core import distance_at, index_scene
+from crjax.train import TrainConfig, train_and_evaluate
+from crjax.train.data import load_walk_data
+
+TINY_MODEL = {"base_width": 4, "stage_sizes": [1, 1, 1, 1], "fpn_dim": 8, "mlp": [16, 16]}
+TINY_EGO = {"kind": "egocentric", "base_width": 4, "stage_sizes": [1, 1]}
+EVAL = dict(frames=8, grid=16, headings=8, progress=False)  # one batch of 8 frames
+
+
+def tiny(**kw) -> TrainConfig:
+    base = dict(model=TINY_MODEL, steps=3, batch_frames=4, points_per_frame=8,
+                checkpoint_every=3, eval_every=100, log_every=1, val_frames=4)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory):
+    return dataset.generate(tmp_path_factory.mktemp("evalrun") / "ds",
+                            splits={"train": 3, "val": 1, "test": 1}, grid=(96, 96),
+                            config=WalkConfig(steps=120, walks_per_scene=2), progress=False)
+
+
+@pytest.fixture(scope="module")
+def remote_run(data_dir, tmp_path_factory):
+    wd = tmp_path_factory.mktemp("remote") / "run"
+    train_and_evaluate(tiny(), data_dir, wd, progress=False, tensorboard=False)
+    return wd
+
+
+def _finite(x):
+    return isinstance(x, (int, float)) and math.isfinite(x)
+
+
+# ------------------------------------------------------------------ remote
+def test_remote_classification_metrics_calibration_and_reuse(remote_run, data_dir):
+    res = evaluate_run(remote_run, data_dir, recalibrate=True, **EVAL)
+    assert res["task"] == "remote" and res["loss"] == "classification" and res["step"] == 3
+    assert res["frames"] == 8 and res["grid"] == 16 and res["headings"] == 8
+    m = res["metrics"]
+    for k in ("mae", "rmse", "within", "overestimate", "iou", "pooled_iou", "recall"):
+        assert k in m
+    for k in ("mae", "rmse", "within", "overestimate"):
+        assert _finite(m[k]), (k, m[k])
+    assert m["count"] > 0 and m["rmse"] >= m["mae"] >= 0 and 0 <= m["within"] <= 1
+    assert 0.9 < res["covered_fraction"] <= 1.0  # the paper's camera covers ~98 %
+    assert res["points"] == 8 * 16 * 16 and m["count"] == round(res["covered_fraction"] * 2048)
+    o = res["occluded_free"]
+    assert 0 <= o["share"] <= 1 and o["count"] <= m["count"]
+    ch = res["chance"]
+    assert _finite(ch["train_mean"]) and ch["train_mean"] >= 0 and _finite(ch["mae"])
+    assert ch["count"] == m["count"]
+    cal = res["calibration"]
+    assert not cal["reused"] and 0 < cal["epsilon"] < 1 and _finite(cal["threshold"])
+    # files: calibration + metrics, valid JSON
+    calf = remote_run / EVAL_DIR / CALIBRATION_FILE
+    stored = json.loads(calf.read_text())
+    assert stored["epsilon"] == pytest.approx(cal["epsilon"])
+    assert stored["settings"]["step"] == 3 and "chance" in stored
+    saved = json.loads((remote_run / EVAL_DIR / "test_metrics.json").read_text())
+    assert saved["metrics"]["mae"] == pytest.approx(m["mae"])
+    # a second evaluation reuses the stored calibration and gives the same numbers
+    again = evaluate_run(remote_run, data_dir, **EVAL)
+    assert again["calibration"]["reused"]
+    np.testing.assert_equal(again["metrics"], res["metrics"])  # NaN == NaN here
+    np.testing.assert_equal(again["chance"], res["chance"])
+    # a stored calibration is what is used: a different epsilon changes nothing else
+    stored["epsilon"] = 0.99
+    calf.write_text(json.dumps(stored))
+    forced = evaluate_run(remote_run, data_dir, **EVAL)
+    assert forced["calibration"]["epsilon"] == 0.99 and forced["calibration"]["reused"]
+    # other settings (here the frame seed) recalibrate by themselves
+    other = evaluate_run(remote_run, data_dir, **{**EVAL, "seed": 1})
+    assert not other["calibration"]["reused"] and other["seed"] == 1
+    table = format_table([res, other])
+    lines = table.splitlines()
+    assert len(lines) == 4 and lines[0].startswith("| run") and "remote/classification" in lines[2]
+
+
+def _oracle(data, camera, K):
+    """Independent ground truth at the queried points: invert the pixel + depth given to
+    the model back to the floor (pitch-0 camera), take the frame's scene at that world
+    point and put all probability mass on round(gt / 0.25) at every heading."""
+    assert camera.pitch_deg == 0.0
+    f = (camera.width / 2.0) / math.tan(math.radians(camera.hfov_deg) / 2.0)
+
+    def outputs(decode, q):
+        z = q["depth"]
+        fwd, left = z, -(q["pixel"][..., 0] - camera.width / 2.0) * z / f
+
+        def frame(fr, fw, le):
+            s, n, i = fr[0, 0], fr[0, 1], fr[0, 2]
+            pose = data.pose[s, n, i]
+            c, sn = jnp.cos(pose[2]), jnp.sin(pose[2])
+            xy = jnp.stack([pose[0] + c * fw - sn * le, pose[1] + sn * fw + c * le], -1)
+            return distance_at(index_scene(data.scenes, s), xy)
+
+        gt = jax.vmap(frame)(q["frame"], fwd, left)
+        lab = jnp.clip(jnp.round(gt / 0.25).astype(jnp.int32), 0, K - 1)
+        logits = 40.0 * (jax.nn.one_hot(lab, K) - 1.0)
+        zero = jnp.zeros(gt.shape, jnp.float32)
+        return {"logits": logits, "regression": zero, "free_logit": zero}
+
+    return outputs
+
+
+def test_ground_truth_oracle_end_to_end(remote_run, data_dir, tmp_path):
+    """An oracle distribution (from ground truth recomputed from the model's pixel and
+    depth inputs) decodes to the rounded ground truth: MAE within the rounding bound and
+    equal to the rounding error computed here independently. Validates grid, projection,
+    pixel/depth inputs, decoding and metrics end to end."""
+    wd = tmp_path / "run"
+    shutil.copytree(remote_run, wd)
+    cfg, _, _ = load_run(wd)
+    K = cfg.replay_config().num_classes
+    val = load_walk_data(data_dir, "val", cfg)  # the oracle is calibrated and scored on val
+    res = evaluate_run(wd, data_dir, split="val", outputs_fn=_oracle(val, cfg.camera, K),
+                       recalibrate=True, **EVAL)
+    m = res["metrics"]
+    assert m["mae"] < 0.13 and m["within"] == 1.0 and m["overestimate"] < 1.0
+    # the same number from the grid's ground truth, computed here
+    frames = eval_frames(val.shape, EVAL["frames"], 0, "val")
+    grid = G.eval_grid(EVAL["grid"], cfg.replay_config())
+    c = np.asarray(G.project_grid(grid, cfg.camera)[2])
+    errs, gts = [], []
+    for s, n, i in frames:
+        t = G.frame_targets(index_scene(val.scenes, s), val.pose[s, n, i], cfg.camera, grid)
+        gt = np.asarray(t["gt_distance"])[c]
+        pred = 0.25 * np.clip(np.round(gt / 0.25), 0, K - 1)
+        errs.append(np.abs(pred - gt))
+        gts.append(gt)
+    errs, gts = np.concatenate(errs), np.concatenate(gts)
+    assert m["count"] == errs.size and (gts > 0).sum() > 0
+    assert m["mae"] == pytest.approx(errs.mean(), rel=1e-3, abs=1e-6)
+    assert m["rmse"] == pytest.approx(np.sqrt(np.mean(errs ** 2)), rel=1e-3, abs=1e-6)
+
+
+# ------------------------------------------------------------------ egocentric
+def test_egocentric_run(data_dir, tmp_path):
+    wd = tmp_path / "ego"
+    cfg = tiny(task="egocentric", model=TINY_EGO)
+    train_and_evaluate(cfg, data_dir, wd, progress=False, tensorboard=False)
+    res = evaluate_run(wd, data_dir, **EVAL)
+    assert res["task"] == "egocentric" and res["frames"] == 8 and res["points"] == 8
+    m = res["metrics"]
+    assert m["count"] == 8
+    for k in ("mae", "rmse", "within", "overestimate"):
+        assert _finite(m[k]), (k, m[k])
+    assert "iou" not in m and "occluded_free" not in res
+    assert 0 < res["calibration"]["epsilon"] < 1
+    assert _finite(res["chance"]["train_mean"]) and _finite(res["chance"]["mae"])
+    assert (wd / EVAL_DIR / "test_metrics.json").is_file()
+    assert "egocentric/classification" in format_table(res)
+
+
+# ------------------------------------------------------------------ frames, errors, CLI
+def test_eval_frames_are_seeded_uniform_subsets():
+    a = eval_frames((2, 3, 50), 40, seed=0, split="test")
+    assert a.shape == (40, 3) and a.dtype == np.int32
+    np.testing.assert_array_equal(a, eval_frames((2, 3, 50), 40, seed=0, split="test"))
+    assert len({tuple(x) for x in a}) == 40  # no repeats
+    assert (a[:, 0] < 2).all() and (a[:, 1] < 3).all() and (a[:, 2] < 50).all()
+    assert not np.array_equal(a, eval_frames((2, 3, 50), 40, seed=0, split="val"))
+    assert not np.array_equal(a, eval_frames((2, 3, 50), 40, seed=1, split="test"))
+    small = {tuple(x) for x in eval_frames((2, 3, 50), 10, seed=0, split="test")}
+    assert small <= {tuple(x) for x in a}  # fewer frames: a subset
+    assert len(eval_frames((1, 1, 5), 256)) == 5  # capped at all frames
+
+
+def test_missing_run_or_checkpoint_is_a_clear_error(tmp_path, data_dir):
+    with pytest.raises(EvalError, match="no crjax training run"):
+        load_run(tmp_path / "nothing")
+    wd = tmp_path / "empty"
+    wd.mkdir()
+    (wd / "config.json").write_text(json.dumps({"config": tiny().to_dict(),
+                                                "dataset_fingerprint": None}))
+    with pytest.raises(EvalError, match="no checkpoint"):
+        evaluate_run(wd, data_dir, **EVAL)
+
+
+def test_cli_eval_prints_a_table_and_errors_in_one_line(remote_run, data_dir, tmp_path,
+                                                        capsys):
+    wd = tmp_path / "run"
+    shutil.copytree(remote_run, wd)
+    rc = cli.main(["eval", "--workdir", str(wd), "--data", str(data_dir), "--frames", "8",
+                   "--grid", "16", "--headings", "8", "--no-progress"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    lines = out.strip().splitlines()
+    assert lines[0].startswith("| run |") and len(lines) == 3 and "remote/classification" in out
+    assert (wd / EVAL_DIR / "test_metrics.json").is_file()
+    rc = cli.main(["eval", "--workdir", str(tmp_path / "missing"), "--data", str(data_dir)])
+    out, err = capsys.readouterr()
+    assert rc == 2
+    errs = err.strip().splitlines()
+    assert len(errs) == 1 and errs[0].startswith("error: ") and "no crjax training run" in err
