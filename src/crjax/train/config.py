@@ -16,10 +16,13 @@ from typing import Any
 
 from ..config import CameraConfig, ConfigError
 
-TASKS = ("remote", "egocentric")
+TASKS = ("remote", "egocentric", "supervised")
 LOSSES = {
     "remote": ("classification", "regression_l1", "regression_l2", "free_space"),
     "egocentric": ("classification", "regression_l1", "regression_l2"),
+    # the strongly supervised encoder-decoder baseline (the paper's upper bound): a
+    # dense floorplan BCE against ground truth (`crjax.models.losses.floorplan_bce`)
+    "supervised": ("floorplan",),
 }
 # the paper's camera: forward facing (pitch 0), 1.5 m above the floor, 90 degree field of
 # view. Its floor is in view from 1.5 m ahead, so the 4 m x 4 m label / evaluation square
@@ -49,19 +52,28 @@ def _nonneg(field: str, v: Any) -> None:
 class TrainConfig:
     """One training run.
 
-    task: 'remote' (PIFu model on floor points) or 'egocentric' (model on the frame
-    itself, one output per next action). loss: 'classification' (NLL over the 11 step
+    task: 'remote' (PIFu model on floor points), 'egocentric' (model on the frame
+    itself, one output per next action) or 'supervised' (the strongly supervised
+    encoder-decoder baseline: a dense floorplan of the evaluation square from
+    ground truth, `crjax.train.data`). loss: 'classification' (NLL over the 11 step
     classes), 'regression_l1' (smoothed L1 on log(1 + steps)), 'regression_l2' (MSE on
-    steps) or, remote only, 'free_space' (BCE on the collision flag).
+    steps), remote only 'free_space' (BCE on the collision flag), supervised only
+    'floorplan' (BCE per grid cell). None (the default) = the task's first loss
+    ('classification', or 'floorplan' for supervised).
     model: a `crjax.models.ModelConfig` as a dict. camera: the camera frames are
     rendered with during training (fixes image size, pitch). replay: a
-    `crjax.replay.ReplayConfig` as a dict (label cap, square placement).
+    `crjax.replay.ReplayConfig` as a dict (label cap, square placement; for the
+    supervised task the square its floorplan covers: model.out_size x model.out_size
+    cells of `crjax.evaluate.eval_grid`, so out_size is the evaluation grid size).
     steps: optimiser steps. batch_frames: frames per step. points_per_frame: remote
     samples drawn per frame (remote task only).
     lr_init -> lr_peak at warmup_frac of training -> lr_end along a cosine (the paper:
     2e-5, 2e-4 at 30 %, 1e-5). grad_clip: global-norm clip (0 = off).
-    flip: random horizontal flips (pixels, points and headings mirrored together).
-    shift_frac: std of the random horizontal image shift as a fraction of the width.
+    flip: random horizontal flips (pixels, points and headings mirrored together;
+    supervised: the image and the target's columns).
+    shift_frac: std of the random horizontal image shift as a fraction of the width
+    (remote / egocentric; the supervised task ignores it: its dense target is tied to
+    the camera's pose and cannot move with an image shift).
     jitter_m: std (m) of the Gaussian jitter of remote points on the floor plane.
     checkpoint_every / keep_checkpoints / log_every / eval_every: in steps.
     val_frames: frames of the fixed validation set (val split). seed: data order,
@@ -69,7 +81,7 @@ class TrainConfig:
     """
 
     task: str = "remote"
-    loss: str = "classification"
+    loss: str | None = None
     model: dict = dataclasses.field(default_factory=dict)
     camera: CameraConfig | None = None
     replay: dict = dataclasses.field(default_factory=lambda: dict(REMOTE_REPLAY))
@@ -93,11 +105,13 @@ class TrainConfig:
 
     def __post_init__(self):
         _check(self.task in TASKS, "task", f"unknown task; choose one of {TASKS}", self.task)
+        if self.loss is None:
+            object.__setattr__(self, "loss", LOSSES[self.task][0])
         _check(self.loss in LOSSES[self.task], "loss",
                f"unknown loss for task {self.task!r}; choose one of {LOSSES[self.task]}",
                self.loss)
         if self.camera is None:
-            cam = REMOTE_CAMERA if self.task == "remote" else EGOCENTRIC_CAMERA
+            cam = EGOCENTRIC_CAMERA if self.task == "egocentric" else REMOTE_CAMERA
             object.__setattr__(self, "camera", cam)
         _check(isinstance(self.camera, CameraConfig), "camera", "must be a CameraConfig",
                self.camera)

@@ -16,6 +16,21 @@ visible (B,P) bool (the point is not occluded in the frame); frame (B,3) int32 t
 (scene, walk, step) the frame was rendered from.
 Egocentric batch: image (B,h,w,3) uint8; action (B,) int32 next action (0 left,
 1 forward, 2 right); label (B,) int32; mask (B,) bool; frame (B,3) int32.
+Supervised batch (the encoder-decoder baseline, n = model.out_size): image (B,H,W,3)
+uint8; target (B,n,n) float32 = 1 - gt_free: 1 where the `crjax.evaluate.eval_grid`
+point (of the run's replay square, same orientation: row 0 far, column 0 left) is not
+navigable, following the project's convention for `floorplan_bce` / SupervisedModel
+(sigmoid(logit) = P(occupied)); free (B,n,n) bool = `frame_targets(...)["gt_free"]`
+itself; mask (B,n,n) bool, all True: every point of the square is supervised (the paper
+decodes the whole square; ground truth exists everywhere, also where the floor is
+occluded or, at the near corners, outside the view); covered (B,n,n) bool, the point
+projects into the image (the evaluation mask); frame (B,3) int32. Its frames are drawn
+uniformly over all (scene, walk, step) and rendered at the true pose, which is also
+where the ground truth is taken (the dense target needs no collision labels). The flip
+mirrors the image and the target's columns together (the grid is symmetric about the
+optical axis, so column c of the mirrored frame is column n - 1 - c); there is no image
+shift for this task (a shifted image would no longer match its target; `shift_frac` is
+ignored).
 """
 from __future__ import annotations
 
@@ -30,6 +45,7 @@ from flax import struct
 from .. import replay
 from ..config import TURN_AROUND
 from ..dataset import load_split, scenes_from_chunk
+from ..evaluate.grid import eval_grid, frame_targets
 from ..render import make_renderer
 from ..scene.core import Scene, index_scene
 from .config import TrainConfig
@@ -186,6 +202,34 @@ def _ego_frame(key, data: WalkData, config: TrainConfig, render_fn, train: bool)
             "frame": jnp.stack([s, n, i]).astype(jnp.int32)}
 
 
+def supervised_grid(config: TrainConfig) -> jax.Array:
+    """(n, n, 2) ground-frame points of the supervised task's floorplan: `eval_grid` with
+    n = model.out_size on the run's replay square."""
+    return eval_grid(config.model_config().out_size, config.replay_config())
+
+
+def _supervised_frame(key, data: WalkData, config: TrainConfig, render_fn, train: bool):
+    S, N, T = data.shape
+    k_s, k_n, k_i, k_aug = jax.random.split(key, 4)
+    s = jax.random.randint(k_s, (), 0, S)
+    n = jax.random.randint(k_n, (), 0, N)
+    i = jax.random.randint(k_i, (), 0, T)
+    scene, pose = index_scene(data.scenes, s), data.pose[s, n, i]
+    out = render_fn(scene, pose)
+    tg = frame_targets(scene, pose, config.camera, supervised_grid(config))
+    flip, _ = _flip_shift(k_aug, config, train)  # no shift: the target cannot follow it
+    free = jnp.where(flip, tg["gt_free"][:, ::-1], tg["gt_free"])
+    covered = jnp.where(flip, tg["covered"][:, ::-1], tg["covered"])
+    return {"image": _augment_image(out.rgb, flip, jnp.int32(0)),
+            "target": (~free).astype(jnp.float32), "free": free,
+            "mask": jnp.ones(free.shape, bool), "covered": covered,
+            "frame": jnp.stack([s, n, i]).astype(jnp.int32)}
+
+
+_FRAME_FNS = {"remote": _remote_frame, "egocentric": _ego_frame,
+              "supervised": _supervised_frame}
+
+
 @functools.lru_cache(maxsize=16)
 def _renderer(camera):
     return make_renderer(camera)
@@ -199,7 +243,7 @@ def make_batch_fn(config: TrainConfig, *, train: bool = True, batch: int | None 
     the batch axis of the outputs is split over all local devices (data parallel)."""
     B = int(batch or config.batch_frames)
     render_fn = _renderer(config.camera)
-    frame = _remote_frame if config.task == "remote" else _ego_frame
+    frame = _FRAME_FNS[config.task]
 
     def batch_fn(data: WalkData, key: jax.Array) -> dict:
         keys = jax.random.split(key, B)
@@ -226,9 +270,13 @@ def val_key(seed: int) -> jax.Array:
 def label_prior(data: WalkData, config: TrainConfig, *, batches: int = 64,
                 key: jax.Array | None = None) -> np.ndarray:
     """(cap+1,) log frequencies of the training labels, measured on samples drawn the
-    way training draws them (add-one smoothed): the label-frequency prior."""
+    way training draws them (add-one smoothed): the label-frequency prior.
+    The supervised task has no step labels: it gets the uniform prior log(1 / K)
+    (harmless; its evaluation reports no NLL)."""
     rc = config.replay_config()
     K = rc.cap + 1
+    if config.task == "supervised":
+        return np.full((K,), -np.log(K), np.float32)
     key = jax.random.key(config.seed + 1) if key is None else key
     if config.task == "egocentric":
         lab = np.asarray(data.label).reshape(-1)[np.asarray(data.ego_index)]

@@ -5,7 +5,8 @@
     state, metrics = step_fn(state, batch)
 
 `batch` is a dict of arrays (see `crjax.train.data`): remote batches carry floor points
-(pixel, heading, depth, label, collided, mask), egocentric ones a next action per frame.
+(pixel, heading, depth, label, collided, mask), egocentric ones a next action per frame,
+supervised ones a dense floorplan target and mask per frame.
 The step logs the loss and the l2 norms of gradients, parameters and updates; the loop
 stops with a clear error when any of them is non-finite.
 """
@@ -127,6 +128,8 @@ def apply_model(config: TrainConfig, model, variables, batch: dict, train: bool)
 
 def task_loss(config: TrainConfig, out: dict, batch: dict):
     """(mean loss over valid samples, number of valid samples) for the config's loss."""
+    if config.task == "supervised":  # one sample per grid cell
+        return L.floorplan_bce(out["floorplan_logits"], batch["target"], batch["mask"])
     if config.task == "egocentric":  # pick the output of the frame's next action
         a = batch["action"]
         logits = jnp.take_along_axis(out["logits"], a[:, None, None], axis=1)[:, 0]
@@ -187,7 +190,7 @@ def make_eval_step(config: TrainConfig):
     """`eval_step(state, batch) -> dict(loss_sum, count, nll_sum, prior_nll_sum)`:
     sums over the valid samples of `batch` (no augmentation, no state change).
     `batch["prior_logp"]` ((K,) log label frequencies) gives the prior's NLL on the
-    same samples."""
+    same samples (classification only; the supervised task gives the loss alone)."""
     model = make_model(config.model_config())
 
     @jax.jit
