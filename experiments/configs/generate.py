@@ -50,6 +50,26 @@ def egocentric(loss, scale):
             "val_frames": 1024 if cpu else 8192}
 
 
+def supervised(scale):
+    """The strongly supervised encoder-decoder baseline (Table 1 "Supervised"): the
+    remote configs' backbone, camera, square and schedule; the image vector (paper:
+    2048-D) decoded into a 64 x 64 floorplan of the 4 m x 4 m square (the evaluation
+    grid). No image shift (its dense target cannot follow a shifted image); flips
+    mirror image and target."""
+    base = remote("classification", False, scale)
+    cpu = scale == "cpu"
+    model = {"kind": "supervised", "base_width": base["model"]["base_width"],
+             "image_size": base["model"]["image_size"],
+             "embed_dim": 256 if cpu else 2048, "out_size": 64,
+             "decoder_channels": 32 if cpu else 128}
+    keep = ("camera", "replay", "steps", "batch_frames", "checkpoint_every", "eval_every",
+            "log_every", "val_frames")
+    return {"comment": f"supervised encoder-decoder floorplan baseline (dense ground truth, "
+                       f"BCE), {scale} scale",
+            "task": "supervised", "loss": "floorplan", "model": model,
+            **{k: base[k] for k in keep}, "shift_frac": 0.0}
+
+
 def main():
     for scale in ("cpu", "paper"):
         out = HERE / scale
@@ -61,6 +81,7 @@ def main():
         files["remote_free_space.json"] = remote("free_space", False, scale)
         for loss in EGO_LOSSES:
             files[f"egocentric_{loss}.json"] = egocentric(loss, scale)
+        files["supervised.json"] = supervised(scale)
         for name, cfg in files.items():
             (out / name).write_text(json.dumps(cfg, indent=1) + "\n")
         print(f"{out}: {len(files)} configs")
