@@ -1,7 +1,10 @@
 """crjax.evaluate.run: evaluating trained runs (remote and egocentric), calibration reuse,
 a ground-truth oracle end to end, the frame selection and `crjax eval`."""
+import contextlib
+import fcntl
 import json
 import math
+import os
 import shutil
 
 import jax
@@ -30,17 +33,55 @@ def tiny(**kw) -> TrainConfig:
     return TrainConfig(**base)
 
 
-@pytest.fixture(scope="module")
-def data_dir(tmp_path_factory):
-    return dataset.generate(tmp_path_factory.mktemp("evalrun") / "ds",
-                            splits={"train": 3, "val": 1, "test": 1}, grid=(96, 96),
-                            config=WalkConfig(steps=120, walks_per_scene=2), progress=False)
+@contextlib.contextmanager
+def _locked(path):
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
-@pytest.fixture(scope="module")
-def remote_run(data_dir, tmp_path_factory):
-    wd = tmp_path_factory.mktemp("remote") / "run"
-    train_and_evaluate(tiny(), data_dir, wd, progress=False, tensorboard=False)
+@pytest.fixture(scope="session")
+def shared_dir(tmp_path_factory):
+    """A directory all pytest-xdist workers of this session share (the dataset and the
+    trained run are built once, by whichever worker comes first)."""
+    base = tmp_path_factory.getbasetemp()
+    root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "eval_run_shared"
+    root.mkdir(exist_ok=True)
+    return root
+
+
+@pytest.fixture(scope="session")
+def data_dir(shared_dir):
+    out, done = shared_dir / "ds", shared_dir / "ds.done"
+    with _locked(shared_dir / "ds.lock"):
+        if not done.exists():
+            dataset.generate(out, splits={"train": 3, "val": 1, "test": 1}, grid=(96, 96),
+                             config=WalkConfig(steps=120, walks_per_scene=2), progress=False,
+                             force=True)
+            done.touch()
+    return out
+
+
+@pytest.fixture(scope="session")
+def shared_run(data_dir, shared_dir):
+    """The tiny trained remote classification run (read only: copy it to modify it)."""
+    wd, done = shared_dir / "remote", shared_dir / "remote.done"
+    with _locked(shared_dir / "remote.lock"):
+        if not done.exists():
+            train_and_evaluate(tiny(), data_dir, wd, progress=False, tensorboard=False,
+                               force=True)
+            done.touch()
+    return wd
+
+
+@pytest.fixture
+def remote_run(shared_run, tmp_path):
+    """A private copy of the trained run."""
+    wd = tmp_path / "run"
+    shutil.copytree(shared_run, wd)
     return wd
 
 
@@ -125,8 +166,7 @@ def test_ground_truth_oracle_end_to_end(remote_run, data_dir, tmp_path):
     depth inputs) decodes to the rounded ground truth: MAE within the rounding bound and
     equal to the rounding error computed here independently. Validates grid, projection,
     pixel/depth inputs, decoding and metrics end to end."""
-    wd = tmp_path / "run"
-    shutil.copytree(remote_run, wd)
+    wd = remote_run
     cfg, _, _ = load_run(wd)
     K = cfg.replay_config().num_classes
     val = load_walk_data(data_dir, "val", cfg)  # the oracle is calibrated and scored on val
@@ -196,8 +236,7 @@ def test_missing_run_or_checkpoint_is_a_clear_error(tmp_path, data_dir):
 
 def test_cli_eval_prints_a_table_and_errors_in_one_line(remote_run, data_dir, tmp_path,
                                                         capsys):
-    wd = tmp_path / "run"
-    shutil.copytree(remote_run, wd)
+    wd = remote_run
     rc = cli.main(["eval", "--workdir", str(wd), "--data", str(data_dir), "--frames", "8",
                    "--grid", "16", "--headings", "8", "--no-progress"])
     out, err = capsys.readouterr()

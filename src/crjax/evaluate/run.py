@@ -187,7 +187,11 @@ def _num_headings(config, A: int) -> int:
 
 
 _CACHE: dict = {}
-_project = jax.jit(project_grid, static_argnums=1)  # one compilation, not one per op
+# one compilation each, not one per operation
+_project = jax.jit(project_grid, static_argnums=1)
+_choose_epsilon = jax.jit(choose_epsilon, static_argnames=("step", "cumulative"))
+_choose_threshold = jax.jit(choose_threshold, static_argnames=("per_frame",))
+_df_dist = jax.jit(df_from_distribution, static_argnames=("step", "cumulative"))
 
 
 class SplitData:
@@ -451,7 +455,8 @@ def _calibrate(config, variables, data_dir, n, A, frames, seed, outputs_fn, prog
     s, gt = d["summary"], d["gt_distance"]
     if config.task == "egocentric":
         if config.loss == "classification":
-            eps, maes = choose_epsilon(jnp.asarray(s), jnp.asarray(gt), None, EPS_CANDIDATES)
+            eps, maes = _choose_epsilon(jnp.asarray(s), jnp.asarray(gt), None,
+                                        jnp.asarray(EPS_CANDIDATES))
             cal["epsilon"] = float(eps)
             cal["val_mae"] = float(np.min(np.asarray(maes)))
         else:
@@ -463,20 +468,22 @@ def _calibrate(config, variables, data_dir, n, A, frames, seed, outputs_fn, prog
     if config.loss == "classification":
         # s holds the max over headings of the cumulative probability: with
         # cumulative=False the rule "first t with s >= eps" is the published one
-        eps, maes = choose_epsilon(jnp.asarray(s)[:, :, None, :], jnp.asarray(gt),
-                                   jnp.asarray(covered), EPS_CANDIDATES, cumulative=False)
+        eps, maes = _choose_epsilon(jnp.asarray(s)[:, :, None, :], jnp.asarray(gt),
+                                    jnp.asarray(covered), jnp.asarray(EPS_CANDIDATES),
+                                    cumulative=False)
         cal["epsilon"] = float(eps)
         cal["val_mae"] = float(np.min(np.asarray(maes)))
-        df = df_from_distribution(jnp.asarray(s)[:, :, None, :], eps, cumulative=False)
+        df = _df_dist(jnp.asarray(s)[:, :, None, :], eps, cumulative=False)
     elif config.loss == "free_space":
         # free = P(occupied) < thr  <=>  -P > -thr
-        thr, ious = choose_threshold(g(-s), g(gt_free), g(covered), [-t for t in P_THRESHOLDS])
+        thr, ious = _choose_threshold(g(-s), g(gt_free), g(covered),
+                                      -jnp.asarray(P_THRESHOLDS))
         cal["threshold"] = -float(thr)
         cal["val_iou"] = float(np.max(np.asarray(ious)))
         return cal
     else:
         df = df_from_regression(jnp.asarray(s)[..., None])
-    thr, ious = choose_threshold(g(df), g(gt_free), g(covered), DF_THRESHOLDS)
+    thr, ious = _choose_threshold(g(df), g(gt_free), g(covered), jnp.asarray(DF_THRESHOLDS))
     cal["threshold"] = float(thr)
     cal["val_iou"] = float(np.max(np.asarray(ious)))
     return cal
