@@ -1,6 +1,7 @@
 """crjax.evaluate.run: evaluating trained runs (remote and egocentric), calibration reuse,
 a ground-truth oracle end to end, the frame selection and `crjax eval`."""
 import contextlib
+import dataclasses
 import fcntl
 import json
 import math
@@ -15,9 +16,10 @@ import pytest
 from crjax import cli, dataset
 from crjax.config import WalkConfig
 from crjax.evaluate import grid as G
+from crjax.evaluate import run as run_mod
 from crjax.evaluate.run import (CALIBRATION_FILE, EVAL_DIR, EvalError, eval_frames,
                                 evaluate_run, format_table, load_run)
-from crjax.scene.core import distance_at, index_scene
+from crjax.scene.core import DEFAULT_AGENT_RADIUS, distance_at, index_scene
 from crjax.train import TrainConfig, train_and_evaluate
 from crjax.train.data import load_walk_data
 
@@ -134,10 +136,12 @@ def test_remote_classification_metrics_calibration_and_reuse(remote_run, data_di
     assert len(lines) == 4 and lines[0].startswith("| run") and "remote/classification" in lines[2]
 
 
-def _oracle(data, camera, K):
+def _oracle(data, camera, K, loss):
     """Independent ground truth at the queried points: invert the pixel + depth given to
-    the model back to the floor (pitch-0 camera), take the frame's scene at that world
-    point and put all probability mass on round(gt / 0.25) at every heading."""
+    the model back to the floor (pitch-0 camera), look up the frame's scene at that world
+    point, and answer what a perfect model of `loss` would: all probability mass on
+    round(gt / 0.25) at every heading; the exact step count gt / 0.25 (regression, in
+    the loss's space); P(occupied) ~ 1 exactly where the point is not free."""
     assert camera.pitch_deg == 0.0
     f = (camera.width / 2.0) / math.tan(math.radians(camera.hfov_deg) / 2.0)
 
@@ -150,49 +154,74 @@ def _oracle(data, camera, K):
             pose = data.pose[s, n, i]
             c, sn = jnp.cos(pose[2]), jnp.sin(pose[2])
             xy = jnp.stack([pose[0] + c * fw - sn * le, pose[1] + sn * fw + c * le], -1)
-            return distance_at(index_scene(data.scenes, s), xy)
+            return distance_at(index_scene(data.scenes, s), xy, 0.0)
 
-        gt = jax.vmap(frame)(q["frame"], fwd, left)
+        clear = jax.vmap(frame)(q["frame"], fwd, left)
+        gt = jnp.maximum(clear - DEFAULT_AGENT_RADIUS, 0.0)
         lab = jnp.clip(jnp.round(gt / 0.25).astype(jnp.int32), 0, K - 1)
-        logits = 40.0 * (jax.nn.one_hot(lab, K) - 1.0)
-        zero = jnp.zeros(gt.shape, jnp.float32)
-        return {"logits": logits, "regression": zero, "free_logit": zero}
+        steps = gt / 0.25
+        reg = jnp.log1p(steps) if loss == "regression_l1" else steps
+        return {"logits": 40.0 * (jax.nn.one_hot(lab, K) - 1.0), "regression": reg,
+                "free_logit": jnp.where(clear >= DEFAULT_AGENT_RADIUS, -20.0, 20.0)}
 
     return outputs
 
 
-def test_ground_truth_oracle_end_to_end(remote_run, data_dir, tmp_path):
-    """An oracle distribution (from ground truth recomputed from the model's pixel and
-    depth inputs) decodes to the rounded ground truth: MAE within the rounding bound and
-    equal to the rounding error computed here independently. Validates grid, projection,
-    pixel/depth inputs, decoding and metrics end to end."""
+def _with_loss(monkeypatch, loss):
+    """Evaluate the trained run as if it had been trained with `loss` (the remote model
+    has all three heads, so the parameters fit any remote loss)."""
+    real = run_mod.load_run
+
+    def load(wd):
+        cfg, state, record = real(wd)
+        return dataclasses.replace(cfg, loss=loss), state, record
+
+    monkeypatch.setattr(run_mod, "load_run", load)
+
+
+@pytest.mark.parametrize("loss", ["classification", "regression_l1", "regression_l2",
+                                  "free_space"])
+def test_ground_truth_oracle_end_to_end(remote_run, data_dir, monkeypatch, loss):
+    """Oracle outputs (ground truth recomputed from the model's pixel and depth inputs)
+    decode to the ground truth: classification to the rounded GT (MAE within the rounding
+    bound and equal to the rounding error computed here independently), regression to
+    the GT itself, free space to the true floorplan (IoU 1). Validates grid, projection,
+    pixel/depth inputs, decoding and metrics end to end, for every remote loss."""
     wd = remote_run
     cfg, _, _ = load_run(wd)
+    _with_loss(monkeypatch, loss)
     K = cfg.replay_config().num_classes
     val = load_walk_data(data_dir, "val", cfg)  # the oracle is calibrated and scored on val
-    res = evaluate_run(wd, data_dir, split="val", outputs_fn=_oracle(val, cfg.camera, K),
+    res = evaluate_run(wd, data_dir, split="val", outputs_fn=_oracle(val, cfg.camera, K, loss),
                        recalibrate=True, **EVAL)
+    assert res["loss"] == loss
     m = res["metrics"]
-    assert m["mae"] < 0.13 and m["within"] == 1.0 and m["overestimate"] < 1.0
-    # the same number from the grid's ground truth, computed here
+    # the ground truth of the scored points, computed here
     frames = eval_frames(val.shape, EVAL["frames"], 0, "val")
     grid = G.eval_grid(EVAL["grid"], cfg.replay_config())
     c = np.asarray(G.project_grid(grid, cfg.camera)[2])
-    errs, gts = [], []
+    gts, frees = [], []
     for s, n, i in frames:
         t = G.frame_targets(index_scene(val.scenes, s), val.pose[s, n, i], cfg.camera, grid)
-        gt = np.asarray(t["gt_distance"])[c]
-        pred = 0.25 * np.clip(np.round(gt / 0.25), 0, K - 1)
-        errs.append(np.abs(pred - gt))
-        gts.append(gt)
-    errs, gts = np.concatenate(errs), np.concatenate(gts)
-    assert m["count"] == errs.size and (gts > 0).sum() > 0
-    assert m["mae"] == pytest.approx(errs.mean(), rel=1e-3, abs=1e-6)
-    assert m["rmse"] == pytest.approx(np.sqrt(np.mean(errs ** 2)), rel=1e-3, abs=1e-6)
+        gts.append(np.asarray(t["gt_distance"])[c])
+        frees.append(np.asarray(t["gt_free"])[c])
+    gts, frees = np.concatenate(gts), np.concatenate(frees)
+    assert m["count"] == gts.size and (gts > 0).sum() > 0 and frees.any()
+    if loss == "classification":
+        errs = np.abs(0.25 * np.clip(np.round(gts / 0.25), 0, K - 1) - gts)
+        assert m["mae"] < 0.13 and m["within"] == 1.0
+        assert m["mae"] == pytest.approx(errs.mean(), rel=1e-3, abs=1e-6)
+        assert m["rmse"] == pytest.approx(np.sqrt(np.mean(errs ** 2)), rel=1e-3, abs=1e-6)
+    elif loss.startswith("regression"):
+        assert m["mae"] < 1e-4 and m["within"] == 1.0 and "epsilon" not in res["calibration"]
+    else:
+        assert m["iou"] == pytest.approx(1.0) and m["pooled_iou"] == pytest.approx(1.0)
+        assert m["recall"] == pytest.approx(1.0) and 0 < res["calibration"]["threshold"] < 1
+        assert math.isfinite(m["mae"])
 
 
 # ------------------------------------------------------------------ egocentric
-def test_egocentric_run(data_dir, tmp_path):
+def test_egocentric_run(data_dir, tmp_path, monkeypatch):
     wd = tmp_path / "ego"
     cfg = tiny(task="egocentric", model=TINY_EGO)
     train_and_evaluate(cfg, data_dir, wd, progress=False, tensorboard=False)
@@ -207,6 +236,11 @@ def test_egocentric_run(data_dir, tmp_path):
     assert _finite(res["chance"]["train_mean"]) and _finite(res["chance"]["mae"])
     assert (wd / EVAL_DIR / "test_metrics.json").is_file()
     assert "egocentric/classification" in format_table(res)
+    # the regression decoding on the same parameters (the model has both heads)
+    _with_loss(monkeypatch, "regression_l1")
+    reg = evaluate_run(wd, data_dir, **EVAL)
+    assert reg["loss"] == "regression_l1" and "epsilon" not in reg["calibration"]
+    assert reg["metrics"]["count"] == 8 and _finite(reg["metrics"]["mae"])
 
 
 # ------------------------------------------------------------------ frames, errors, CLI
