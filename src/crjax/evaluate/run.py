@@ -457,7 +457,7 @@ def _calibrate(config, variables, data_dir, n, A, frames, seed, outputs_fn, prog
         if config.loss == "classification":
             eps, maes = _choose_epsilon(jnp.asarray(s), jnp.asarray(gt), None,
                                         jnp.asarray(EPS_CANDIDATES))
-            cal["epsilon"] = float(eps)
+            cal["epsilon"] = round(float(eps), 6)
             cal["val_mae"] = float(np.min(np.asarray(maes)))
         else:
             cal["val_mae"] = float(np.mean(np.abs(np.asarray(df_from_regression(s)) - gt)))
@@ -471,20 +471,20 @@ def _calibrate(config, variables, data_dir, n, A, frames, seed, outputs_fn, prog
         eps, maes = _choose_epsilon(jnp.asarray(s)[:, :, None, :], jnp.asarray(gt),
                                     jnp.asarray(covered), jnp.asarray(EPS_CANDIDATES),
                                     cumulative=False)
-        cal["epsilon"] = float(eps)
+        cal["epsilon"] = round(float(eps), 6)
         cal["val_mae"] = float(np.min(np.asarray(maes)))
         df = _df_dist(jnp.asarray(s)[:, :, None, :], eps, cumulative=False)
     elif config.loss == "free_space":
         # free = P(occupied) < thr  <=>  -P > -thr
         thr, ious = _choose_threshold(g(-s), g(gt_free), g(covered),
                                       -jnp.asarray(P_THRESHOLDS))
-        cal["threshold"] = -float(thr)
+        cal["threshold"] = round(-float(thr), 6)
         cal["val_iou"] = float(np.max(np.asarray(ious)))
         return cal
     else:
         df = df_from_regression(jnp.asarray(s)[..., None])
     thr, ious = _choose_threshold(g(df), g(gt_free), g(covered), jnp.asarray(DF_THRESHOLDS))
-    cal["threshold"] = float(thr)
+    cal["threshold"] = round(float(thr), 6)
     cal["val_iou"] = float(np.max(np.asarray(ious)))
     return cal
 
