@@ -1,0 +1,162 @@
+"""The paper's figures 3-7 as PNGs (matplotlib Agg, written atomically).
+
+Every function takes plain arrays (the evaluation produces them; see `crjax.paper`) so
+figures can be redrawn from saved results. Fig. 2 (the grid world) is
+`crjax.gridworld.figure_2`.
+
+Conventions: evaluation grids are (n, n) with row 0 the far edge of the square and
+columns left to right (`crjax.evaluate.grid.eval_grid`), so `imshow` shows a top-down
+map with the agent below the bottom edge, looking up. Headings are radians in the
+camera frame (0 = straight ahead, positive = to the left).
+"""
+from __future__ import annotations
+
+import math
+import os
+from typing import Sequence
+
+import numpy as np
+
+from .plots import _new_figure, _save
+
+STEP = 0.25
+
+
+def _extent(square_near: float, square_size: float):
+    h = square_size / 2.0
+    return (-h, h, square_near, square_near + square_size)  # x: right, y: forward
+
+
+def _map(ax, img, extent, **kw):
+    # columns run left -> right in the camera's view: left is +left, so x = -left
+    im = ax.imshow(img, extent=extent, origin="upper", interpolation="nearest", **kw)
+    ax.set_xlabel("right (m)")
+    ax.set_ylabel("ahead (m)")
+    return im
+
+
+def fig3_collision_maps(first_step: np.ndarray, headings: Sequence[float],
+                        free: np.ndarray, covered: np.ndarray, path: str | os.PathLike, *,
+                        square_near: float = 1.5, square_size: float = 4.0,
+                        image: np.ndarray | None = None, title: str = "") -> str:
+    """Fig. 3: the first step t with collision probability above epsilon, for several
+    headings. first_step: (A, n, n) in steps; free: (n, n) predicted free (points
+    predicted occupied are left out); covered: (n, n)."""
+    A = len(headings)
+    cols = A + (1 if image is not None else 0)
+    fig = _new_figure(2.6 * cols, 3.0)
+    axes = np.atleast_1d(fig.subplots(1, cols))
+    ext = _extent(square_near, square_size)
+    k = 0
+    if image is not None:
+        axes[0].imshow(image)
+        axes[0].set_title("input frame")
+        axes[0].axis("off")
+        k = 1
+    vmax = float(np.nanmax(first_step)) if np.isfinite(first_step).any() else 10
+    for a in range(A):
+        m = np.where(free & covered, first_step[a], np.nan)
+        im = _map(axes[k + a], m, ext, cmap="viridis", vmin=0, vmax=vmax)
+        axes[k + a].set_title(f"heading {math.degrees(headings[a]):+.0f}°")
+        _arrow(axes[k + a], headings[a], square_near, square_size)
+    fig.colorbar(im, ax=list(axes[k:]), shrink=0.8, label="first step with P > eps")
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path, 100)
+
+
+def _arrow(ax, heading, near, size):
+    x0, y0 = size / 2 - 0.5, near + size - 0.5
+    ax.annotate("", xy=(x0 - 0.35 * math.sin(heading), y0 + 0.35 * math.cos(heading)),
+                xytext=(x0, y0), arrowprops=dict(arrowstyle="->", color="white", lw=1.5))
+
+
+def fig4_distance_functions(rows: Sequence[dict], path: str | os.PathLike, *,
+                            square_near: float = 1.5, square_size: float = 4.0,
+                            vmax: float = 2.5) -> str:
+    """Fig. 4: distance functions per frame: rows of dict(image (h,w,3), gt (n,n),
+    covered (n,n), and named predictions {name: (n,n)} under key 'pred')."""
+    names = list(rows[0]["pred"].keys())
+    cols = 2 + len(names)
+    fig = _new_figure(2.5 * cols, 2.6 * len(rows))
+    axes = np.array(fig.subplots(len(rows), cols)).reshape(len(rows), cols)
+    ext = _extent(square_near, square_size)
+    im = None
+    for r, row in enumerate(rows):
+        axes[r, 0].imshow(row["image"])
+        axes[r, 0].axis("off")
+        cov = row["covered"]
+        panels = [("ground truth", row["gt"])] + [(n, row["pred"][n]) for n in names]
+        for c, (name, df) in enumerate(panels):
+            im = _map(axes[r, c + 1], np.where(cov, df, np.nan), ext, cmap="magma",
+                      vmin=0, vmax=vmax)
+            if r == 0:
+                axes[r, c + 1].set_title(name)
+        if r == 0:
+            axes[r, 0].set_title("input frame")
+    fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.6, label="distance function (m)")
+    return _save(fig, path, 100)
+
+
+def fig5_distributions(probs: np.ndarray, titles: Sequence[str], path: str | os.PathLike,
+                       headings: Sequence[float]) -> str:
+    """Fig. 5: P(t | alpha) heat maps: probs (P, A, K) for P points (rows alpha, columns
+    t, last column "K-1 or more")."""
+    P, A, K = probs.shape
+    fig = _new_figure(3.0 * P, 3.0)
+    axes = np.atleast_1d(fig.subplots(1, P))
+    deg = np.degrees(np.asarray(headings))
+    im = None
+    for p in range(P):
+        im = axes[p].imshow(probs[p], aspect="auto", origin="lower", cmap="Blues",
+                            extent=(-0.5, K - 0.5, deg.min(), deg.max()), vmin=0)
+        axes[p].set_title(titles[p], fontsize=9)
+        axes[p].set_xlabel("steps to collision t")
+        if p == 0:
+            axes[p].set_ylabel("heading alpha (deg)")
+    fig.colorbar(im, ax=list(axes), shrink=0.8, label="P(t | alpha)")
+    return _save(fig, path, 100)
+
+
+def fig6_neighbours(queries: Sequence[dict], path: str | os.PathLike) -> str:
+    """Fig. 6: nearest neighbours: each query dict(image, pixel (2,), label, neighbours:
+    [dict(image, pixel, label, divergence)])."""
+    k = max(len(q["neighbours"]) for q in queries)
+    fig = _new_figure(2.2 * (k + 1), 2.4 * len(queries))
+    axes = np.array(fig.subplots(len(queries), k + 1)).reshape(len(queries), k + 1)
+    for r, q in enumerate(queries):
+        items = [dict(q, divergence=None)] + list(q["neighbours"])
+        for c in range(k + 1):
+            ax = axes[r, c]
+            ax.axis("off")
+            if c >= len(items):
+                continue
+            it = items[c]
+            ax.imshow(it["image"])
+            ax.plot([it["pixel"][0] - 0.5], [it["pixel"][1] - 0.5], "o", ms=6, mfc="none",
+                    mec="#ff2a2a", mew=2)
+            t = ("query: " if c == 0 else f"JS {it['divergence']:.3f}: ") + str(it.get("label", ""))
+            ax.set_title(t, fontsize=8)
+    return _save(fig, path, 100)
+
+
+def fig7_egocentric(images: np.ndarray, probs: np.ndarray, gt: np.ndarray,
+                    pred: np.ndarray, path: str | os.PathLike) -> str:
+    """Fig. 7: egocentric predictions on 32 x 32 frames: images (N,32,32,3), probs
+    (N, 3, K) for the next actions left / forward / right, gt and predicted DF (N,) m."""
+    N, _, K = probs.shape
+    fig = _new_figure(2.2 * N, 4.2)
+    axes = np.array(fig.subplots(2, N)).reshape(2, N)
+    colors = ("#2ca02c", "#1f77b4", "#d62728")
+    names = ("left", "forward", "right")
+    for i in range(N):
+        axes[0, i].imshow(images[i], interpolation="nearest")
+        axes[0, i].axis("off")
+        axes[0, i].set_title(f"GT {gt[i]:.2f} m\npred {pred[i]:.2f} m", fontsize=8)
+        for a in range(3):
+            axes[1, i].plot(np.arange(K), probs[i, a], color=colors[a], label=names[a])
+        axes[1, i].set_xlabel("t")
+        if i == 0:
+            axes[1, i].set_ylabel("P(t | action)")
+            axes[1, i].legend(fontsize=7)
+    return _save(fig, path, 100)
