@@ -8,7 +8,7 @@ OUT ?= out
 CONFIG ?= experiments/configs/cpu/remote_classification.json
 RUN ?= out/train/remote_classification
 
-.PHONY: setup test demo data train eval bench clean
+.PHONY: setup test demo data train paper eval bench clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "crjax needs Python >= 3.11"'
@@ -36,6 +36,10 @@ train: setup
 # evaluates the latest checkpoint of $(RUN) on the test split of $(DATA)
 eval: setup
 	$(PY) -m crjax eval --workdir $(RUN) --data $(DATA) $(ARGS)
+
+# the whole reduced-scale suite (about 2.5 h on 2 cores); re-run to resume
+paper: setup
+	$(PY) -m crjax paper $(OUT)/paper --scale $(or $(SCALE),cpu) $(ARGS)
 
 bench: setup
 	$(PY) -m crjax.bench --out $(OUT)/bench.json

@@ -8,6 +8,7 @@
     crjax train --config CFG.json [--data DATA] [--workdir DIR] [--steps N] [--force]
     crjax eval --workdir DIR [--data DATA] [--split test] [--frames 256] [--grid 64]
                [--headings 32] [--seed 0] [--recalibrate]
+    crjax paper [OUT] [--scale cpu|paper|tiny]
     crjax demo OUT_DIR [--force]
     crjax bench ...        (crjax.bench.main(argv), when that module is installed)
 
@@ -163,6 +164,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_eval)
 
+    p = sub.add_parser("paper", help="the whole reduced-scale reproduction (resumable)",
+                       description="Datasets, every Table 1 variant, the egocentric models, "
+                                   "evaluation, tables, topography and figures into OUT "
+                                   "(report in OUT/report); re-run to resume.")
+    p.add_argument("out", metavar="OUT", nargs="?", default="out/paper")
+    p.add_argument("--scale", default="cpu", choices=("cpu", "paper", "tiny"),
+                   help="cpu (about 2.5 h on 2 cores), paper (the paper's sizes, GPU), tiny "
+                        "(smoke test)")
+    p.add_argument("--frames", type=int, default=256, help="test frames per method")
+    p.add_argument("--grid", type=int, default=64, help="evaluation grid (n x n)")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_paper)
+
     p = sub.add_parser("demo", help="a small dataset plus figures",
                        description="Generate a small dataset in OUT_DIR/data and write "
                                    "figures (PNG) into OUT_DIR.")
@@ -246,7 +260,13 @@ def cmd_train(args) -> int:
         print(f"interrupted; run the same command again to resume from the latest "
               f"checkpoint in {workdir}", file=sys.stderr)
         return 130
+    from . import plots
+    from .train.loop import METRICS_FILE
+
+    png = plots.training_curves(Path(workdir) / METRICS_FILE, Path(workdir) / "training.png",
+                                title=f"{Path(args.config).stem}")
     print(_train_summary(summary, workdir))
+    print(f"wrote {png}")
     return 0
 
 
@@ -257,6 +277,20 @@ def cmd_eval(args) -> int:
                        grid=args.grid, headings=args.headings, seed=args.seed,
                        recalibrate=args.recalibrate, progress=not args.no_progress)
     print(format_table(res))
+    return 0
+
+
+def cmd_paper(args) -> int:
+    from .paper import run_paper
+
+    try:
+        rep = run_paper(args.out, scale=args.scale, frames=args.frames, grid=args.grid,
+                        progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print(f"interrupted; run the same command again to resume ({args.out})",
+              file=sys.stderr)
+        return 130
+    print(f"report: {rep / 'README.md'}")
     return 0
 
 

@@ -1,0 +1,364 @@
+"""`make paper` / `crjax paper OUT`: the whole reduced-scale reproduction suite.
+
+    crjax paper report_run [--scale cpu|paper|tiny] [--frames 256]
+
+Stages, each resumable (a finished stage's outputs are kept; training resumes from its
+latest checkpoint; re-running the command continues where it stopped):
+
+1. data: three datasets of procedural homes (360/35/35 scenes, 10 walks x 500 steps):
+   `noise` (ANS actuation noise, the paper's default), `nonoise` (exact motion) and `ego`
+   (ANS noise, +/-45 degree turns, for the egocentric model).
+2. training: every Table 1 variant that the simulator can produce (RUNS), from the
+   configs of experiments/configs/<scale>/, plus the two egocentric models.
+3. evaluation on the test split of the noisy dataset (the same frames for every
+   method; ground truth comes from the scenes): `crjax.evaluate.run.evaluate_run`, and
+   the analytical depthmap baseline.
+4. tables: Table 1 and the egocentric table as Markdown and CSV, the published numbers
+   beside ours, and the trend statements checked on our numbers.
+5. topography (AUROC of "same location type" from predicted P(t | alpha)) and figures
+   2-7 (PNG).
+
+Everything lands in OUT: data/, runs/<name>/, report/ (README.md, table1.md/.csv,
+egocentric.md/.csv, topography.json, fig*.png, timing.json).
+
+Scales: `cpu` uses experiments/configs/cpu (about 2.5 hours on a 2-core CPU: ten remote
+runs of ~10 min, two egocentric runs, evaluation); `paper` uses experiments/configs/paper
+(the paper's network sizes and epochs, for a GPU); `tiny` is a smoke test (minutes).
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import math
+import time
+from pathlib import Path
+
+from .atomic import atomic_write_bytes
+
+# published numbers (final version, Table 1 and the egocentric table)
+PUBLISHED = {
+    "cls_noangle": dict(mae=0.16, rmse=0.31, within=0.77, iou=0.49),
+    "l1_noangle": dict(mae=0.25, rmse=0.38, within=0.66, iou=0.47),
+    "cls": dict(mae=0.11, rmse=0.21, within=0.83, iou=0.47),
+    "l1": dict(mae=0.13, rmse=0.24, within=0.79, iou=0.45),
+    "free_space": dict(mae=0.13, rmse=0.23, within=0.82, iou=0.52),
+    "cls_nonoise": dict(mae=0.10, rmse=0.20, within=0.86, iou=0.54),
+    "l1_nonoise": dict(mae=0.11, rmse=0.22, within=0.83, iou=0.49),
+    "supervised": dict(mae=0.08, rmse=0.19, within=0.90, iou=0.66),
+    "depthmap": dict(mae=0.09, rmse=0.20, within=0.87, iou=0.57),
+    "ego_cls": dict(mae=0.58, rmse=0.79, within=0.36, overestimate=0.60),
+    "ego_l1": dict(mae=0.96, rmse=1.14, within=0.20, overestimate=0.90),
+}
+PUBLISHED_CHANCE_MAE = 0.32
+
+
+@dataclasses.dataclass(frozen=True)
+class Run:
+    name: str
+    config: str  # file in experiments/configs/<scale>/
+    data: str  # dataset key
+    method: str
+    angle: str
+    noise: str
+
+
+RUNS = (
+    Run("cls_noangle", "remote_classification_noangle.json", "noise", "Classification", "no", "yes"),
+    Run("l1_noangle", "remote_regression_l1_noangle.json", "noise", "Regression-L1", "no", "yes"),
+    Run("l2_noangle", "remote_regression_l2_noangle.json", "noise", "Regression-L2", "no", "yes"),
+    Run("cls", "remote_classification.json", "noise", "Classification", "yes", "yes"),
+    Run("l1", "remote_regression_l1.json", "noise", "Regression-L1", "yes", "yes"),
+    Run("l2", "remote_regression_l2.json", "noise", "Regression-L2", "yes", "yes"),
+    Run("free_space", "remote_free_space.json", "noise", "Free-Space", "no", "yes"),
+    Run("cls_nonoise", "remote_classification.json", "nonoise", "Classification", "yes", "no"),
+    Run("l1_nonoise", "remote_regression_l1.json", "nonoise", "Regression-L1", "yes", "no"),
+    Run("supervised", "supervised.json", "nonoise", "Supervised", "-", "no"),
+)
+EGO_RUNS = (
+    Run("ego_cls", "egocentric_classification.json", "ego", "Classification", "-", "yes"),
+    Run("ego_l1", "egocentric_regression_l1.json", "ego", "Regression-L1", "-", "yes"),
+)
+TABLE1_ORDER = ("cls_noangle", "l1_noangle", "l2_noangle", "cls", "l1", "l2", "free_space",
+                "cls_nonoise", "l1_nonoise", "supervised", "depthmap")
+
+
+def _configs_dir(scale: str) -> Path:
+    return Path(__file__).resolve().parents[2] / "experiments" / "configs" / (
+        "cpu" if scale == "tiny" else scale)
+
+
+def _data_specs(scale: str) -> dict:
+    from .config import AgentConfig, WalkConfig
+
+    if scale == "tiny":
+        kw = dict(splits={"train": 3, "val": 1, "test": 1}, grid=(96, 96))
+        walk = dict(steps=120, walks_per_scene=2)
+    else:
+        kw = dict(splits={"train": 360, "val": 35, "test": 35})
+        walk = {}
+    return {"noise": dict(kw, config=WalkConfig(**walk)),
+            "nonoise": dict(kw, config=WalkConfig(agent=AgentConfig(noise="none"), **walk)),
+            "ego": dict(kw, config=WalkConfig.egocentric(**walk))}
+
+
+def _tiny(cfg):
+    """The smoke-test version of a config: a tiny network, a few steps."""
+    from .train.config import TrainConfig
+
+    d = cfg.to_dict()
+    m = d["model"]
+    m.update(base_width=4, stage_sizes=[1] * len(m["stage_sizes"]), fpn_dim=8, mlp=[16, 16],
+             embed_dim=16, decoder_channels=8)
+    if cfg.task == "supervised":
+        m["out_size"] = 16
+    d.update(steps=3, batch_frames=4, points_per_frame=8, checkpoint_every=3,
+             eval_every=100, log_every=1, val_frames=4)
+    return TrainConfig.from_dict(d)
+
+
+def load_config(run: Run, scale: str):
+    from .train.config import TrainConfig
+
+    cfg = TrainConfig.load(_configs_dir(scale) / run.config)
+    return _tiny(cfg) if scale == "tiny" else cfg
+
+
+def _json_bytes(obj) -> bytes:
+    return (json.dumps(obj, indent=1, sort_keys=True, default=float) + "\n").encode()
+
+
+def _say(msg: str) -> None:
+    print(f"[paper {time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+# ------------------------------------------------------------------ stages
+def stage_data(out: Path, scale: str, progress: bool) -> dict[str, Path]:
+    from .dataset import generate
+
+    paths = {}
+    for key, spec in _data_specs(scale).items():
+        _say(f"data {key}")
+        paths[key] = generate(out / "data" / key, progress=progress, **spec)
+    return paths
+
+
+def stage_train(out: Path, scale: str, data: dict, runs, progress: bool) -> None:
+    from .train import train_and_evaluate
+
+    for r in runs:
+        wd = out / "runs" / r.name
+        if (wd / "final.json").is_file():
+            continue
+        _say(f"train {r.name} ({r.config} on {r.data})")
+        train_and_evaluate(load_config(r, scale), data[r.data], wd, progress=progress)
+
+
+def stage_eval(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
+               progress: bool) -> dict:
+    from .evaluate.run import evaluate_run
+
+    res = {}
+    for r in runs:
+        wd = out / "runs" / r.name
+        f = wd / "eval" / "test_metrics.json"
+        test_data = data["ego"] if r.data == "ego" else data["noise"]
+        if f.is_file():
+            res[r.name] = json.loads(f.read_text())
+            continue
+        _say(f"evaluate {r.name}")
+        res[r.name] = evaluate_run(wd, test_data, frames=frames, grid=grid, progress=progress)
+    return res
+
+
+def stage_depthmap(out: Path, scale: str, data: dict, frames: int, grid: int,
+                   progress: bool) -> dict:
+    from .evaluate.run import evaluate_depthmap
+
+    f = out / "report" / "depthmap_metrics.json"
+    if f.is_file():
+        return json.loads(f.read_text())
+    _say("evaluate the simulated-depthmap baseline")
+    cfg = load_config(RUNS[3], scale)  # the remote camera and square
+    return evaluate_depthmap(data["noise"], camera=cfg.camera, replay=cfg.replay_config(),
+                             frames=frames, grid=grid, out=f, progress=progress)
+
+
+# ------------------------------------------------------------------ tables
+def _get(r: dict | None, k: str):
+    if r is None:
+        return None
+    m = r.get("metrics", r)
+    v = m.get(k)
+    return None if v is None or (isinstance(v, float) and not math.isfinite(v)) else float(v)
+
+
+def _f(v, d=2) -> str:
+    return "-" if v is None else f"{v:.{d}f}"
+
+
+def table1(results: dict) -> tuple[str, str, list[dict]]:
+    rows = []
+    meta = {r.name: r for r in RUNS}
+    for name in TABLE1_ORDER:
+        r = results.get(name)
+        run = meta.get(name)
+        method = run.method if run else "Simulated depthmap"
+        angle = run.angle if run else "-"
+        noise = run.noise if run else "no"
+        pub = PUBLISHED.get(name, {})
+        rows.append({"row": name, "method": method, "angle": angle, "noise": noise,
+                     **{k: _get(r, k) for k in ("mae", "rmse", "within", "iou")},
+                     "overestimate": _get(r, "overestimate"),
+                     "occluded_free_mae": _get((r or {}).get("occluded_free"), "mae"),
+                     **{f"paper_{k}": pub.get(k) for k in ("mae", "rmse", "within", "iou")}})
+    head = ("| method | angle | noise | MAE | RMSE | % <= 0.25 m | floor IoU | over | "
+            "occl.+free MAE | paper MAE | paper RMSE | paper % | paper IoU |")
+    lines = [head, "|" + "---|" * 13]
+    for x in rows:
+        lines.append("| " + " | ".join([x["method"], x["angle"], x["noise"], _f(x["mae"]),
+                                        _f(x["rmse"]), _f(x["within"]), _f(x["iou"]),
+                                        _f(x["overestimate"]), _f(x["occluded_free_mae"]),
+                                        _f(x["paper_mae"]), _f(x["paper_rmse"]),
+                                        _f(x["paper_within"]), _f(x["paper_iou"])]) + " |")
+    lines.append("| Predicted depthmap (monocular depth network) | - | no | not reproduced "
+                 "(needs a monocular depth network) | | | | | | 0.16 | 0.32 | 0.75 | 0.27 |")
+    return "\n".join(lines), _csv(rows), rows
+
+
+def ego_table(results: dict) -> tuple[str, str, list[dict]]:
+    rows = []
+    for r in EGO_RUNS:
+        x = results.get(r.name)
+        pub = PUBLISHED[r.name]
+        rows.append({"row": r.name, "method": r.method,
+                     **{k: _get(x, k) for k in ("mae", "rmse", "within", "overestimate")},
+                     **{f"paper_{k}": pub.get(k) for k in ("mae", "rmse", "within",
+                                                           "overestimate")}})
+    lines = ["| method | MAE | RMSE | % <= 0.25 m | overestimates | paper MAE | paper RMSE | "
+             "paper % <= t | paper overestimates |", "|" + "---|" * 9]
+    for x in rows:
+        lines.append("| " + " | ".join([x["method"], _f(x["mae"]), _f(x["rmse"]),
+                                        _f(x["within"]), _f(x["overestimate"]),
+                                        _f(x["paper_mae"]), _f(x["paper_rmse"]),
+                                        _f(x["paper_within"]), _f(x["paper_overestimate"])])
+                     + " |")
+    return "\n".join(lines), _csv(rows), rows
+
+
+def _csv(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0].keys()))
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: ("" if v is None else v) for k, v in r.items()})
+    return buf.getvalue()
+
+
+def _cmp(a, b, op: str) -> str:
+    if a is None or b is None:
+        return "not measured"
+    ok = a < b if op == "<" else a <= b
+    return "holds" if ok else "does NOT hold"
+
+
+def trends(t1: dict, ego: dict) -> list[str]:
+    """The paper's claims, checked on our numbers (MAE in m)."""
+    m = {k: v["mae"] for k, v in t1.items()}
+    out = []
+    for a, b, what in (("cls", "l1", "with angle"), ("cls_noangle", "l1_noangle", "without angle"),
+                       ("cls_nonoise", "l1_nonoise", "no noise")):
+        out.append(f"Classification beats Regression-L1 on DF MAE ({what}): "
+                   f"{_f(m.get(a), 3)} vs {_f(m.get(b), 3)} m: {_cmp(m.get(a), m.get(b), '<')}.")
+    out.append(f"Angle conditioning helps classification: {_f(m.get('cls'), 3)} (angle) vs "
+               f"{_f(m.get('cls_noangle'), 3)} m (no angle): "
+               f"{_cmp(m.get('cls'), m.get('cls_noangle'), '<')}.")
+    out.append(f"Training without noise is at least as good as with: "
+               f"{_f(m.get('cls_nonoise'), 3)} (no noise) vs {_f(m.get('cls'), 3)} m (noise): "
+               f"{_cmp(m.get('cls_nonoise'), m.get('cls'), '<=')}.")
+    others = [v for k, v in m.items() if k not in ("supervised", "depthmap") and v is not None]
+    best = min(others) if others else None
+    out.append(f"Supervised is the upper bound: {_f(m.get('supervised'), 3)} m vs the best "
+               f"collision-replay model {_f(best, 3)} m: {_cmp(m.get('supervised'), best, '<=')}.")
+    e = {k: v for k, v in ego.items()}
+    out.append(f"Egocentric: classification beats Regression-L1 on MAE: "
+               f"{_f(e.get('ego_cls', {}).get('mae'), 3)} vs {_f(e.get('ego_l1', {}).get('mae'), 3)}"
+               f" m: {_cmp(e.get('ego_cls', {}).get('mae'), e.get('ego_l1', {}).get('mae'), '<')}; "
+               f"overestimates {_f(e.get('ego_cls', {}).get('overestimate'))} (classification) vs "
+               f"{_f(e.get('ego_l1', {}).get('overestimate'))} (regression); the paper: about "
+               f"0.60 vs 0.90.")
+    return out
+
+
+# ------------------------------------------------------------------ main
+def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256, grid: int = 64,
+              progress: bool = True, figures: bool = True) -> Path:
+    """Run (or resume) the whole suite into `out`; returns the report directory."""
+    if scale not in ("cpu", "paper", "tiny"):
+        raise ValueError(f"scale must be cpu, paper or tiny (got {scale!r})")
+    out = Path(out)
+    rep = out / "report"
+    rep.mkdir(parents=True, exist_ok=True)
+    timing_file = rep / "timing.json"
+    timing = json.loads(timing_file.read_text()) if timing_file.is_file() else {}
+
+    def timed(name, fn):
+        t0 = time.perf_counter()
+        v = fn()
+        timing[name] = timing.get(name, 0.0) + time.perf_counter() - t0
+        atomic_write_bytes(timing_file, _json_bytes(timing))
+        return v
+
+    data = timed("data", lambda: stage_data(out, scale, progress))
+    timed("train", lambda: stage_train(out, scale, data, RUNS + EGO_RUNS, progress))
+    res = timed("eval", lambda: stage_eval(out, scale, data, RUNS + EGO_RUNS, frames, grid,
+                                           progress))
+    res["depthmap"] = timed("depthmap", lambda: stage_depthmap(out, scale, data, frames, grid,
+                                                               progress))
+    md1, csv1, rows1 = table1(res)
+    md2, csv2, rows2 = ego_table(res)
+    atomic_write_bytes(rep / "table1.md", (md1 + "\n").encode())
+    atomic_write_bytes(rep / "table1.csv", csv1.encode())
+    atomic_write_bytes(rep / "egocentric.md", (md2 + "\n").encode())
+    atomic_write_bytes(rep / "egocentric.csv", csv2.encode())
+    t1 = {r["row"]: r for r in rows1}
+    eg = {r["row"]: r for r in rows2}
+    statements = trends(t1, eg)
+    topo = None
+    figs: list[str] = []
+    if figures:
+        from . import paper_figures
+
+        topo = timed("topography", lambda: paper_figures.topography_stage(out, data, frames, progress))
+        figs = timed("figures", lambda: paper_figures.figures_stage(out, data, res, progress))
+    _report(rep, scale, md1, md2, statements, res, topo, figs, timing)
+    _say(f"report: {rep / 'README.md'}")
+    return rep
+
+
+def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing) -> None:
+    chance = next((r.get("chance", {}).get("mae") for r in res.values()
+                   if isinstance(r, dict) and r.get("chance")), None)
+    lines = [f"# Collision Replay with crjax: reduced-scale reproduction ({scale} scale)", "",
+             "Procedural homes instead of Gibson scans (360/35/35 scenes, 10 walks x 500 "
+             "steps each); networks and training length per "
+             f"experiments/configs/{'cpu' if scale == 'tiny' else scale}/. All methods are "
+             "scored on the same test frames (the noisy dataset's test split; ground truth "
+             "from the scenes), on the 64 x 64 grid of the 4 m x 4 m square 1.5-5.5 m in "
+             "front of the camera, covered points only.", "",
+             "## Table 1: remote prediction (distance function in m, floorplan IoU)", "", md1, "",
+             f"Chance (training-set mean): MAE {_f(chance, 3)} m (paper: {PUBLISHED_CHANCE_MAE}).",
+             "", "## Egocentric prediction (32 x 32 RGB)", "", md2, "",
+             "## Trends (checked on our numbers)", ""]
+    lines += [f"- {s}" for s in statements]
+    if topo:
+        lines += ["", "## Topography (AUROC of 'same location type', JS divergence "
+                  "minimised over rotation)", "", "```", json.dumps(
+                      {k: v for k, v in topo.items() if not isinstance(v, (list, dict))
+                       or k == "auroc"}, indent=1, default=float), "```",
+                  "Paper: 0.72 over all five types, 0.87 open vs crowded, 0.55 wall vs corner."]
+    if figs:
+        lines += ["", "## Figures", ""] + [f"![{Path(f).stem}]({Path(f).name})" for f in figs]
+    lines += ["", "## Time (s)", "", "```", json.dumps(timing, indent=1), "```"]
+    atomic_write_bytes(rep / "README.md", ("\n".join(lines) + "\n").encode())
