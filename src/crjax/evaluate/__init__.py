@@ -1,7 +1,9 @@
 """Evaluation core: the evaluation grid and its ground truth (`grid`), decoding model
 outputs into distance functions and floorplans (`decode`), the metrics with exact
-test-set accumulation (`metrics`), and evaluating a trained run (`run`: `evaluate_run`,
-`crjax eval`). See each module's docstring for conventions."""
+test-set accumulation (`metrics`), the supervised and simulated-depthmap baselines
+(`baselines`), and evaluating a trained run or the depthmap baseline (`run`:
+`evaluate_run`, `evaluate_depthmap`, `crjax eval`). See each module's docstring for
+conventions."""
 from .decode import (STEP, choose_epsilon, choose_threshold, df_from_distribution,
                      df_from_floorplan, df_from_regression, first_step, floorplan_from_df,
                      headings)
@@ -10,7 +12,8 @@ from .grid import (DEFAULT_GRID, coverage, eval_grid, frame_points, frame_target
 from .metrics import (DEFAULT_WITHIN, Accumulator, batch_sums, chance_baseline, df_from_sums,
                       df_metrics, df_sums, floorplan_counts, floorplan_iou, frame_iou,
                       iou_from_counts, mean_frame_iou)
-from .run import EvalError, eval_frames, evaluate_run, format_table, load_run
+from .run import (EvalError, depthmap_frame, eval_frames, evaluate_depthmap, evaluate_run,
+                  format_table, load_run)
 
 __all__ = [
     "STEP", "choose_epsilon", "choose_threshold", "df_from_distribution", "df_from_floorplan",
@@ -20,5 +23,6 @@ __all__ = [
     "DEFAULT_WITHIN", "Accumulator", "batch_sums", "chance_baseline", "df_from_sums",
     "df_metrics", "df_sums", "floorplan_counts", "floorplan_iou", "frame_iou",
     "iou_from_counts", "mean_frame_iou",
-    "EvalError", "eval_frames", "evaluate_run", "format_table", "load_run",
+    "EvalError", "depthmap_frame", "eval_frames", "evaluate_depthmap", "evaluate_run",
+    "format_table", "load_run",
 ]

@@ -28,9 +28,9 @@ from `grid.frame_targets` with the rendered depth. Decoding:
     max(out, 0); DF = `decode.df_from_regression` (min over headings); floorplan as
     for classification (threshold chosen on val);
   free_space: P(occupied) = sigmoid(free_logit); floorplan: free where P < threshold
-    (P_THRESHOLDS, best val IoU); DF = `decode.df_from_floorplan` of the floorplan on the
-    grid (cells that are not covered count as free/unknown, like the outside of the
-    square).
+    (P_THRESHOLDS, best val IoU); DF = `baselines.floorplan_df` of the floorplan on the
+    grid (the half-cell-corrected distance transform every binary method uses; cells
+    that are not covered count as free/unknown, like the outside of the square).
 Only covered points (projecting inside the image) are scored. Metrics
 (`metrics.Accumulator`, pooled over all covered points of all test frames): MAE, RMSE,
 within (|err| < 0.25 m), overestimate, floorplan IoU (`iou`: the mean per-frame IoU, the
@@ -40,6 +40,18 @@ DF metrics on covered points that are occluded in the rendered view and free
 metrics of the constant prediction of the training-set mean GT distance, measured over
 the covered grid points of CHANCE_FRAMES seeded train frames (`eval_frames(..., seed,
 'train')`).
+
+Supervised baseline (task 'supervised', Table 1 "Supervised"). Per frame the model's
+`floorplan_logits` (B, n, n), n = model.out_size, which must equal the evaluation grid
+`grid` (`EvalError` otherwise: the model has no geometry of its own, its cells are the
+`eval_grid(out_size)` cells it was trained on); P(free) = `baselines.supervised_prob_free`;
+floorplan: free where P(free) > threshold (P_THRESHOLDS, best mean per-frame val IoU on
+covered points, stored in calibration.json); DF = `baselines.floorplan_df` of the whole
+predicted floorplan (the model predicts every cell of the square, covered or not; a
+floorplan with no blocked cell gets `floorplan_df`'s cap, the grid's diagonal, as an
+untrained model at logit 0 does for thresholds below 0.5).
+Scored like the remote models: covered points only, the same metrics, occluded_free and
+chance; headings = 1.
 
 Egocentric models (task 'egocentric'). Per frame the GT is the DF at the camera,
 `scene.core.distance_at(scene, pose_xy)`; classification: DF = 0.25 m x the first t at
@@ -63,9 +75,19 @@ baselines: remote `outputs_fn(decode, query) -> dict` with decode(pixel, heading
 the model's decoder on this batch's features and query a dict of (B, Q) arrays (one chunk
 of Q = points x headings queries, the heading fastest) pixel (+2), heading, depth,
 gt_distance, gt_free, covered, frame (+3, the (scene, walk, step) of the query's frame);
-egocentric `outputs_fn(decode, query)` with
-decode() the model's outputs and query dict(image, gt_distance). It returns the model's
-output dict (logits / regression / free_logit).
+egocentric `outputs_fn(decode, query)` with decode() the model's outputs and query
+dict(image, gt_distance); supervised `outputs_fn(decode, query)` with decode() the
+model's outputs and query dict(image, frame (B, 3), gt_free, gt_distance, covered
+(B, n, n)). It returns the model's output dict (logits / regression / free_logit /
+floorplan_logits).
+
+Simulated depthmap (`evaluate_depthmap`, Table 1 "Simulated depthmap"): no model and no
+calibration. Per frame the ground-truth depth is rendered with the given camera at the
+true pose and `baselines.depthmap_free` gives the floorplan and DF on the grid (pixels
+and depths of the grid points from `grid.project_grid`, as for the remote models; see
+`baselines` for the method). Scored with the same frames (`eval_frames` of the same
+split, frames and seed), points (covered), accumulator and keys as `evaluate_run`
+results, so rows of one table share frames; `depthmap_frame` is its per-frame function.
 """
 from __future__ import annotations
 
@@ -80,9 +102,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..atomic import atomic_write_bytes
-from ..scene.core import distance_at, index_scene
+from ..scene.core import DEFAULT_AGENT_RADIUS, distance_at, index_scene
+from .baselines import depthmap_free, floorplan_df, supervised_prob_free
 from .decode import (STEP, choose_epsilon, choose_threshold, df_from_distribution,
-                     df_from_floorplan, df_from_regression, floorplan_from_df)
+                     df_from_regression, floorplan_from_df)
 from .decode import headings as heading_grid
 from .grid import eval_grid, frame_targets, grid_cell, project_grid
 from .metrics import DEFAULT_WITHIN, Accumulator, batch_sums, df_sums
@@ -98,10 +121,13 @@ CHANCE_FRAMES = 256
 EPS_CANDIDATES = tuple(round(k / 100, 2) for k in range(1, 100))
 DF_THRESHOLDS = tuple(round(k * 0.0625, 4) for k in range(0, 41))
 P_THRESHOLDS = tuple(round(k / 20, 2) for k in range(1, 20))
+DEPTHMAP_METHOD = "Simulated depthmap"
+SUPERVISED_METHOD = "Supervised"
 
 
 class EvalError(ValueError):
-    """An evaluation cannot run: no run or no checkpoint in the workdir, a bad split."""
+    """An evaluation cannot run: no run or no checkpoint in the workdir, a bad split, a
+    grid that does not match a supervised model's output."""
 
 
 # ------------------------------------------------------------------ runs
@@ -181,6 +207,8 @@ def model_outputs(decode: Callable, query: dict) -> dict:
 
 
 def _num_headings(config, A: int) -> int:
+    if config.task == "supervised":
+        return 1
     if config.loss == "free_space" or not config.model_config().use_angle:
         return 1
     return int(A)
@@ -338,16 +366,63 @@ def _build_ego(config, B: int, outputs_fn):
     return jax.jit(fn)
 
 
-def _build_chance(config, n: int, B: int):
-    """jit fn(scenes, pose, frames) -> (sum of GT distance over covered points, count)."""
+def _build_sup(config, n: int, B: int, outputs_fn):
+    """jit fn(variables, scenes, pose, frames (B,3)) -> dict(summary (B, n*n) P(free),
+    gt_distance, gt_free, covered, occluded (B, n*n))."""
+    from ..models import make_model
+    from ..train.data import _renderer
+
     cam, rc = config.camera, config.replay_config()
+    model = make_model(config.model_config())
+    render = _renderer(cam)
+    grid = eval_grid(n, rc)
+    g_cov = _project(grid, cam)[2]
+
+    def one_frame(scenes, pose, f):
+        scene = index_scene(scenes, f[0])
+        p = pose[f[0], f[1], f[2]]
+        out = render(scene, p)
+        return out.rgb, frame_targets(scene, p, cam, grid, out.depth)
+
+    def fn(variables, scenes, pose, frames):
+        rgb, t = jax.vmap(lambda f: one_frame(scenes, pose, f))(frames)
+        covered = jnp.broadcast_to(g_cov, (B, n, n))
+        query = dict(image=rgb, frame=frames, gt_free=t["gt_free"],
+                     gt_distance=t["gt_distance"], covered=covered)
+        out = outputs_fn(lambda: model.apply(variables, rgb, train=False), query)
+        logits = out["floorplan_logits"]
+        if tuple(logits.shape) != (B, n, n):
+            raise EvalError(f"supervised floorplan_logits have shape {tuple(logits.shape)}, "
+                            f"expected {(B, n, n)} (the evaluation grid)")
+        flat = lambda x: x.reshape(B, n * n)  # noqa: E731
+        return dict(summary=flat(supervised_prob_free(logits)),
+                    gt_distance=flat(t["gt_distance"]), gt_free=flat(t["gt_free"]),
+                    covered=flat(covered), occluded=flat(t["occluded"] & covered))
+
+    return jax.jit(fn)
+
+
+_GEOM_CACHE: dict = {}
+
+
+def _chance_fn(camera, rc, ego: bool, n: int, B: int):
+    """jit fn(scenes, pose, frames, valid) -> (sum of GT distance over covered points
+    (egocentric: at the camera), count), cached per geometry."""
+    k = ("chance", camera, rc, bool(ego), int(n), int(B))
+    if k not in _GEOM_CACHE:
+        _GEOM_CACHE[k] = _build_chance_geom(camera, rc, ego, n)
+    return _GEOM_CACHE[k]
+
+
+def _build_chance_geom(camera, rc, ego: bool, n: int):
+    cam = camera
     grid = eval_grid(n, rc)
     cov = _project(grid, cam)[2]
 
     def one(scenes, pose, f, ok):
         scene = index_scene(scenes, f[0])
         p = pose[f[0], f[1], f[2]]
-        if config.task == "egocentric":
+        if ego:
             d = distance_at(scene, p[:2])
             return jnp.where(ok, d, 0.0), ok.astype(jnp.int32)
         t = frame_targets(scene, p, cam, grid)
@@ -361,6 +436,19 @@ def _build_chance(config, n: int, B: int):
     return jax.jit(fn)
 
 
+def _grid_sums(df, free, gt, gt_free, covered, occluded, valid, chance, n: int):
+    """(sums of all covered points, of the occluded-free ones, of the chance baseline) of
+    a batch: every array (B, n*n) (or (B, n, n)), valid (B,)."""
+    B = gt.shape[0]
+    g = lambda x: jnp.asarray(x).reshape(B, n, n)  # noqa: E731
+    df, free, gt, gt_free = g(df), g(free), g(gt), g(gt_free)
+    mask = g(covered) & valid[:, None, None]
+    main = batch_sums(df, gt, mask, free, gt_free, mask)
+    occ = df_sums(df, gt, mask & g(occluded) & gt_free)
+    ch = df_sums(chance, gt, mask)
+    return main, occ, ch
+
+
 def _build_score(config, n: int):
     """jit fn(summary, gt_distance, gt_free, covered, occluded, valid, eps, thr, chance)
     -> (sums of all points, sums of occluded-free points, sums of the chance baseline)."""
@@ -368,21 +456,19 @@ def _build_score(config, n: int):
 
     def fn(s, gt, gt_free, covered, occluded, valid, eps, thr, chance):
         B = gt.shape[0]
-        mask = covered & valid[:, None]
-        if config.loss == "classification":
+        if config.task == "supervised":
+            free = s > thr                                   # s = P(free), every cell
+            df = floorplan_df(free.reshape(B, n, n), cell)
+        elif config.loss == "classification":
             df = df_from_distribution(s[:, :, None, :], eps, cumulative=False)
             free = floorplan_from_df(df, thr)
         elif config.loss == "free_space":
             free = (s < thr) | ~covered
-            df = df_from_floorplan(free.reshape(B, n, n), cell).reshape(B, -1)
+            df = floorplan_df(free.reshape(B, n, n), cell)
         else:
             df = df_from_regression(s[..., None])
             free = floorplan_from_df(df, thr)
-        g = lambda x: x.reshape(B, n, n)  # noqa: E731
-        main = batch_sums(g(df), g(gt), g(mask), g(free), g(gt_free), g(mask))
-        occ = df_sums(df, gt, mask & occluded & gt_free)
-        ch = df_sums(chance, gt, mask)
-        return main, occ, ch
+        return _grid_sums(df, free, gt, gt_free, covered, occluded, valid, chance, n)
 
     return jax.jit(fn)
 
@@ -398,7 +484,7 @@ def _build_ego_score(config):
     return jax.jit(fn)
 
 
-_BUILDERS = {"remote": _build_remote, "ego": _build_ego, "chance": _build_chance,
+_BUILDERS = {"remote": _build_remote, "ego": _build_ego, "sup": _build_sup,
              "score": _build_score, "ego_score": _build_ego_score}
 
 
@@ -415,6 +501,8 @@ def _predict(config, variables, data, frames, n, A, outputs_fn, desc, progress):
     B = EVAL_BATCH
     if config.task == "remote":
         fn = _cached("remote", config, n, A, B, outputs_fn)
+    elif config.task == "supervised":
+        fn = _cached("sup", config, n, B, outputs_fn)
     else:
         fn = _cached("ego", config, B, outputs_fn)
     with _bar(len(frames), desc, progress) as bar:
@@ -425,9 +513,15 @@ def _predict(config, variables, data, frames, n, A, outputs_fn, desc, progress):
 
 
 def _train_mean(config, data_dir, n, seed, progress) -> dict:
+    return _train_mean_geom(config.camera, config.replay_config(),
+                            config.task == "egocentric", data_dir, n, seed, progress)
+
+
+def _train_mean_geom(camera, rc, ego, data_dir, n, seed, progress) -> dict:
+    """The chance baseline's training-set mean GT distance (module docstring)."""
     train = load_split_data(data_dir, "train")
     frames = eval_frames(train.shape, CHANCE_FRAMES, seed, "train")
-    fn = _cached("chance", config, n, EVAL_BATCH)
+    fn = _chance_fn(camera, rc, ego, n, EVAL_BATCH)
     total, count = 0.0, 0
     with _bar(len(frames), "chance (train)", progress) as bar:
         for f, valid in _batches(frames, EVAL_BATCH):
@@ -474,6 +568,12 @@ def _calibrate(config, variables, data_dir, n, A, frames, seed, outputs_fn, prog
         cal["epsilon"] = round(float(eps), 6)
         cal["val_mae"] = float(np.min(np.asarray(maes)))
         df = _df_dist(jnp.asarray(s)[:, :, None, :], eps, cumulative=False)
+    elif config.task == "supervised":
+        # s = P(free); free = P(free) > thr
+        thr, ious = _choose_threshold(g(s), g(gt_free), g(covered), jnp.asarray(P_THRESHOLDS))
+        cal["threshold"] = round(float(thr), 6)
+        cal["val_iou"] = float(np.max(np.asarray(ious)))
+        return cal
     elif config.loss == "free_space":
         # free = P(occupied) < thr  <=>  -P > -thr
         thr, ious = _choose_threshold(g(-s), g(gt_free), g(covered),
@@ -512,28 +612,41 @@ def _df_part(r: dict) -> dict:
     return {k: r[k] for k in ("mae", "rmse", "within", "overestimate", "count")}
 
 
+def _grid_results(metrics: dict, r: dict, occ: Accumulator, grid_points: int) -> dict:
+    """Adds the floorplan metrics of `r` (an Accumulator result) to `metrics`; returns
+    occluded_free, points and covered_fraction of a grid evaluation."""
+    metrics.update(iou=r["iou"], pooled_iou=r["pooled_iou"], precision=r["precision"],
+                   recall=r["recall"], iou_frames=r["frames"])
+    o = _df_part(occ.result())
+    o["share"] = o["count"] / r["count"] if r["count"] else float("nan")
+    return dict(occluded_free=o, points=grid_points,
+                covered_fraction=r["count"] / grid_points if grid_points else float("nan"))
+
+
 def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, grid: int = 64,
                  headings: int = 32, seed: int = 0, recalibrate: bool = False,
                  progress: bool = True, outputs_fn: Callable | None = None) -> dict:
     """Evaluate the latest checkpoint of the run in `workdir` on `split` of the dataset at
     `data_dir` (see the module docstring). Returns a dict:
-      run, task, loss, step, split, frames, grid, headings (used), seed;
-      metrics: mae, rmse, within, overestimate, count (points) and, remote, iou (mean
-        per-frame), pooled_iou, precision, recall, iou_frames;
-      occluded_free (remote): mae, rmse, within, overestimate, count, share (of the
-        covered points);
+      run, task, loss, step, split, frames, grid, headings (used), seed; method
+        ("Supervised", supervised runs only);
+      metrics: mae, rmse, within, overestimate, count (points) and, remote and
+        supervised, iou (mean per-frame), pooled_iou, precision, recall, iou_frames;
+      occluded_free (remote, supervised): mae, rmse, within, overestimate, count, share
+        (of the covered points);
       chance: train_mean (m) and the DF metrics of predicting it;
       calibration: epsilon / threshold and their validation scores, reused (bool);
-      covered_fraction (remote: covered / all grid points of the test frames), points;
+      covered_fraction (remote, supervised: covered / all grid points of the test
+        frames), points;
       dataset_fingerprint, trained_fingerprint.
     Also written to workdir/eval/<split>_metrics.json."""
     from ..dataset import load_manifest
 
     workdir = Path(workdir)
     config, state, record = load_run(workdir)
-    if config.task not in ("remote", "egocentric"):
-        raise EvalError(f"evaluating task {config.task!r} is not supported (remote and "
-                        f"egocentric runs are)")
+    if config.task not in ("remote", "egocentric", "supervised"):
+        raise EvalError(f"evaluating task {config.task!r} is not supported (remote, "
+                        f"egocentric and supervised runs are)")
     if split not in ("train", "val", "test"):
         raise EvalError(f"unknown split {split!r}; expected train, val or test")
     for name, v in (("frames", frames), ("grid", grid), ("headings", headings)):
@@ -543,7 +656,12 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, g
     variables = _variables(state)
     step = int(jax.device_get(state.step))
     n = int(grid)
-    A = _num_headings(config, headings) if config.task == "remote" else 3
+    A = _num_headings(config, headings) if config.task != "egocentric" else 3
+    if config.task == "supervised":
+        out_size = int(config.model_config().out_size)
+        if out_size != n:
+            raise EvalError(f"the supervised model predicts a {out_size} x {out_size} "
+                            f"floorplan; evaluate it with grid={out_size} (got grid={n})")
     manifest = load_manifest(data_dir)
 
     # calibration: reuse when made for this checkpoint and these settings
@@ -574,13 +692,14 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, g
     tf = eval_frames(data.shape, frames, seed, split)
     acc, occ, ch = Accumulator(), Accumulator(), Accumulator()
     grid_points = 0
-    if config.task == "remote":
+    on_grid = config.task != "egocentric"
+    if on_grid:
         score = _cached("score", config, n)
     else:
         score = _cached("ego_score", config)
     for out, valid in _predict(config, variables, data, tf, n, A, outputs_fn,
                                f"eval ({split})", progress):
-        if config.task == "remote":
+        if on_grid:
             m, o, c = score(out["summary"], out["gt_distance"], out["gt_free"],
                             out["covered"], out["occluded"], valid, eps, thr, chance)
             occ.add(o)
@@ -599,16 +718,137 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, g
            "dataset_fingerprint": manifest.get("fingerprint"),
            "trained_fingerprint": record.get("dataset_fingerprint"),
            "within_m": DEFAULT_WITHIN, "step_m": STEP}
-    if config.task == "remote":
-        metrics.update(iou=r["iou"], pooled_iou=r["pooled_iou"], precision=r["precision"],
-                       recall=r["recall"], iou_frames=r["frames"])
-        o = _df_part(occ.result())
-        o["share"] = o["count"] / r["count"] if r["count"] else float("nan")
-        res.update(grid=n, headings=A, occluded_free=o, points=grid_points,
-                   covered_fraction=r["count"] / grid_points if grid_points else float("nan"))
+    if config.task == "supervised":
+        res["method"] = SUPERVISED_METHOD
+    if on_grid:
+        res.update(grid=n, headings=A, **_grid_results(metrics, r, occ, grid_points))
     else:
         res.update(points=int(len(tf)))
     _write_json(workdir / EVAL_DIR / f"{split}_metrics.json", res)
+    return res
+
+
+# ------------------------------------------------------------------ simulated depthmap
+def depthmap_frame(scene, pose, camera, replay, n: int, render=None,
+                   radius: float = DEFAULT_AGENT_RADIUS) -> dict:
+    """The simulated-depthmap baseline and the ground truth on one frame (pure; camera,
+    replay (a `ReplayConfig`) and n static): the frame's depth rendered with `camera` at
+    `pose` (render: a `render.make_renderer(camera)` function, default the cached one),
+    `baselines.depthmap_free` on the `eval_grid(n, replay)` points projected with
+    `grid.project_grid`. Returns dict(df, free, observed_free, gt_distance, gt_free,
+    covered, occluded), each (n, n)."""
+    from ..train.data import _renderer
+
+    render = render or _renderer(camera)
+    grid = eval_grid(n, replay)
+    g_pix, g_depth, g_cov = _project(grid, camera)
+    out = render(scene, pose)
+    dm = depthmap_free(out.depth, camera, g_pix, g_depth, radius,
+                       cell=grid_cell(n, replay))
+    t = frame_targets(scene, pose, camera, grid, out.depth, radius=radius)
+    return dict(df=dm["df"], free=dm["free"], observed_free=dm["observed_free"],
+                gt_distance=t["gt_distance"], gt_free=t["gt_free"], covered=g_cov,
+                occluded=t["occluded"] & g_cov)
+
+
+def _depthmap_fn(camera, rc, n: int, B: int):
+    """jit fn(scenes, pose, frames (B,3), valid (B,), chance) -> (main, occluded-free,
+    chance) sums of a batch, cached per geometry."""
+    k = ("depthmap", camera, rc, int(n), int(B))
+    if k not in _GEOM_CACHE:
+        from ..train.data import _renderer
+
+        render = _renderer(camera)
+
+        def fn(scenes, pose, frames, valid, chance):
+            def one(f):
+                return depthmap_frame(index_scene(scenes, f[0]), pose[f[0], f[1], f[2]],
+                                      camera, rc, n, render)
+
+            d = jax.vmap(one)(frames)
+            return _grid_sums(d["df"], d["free"], d["gt_distance"], d["gt_free"],
+                              d["covered"], d["occluded"], valid, chance, n)
+
+        _GEOM_CACHE[k] = jax.jit(fn)
+    return _GEOM_CACHE[k]
+
+
+def evaluate_depthmap(data_dir, *, camera, replay=None, split: str = "test",
+                      frames: int = 256, grid: int = 64, seed: int = 0, out=None,
+                      progress: bool = True) -> dict:
+    """Evaluate the analytical "Simulated depthmap" baseline (module docstring) on `split`
+    of the dataset at `data_dir`: no model, no calibration.
+
+    camera: `CameraConfig` (or its dict) the depth is rendered with: the evaluated
+    runs' camera geometry (hfov, height, pitch, so the grid's coverage matches), at the
+    resolution the depth sensor is meant to have (the paper's simulator: 256 x 256).
+    replay: `ReplayConfig` or dict, the evaluation square (default the remote runs'
+    `train.config.REMOTE_REPLAY`, as their TrainConfig default). frames, grid, seed: as
+    `evaluate_run` (the same `eval_frames`, so the rows of one table share frames).
+    The chance baseline is measured on the train split as in `evaluate_run`.
+    out: optional JSON path the result is written to (atomically).
+
+    Returns the keys of an `evaluate_run` result of a grid model: run (None), method
+    ("Simulated depthmap"), task ("depthmap"), loss, step (None), split, frames, seed,
+    grid, metrics (mae, rmse, within, overestimate, count, iou, pooled_iou, precision,
+    recall, iou_frames), occluded_free, chance, calibration (None), points,
+    covered_fraction, dataset_fingerprint, within_m, step_m, camera, replay."""
+    import dataclasses
+
+    from ..config import CameraConfig, ConfigError
+    from ..dataset import load_manifest
+    from ..replay import ReplayConfig
+    from ..train.config import REMOTE_REPLAY
+
+    try:
+        if isinstance(camera, dict):
+            camera = CameraConfig(**camera)
+        if replay is None:
+            replay = dict(REMOTE_REPLAY)
+        if isinstance(replay, dict):
+            replay = ReplayConfig(**replay)
+    except (TypeError, ConfigError) as e:
+        raise EvalError(f"bad depthmap camera / replay settings: {e}") from None
+    if not isinstance(camera, CameraConfig):
+        raise EvalError(f"camera must be a CameraConfig or dict (got {camera!r})")
+    if not isinstance(replay, ReplayConfig):
+        raise EvalError(f"replay must be a ReplayConfig or dict (got {replay!r})")
+    if split not in ("train", "val", "test"):
+        raise EvalError(f"unknown split {split!r}; expected train, val or test")
+    for name, v in (("frames", frames), ("grid", grid)):
+        if not (isinstance(v, (int, np.integer)) and v >= 1):
+            raise EvalError(f"{name} must be a positive integer (got {v!r})")
+    n = int(grid)
+    manifest = load_manifest(data_dir)
+    chance_cal = _train_mean_geom(camera, replay, False, data_dir, n, seed, progress)
+    chance = float(chance_cal["train_mean"])
+
+    data = load_split_data(data_dir, split)
+    tf = eval_frames(data.shape, frames, seed, split)
+    fn = _depthmap_fn(camera, replay, n, EVAL_BATCH)
+    acc, occ, ch = Accumulator(), Accumulator(), Accumulator()
+    grid_points = 0
+    with _bar(len(tf), f"depthmap ({split})", progress) as bar:
+        for f, valid in _batches(tf, EVAL_BATCH):
+            m, o, c = fn(data.scenes, data.pose, f, valid, chance)
+            acc.add(jax.device_get(m))
+            occ.add(jax.device_get(o))
+            ch.add(jax.device_get(c))
+            grid_points += int(valid.sum()) * n * n
+            bar.update(int(valid.sum()))
+    r = acc.result()
+    metrics = _df_part(r)
+    res = {"run": None, "method": DEPTHMAP_METHOD, "task": "depthmap", "loss": None,
+           "step": None, "split": split, "frames": int(len(tf)), "seed": int(seed),
+           "grid": n, "metrics": metrics,
+           "chance": {"train_mean": chance, **_df_part(ch.result())},
+           "chance_info": chance_cal, "calibration": None,
+           "dataset_fingerprint": manifest.get("fingerprint"),
+           "within_m": DEFAULT_WITHIN, "step_m": STEP,
+           "camera": dataclasses.asdict(camera), "replay": dataclasses.asdict(replay)}
+    res.update(_grid_results(metrics, r, occ, grid_points))
+    if out is not None:
+        _write_json(Path(out), res)
     return res
 
 
@@ -619,19 +859,31 @@ def _fmt(x, digits=3) -> str:
     return f"{x:.{digits}f}"
 
 
+def _model_name(r: dict) -> str:
+    return f"{r['task']}/{r['loss']}" if r.get("loss") else str(r["task"])
+
+
 def format_table(results) -> str:
-    """Markdown table of one or several `evaluate_run` results, one row each."""
+    """Markdown table of one or several `evaluate_run` / `evaluate_depthmap` results, one
+    row each; a leading "method" column when any result names its method (rows without
+    one show their task/loss there)."""
     if isinstance(results, dict):
         results = [results]
+    with_method = any(r.get("method") for r in results)
     head = ["run", "model", "split", "frames", "MAE", "RMSE", "% <= 0.25 m", "over",
             "floor IoU", "pooled IoU", "occl.+free MAE (share)", "chance MAE", "covered"]
+    if with_method:
+        head = ["method"] + head
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in results:
         m, o = r["metrics"], r.get("occluded_free")
         occ = f"{_fmt(o['mae'])} ({_fmt(o['share'], 2)})" if o else "-"
-        row = [Path(r["run"]).name, f"{r['task']}/{r['loss']}", r["split"], str(r["frames"]),
+        run = Path(r["run"]).name if r.get("run") else "-"
+        row = [run, _model_name(r), r["split"], str(r["frames"]),
                _fmt(m["mae"]), _fmt(m["rmse"]), _fmt(m["within"]), _fmt(m["overestimate"]),
                _fmt(m.get("iou")), _fmt(m.get("pooled_iou")), occ, _fmt(r["chance"]["mae"]),
                _fmt(r.get("covered_fraction"))]
+        if with_method:
+            row = [r.get("method") or _model_name(r)] + row
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
