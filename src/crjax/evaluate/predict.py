@@ -1,0 +1,338 @@
+"""Per-frame predictions of a trained run, as plain NumPy arrays for the paper's figures
+(Figs. 3, 4, 5, 7) and for the topography analysis (`crjax.evaluate.topo_eval`).
+
+    from crjax.evaluate.predict import predict_remote, predict_egocentric
+    from crjax.evaluate.run import eval_frames, load_split_data
+    frames = eval_frames(load_split_data("data", "test").shape, 4, seed=0)
+    p = predict_remote("out/train/remote_classification", "data", frames)
+    fig3_collision_maps(p["first_step"][0, ::8], p["headings"][::8], p["free"][0],
+                        p["covered"], "fig3.png", image=p["image"][0])
+
+Frames are (scene, walk, step) triples of a split (e.g. `run.eval_frames`); each is
+rendered with the run's camera at the true pose, encoded once and decoded at the
+`grid.eval_grid(grid, config.replay_config())` points x `decode.headings(headings)` (A = 1,
+heading 0, for models without angle conditioning and for free-space models), exactly as
+`run.evaluate_run` does (same pixel / depth inputs from `grid.project_grid`, same coverage,
+same ground truth from `grid.frame_targets`) but keeping every heading's output instead of
+the per-point summary. Frames go through fixed batches of `run.EVAL_BATCH` and decoder
+queries through chunks of at most `run.QUERY_CHUNK`, so device memory stays bounded; the
+returned host arrays grow with the number of frames (probs: F x n x n x A x K float32).
+
+Decoding uses the run's stored validation choices (workdir/eval/calibration.json, written
+by `evaluate_run`): epsilon (classification) and the floorplan threshold. A calibration
+made for another checkpoint, task or loss does not count. Without a usable calibration
+`EvalError` is raised, or with `calibrate=True` `evaluate_run` is run first (on the test
+split with its default frames and the given grid / headings) to make one.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..scene.core import index_scene
+from . import run as _run
+from .decode import (df_from_distribution, df_from_floorplan, df_from_regression,
+                     first_step, floorplan_from_df)
+from .decode import headings as heading_grid
+from .grid import eval_grid, frame_targets, grid_cell
+
+__all__ = ["predict_remote", "predict_egocentric", "load_calibration"]
+
+
+# ------------------------------------------------------------------ calibration
+def load_calibration(workdir, config, step: int, data_dir=None, *, calibrate: bool = False,
+                     grid: int = 64, headings: int = 32) -> dict:
+    """The stored calibration of the run in `workdir` (the dict of calibration.json) if it
+    was made for this checkpoint `step`, the config's task and loss (and, when `data_dir`
+    is given and both record one, the dataset fingerprint). Otherwise `EvalError`, or with
+    `calibrate` (needs data_dir) `evaluate_run(workdir, data_dir, grid=, headings=)` makes
+    one first."""
+    path = Path(workdir) / _run.EVAL_DIR / _run.CALIBRATION_FILE
+    fp = None
+    if data_dir is not None:
+        from ..dataset import load_manifest
+
+        fp = load_manifest(data_dir).get("fingerprint")
+
+    def usable():
+        if not path.is_file():
+            return None, f"{path} does not exist"
+        try:
+            cal = json.loads(path.read_text())
+            s = cal["settings"]
+        except (json.JSONDecodeError, KeyError, TypeError):
+            return None, f"{path} is not a crjax calibration"
+        for k, want in (("step", step), ("task", config.task), ("loss", config.loss)):
+            if s.get(k) != want:
+                return None, f"{path} was made for {k}={s.get(k)!r}, not {want!r}"
+        got = s.get("dataset_fingerprint")
+        if fp is not None and got is not None and got != fp:
+            return None, f"{path} was made on another dataset"
+        return cal, ""
+
+    cal, why = usable()
+    if cal is None and calibrate:
+        if data_dir is None:
+            raise _run.EvalError("calibrating needs data_dir")
+        _run.evaluate_run(workdir, data_dir, grid=int(grid), headings=int(headings),
+                          progress=False)
+        cal, why = usable()
+    if cal is None:
+        raise _run.EvalError(f"no usable calibration for the run in {workdir}: {why}; run "
+                             f"`crjax eval` (evaluate_run) on it first, or pass "
+                             f"calibrate=True")
+    return cal
+
+
+# ------------------------------------------------------------------ remote
+def _build_remote_full(config, n: int, A: int, B: int):
+    """jit fn(variables, scenes, pose, frames (B,3)) -> dict(image (B,H,W,3) uint8,
+    out (B, n*n, A, K) probabilities / (B, n*n, A) steps / (B, n*n) P(occupied),
+    gt_distance, gt_free, occluded (B, n*n), world_xy (B, n*n, 2))."""
+    from ..models import make_model
+    from ..models.pifu import RemoteModel
+    from ..train.data import _renderer
+
+    cam, rc = config.camera, config.replay_config()
+    model = make_model(config.model_config())
+    render = _renderer(cam)
+    grid = eval_grid(n, rc).reshape(-1, 2)
+    Q = n * n
+    hd = heading_grid(A) if A > 1 else jnp.zeros((1,), jnp.float32)
+    pc = max(1, min(Q, _run.QUERY_CHUNK // (B * A)))
+    nc = -(-Q // pc)
+    size = (cam.height, cam.width)
+    g_pix, g_depth, _ = _pixels(config, n)
+
+    def one_frame(scenes, pose, f):
+        scene = index_scene(scenes, f[0])
+        p = pose[f[0], f[1], f[2]]
+        out = render(scene, p)
+        return out.rgb, frame_targets(scene, p, cam, grid, out.depth)
+
+    def per_query(out):
+        if config.loss == "classification":
+            return jax.nn.softmax(out["logits"].astype(jnp.float32), -1)
+        if config.loss == "free_space":
+            return jax.nn.sigmoid(out["free_logit"].astype(jnp.float32))
+        return _run._steps(config, out["regression"])
+
+    def fn(variables, scenes, pose, frames):
+        rgb, t = jax.vmap(lambda f: one_frame(scenes, pose, f))(frames)
+        feats = model.apply(variables, rgb, False, method=RemoteModel.encode)
+        pad = nc * pc - Q
+        pix = jnp.pad(g_pix, [(0, pad), (0, 0)]).reshape(nc, pc, 2)
+        dep = jnp.pad(g_depth, [(0, pad)]).reshape(nc, pc)
+
+        def chunk(c):
+            px, dp = c                                          # (pc, 2), (pc,)
+            # (B, pc) points x A headings -> (B, pc * A) queries, heading fastest
+            pixel = jnp.broadcast_to(jnp.repeat(px, A, 0), (B, pc * A, 2))
+            depth = jnp.broadcast_to(jnp.repeat(dp, A, 0), (B, pc * A))
+            heading = jnp.tile(hd, (B, pc))
+            out = model.apply(variables, feats, pixel, heading, depth, size,
+                              method=RemoteModel.decode)
+            v = per_query(out)
+            return v.reshape((B, pc, A) + v.shape[2:])
+
+        s = jax.lax.map(chunk, (pix, dep))                       # (nc, B, pc, A, ...)
+        s = jnp.moveaxis(s, 0, 1).reshape((B, nc * pc) + s.shape[3:])[:, :Q]
+        if config.loss == "free_space":
+            s = s[:, :, 0]
+        return dict(image=rgb, out=s, gt_distance=t["gt_distance"], gt_free=t["gt_free"],
+                    occluded=t["occluded"], world_xy=t["world_xy"])
+
+    return jax.jit(fn)
+
+
+def _pixels(config, n: int):
+    """Pose-independent model inputs of the grid points, as in `run._build_remote`:
+    pixel (n*n, 2) clipped to the image, depth (n*n,), covered (n*n,)."""
+    cam = config.camera
+    grid = eval_grid(n, config.replay_config()).reshape(-1, 2)
+    g_pix, g_depth, g_cov = _run._project(grid, cam)
+    g_pix = jnp.stack([jnp.clip(g_pix[..., 0], 0.0, cam.width),
+                       jnp.clip(g_pix[..., 1], 0.0, cam.height)], -1)
+    return g_pix, g_depth, g_cov
+
+
+_FULL: dict = {}
+
+
+def _remote_fn(config, n, A, B):
+    k = (config.key(), n, A, B)
+    if k not in _FULL:
+        _FULL[k] = _build_remote_full(config, n, A, B)
+    return _FULL[k]
+
+
+def _check_frames(frames, shape) -> np.ndarray:
+    f = np.asarray(frames)
+    if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
+        raise _run.EvalError(f"frames must be an (F, 3) integer array of (scene, walk, step), "
+                             f"got {f.shape} {f.dtype}")
+    if len(f) == 0:
+        raise _run.EvalError("no frames given")
+    hi = np.asarray(shape)
+    if np.any(f < 0) or np.any(f >= hi):
+        raise _run.EvalError(f"frames out of range for a split of shape {tuple(shape)}")
+    return f.astype(np.int32)
+
+
+def _load(workdir, task):
+    config, state, record = _run.load_run(workdir)
+    if config.task != task:
+        raise _run.EvalError(f"{workdir} holds a {config.task!r} run, not a {task!r} one")
+    return config, _run._variables(state), int(jax.device_get(state.step))
+
+
+def iter_remote(config, variables, data, frames: np.ndarray, n: int, A: int):
+    """Host dicts of `_build_remote_full`'s outputs for consecutive batches of `frames`
+    (padding removed; per-point arrays reshaped to (b, n, n, ...))."""
+    fn = _remote_fn(config, n, A, _run.EVAL_BATCH)
+    for f, valid in _run._batches(frames, _run.EVAL_BATCH):
+        out = jax.device_get(fn(variables, data.scenes, data.pose, f))
+        b = int(np.asarray(valid).sum())
+        d = {}
+        for k, v in out.items():
+            v = np.asarray(v)[:b]
+            if k != "image":
+                v = v.reshape((b, n, n) + v.shape[2:])
+            d[k] = v
+        yield d
+
+
+def remote_setup(workdir, data_dir, split: str, grid: int, headings: int):
+    """(config, variables, step, split data, n, A) of a remote run."""
+    config, variables, step = _load(workdir, "remote")
+    for name, v in (("grid", grid), ("headings", headings)):
+        if not (isinstance(v, (int, np.integer)) and v >= 1):
+            raise _run.EvalError(f"{name} must be a positive integer (got {v!r})")
+    data = _run.load_split_data(data_dir, split)
+    return config, variables, step, data, int(grid), _run._num_headings(config, headings)
+
+
+def predict_remote(workdir, data_dir, frames, *, split: str = "test", grid: int = 64,
+                   headings: int = 32, calibrate: bool = False) -> dict:
+    """Predictions of the remote run in `workdir` on `frames` (F, 3) int (scene, walk,
+    step) of `split` of the dataset at `data_dir`. Returns a dict of NumPy arrays (n =
+    grid; A = the headings used, 1 for models without angle and free-space models):
+      image (F, H, W, 3) uint8, the rendered frames;
+      probs (F, n, n, A, K) float32 softmax over K (classification; else None);
+      steps (F, n, n, A) float32 decoded step counts (regression; else None);
+      p_occupied (F, n, n) float32 (free_space; else None);
+      df (F, n, n) float32 m, decoded as `evaluate_run` does (classification:
+        `df_from_distribution(probs, epsilon)`; regression: `df_from_regression(steps)`;
+        free space: `df_from_floorplan(free, cell)`);
+      first_step (F, A, n, n) int32 (classification; else None): per heading the first t
+        with cumulative P >= epsilon (`decode.first_step` of that heading alone), so
+        df == STEP * min over headings of first_step (Fig. 3);
+      free (F, n, n) bool predicted floorplan (df > threshold; free space: P(occupied) <
+        threshold or not covered), threshold and epsilon from calibration.json;
+      gt (F, n, n) float32 m ground-truth distance, gt_free (F, n, n) bool,
+      occluded (F, n, n) bool (covered and hidden in the frame);
+      covered (n, n) bool, pixel (n, n, 2) float32 (x col, y row) model input pixels,
+      world_xy (F, n, n, 2) float32 world (x, y) m of the grid points;
+      headings (A,) float32 rad; frames (F, 3) int32;
+      epsilon (float or None), threshold (float), step (checkpoint), loss (str).
+    Only covered points are meaningful for df / free / probs (elsewhere the model was
+    queried at the image border). `EvalError` without a usable calibration unless
+    `calibrate` (see the module docstring)."""
+    config, variables, step, data, n, A = remote_setup(workdir, data_dir, split, grid,
+                                                       headings)
+    frames = _check_frames(frames, data.shape)
+    cal = load_calibration(workdir, config, step, data_dir, calibrate=calibrate, grid=n,
+                           headings=headings)
+    eps = cal.get("epsilon")
+    thr = float(cal.get("threshold", 0.0))
+    parts: dict[str, list] = {}
+    for d in iter_remote(config, variables, data, frames, n, A):
+        for k, v in d.items():
+            parts.setdefault(k, []).append(v)
+    d = {k: np.concatenate(v) for k, v in parts.items()}
+    g_pix, _, g_cov = _pixels(config, n)
+    covered = np.asarray(g_cov).reshape(n, n)
+    out = d["out"]
+    res = dict(image=d["image"], probs=None, steps=None, p_occupied=None, first_step=None,
+               gt=d["gt_distance"].astype(np.float32), gt_free=d["gt_free"],
+               occluded=d["occluded"] & covered, covered=covered,
+               pixel=np.asarray(g_pix, np.float32).reshape(n, n, 2),
+               world_xy=d["world_xy"].astype(np.float32),
+               headings=np.asarray(heading_grid(A) if A > 1 else np.zeros(1), np.float32),
+               frames=frames, epsilon=None if eps is None else float(eps), threshold=thr,
+               step=step, loss=config.loss)
+    if config.loss == "classification":
+        probs = out.astype(np.float32)
+        df = np.asarray(df_from_distribution(probs, float(eps)), np.float32)
+        fs = np.asarray(first_step(probs[..., None, :], float(eps)))   # (F, n, n, A)
+        res.update(probs=probs, df=df, first_step=np.moveaxis(fs, -1, 1),
+                   free=np.asarray(floorplan_from_df(df, thr)))
+    elif config.loss == "free_space":
+        p = out.astype(np.float32)
+        free = (p < thr) | ~covered
+        df = np.asarray(df_from_floorplan(free, grid_cell(n, config.replay_config())),
+                        np.float32)
+        res.update(p_occupied=p, df=df, free=free)
+    else:
+        steps = out.astype(np.float32)
+        df = np.asarray(df_from_regression(steps), np.float32)
+        res.update(steps=steps, df=df, free=np.asarray(floorplan_from_df(df, thr)))
+    return res
+
+
+# ------------------------------------------------------------------ egocentric
+def _build_ego_images(config, B: int):
+    from ..train.data import _renderer
+
+    render = _renderer(config.camera)
+
+    def fn(scenes, pose, frames):
+        def one(f):
+            return render(index_scene(scenes, f[0]), pose[f[0], f[1], f[2]]).rgb
+        return jax.vmap(one)(frames)
+
+    return jax.jit(fn)
+
+
+def predict_egocentric(workdir, data_dir, frames, split: str = "test", *,
+                       calibrate: bool = False) -> dict:
+    """Predictions of the egocentric run in `workdir` on `frames` (F, 3) of `split`:
+    image (F, h, w, 3) uint8 (32 x 32 for the paper's camera); probs (F, 3, K) float32
+    (classification; P(t | next action) for left / forward / right; else None); steps
+    (F, 3) (regression; else None); df_pred (F,) m decoded as `evaluate_run` does
+    (classification: `df_from_distribution(probs, epsilon)` with the stored epsilon;
+    regression: `df_from_regression(steps)`); gt (F,) m the DF at the camera
+    (`distance_at`); frames, epsilon, step, loss."""
+    config, variables, step = _load(workdir, "egocentric")
+    data = _run.load_split_data(data_dir, split)
+    frames = _check_frames(frames, data.shape)
+    eps = None
+    if config.loss == "classification":
+        eps = float(load_calibration(workdir, config, step, data_dir,
+                                     calibrate=calibrate)["epsilon"])
+    B = _run.EVAL_BATCH
+    fn = _run._cached("ego", config, B, _run.model_outputs)
+    k = ("ego_images", config.key(), B)
+    if k not in _FULL:
+        _FULL[k] = _build_ego_images(config, B)
+    imgs_fn = _FULL[k]
+    summ, gts, imgs = [], [], []
+    for f, valid in _run._batches(frames, B):
+        b = int(np.asarray(valid).sum())
+        out = jax.device_get(fn(variables, data.scenes, data.pose, f))
+        summ.append(np.asarray(out["summary"])[:b])
+        gts.append(np.asarray(out["gt_distance"])[:b])
+        imgs.append(np.asarray(imgs_fn(data.scenes, data.pose, f))[:b])
+    s = np.concatenate(summ).astype(np.float32)
+    res = dict(image=np.concatenate(imgs), probs=None, steps=None,
+               gt=np.concatenate(gts).astype(np.float32), frames=frames, epsilon=eps,
+               step=step, loss=config.loss)
+    if config.loss == "classification":
+        res.update(probs=s, df_pred=np.asarray(df_from_distribution(s, eps), np.float32))
+    else:
+        res.update(steps=s, df_pred=np.asarray(df_from_regression(s), np.float32))
+    return res

@@ -1,0 +1,187 @@
+"""Topography of a trained remote classification run (the paper's Sec. 4.3, Fig. 6).
+
+    from crjax.evaluate.topo_eval import topography
+    r = topography("out/train/remote_classification", "data")
+    r["auroc"]["all"], r["auroc"]["open vs crowded"]
+    figures.fig6_neighbours(r["queries"], "fig6.png")
+
+Protocol (`topography`):
+1. frames: `run.eval_frames(shape, frames, seed, split)` (the same seeded frames as
+   `evaluate_run`); each is predicted as in `predict.predict_remote` (all A headings of
+   `decode.headings(headings)`, every grid point of `grid.eval_grid(grid)`);
+2. points: per frame, up to `points_per_frame` grid points drawn without replacement
+   (seeded) among the covered points that are free in the ground truth (`gt_free`);
+   each point's P(t | alpha) (A, K) is the model's softmax at that point and heading;
+3. location types: `topography.location_types` of the point's world position in the
+   navigable mask of its scene (`scene.core.navigable`, the agent radius of the ground
+   truth), see `scene_types` for the coordinate conversion;
+4. D = `topography.pairwise_divergence(P, kind)` (Eq. 4: minimised over the cyclic
+   rotation of the heading axis; "js" is the final version's choice);
+5. AUROC of -D for "same type" (`topography.same_type_auroc`), over pairs of points from
+   different frames (two points of one frame share the view and would make the task
+   easy), points typed "none" left out: "all" and each "A vs B" type pair (NaN when a
+   type has no points); `auroc_four` the same without corners (the draft's four types);
+6. nearest neighbours (`topography.nearest_neighbours`, k) from other scenes (the paper's
+   Fig. 6: "one per scene"); if some point has fewer than k points in other scenes (a
+   split with one scene), from other frames instead (`neighbour_groups` says which).
+   `nn_same_type`: over typed points, the mean fraction of their neighbours of the same
+   type; `nn_same_type_chance` the same for neighbours drawn uniformly from the allowed
+   candidates. `queries`: one seeded query point per location type present, each with
+   what `figures.fig6_neighbours` needs (and its probs for `figures.fig5_distributions`).
+Divergences, types and AUROCs are computed on host in float64 (`crjax.topography`).
+"""
+from __future__ import annotations
+
+import zlib
+from itertools import combinations
+
+import numpy as np
+
+from .. import topography as topo
+from ..scene.core import DEFAULT_AGENT_RADIUS, index_scene, navigable
+from . import run as _run
+from .predict import _pixels, iter_remote, remote_setup
+
+__all__ = ["topography", "scene_types", "TYPED"]
+
+TYPED = (topo.OPEN, topo.HALLWAY, topo.WALL, topo.CORNER, topo.CROWDED)
+"""The location types scored (everything but "none")."""
+
+
+def scene_types(scene, world_xy, radius: float = DEFAULT_AGENT_RADIUS, **kw) -> np.ndarray:
+    """`topography.location_types` (N,) int of world points (N, 2) (x, y) m in an
+    unbatched `Scene`: the mask is `navigable(scene, radius)` (cell centres where the
+    agent fits, as for `frame_targets`' gt_free); location_types' map frame has x along
+    columns and y along rows from the grid's lower corner (cell (r, c) spans [c, c+1) x
+    [r, r+1) cells), which is the scene's own layout shifted by `scene.origin`, so the
+    map point is world_xy - origin. kw: location_types' thresholds."""
+    free = np.asarray(navigable(scene, radius))
+    cell = float(np.asarray(scene.cell))
+    origin = np.asarray(scene.origin, np.float64).reshape(1, 2)
+    pts = np.asarray(world_xy, np.float64).reshape(-1, 2) - origin
+    return topo.location_types(free, cell, pts, **kw)
+
+
+def _pair_table(D, types, pair_mask, exclude) -> dict:
+    """same_type_auroc with every pair of scored types present (NaN if missing)."""
+    r = topo.same_type_auroc(D, types, exclude=exclude, pair_mask=pair_mask)
+    out = {"all": r["all"]}
+    kept = [t for t in TYPED if t not in exclude]
+    for a, b in combinations(kept, 2):
+        key = f"{topo.TYPE_NAMES[a]} vs {topo.TYPE_NAMES[b]}"
+        out[key] = float(r.get(key, float("nan")))
+    return out
+
+
+def topography(workdir, data_dir, *, split: str = "test", frames: int = 32,
+               points_per_frame: int = 16, seed: int = 0, kind: str = "js",
+               grid: int = 64, headings: int = 32, k: int = 4,
+               return_points: bool = False) -> dict:
+    """The topography analysis of the remote classification run in `workdir` on `split`
+    of the dataset at `data_dir` (protocol in the module docstring). Returns a dict of
+    plain numbers (NaN where undefined) and lists:
+      run, step, split, kind, grid, headings (A used), frames (evaluated), points (N),
+      seed, k;
+      type_counts {type name: points}, auroc {"all", "open vs hallway", ...},
+      auroc_four (corners left out too), pairs (scored pairs of "all");
+      neighbour_groups ("scene" or "frame"), nn_same_type, nn_same_type_chance;
+      queries: [dict(image (H,W,3) uint8, pixel (2,) (x col, y row), label, type,
+        scene, frame (3,), world_xy (2,), probs (A, K), neighbours: [dict(image, pixel,
+        label, type, divergence, scene, frame, world_xy, probs)])], one per type present;
+      with return_points, point_data: dict of the per-point arrays (probs (N, A, K),
+        types, frame_index, scene, cell (N, 2) grid (row, col), world_xy, gt) and D."""
+    config, variables, step, data, n, A = remote_setup(workdir, data_dir, split, grid,
+                                                       headings)
+    if config.loss != "classification":
+        raise _run.EvalError(f"topography needs a classification run (P(t | alpha)); "
+                             f"{workdir} was trained with {config.loss!r}")
+    topo._check_kind(kind)
+    fr = _run.eval_frames(data.shape, frames, seed, split)
+    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, zlib.crc32(b"topography")])
+    g_pix, _, g_cov = _pixels(config, n)
+    pixel = np.asarray(g_pix, np.float32).reshape(n, n, 2)
+    covered = np.asarray(g_cov).reshape(n, n)
+
+    P, xy, cells, fidx, gt, images = [], [], [], [], [], []
+    f0 = 0
+    for d in iter_remote(config, variables, data, fr, n, A):
+        for j in range(len(d["image"])):
+            cand = np.flatnonzero((covered & d["gt_free"][j]).ravel())
+            m = min(int(points_per_frame), len(cand))
+            sel = np.sort(rng.choice(cand, m, replace=False)) if m else cand[:0]
+            r, c = np.divmod(sel, n)
+            P.append(d["out"][j][r, c])
+            xy.append(d["world_xy"][j][r, c])
+            gt.append(d["gt_distance"][j][r, c])
+            cells.append(np.stack([r, c], -1))
+            fidx.append(np.full(m, f0 + j, np.int64))
+            images.append(d["image"][j])
+        f0 += len(d["image"])
+    P = np.concatenate(P).astype(np.float64)
+    xy, gt = np.concatenate(xy), np.concatenate(gt)
+    cells, fidx = np.concatenate(cells), np.concatenate(fidx)
+    N = len(P)
+    scene_of = fr[fidx, 0].astype(np.int64)
+    res = {"run": str(workdir), "step": step, "split": split, "kind": kind, "grid": n,
+           "headings": A, "frames": int(len(fr)), "points": int(N), "seed": int(seed),
+           "k": int(k)}
+    if N < 2:
+        raise _run.EvalError(f"only {N} covered free points in {len(fr)} frames: nothing "
+                             f"to compare")
+
+    types = np.full(N, topo.NONE, np.int64)
+    for s in np.unique(scene_of):
+        sel = scene_of == s
+        types[sel] = scene_types(index_scene(data.scenes, int(s)), xy[sel])
+    res["type_counts"] = {topo.TYPE_NAMES[t]: int((types == t).sum())
+                          for t in TYPED + (topo.NONE,)}
+
+    D = topo.pairwise_divergence(P, kind)
+    pair_mask = fidx[:, None] != fidx[None, :]
+    res["auroc"] = _pair_table(D, types, pair_mask, (topo.NONE,))
+    res["auroc_four"] = _pair_table(D, types, pair_mask, (topo.NONE, topo.CORNER))
+    keep = types != topo.NONE
+    iu, ju = np.triu_indices(N, 1)
+    res["pairs"] = int(np.sum(keep[iu] & keep[ju] & pair_mask[iu, ju]))
+
+    # nearest neighbours: other scenes, else other frames
+    groups, gname = scene_of, "scene"
+    allowed = lambda g: (g[:, None] != g[None, :])  # noqa: E731
+    if allowed(groups).sum(1).min() < k:
+        groups, gname = fidx, "frame"
+    kk = int(min(k, allowed(groups).sum(1).min()))
+    res["neighbour_groups"] = gname
+    res["k"] = kk
+    queries = []
+    if kk >= 1:
+        nn = topo.nearest_neighbours(D, kk, groups)
+        ok = allowed(groups)
+        same, chance = [], []
+        for i in np.flatnonzero(keep):
+            same.append(np.mean(types[nn[i]] == types[i]))
+            chance.append(np.sum(ok[i] & (types == types[i])) / max(np.sum(ok[i]), 1))
+        res["nn_same_type"] = float(np.mean(same)) if same else float("nan")
+        res["nn_same_type_chance"] = float(np.mean(chance)) if chance else float("nan")
+
+        def item(i):
+            r, c = cells[i]
+            return dict(image=images[fidx[i]], pixel=pixel[r, c].copy(),
+                        label=topo.TYPE_NAMES[types[i]], type=int(types[i]),
+                        scene=int(scene_of[i]), frame=fr[fidx[i]].copy(),
+                        world_xy=xy[i].copy(), probs=P[i].astype(np.float32))
+
+        for t in TYPED:
+            idx = np.flatnonzero(types == t)
+            if len(idx) == 0:
+                continue
+            i = int(rng.choice(idx))
+            q = item(i)
+            q["neighbours"] = [dict(item(j), divergence=float(D[i, j])) for j in nn[i]]
+            queries.append(q)
+    else:
+        res["nn_same_type"] = res["nn_same_type_chance"] = float("nan")
+    res["queries"] = queries
+    if return_points:
+        res["point_data"] = dict(probs=P.astype(np.float32), types=types, frame_index=fidx,
+                                 scene=scene_of, cell=cells, world_xy=xy, gt=gt, D=D)
+    return res

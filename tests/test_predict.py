@@ -1,0 +1,291 @@
+"""crjax.evaluate.predict (per-frame predictions for the figures) and
+crjax.evaluate.topo_eval (the topography analysis) on a tiny dataset and tiny runs."""
+import contextlib
+import dataclasses
+import fcntl
+import json
+import math
+import os
+import shutil
+
+import numpy as np
+import pytest
+
+from crjax import dataset
+from crjax import topography as topo
+from crjax.config import WalkConfig
+from crjax.evaluate import decode as dec
+from crjax.evaluate import grid as G
+from crjax.evaluate import run as run_mod
+from crjax.evaluate.predict import predict_egocentric, predict_remote
+from crjax.evaluate.run import CALIBRATION_FILE, EVAL_DIR, EvalError, eval_frames, evaluate_run
+from crjax.evaluate.topo_eval import scene_types, topography
+from crjax.scene.core import distance_at, index_scene, make_scene, navigable
+from crjax.train import TrainConfig, train_and_evaluate
+
+TINY_MODEL = {"base_width": 4, "stage_sizes": [1, 1, 1, 1], "fpn_dim": 8, "mlp": [16, 16]}
+TINY_EGO = {"kind": "egocentric", "base_width": 4, "stage_sizes": [1, 1]}
+EVAL = dict(frames=8, grid=16, headings=8, progress=False)
+CHANCE_FRAMES = 8  # the chance baseline's train frames (256 by default): speed only
+N, A = 16, 8
+
+
+def tiny(**kw) -> TrainConfig:
+    base = dict(model=TINY_MODEL, steps=1, batch_frames=4, points_per_frame=8,
+                checkpoint_every=1, eval_every=100, log_every=1, val_frames=4)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+@contextlib.contextmanager
+def _locked(path):
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+@pytest.fixture(scope="session")
+def shared_dir(tmp_path_factory):
+    base = tmp_path_factory.getbasetemp()
+    root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "predict_shared"
+    root.mkdir(exist_ok=True)
+    return root
+
+
+def _once(shared_dir, name, make):
+    out, done = shared_dir / name, shared_dir / f"{name}.done"
+    with _locked(shared_dir / f"{name}.lock"):
+        if not done.exists():
+            make(out)
+            done.touch()
+    return out
+
+
+@pytest.fixture(scope="session")
+def data_dir(shared_dir):
+    # two test scenes, so nearest neighbours can come from another scene
+    return _once(shared_dir, "ds", lambda out: dataset.generate(
+        out, splits={"train": 2, "val": 1, "test": 2}, grid=(96, 96),
+        config=WalkConfig(steps=120, walks_per_scene=2), progress=False, force=True))
+
+
+@pytest.fixture(scope="session")
+def shared_run(data_dir, shared_dir):
+    """The tiny trained remote classification run, calibrated (read only)."""
+    def make(wd):
+        train_and_evaluate(tiny(), data_dir, wd, progress=False, tensorboard=False,
+                           force=True)
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(run_mod, "CHANCE_FRAMES", CHANCE_FRAMES)
+            evaluate_run(wd, data_dir, **EVAL)
+    return _once(shared_dir, "remote", make)
+
+
+@pytest.fixture
+def remote_run(shared_run, tmp_path):
+    wd = tmp_path / "run"
+    shutil.copytree(shared_run, wd)
+    return wd
+
+
+def _frames(data_dir, k=2):
+    return eval_frames(run_mod.load_split_data(data_dir, "test").shape, k, 0, "test")
+
+
+def _df_numpy(probs, eps, K):
+    """Independent decoding: the first t where max over headings of the cumulative
+    probability reaches eps (K - 1 if never), times 0.25 m."""
+    m = np.cumsum(probs.astype(np.float64), -1).max(-2)
+    hit = m >= np.float32(eps)
+    t = np.where(hit.any(-1), hit.argmax(-1), K - 1)
+    return 0.25 * t
+
+
+# ------------------------------------------------------------------ remote
+def test_predict_remote_classification(remote_run, data_dir):
+    frames = _frames(data_dir)
+    p = predict_remote(remote_run, data_dir, frames, grid=N, headings=A)
+    cfg = run_mod.load_run(remote_run)[0]
+    K = cfg.replay_config().num_classes
+    F = len(frames)
+    H, W = cfg.camera.height, cfg.camera.width
+    assert p["image"].shape == (F, H, W, 3) and p["image"].dtype == np.uint8
+    assert p["image"].std() > 0
+    assert p["probs"].shape == (F, N, N, A, K) and p["probs"].dtype == np.float32
+    np.testing.assert_allclose(p["probs"].sum(-1), 1.0, atol=1e-5)
+    assert (p["probs"] >= 0).all()
+    for k, shape in (("df", (F, N, N)), ("free", (F, N, N)), ("gt", (F, N, N)),
+                     ("gt_free", (F, N, N)), ("covered", (N, N)), ("pixel", (N, N, 2)),
+                     ("world_xy", (F, N, N, 2)), ("first_step", (F, A, N, N)),
+                     ("headings", (A,))):
+        assert p[k].shape == shape, (k, p[k].shape)
+    np.testing.assert_allclose(p["headings"], np.asarray(dec.headings(A)))
+    eps, thr = p["epsilon"], p["threshold"]
+    cal = json.loads((remote_run / EVAL_DIR / CALIBRATION_FILE).read_text())
+    assert eps == cal["epsilon"] and thr == cal["threshold"]
+    # the DF: the published rule, recomputed here, and decode's own function
+    np.testing.assert_allclose(p["df"], _df_numpy(p["probs"], eps, K), atol=1e-6)
+    np.testing.assert_allclose(p["df"], np.asarray(dec.df_from_distribution(p["probs"], eps)))
+    # Fig. 3's per-heading first steps: their minimum over headings is the DF
+    cov = p["covered"]
+    assert p["first_step"].min() >= 0 and p["first_step"].max() <= K - 1
+    np.testing.assert_allclose((0.25 * p["first_step"].min(1))[:, cov], p["df"][:, cov])
+    np.testing.assert_array_equal(p["free"], p["df"] > thr)
+    # ground truth and geometry: grid.frame_targets of each frame, computed here
+    data = run_mod.load_split_data(data_dir, "test")
+    grid = G.eval_grid(N, cfg.replay_config())
+    for j, (s, n, i) in enumerate(frames):
+        t = G.frame_targets(index_scene(data.scenes, s), data.pose[s, n, i], cfg.camera, grid)
+        np.testing.assert_allclose(p["gt"][j], np.asarray(t["gt_distance"]), atol=1e-6)
+        np.testing.assert_array_equal(p["gt_free"][j], np.asarray(t["gt_free"]))
+        np.testing.assert_allclose(p["world_xy"][j], np.asarray(t["world_xy"]), atol=1e-5)
+        # coverage is the pose-independent one (per-pose rounding may flip edge points)
+        both = cov & np.asarray(t["covered"])
+        assert (cov != np.asarray(t["covered"])).sum() <= 2
+        np.testing.assert_allclose(p["pixel"][both], np.asarray(t["pixel"])[both], atol=1e-3)
+    np.testing.assert_array_equal(cov, np.asarray(G.project_grid(grid, cfg.camera)[2]))
+    assert not (p["occluded"] & ~cov).any()
+    # chunking over frames changes nothing: one frame alone gives the same output
+    one = predict_remote(remote_run, data_dir, frames[1:], grid=N, headings=A)
+    np.testing.assert_allclose(one["probs"][0], p["probs"][1], atol=1e-5)
+    np.testing.assert_array_equal(one["image"][0], p["image"][1])
+
+
+def test_predict_remote_needs_a_calibration(remote_run, data_dir):
+    frames = _frames(data_dir, 1)
+    calf = remote_run / EVAL_DIR / CALIBRATION_FILE
+    stored = json.loads(calf.read_text())
+    stored["settings"]["step"] = 999  # made for another checkpoint
+    calf.write_text(json.dumps(stored))
+    with pytest.raises(EvalError, match="step=999"):
+        predict_remote(remote_run, data_dir, frames, grid=N, headings=A)
+    calf.unlink()
+    with pytest.raises(EvalError, match="no usable calibration"):
+        predict_remote(remote_run, data_dir, frames, grid=N, headings=A)
+    with pytest.raises(EvalError, match="frames"):
+        predict_remote(remote_run, data_dir, np.array([[0, 0, 10 ** 6]]), grid=N, headings=A)
+
+
+def _with_loss(monkeypatch, loss):
+    real = run_mod.load_run
+
+    def load(wd):
+        cfg, state, record = real(wd)
+        return dataclasses.replace(cfg, loss=loss), state, record
+
+    monkeypatch.setattr(run_mod, "load_run", load)
+
+
+def test_predict_remote_regression(remote_run, data_dir, monkeypatch):
+    """A regression run (here the trained parameters decoded through the regression
+    head): df and free only, with the stored threshold."""
+    _with_loss(monkeypatch, "regression_l1")
+    frames = _frames(data_dir)
+    with pytest.raises(EvalError, match="loss"):  # calibrated for classification
+        predict_remote(remote_run, data_dir, frames, grid=N, headings=A)
+    # a calibration for this loss (what evaluate_run would store; the threshold set here)
+    calf = remote_run / EVAL_DIR / CALIBRATION_FILE
+    cal = json.loads(calf.read_text())
+    cal["settings"]["loss"] = "regression_l1"
+    cal.pop("epsilon")
+    cal["threshold"] = 0.4375
+    calf.write_text(json.dumps(cal))
+    p = predict_remote(remote_run, data_dir, frames, grid=N, headings=A)
+    assert p["threshold"] == 0.4375 and p["epsilon"] is None
+    assert p["probs"] is None and p["first_step"] is None and p["loss"] == "regression_l1"
+    assert p["steps"].shape == (2, N, N, A) and (p["steps"] >= 0).all()
+    np.testing.assert_allclose(p["df"], 0.25 * p["steps"].min(-1), atol=1e-6)
+    np.testing.assert_array_equal(p["free"], p["df"] > p["threshold"])
+    assert p["gt"].shape == (2, N, N) and p["image"].shape[0] == 2
+
+
+# ------------------------------------------------------------------ egocentric
+def test_predict_egocentric(data_dir, tmp_path, monkeypatch):
+    monkeypatch.setattr(run_mod, "CHANCE_FRAMES", CHANCE_FRAMES)
+    wd = tmp_path / "ego"
+    train_and_evaluate(tiny(task="egocentric", model=TINY_EGO), data_dir, wd, progress=False,
+                       tensorboard=False)
+    frames = _frames(data_dir, 3)
+    with pytest.raises(EvalError, match="calibration"):
+        predict_egocentric(wd, data_dir, frames)
+    evaluate_run(wd, data_dir, **EVAL)
+    p = predict_egocentric(wd, data_dir, frames)
+    cfg = run_mod.load_run(wd)[0]
+    K = cfg.replay_config().num_classes
+    assert p["image"].shape == (3, 32, 32, 3) and p["image"].dtype == np.uint8
+    assert p["probs"].shape == (3, 3, K) and p["df_pred"].shape == (3,) and p["gt"].shape == (3,)
+    np.testing.assert_allclose(p["probs"].sum(-1), 1.0, atol=1e-5)
+    np.testing.assert_allclose(p["df_pred"], _df_numpy(p["probs"], p["epsilon"], K), atol=1e-6)
+    data = run_mod.load_split_data(data_dir, "test")
+    for j, (s, n, i) in enumerate(frames):
+        gt = distance_at(index_scene(data.scenes, s), data.pose[s, n, i, :2])
+        assert p["gt"][j] == pytest.approx(float(gt), abs=1e-6)
+    with pytest.raises(EvalError, match="egocentric"):
+        predict_remote(wd, data_dir, frames)
+
+
+# ------------------------------------------------------------------ topography
+def test_topography_on_the_tiny_run(shared_run, data_dir):
+    r = topography(shared_run, data_dir, frames=4, points_per_frame=8, grid=N, headings=A,
+                   return_points=True)
+    assert r["frames"] == 4 and r["headings"] == A and r["kind"] == "js"
+    assert 0 < r["points"] <= 32
+    assert sum(r["type_counts"].values()) == r["points"]
+    assert set(r["type_counts"]) == set(topo.TYPE_NAMES)
+    assert len(r["auroc"]) == 1 + 10 and len(r["auroc_four"]) == 1 + 6
+    for name, v in list(r["auroc"].items()) + list(r["auroc_four"].items()):
+        assert isinstance(v, float) and (math.isnan(v) or 0.0 <= v <= 1.0), (name, v)
+        if name != "all":  # NaN exactly when a type of the pair is missing
+            a, b = name.split(" vs ")
+            if r["type_counts"][a] == 0 or r["type_counts"][b] == 0:
+                assert math.isnan(v), name
+    pd = r["point_data"]
+    D = pd["D"]
+    assert D.shape == (r["points"],) * 2 and (D >= 0).all() and np.allclose(D, D.T)
+    np.testing.assert_allclose(pd["probs"].sum(-1), 1.0, atol=1e-5)
+    assert (pd["gt"] > 0).any()
+    typed = [t for t in topo.TYPE_NAMES[:5] if r["type_counts"][t] > 0]
+    assert [q["label"] for q in r["queries"]] == typed
+    assert r["neighbour_groups"] in ("scene", "frame")
+    H, W = 64, 64
+    for q in r["queries"]:
+        assert q["image"].shape == (H, W, 3) and q["probs"].shape == (A, 11)
+        assert len(q["neighbours"]) == r["k"] >= 1
+        divs = [nb["divergence"] for nb in q["neighbours"]]
+        assert divs == sorted(divs) and min(divs) >= 0
+        for it in [q] + q["neighbours"]:
+            x, y = it["pixel"]
+            assert 0 <= x <= W and 0 <= y <= H
+            assert it["label"] in topo.TYPE_NAMES
+        for nb in q["neighbours"]:
+            key = "scene" if r["neighbour_groups"] == "scene" else "frame"
+            assert not np.array_equal(nb[key], q[key])
+    # plain numbers: JSON-able apart from the query list
+    json.dumps({k: v for k, v in r.items() if k not in ("queries", "point_data")})
+    # drawing Fig. 6 from it works
+    if r["queries"]:
+        from crjax.figures import fig6_neighbours
+        fig6_neighbours(r["queries"], shared_run.parent / "fig6_test.png")
+
+
+def test_scene_types_converts_world_coordinates():
+    """A 4 m x 4 m room whose grid starts at world (3, -2): a point 0.35 m from the west
+    wall is 'wall', the centre 'open', a point 0.35 m from two walls 'corner'; the raw
+    world coordinates (without the origin) give other types."""
+    h = np.zeros((80, 80))
+    scene = make_scene(h, origin=(3.0, -2.0))  # the border ring is sealed (walls)
+    ox, oy = 3.0, -2.0
+    assert np.allclose(np.asarray(scene.origin), (ox, oy))
+    pts = np.array([[ox + 0.05 + 0.35, oy + 2.0], [ox + 2.0, oy + 2.0],
+                    [ox + 0.4, oy + 0.4]])
+    t = scene_types(scene, pts)
+    assert [topo.TYPE_NAMES[x] for x in t] == ["wall", "open", "corner"]
+    raw = topo.location_types(np.asarray(navigable(scene)), 0.05, pts)
+    assert list(raw) != list(t)
+    # the same room shifted elsewhere: the same types
+    other = make_scene(h, origin=(-7.5, 11.0))
+    t2 = scene_types(other, pts - np.array([ox, oy]) + np.array([-7.5, 11.0]))
+    np.testing.assert_array_equal(t, t2)
