@@ -174,6 +174,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(smoke test)")
     p.add_argument("--frames", type=int, default=256, help="test frames per method")
     p.add_argument("--grid", type=int, default=64, help="evaluation grid (n x n)")
+    p.add_argument("--report-only", action="store_true",
+                   help="rebuild OUT/report from the results that exist (a partial run)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_paper)
 
@@ -186,6 +188,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, default=32, help=argparse.SUPPRESS)
     p.add_argument("--train-steps", type=int, default=400,
                    help="steps of the short training run (0: no training; default 400)")
+    p.add_argument("--eval-frames", type=int, default=64,
+                   help="test frames the demo's model is evaluated on (default 64)")
     _add_walk_args(p, hidden=True)
     p.set_defaults(func=cmd_demo)
 
@@ -285,7 +289,7 @@ def cmd_paper(args) -> int:
 
     try:
         rep = run_paper(args.out, scale=args.scale, frames=args.frames, grid=args.grid,
-                        progress=not args.no_progress)
+                        progress=not args.no_progress, report_only=args.report_only)
     except KeyboardInterrupt:
         print(f"interrupted; run the same command again to resume ({args.out})",
               file=sys.stderr)
@@ -431,6 +435,11 @@ def cmd_demo(args) -> int:
                                   title=f"demo: remote classification, {cfg.steps} steps")
         print(f"wrote {p}")
         print(_train_summary(summary, run))
+        from .evaluate.run import evaluate_run, format_table
+
+        res = evaluate_run(run, data, frames=args.eval_frames, progress=not args.no_progress)
+        print(f"\ntest split ({args.eval_frames} frames; distance function in m):")
+        print(format_table(res))
     return 0
 
 

@@ -64,17 +64,17 @@ class Run:
     noise: str
 
 
-RUNS = (
-    Run("cls_noangle", "remote_classification_noangle.json", "noise", "Classification", "no", "yes"),
-    Run("l1_noangle", "remote_regression_l1_noangle.json", "noise", "Regression-L1", "no", "yes"),
-    Run("l2_noangle", "remote_regression_l2_noangle.json", "noise", "Regression-L2", "no", "yes"),
+RUNS = (  # in the order they are trained (the most telling first, for partial runs)
     Run("cls", "remote_classification.json", "noise", "Classification", "yes", "yes"),
     Run("l1", "remote_regression_l1.json", "noise", "Regression-L1", "yes", "yes"),
-    Run("l2", "remote_regression_l2.json", "noise", "Regression-L2", "yes", "yes"),
-    Run("free_space", "remote_free_space.json", "noise", "Free-Space", "no", "yes"),
+    Run("cls_noangle", "remote_classification_noangle.json", "noise", "Classification", "no", "yes"),
     Run("cls_nonoise", "remote_classification.json", "nonoise", "Classification", "yes", "no"),
-    Run("l1_nonoise", "remote_regression_l1.json", "nonoise", "Regression-L1", "yes", "no"),
+    Run("free_space", "remote_free_space.json", "noise", "Free-Space", "no", "yes"),
     Run("supervised", "supervised.json", "nonoise", "Supervised", "-", "no"),
+    Run("l1_noangle", "remote_regression_l1_noangle.json", "noise", "Regression-L1", "no", "yes"),
+    Run("l1_nonoise", "remote_regression_l1.json", "nonoise", "Regression-L1", "yes", "no"),
+    Run("l2", "remote_regression_l2.json", "noise", "Regression-L2", "yes", "yes"),
+    Run("l2_noangle", "remote_regression_l2_noangle.json", "noise", "Regression-L2", "no", "yes"),
 )
 EGO_RUNS = (
     Run("ego_cls", "egocentric_classification.json", "ego", "Classification", "-", "yes"),
@@ -144,31 +144,44 @@ def stage_data(out: Path, scale: str, progress: bool) -> dict[str, Path]:
     return paths
 
 
-def stage_train(out: Path, scale: str, data: dict, runs, progress: bool) -> None:
-    from .train import train_and_evaluate
-
-    for r in runs:
-        wd = out / "runs" / r.name
-        if (wd / "final.json").is_file():
-            continue
-        _say(f"train {r.name} ({r.config} on {r.data})")
-        train_and_evaluate(load_config(r, scale), data[r.data], wd, progress=progress)
-
-
-def stage_eval(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
-               progress: bool) -> dict:
+def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
+               progress: bool, timing: dict, save_timing) -> dict:
+    """Train (or resume) and evaluate each run in turn, so partial results accumulate."""
     from .evaluate.run import evaluate_run
+    from .train import train_and_evaluate
 
     res = {}
     for r in runs:
         wd = out / "runs" / r.name
+        if not (wd / "final.json").is_file():
+            _say(f"train {r.name} ({r.config} on {r.data})")
+            t0 = time.perf_counter()
+            train_and_evaluate(load_config(r, scale), data[r.data], wd, progress=progress)
+            timing[f"train {r.name}"] = timing.get(f"train {r.name}", 0.0) + time.perf_counter() - t0
+            save_timing()
         f = wd / "eval" / "test_metrics.json"
-        test_data = data["ego"] if r.data == "ego" else data["noise"]
         if f.is_file():
             res[r.name] = json.loads(f.read_text())
             continue
         _say(f"evaluate {r.name}")
+        t0 = time.perf_counter()
+        test_data = data["ego"] if r.data == "ego" else data["noise"]
         res[r.name] = evaluate_run(wd, test_data, frames=frames, grid=grid, progress=progress)
+        timing[f"eval {r.name}"] = time.perf_counter() - t0
+        save_timing()
+    return res
+
+
+def collect(out: Path) -> dict:
+    """The evaluation results that exist so far (for a report of a partial run)."""
+    res = {}
+    for r in RUNS + EGO_RUNS:
+        f = out / "runs" / r.name / "eval" / "test_metrics.json"
+        if f.is_file():
+            res[r.name] = json.loads(f.read_text())
+    f = out / "report" / "depthmap_metrics.json"
+    if f.is_file():
+        res["depthmap"] = json.loads(f.read_text())
     return res
 
 
@@ -180,7 +193,7 @@ def stage_depthmap(out: Path, scale: str, data: dict, frames: int, grid: int,
     if f.is_file():
         return json.loads(f.read_text())
     _say("evaluate the simulated-depthmap baseline")
-    cfg = load_config(RUNS[3], scale)  # the remote camera and square
+    cfg = load_config(RUNS[0], scale)  # the remote camera and square (cls)
     return evaluate_depthmap(data["noise"], camera=cfg.camera, replay=cfg.replay_config(),
                              frames=frames, grid=grid, out=f, progress=progress)
 
@@ -293,8 +306,9 @@ def trends(t1: dict, ego: dict) -> list[str]:
 
 # ------------------------------------------------------------------ main
 def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256, grid: int = 64,
-              progress: bool = True, figures: bool = True) -> Path:
-    """Run (or resume) the whole suite into `out`; returns the report directory."""
+              progress: bool = True, figures: bool = True, report_only: bool = False) -> Path:
+    """Run (or resume) the whole suite into `out`; returns the report directory.
+    report_only: rebuild the report from the results that exist (a partial run)."""
     if scale not in ("cpu", "paper", "tiny"):
         raise ValueError(f"scale must be cpu, paper or tiny (got {scale!r})")
     out = Path(out)
@@ -310,12 +324,16 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256, grid: i
         atomic_write_bytes(timing_file, _json_bytes(timing))
         return v
 
-    data = timed("data", lambda: stage_data(out, scale, progress))
-    timed("train", lambda: stage_train(out, scale, data, RUNS + EGO_RUNS, progress))
-    res = timed("eval", lambda: stage_eval(out, scale, data, RUNS + EGO_RUNS, frames, grid,
-                                           progress))
-    res["depthmap"] = timed("depthmap", lambda: stage_depthmap(out, scale, data, frames, grid,
-                                                               progress))
+    save = lambda: atomic_write_bytes(timing_file, _json_bytes(timing))  # noqa: E731
+    if report_only:
+        res = collect(out)
+        data = {k: out / "data" / k for k in ("noise", "nonoise", "ego")}
+    else:
+        data = timed("data", lambda: stage_data(out, scale, progress))
+        res = stage_runs(out, scale, data, RUNS[:6] + EGO_RUNS + RUNS[6:], frames, grid,
+                         progress, timing, save)
+        res["depthmap"] = timed("depthmap", lambda: stage_depthmap(out, scale, data, frames,
+                                                                   grid, progress))
     md1, csv1, rows1 = table1(res)
     md2, csv2, rows2 = ego_table(res)
     atomic_write_bytes(rep / "table1.md", (md1 + "\n").encode())
@@ -327,27 +345,36 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256, grid: i
     statements = trends(t1, eg)
     topo = None
     figs: list[str] = []
-    if figures:
+    if figures and (out / "data" / "noise" / "manifest.json").is_file():
         from . import paper_figures
 
         topo = timed("topography", lambda: paper_figures.topography_stage(out, data, frames, progress))
         figs = timed("figures", lambda: paper_figures.figures_stage(out, data, res, progress))
-    _report(rep, scale, md1, md2, statements, res, topo, figs, timing)
+    missing = [r.name for r in RUNS + EGO_RUNS if r.name not in res]
+    _report(rep, scale, md1, md2, statements, res, topo, figs, timing, missing, grid)
     _say(f"report: {rep / 'README.md'}")
     return rep
 
 
-def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing) -> None:
+def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, missing,
+            grid) -> None:
     chance = next((r.get("chance", {}).get("mae") for r in res.values()
                    if isinstance(r, dict) and r.get("chance")), None)
+    spec = _data_specs(scale)["noise"]
+    sp, cfg = spec["splits"], spec["config"]
     lines = [f"# Collision Replay with crjax: reduced-scale reproduction ({scale} scale)", "",
-             "Procedural homes instead of Gibson scans (360/35/35 scenes, 10 walks x 500 "
-             "steps each); networks and training length per "
-             f"experiments/configs/{'cpu' if scale == 'tiny' else scale}/. All methods are "
+             f"Procedural homes instead of Gibson scans ({sp['train']}/{sp['val']}/"
+             f"{sp['test']} scenes, {cfg.walks_per_scene} walks x {cfg.steps} steps each); "
+             "networks and training length per "
+             f"experiments/configs/{'cpu' if scale == 'tiny' else scale}/"
+             f"{' shrunk to a smoke test' if scale == 'tiny' else ''}. All methods are "
              "scored on the same test frames (the noisy dataset's test split; ground truth "
-             "from the scenes), on the 64 x 64 grid of the 4 m x 4 m square 1.5-5.5 m in "
-             "front of the camera, covered points only.", "",
-             "## Table 1: remote prediction (distance function in m, floorplan IoU)", "", md1, "",
+             f"from the scenes), on the {grid} x {grid} grid of the 4 m x 4 m square "
+             "1.5-5.5 m in front of the camera, covered points only.", ""]
+    if missing:
+        lines += [f"**Partial run**: not yet trained/evaluated: {', '.join(missing)} "
+                  "(re-run the command to continue).", ""]
+    lines += ["## Table 1: remote prediction (distance function in m, floorplan IoU)", "", md1, "",
              f"Chance (training-set mean): MAE {_f(chance, 3)} m (paper: {PUBLISHED_CHANCE_MAE}).",
              "", "## Egocentric prediction (32 x 32 RGB)", "", md2, "",
              "## Trends (checked on our numbers)", ""]

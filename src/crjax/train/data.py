@@ -158,12 +158,23 @@ def pick_remote_frame(key, data: WalkData, config: TrainConfig):
     return s[k], n[k], i[k], jax.tree.map(lambda x: x[k], cands)
 
 
+def _sample(key, cand, n: int):
+    """`replay.sample_remote` of n points, padded (mask False) when walks are shorter
+    than n steps."""
+    T = cand.mask.shape[-1]
+    smp = replay.sample_remote(key, cand, min(n, T))
+    if n <= T:
+        return smp
+    pad = lambda x: jnp.concatenate([x, jnp.zeros((n - T,) + x.shape[1:], x.dtype)])  # noqa: E731
+    return jax.tree.map(pad, smp)
+
+
 def _remote_frame(key, data: WalkData, config: TrainConfig, render_fn, train: bool):
     cam, rc = config.camera, config.replay_config()
     k_f, k_pts, k_aug, k_jit = jax.random.split(key, 4)
     s, n, i, cand = pick_remote_frame(k_f, data, config)
     out = render_fn(index_scene(data.scenes, s), data.pose[s, n, i])
-    smp = replay.sample_remote(k_pts, cand, config.points_per_frame)
+    smp = _sample(k_pts, cand, config.points_per_frame)
     ground = smp.ground
     if train and config.jitter_m > 0:
         ground = ground + config.jitter_m * jax.random.normal(k_jit, ground.shape)
@@ -299,7 +310,7 @@ def _label_sampler(config: TrainConfig):
     def one(key, data):
         k_f, k_pts = jax.random.split(key)
         s, n, i, cand = pick_remote_frame(k_f, data, config)
-        smp = replay.sample_remote(k_pts, cand, P)
+        smp = _sample(k_pts, cand, P)
         return smp.label, smp.mask
 
     return jax.jit(lambda data, key: jax.vmap(lambda k: one(k, data))(jax.random.split(key, B)))

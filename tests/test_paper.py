@@ -1,0 +1,37 @@
+"""A smoke run of the whole reproduction suite (`crjax paper --scale tiny`), and resume."""
+import csv
+import json
+
+from crjax import paper
+
+
+def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
+    out = tmp_path / "paper"
+    rep = paper.run_paper(out, scale="tiny", frames=4, grid=16, progress=False)
+    md = (rep / "README.md").read_text()
+    for section in ("## Table 1", "## Egocentric", "## Trends", "## Topography", "## Figures"):
+        assert section in md
+    rows = list(csv.DictReader(open(rep / "table1.csv")))
+    assert [r["row"] for r in rows] == list(paper.TABLE1_ORDER)
+    assert all(r["mae"] != "" for r in rows), "every Table 1 row was evaluated"
+    assert float(rows[3]["paper_mae"]) == 0.11  # published numbers beside ours
+    ego = list(csv.DictReader(open(rep / "egocentric.csv")))
+    assert [r["row"] for r in ego] == ["ego_cls", "ego_l1"]
+    for f in ("fig2_gridworld.png", "fig3_collision_maps.png", "fig4_distance_functions.png",
+              "fig6_neighbours.png", "fig7_egocentric.png"):
+        assert (rep / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", f
+    assert "does NOT hold" in md or "holds" in md
+    # resume: everything is found done; nothing is retrained (final.json untouched)
+    stamps = {p: p.stat().st_mtime_ns for p in out.glob("runs/*/final.json")}
+    assert len(stamps) == len(paper.RUNS) + len(paper.EGO_RUNS)
+    paper.run_paper(out, scale="tiny", frames=4, grid=16, progress=False)
+    assert stamps == {p: p.stat().st_mtime_ns for p in out.glob("runs/*/final.json")}
+    # a partial run's report names what is missing
+    import shutil
+
+    shutil.rmtree(out / "runs" / "l2_noangle" / "eval")
+    rep = paper.run_paper(out, scale="tiny", frames=4, grid=16, progress=False,
+                          report_only=True)
+    assert "Partial run" in (rep / "README.md").read_text()
+    timing = json.loads((rep / "timing.json").read_text())
+    assert timing["data"] > 0
