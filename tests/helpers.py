@@ -40,3 +40,49 @@ def room_scene_arrays(n=64, cell=0.05):
     h[25, 10] = 1.0            # thin pillar (one cell)
     h[50:52, 8:30] = 2.6       # a wall stub
     return h
+
+
+# ------------------------------------------------------------------ shared fixtures
+import contextlib  # noqa: E402
+import fcntl  # noqa: E402
+import os  # noqa: E402
+
+
+@contextlib.contextmanager
+def locked(path):
+    """An exclusive file lock (pytest-xdist workers build shared fixtures once)."""
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def shared_root(tmp_path_factory, name):
+    """A directory all xdist workers of this pytest session share."""
+    base = tmp_path_factory.getbasetemp()
+    root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / name
+    root.mkdir(exist_ok=True)
+    return root
+
+
+def once(root, name, make):
+    """root/name, made by `make(path)` by the first worker that gets here."""
+    out, done = root / name, root / f"{name}.done"
+    with locked(root / f"{name}.lock"):
+        if not done.exists():
+            make(out)
+            done.touch()
+    return out
+
+
+def make_eval_dataset(out):
+    """The tiny dataset the evaluation tests share: 3/1/1 scenes of 96 x 96 cells, 2 walks
+    of 120 steps."""
+    from crjax import dataset
+    from crjax.config import WalkConfig
+
+    dataset.generate(out, splits={"train": 3, "val": 1, "test": 1}, grid=(96, 96),
+                     config=WalkConfig(steps=120, walks_per_scene=2), progress=False,
+                     force=True)

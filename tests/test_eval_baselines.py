@@ -1,20 +1,17 @@
 """crjax.evaluate.run for the Table 1 baselines: supervised runs in `evaluate_run`
 (metrics, calibration, a ground-truth oracle, the grid check) and `evaluate_depthmap`
 (the tiny dataset, an independent per-frame recomputation, a hand-made corridor)."""
-import contextlib
-import fcntl
 import json
 import math
-import os
 import shutil
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import make_eval_dataset, once, shared_root
 
-from crjax import dataset
-from crjax.config import CameraConfig, WalkConfig
+from crjax.config import CameraConfig
 from crjax.evaluate import baselines as BL
 from crjax.evaluate import grid as G
 from crjax.evaluate.metrics import Accumulator, batch_sums
@@ -36,48 +33,23 @@ METRIC_KEYS = {"mae", "rmse", "within", "overestimate", "count", "iou", "pooled_
 DF_KEYS = {"mae", "rmse", "within", "overestimate", "count"}
 
 
-@contextlib.contextmanager
-def _locked(path):
-    with open(path, "a") as f:
-        fcntl.flock(f, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
-
-
 @pytest.fixture(scope="session")
 def shared_dir(tmp_path_factory):
     """Shared by all xdist workers (and with tests/test_eval_run.py: the same dataset)."""
-    base = tmp_path_factory.getbasetemp()
-    root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "eval_run_shared"
-    root.mkdir(exist_ok=True)
-    return root
+    return shared_root(tmp_path_factory, "eval_run_shared")
 
 
 @pytest.fixture(scope="session")
 def data_dir(shared_dir):
-    out, done = shared_dir / "ds", shared_dir / "ds.done"
-    with _locked(shared_dir / "ds.lock"):
-        if not done.exists():
-            dataset.generate(out, splits={"train": 3, "val": 1, "test": 1}, grid=(96, 96),
-                             config=WalkConfig(steps=120, walks_per_scene=2), progress=False,
-                             force=True)
-            done.touch()
-    return out
+    return once(shared_dir, "ds", make_eval_dataset)
 
 
 @pytest.fixture(scope="session")
 def shared_sup(data_dir, shared_dir):
-    wd, done = shared_dir / "supervised", shared_dir / "supervised.done"
-    with _locked(shared_dir / "supervised.lock"):
-        if not done.exists():
-            cfg = TrainConfig(task="supervised", model=SUP_MODEL, steps=2, batch_frames=4,
-                              checkpoint_every=2, eval_every=100, log_every=1, val_frames=4)
-            train_and_evaluate(cfg, data_dir, wd, progress=False, tensorboard=False,
-                               force=True)
-            done.touch()
-    return wd
+    cfg = TrainConfig(task="supervised", model=SUP_MODEL, steps=2, batch_frames=4,
+                      checkpoint_every=2, eval_every=100, log_every=1, val_frames=4)
+    return once(shared_dir, "supervised", lambda wd: train_and_evaluate(
+        cfg, data_dir, wd, progress=False, tensorboard=False, force=True))
 
 
 @pytest.fixture

@@ -1,20 +1,17 @@
 """crjax.evaluate.run: evaluating trained runs (remote and egocentric), calibration reuse,
 a ground-truth oracle end to end, the frame selection and `crjax eval`."""
-import contextlib
 import dataclasses
-import fcntl
 import json
 import math
-import os
 import shutil
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import make_eval_dataset, once, shared_root
 
-from crjax import cli, dataset
-from crjax.config import WalkConfig
+from crjax import cli
 from crjax.evaluate import grid as G
 from crjax.evaluate import run as run_mod
 from crjax.evaluate.run import (CALIBRATION_FILE, EVAL_DIR, EvalError, eval_frames,
@@ -35,48 +32,23 @@ def tiny(**kw) -> TrainConfig:
     return TrainConfig(**base)
 
 
-@contextlib.contextmanager
-def _locked(path):
-    with open(path, "a") as f:
-        fcntl.flock(f, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
-
-
 @pytest.fixture(scope="session")
 def shared_dir(tmp_path_factory):
     """A directory all pytest-xdist workers of this session share (the dataset and the
     trained run are built once, by whichever worker comes first)."""
-    base = tmp_path_factory.getbasetemp()
-    root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "eval_run_shared"
-    root.mkdir(exist_ok=True)
-    return root
+    return shared_root(tmp_path_factory, "eval_run_shared")
 
 
 @pytest.fixture(scope="session")
 def data_dir(shared_dir):
-    out, done = shared_dir / "ds", shared_dir / "ds.done"
-    with _locked(shared_dir / "ds.lock"):
-        if not done.exists():
-            dataset.generate(out, splits={"train": 3, "val": 1, "test": 1}, grid=(96, 96),
-                             config=WalkConfig(steps=120, walks_per_scene=2), progress=False,
-                             force=True)
-            done.touch()
-    return out
+    return once(shared_dir, "ds", make_eval_dataset)
 
 
 @pytest.fixture(scope="session")
 def shared_run(data_dir, shared_dir):
     """The tiny trained remote classification run (read only: copy it to modify it)."""
-    wd, done = shared_dir / "remote", shared_dir / "remote.done"
-    with _locked(shared_dir / "remote.lock"):
-        if not done.exists():
-            train_and_evaluate(tiny(), data_dir, wd, progress=False, tensorboard=False,
-                               force=True)
-            done.touch()
-    return wd
+    return once(shared_dir, "remote", lambda wd: train_and_evaluate(
+        tiny(), data_dir, wd, progress=False, tensorboard=False, force=True))
 
 
 @pytest.fixture

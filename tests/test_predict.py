@@ -1,15 +1,13 @@
 """crjax.evaluate.predict (per-frame predictions for the figures) and
 crjax.evaluate.topo_eval (the topography analysis) on a tiny dataset and tiny runs."""
-import contextlib
 import dataclasses
-import fcntl
 import json
 import math
-import os
 import shutil
 
 import numpy as np
 import pytest
+from helpers import once, shared_root
 
 from crjax import dataset
 from crjax import topography as topo
@@ -37,31 +35,12 @@ def tiny(**kw) -> TrainConfig:
     return TrainConfig(**base)
 
 
-@contextlib.contextmanager
-def _locked(path):
-    with open(path, "a") as f:
-        fcntl.flock(f, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
-
-
 @pytest.fixture(scope="session")
 def shared_dir(tmp_path_factory):
-    base = tmp_path_factory.getbasetemp()
-    root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "predict_shared"
-    root.mkdir(exist_ok=True)
-    return root
+    return shared_root(tmp_path_factory, "predict_shared")
 
 
-def _once(shared_dir, name, make):
-    out, done = shared_dir / name, shared_dir / f"{name}.done"
-    with _locked(shared_dir / f"{name}.lock"):
-        if not done.exists():
-            make(out)
-            done.touch()
-    return out
+_once = once
 
 
 @pytest.fixture(scope="session")
