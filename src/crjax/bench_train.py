@@ -10,10 +10,11 @@ as medians of repeats after a warm-up:
 - `step_ms`: one jitted train step alone on a ready batch;
 - rows `...@paper_width` use the paper's ResNet-18 width (64, FPN 256) at the same
   image size and batch, to show the input share at a realistic model cost;
-- the training loop exactly as `crjax.train` runs it (the next batch is dispatched before
-  the host waits on the current step, and the time the step waits for its batch is
-  summed): `frames_per_s`, `points_per_s` (remote: valid floor points trained on) and
-  `input_wait_frac` = waiting time / loop time.
+- the training loop exactly as `crjax.train` runs it (batches are dispatched 2 steps
+  ahead of the step, and the time the step waits for its batch is summed):
+  `frames_per_s`, `points_per_s` (remote: valid floor points trained on) and
+  `input_wait_frac` = waiting time / loop time; `wait_frac_prefetch1` is the same loop
+  with one batch in flight, for reference.
 """
 from __future__ import annotations
 
@@ -46,7 +47,31 @@ def _dataset(root: Path, scenes: int, egocentric: bool) -> Path:
                     progress=False)
 
 
-def bench_one(config, data_dir: Path, *, steps: int = 12, repeats: int = 5) -> dict:
+def _loop(step_fn, batch_fn, state, data, steps: int, depth: int):
+    import collections
+
+    import jax
+
+    from .train.data import step_key
+
+    q = collections.deque(batch_fn(data, step_key(0, 100 + k)) for k in range(depth))
+    wait, points = 0.0, 0.0
+    t0 = time.perf_counter()
+    for s in range(steps):
+        b = q.popleft()
+        tw = time.perf_counter()
+        jax.block_until_ready(b)
+        wait += time.perf_counter() - tw
+        state, mm = step_fn(state, b)
+        if s + depth < steps:
+            q.append(batch_fn(data, step_key(0, 100 + s + depth)))
+        mm = jax.device_get(mm)
+        points += float(mm["count"])
+    return state, wait, points, time.perf_counter() - t0
+
+
+def bench_one(config, data_dir: Path, *, steps: int = 12, repeats: int = 5,
+              prefetch: int = 2) -> dict:
     import jax
 
     from .train.data import load_walk_data, make_batch_fn, step_key
@@ -71,22 +96,13 @@ def bench_one(config, data_dir: Path, *, steps: int = 12, repeats: int = 5) -> d
         jax.block_until_ready(mm)
 
     step_s = median_time(one_step, repeats)
-    # the loop as crjax.train runs it
+    # the loop as crjax.train runs it (batches dispatched `prefetch` steps ahead)
     state = holder["state"]
-    wait, points = 0.0, 0.0
-    t0 = time.perf_counter()
-    nxt = batch_fn(data, step_key(0, 100))
-    for s in range(steps):
-        b = nxt
-        tw = time.perf_counter()
-        jax.block_until_ready(b)
-        wait += time.perf_counter() - tw
-        state, mm = step_fn(state, b)
-        if s + 1 < steps:
-            nxt = batch_fn(data, step_key(0, 101 + s))
-        mm = jax.device_get(mm)
-        points += float(mm["count"])
-    loop_s = time.perf_counter() - t0
+    out = {}
+    for depth in (prefetch, 1):
+        state, wait, points, loop_s = _loop(step_fn, batch_fn, state, data, steps, depth)
+        out[depth] = (wait, points, loop_s)
+    wait, points, loop_s = out[prefetch]
     row = {"model": config.task + "/" + config.loss,
            "params": int(sum(x.size for x in jax.tree.leaves(state.params))),
            "image": f"{config.camera.height}x{config.camera.width}",
@@ -94,7 +110,8 @@ def bench_one(config, data_dir: Path, *, steps: int = 12, repeats: int = 5) -> d
            "batch_ms": 1e3 * batch_s, "step_ms": 1e3 * step_s,
            "loop_ms": 1e3 * loop_s / steps,
            "frames_per_s": steps * config.batch_frames / loop_s,
-           "input_wait_frac": wait / loop_s}
+           "input_wait_frac": wait / loop_s,
+           "wait_frac_prefetch1": out[1][0] / out[1][2]}
     if config.task == "remote":
         row["points_per_s"] = points / loop_s
     return row

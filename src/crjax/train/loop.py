@@ -15,6 +15,7 @@ last good checkpoint stays.
 """
 from __future__ import annotations
 
+import collections
 import json
 import math
 import shutil
@@ -198,13 +199,17 @@ def _mesh():
 def train_and_evaluate(config: TrainConfig, data_dir: str | Path, workdir: str | Path, *,
                        force: bool = False, progress: bool = True,
                        stop_after: int | None = None, tensorboard: bool = True,
-                       max_scenes: int | None = None) -> dict:
+                       max_scenes: int | None = None, prefetch: int = 2) -> dict:
     """Train `config` on the dataset at `data_dir`, checkpointing into `workdir`.
 
     Resumes from the latest checkpoint. stop_after: return after this many optimiser
     steps in total (for tests and time-boxed runs; the final evaluation is skipped).
+    prefetch: batches in flight ahead of the step (>= 1; 2 keeps the step from ever
+    waiting for its input on a 2-core CPU; results do not depend on it).
     Returns the final summary (also written to workdir/final.json)."""
     workdir = Path(workdir)
+    if not (isinstance(prefetch, int) and prefetch >= 1):
+        raise ValueError(f"prefetch must be a positive integer (got {prefetch!r})")
     record = run_record(config, data_dir)
     _check_workdir(workdir, record, force)
     t_load = time.perf_counter()
@@ -247,16 +252,19 @@ def train_and_evaluate(config: TrainConfig, data_dir: str | Path, workdir: str |
     t_log, n_log = t0, 0
     last_eval: dict = {}
     try:
-        nxt = batch_fn(train, step_key(config.seed, start)) if start < end else None
+        # batches are dispatched `prefetch` steps ahead, so one is always being made
+        # while the step runs (the data of step s is a function of (seed, s) only)
+        queue = collections.deque(batch_fn(train, step_key(config.seed, s))
+                                  for s in range(start, min(start + prefetch, end)))
         wait = 0.0
         for s in range(start, end):
-            batch = nxt
+            batch = queue.popleft()
             tw = time.perf_counter()  # time the step waits for its input batch
             jax.block_until_ready(batch)
             wait += time.perf_counter() - tw
             state, metrics = step_fn(state, batch)
-            if s + 1 < end:  # dispatch the next batch before waiting on this step
-                nxt = batch_fn(train, step_key(config.seed, s + 1))
+            if s + prefetch < end:
+                queue.append(batch_fn(train, step_key(config.seed, s + prefetch)))
             m = jax.device_get(metrics)
             bad = [k for k in _FINITE_KEYS if not math.isfinite(float(m[k]))]
             if bad:
