@@ -179,6 +179,8 @@ def test_ground_truth_oracle_end_to_end(remote_run, data_dir, monkeypatch, loss)
         frees.append(np.asarray(t["gt_free"])[c])
     gts, frees = np.concatenate(gts), np.concatenate(frees)
     assert m["count"] == gts.size and (gts > 0).sum() > 0 and frees.any()
+    assert res["zero"]["mae"] == pytest.approx(gts.mean(), rel=1e-4, abs=1e-7)
+    assert res["zero"]["count"] == gts.size
     if loss == "classification":
         errs = np.abs(0.25 * np.clip(np.round(gts / 0.25), 0, K - 1) - gts)
         assert m["mae"] < 0.13 and m["within"] == 1.0
@@ -190,6 +192,35 @@ def test_ground_truth_oracle_end_to_end(remote_run, data_dir, monkeypatch, loss)
         assert m["iou"] == pytest.approx(1.0) and m["pooled_iou"] == pytest.approx(1.0)
         assert m["recall"] == pytest.approx(1.0) and 0 < res["calibration"]["threshold"] < 1
         assert math.isfinite(m["mae"])
+
+
+@pytest.mark.parametrize("loss", ["classification", "free_space"])
+def test_calibration_scores_match_the_evaluation_and_are_optimal(remote_run, data_dir,
+                                                                 monkeypatch, loss):
+    """Evaluated on the val frames it was calibrated on, the run scores exactly the val
+    MAE / IoU the calibration recorded (two code paths: the candidate search and the
+    metrics accumulator), and no other floorplan setting written into calibration.json
+    does better on val, while the DF does not depend on the floorplan's setting."""
+    _with_loss(monkeypatch, loss)
+    res = evaluate_run(remote_run, data_dir, split="val", recalibrate=True, **EVAL)
+    cal, m = res["calibration"], res["metrics"]
+    assert m["mae"] == pytest.approx(cal["val_mae"], rel=1e-4, abs=1e-6)
+    assert m["iou"] == pytest.approx(cal["val_iou"], rel=1e-4, abs=1e-6)
+    f = remote_run / EVAL_DIR / CALIBRATION_FILE
+    stored = json.loads(f.read_text())
+    if loss == "classification":
+        assert "floorplan_epsilon" in cal and "df_threshold" not in cal
+        trials = [{"floorplan_epsilon": e, "threshold": thr}
+                  for e in (0.05, 0.5, 0.95, cal["epsilon"]) for thr in (0.0, 0.25)]
+    else:
+        assert "df_threshold" in cal and "floorplan_epsilon" not in cal
+        trials = [{"threshold": thr} for thr in (0.1, 0.5, 0.9)]
+    for trial in trials:
+        f.write_text(json.dumps({**stored, **trial}))
+        r = evaluate_run(remote_run, data_dir, split="val", **EVAL)
+        assert r["calibration"]["reused"]
+        assert r["metrics"]["iou"] <= cal["val_iou"] + 1e-6, trial
+        assert r["metrics"]["mae"] == pytest.approx(m["mae"], rel=1e-6, abs=1e-7), trial
 
 
 # ------------------------------------------------------------------ egocentric

@@ -112,7 +112,9 @@ def test_predict_remote_classification(remote_run, data_dir):
     cov = p["covered"]
     assert p["first_step"].min() >= 0 and p["first_step"].max() <= K - 1
     np.testing.assert_allclose((0.25 * p["first_step"].min(1))[:, cov], p["df"][:, cov])
-    np.testing.assert_array_equal(p["free"], p["df"] > thr)
+    # the floorplan: the DF decoded with the floorplan's own epsilon, thresholded
+    assert p["floorplan_epsilon"] == cal["floorplan_epsilon"]
+    np.testing.assert_array_equal(p["free"], _df_numpy(p["probs"], p["floorplan_epsilon"], K) > thr)
     # ground truth and geometry: grid.frame_targets of each frame, computed here
     data = run_mod.load_split_data(data_dir, "test")
     grid = G.eval_grid(N, cfg.replay_config())
@@ -179,6 +181,39 @@ def test_predict_remote_regression(remote_run, data_dir, monkeypatch):
     np.testing.assert_allclose(p["df"], 0.25 * p["steps"].min(-1), atol=1e-6)
     np.testing.assert_array_equal(p["free"], p["df"] > p["threshold"])
     assert p["gt"].shape == (2, N, N) and p["image"].shape[0] == 2
+
+
+def test_predict_remote_free_space_decodes_as_calibrated(remote_run, data_dir, monkeypatch):
+    """A free-space model (the trained run's free-space head): the floorplan is P(free) >
+    threshold (or not covered), the DF the half-cell-corrected scipy distance transform
+    of P(free) > df_threshold (or not covered), both thresholds from calibration.json."""
+    from scipy.ndimage import distance_transform_edt
+
+    real = run_mod.load_run
+
+    def load(wd):
+        cfg, state, record = real(wd)
+        return dataclasses.replace(cfg, loss="free_space"), state, record
+
+    monkeypatch.setattr(run_mod, "load_run", load)
+    frames = _frames(data_dir)
+    p = predict_remote(remote_run, data_dir, frames, grid=N, headings=A, calibrate=True)
+    cal = json.loads((remote_run / EVAL_DIR / CALIBRATION_FILE).read_text())
+    assert cal["settings"]["loss"] == "free_space" and p["probs"] is None
+    assert p["threshold"] == cal["threshold"] and p["p_occupied"].shape == (len(frames), N, N)
+    cov = p["covered"]
+    pf = 1.0 - p["p_occupied"]
+    np.testing.assert_array_equal(p["free"], (pf > cal["threshold"]) | ~cov)
+    cell = G.grid_cell(N, run_mod.load_run(remote_run)[0].replay_config())
+    checked = 0
+    for j in range(len(frames)):
+        free = (pf[j] > cal["df_threshold"]) | ~cov
+        want = np.where(free, np.maximum(distance_transform_edt(free) * cell - cell / 2, 0), 0)
+        if free.all():
+            continue  # no blocked cell: the transform's cap, not scipy's
+        np.testing.assert_allclose(p["df"][j], want, atol=1e-5)
+        checked += 1
+    assert checked > 0
 
 
 # ------------------------------------------------------------------ egocentric

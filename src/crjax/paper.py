@@ -161,8 +161,11 @@ def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
             save_timing()
         f = wd / "eval" / "test_metrics.json"
         if f.is_file():
-            res[r.name] = json.loads(f.read_text())
-            continue
+            old = json.loads(f.read_text())
+            if current_eval(old):
+                res[r.name] = old
+                continue
+            _say(f"{r.name}: its evaluation predates the current calibration rules; redoing it")
         _say(f"evaluate {r.name}")
         t0 = time.perf_counter()
         test_data = data["ego"] if r.data == "ego" else data["noise"]
@@ -170,6 +173,14 @@ def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
         timing[f"eval {r.name}"] = time.perf_counter() - t0
         save_timing()
     return res
+
+
+def current_eval(res: dict) -> bool:
+    """True if an evaluation result was made under the current calibration rules."""
+    from .evaluate.run import CALIBRATION_VERSION
+
+    settings = (res.get("calibration") or {}).get("settings") or {}
+    return settings.get("version") == CALIBRATION_VERSION
 
 
 def collect(out: Path) -> dict:
@@ -360,6 +371,8 @@ def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, mis
             grid) -> None:
     chance = next((r.get("chance", {}).get("mae") for r in res.values()
                    if isinstance(r, dict) and r.get("chance")), None)
+    zero = next((r["zero"].get("mae") for r in res.values()
+                 if isinstance(r, dict) and r.get("zero")), None)
     spec = _data_specs(scale)["noise"]
     sp, cfg = spec["splits"], spec["config"]
     lines = [f"# Collision Replay with crjax: reduced-scale reproduction ({scale} scale)", "",
@@ -375,7 +388,9 @@ def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, mis
         lines += [f"**Partial run**: not yet trained/evaluated: {', '.join(missing)} "
                   "(re-run the command to continue).", ""]
     lines += ["## Table 1: remote prediction (distance function in m, floorplan IoU)", "", md1, "",
-             f"Chance (training-set mean): MAE {_f(chance, 3)} m (paper: {PUBLISHED_CHANCE_MAE}).",
+             f"Chance (training-set mean): MAE {_f(chance, 3)} m (paper: {PUBLISHED_CHANCE_MAE}). "
+             f"Predicting DF = 0 everywhere: MAE {_f(zero, 3)} m (the ground-truth DF is 0 "
+             "at most points of the square in these homes; the paper gives no such figure).",
              "", "## Egocentric prediction (32 x 32 RGB)", "", md2, "",
              "## Trends (checked on our numbers)", ""]
     lines += [f"- {s}" for s in statements]

@@ -19,8 +19,9 @@ queries through chunks of at most `run.QUERY_CHUNK`, so device memory stays boun
 returned host arrays grow with the number of frames (probs: F x n x n x A x K float32).
 
 Decoding uses the run's stored validation choices (workdir/eval/calibration.json, written
-by `evaluate_run`): epsilon (classification) and the floorplan threshold. A calibration
-made for another checkpoint, task or loss does not count. Without a usable calibration
+by `evaluate_run`): epsilon and floorplan_epsilon (classification), the floorplan
+threshold and df_threshold (free space). A calibration made for another checkpoint, task,
+loss or `run.CALIBRATION_VERSION` does not count. Without a usable calibration
 `EvalError` is raised, or with `calibrate=True` `evaluate_run` is run first (on the test
 split with its default frames and the given grid / headings) to make one.
 """
@@ -35,8 +36,8 @@ import numpy as np
 
 from ..scene.core import index_scene
 from . import run as _run
-from .decode import (df_from_distribution, df_from_floorplan, df_from_regression,
-                     first_step, floorplan_from_df)
+from .baselines import floorplan_df
+from .decode import df_from_distribution, df_from_regression, first_step, floorplan_from_df
 from .decode import headings as heading_grid
 from .grid import eval_grid, frame_targets, grid_cell
 
@@ -66,7 +67,8 @@ def load_calibration(workdir, config, step: int, data_dir=None, *, calibrate: bo
             s = cal["settings"]
         except (json.JSONDecodeError, KeyError, TypeError):
             return None, f"{path} is not a crjax calibration"
-        for k, want in (("step", step), ("task", config.task), ("loss", config.loss)):
+        for k, want in (("version", _run.CALIBRATION_VERSION), ("step", step),
+                        ("task", config.task), ("loss", config.loss)):
             if s.get(k) != want:
                 return None, f"{path} was made for {k}={s.get(k)!r}, not {want!r}"
         got = s.get("dataset_fingerprint")
@@ -227,18 +229,20 @@ def predict_remote(workdir, data_dir, frames, *, split: str = "test", grid: int 
       p_occupied (F, n, n) float32 (free_space; else None);
       df (F, n, n) float32 m, decoded as `evaluate_run` does (classification:
         `df_from_distribution(probs, epsilon)`; regression: `df_from_regression(steps)`;
-        free space: `df_from_floorplan(free, cell)`);
+        free space: `baselines.floorplan_df` of P(free) > df_threshold or not covered);
       first_step (F, A, n, n) int32 (classification; else None): per heading the first t
         with cumulative P >= epsilon (`decode.first_step` of that heading alone), so
         df == STEP * min over headings of first_step (Fig. 3);
-      free (F, n, n) bool predicted floorplan (df > threshold; free space: P(occupied) <
-        threshold or not covered), threshold and epsilon from calibration.json;
+      free (F, n, n) bool predicted floorplan (classification: the DF decoded with
+        floorplan_epsilon > threshold; regression: df > threshold; free space: P(free) >
+        threshold or not covered), the choices of calibration.json;
       gt (F, n, n) float32 m ground-truth distance, gt_free (F, n, n) bool,
       occluded (F, n, n) bool (covered and hidden in the frame);
       covered (n, n) bool, pixel (n, n, 2) float32 (x col, y row) model input pixels,
       world_xy (F, n, n, 2) float32 world (x, y) m of the grid points;
       headings (A,) float32 rad; frames (F, 3) int32;
-      epsilon (float or None), threshold (float), step (checkpoint), loss (str).
+      epsilon, floorplan_epsilon (float or None), threshold (float), step
+        (checkpoint), loss (str).
     Only covered points are meaningful for df / free / probs (elsewhere the model was
     queried at the image border). `EvalError` without a usable calibration unless
     `calibrate` (see the module docstring)."""
@@ -264,18 +268,21 @@ def predict_remote(workdir, data_dir, frames, *, split: str = "test", grid: int 
                world_xy=d["world_xy"].astype(np.float32),
                headings=np.asarray(heading_grid(A) if A > 1 else np.zeros(1), np.float32),
                frames=frames, epsilon=None if eps is None else float(eps), threshold=thr,
+               floorplan_epsilon=(None if eps is None else
+                                  float(cal.get("floorplan_epsilon", eps))),
                step=step, loss=config.loss)
     if config.loss == "classification":
         probs = out.astype(np.float32)
         df = np.asarray(df_from_distribution(probs, float(eps)), np.float32)
         fs = np.asarray(first_step(probs[..., None, :], float(eps)))   # (F, n, n, A)
+        df_fp = df_from_distribution(probs, res["floorplan_epsilon"])
         res.update(probs=probs, df=df, first_step=np.moveaxis(fs, -1, 1),
-                   free=np.asarray(floorplan_from_df(df, thr)))
+                   free=np.asarray(floorplan_from_df(df_fp, thr)))
     elif config.loss == "free_space":
         p = out.astype(np.float32)
-        free = (p < thr) | ~covered
-        df = np.asarray(df_from_floorplan(free, grid_cell(n, config.replay_config())),
-                        np.float32)
+        free = ((1.0 - p) > thr) | ~covered
+        df_free = ((1.0 - p) > float(cal.get("df_threshold", thr))) | ~covered
+        df = np.asarray(floorplan_df(df_free, grid_cell(n, config.replay_config())), np.float32)
         res.update(p_occupied=p, df=df, free=free)
     else:
         steps = out.astype(np.float32)

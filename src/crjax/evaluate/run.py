@@ -22,15 +22,22 @@ every frame scores the same points); the ground truth (gt_distance, gt_free, occ
 from `grid.frame_targets` with the rendered depth. Decoding:
   classification: DF = `decode.df_from_distribution` of the softmax probabilities with
     epsilon chosen on the validation split (`decode.choose_epsilon` over EPS_CANDIDATES,
-    DF MAE on covered points); floorplan: free where DF > threshold, the threshold of
-    DF_THRESHOLDS with the best mean per-frame IoU on val (`decode.choose_threshold`);
+    DF MAE on covered points); floorplan: free where DF' > threshold, DF' decoded with
+    the floorplan's own epsilon: (floorplan_epsilon, threshold) of FLOORPLAN_EPS (plus
+    the DF epsilon) x DF_THRESHOLDS with the best mean per-frame IoU on val
+    (`decode.choose_threshold`). One epsilon does not serve both: the MAE-optimal one is
+    small (about 0.1: the DF is 0 at 70 % of the points), and with it almost every point
+    decodes to 0 steps and the floorplan is nearly empty;
   regression_l1 / regression_l2: steps = `losses.decode_regression(out)` (log space) /
-    max(out, 0); DF = `decode.df_from_regression` (min over headings); floorplan as
-    for classification (threshold chosen on val);
-  free_space: P(occupied) = sigmoid(free_logit); floorplan: free where P < threshold
-    (P_THRESHOLDS, best val IoU); DF = `baselines.floorplan_df` of the floorplan on the
-    grid (the half-cell-corrected distance transform every binary method uses; cells
-    that are not covered count as free/unknown, like the outside of the square).
+    max(out, 0); DF = `decode.df_from_regression` (min over headings); floorplan: free
+    where DF > threshold (DF_THRESHOLDS, best val IoU);
+  free_space: P(free) = 1 - sigmoid(free_logit); floorplan: free where P(free) >
+    threshold (P_THRESHOLDS, best val IoU); DF = `baselines.floorplan_df` of the
+    floorplan P(free) > df_threshold (P_DF_THRESHOLDS, best val DF MAE: a distance
+    transform turns a few wrongly free cells into long distances, so the IoU's threshold
+    makes a poor DF); uncovered cells count as free / unknown for the transform, like
+    the outside of the square (`floorplan_df`: on the ground-truth floorplan this gives
+    DF MAE 0.010 m against 0.021 m with a blocked boundary).
 Only covered points (projecting inside the image) are scored. Metrics
 (`metrics.Accumulator`, pooled over all covered points of all test frames): MAE, RMSE,
 within (|err| < 0.25 m), overestimate, floorplan IoU (`iou`: the mean per-frame IoU, the
@@ -39,17 +46,17 @@ DF metrics on covered points that are occluded in the rendered view and free
 (the paper's ~22 % subset), with their share of the covered points; `chance`: the DF
 metrics of the constant prediction of the training-set mean GT distance, measured over
 the covered grid points of CHANCE_FRAMES seeded train frames (`eval_frames(..., seed,
-'train')`).
+'train')`); `zero`: the DF metrics of predicting 0 everywhere (all blocked: the GT DF is 0
+at most points of the square in the built-in homes, so this is the bar to beat).
 
 Supervised baseline (task 'supervised', Table 1 "Supervised"). Per frame the model's
 `floorplan_logits` (B, n, n), n = model.out_size, which must equal the evaluation grid
 `grid` (`EvalError` otherwise: the model has no geometry of its own, its cells are the
 `eval_grid(out_size)` cells it was trained on); P(free) = `baselines.supervised_prob_free`;
-floorplan: free where P(free) > threshold (P_THRESHOLDS, best mean per-frame val IoU on
-covered points, stored in calibration.json); DF = `baselines.floorplan_df` of the whole
-predicted floorplan (the model predicts every cell of the square, covered or not; a
-floorplan with no blocked cell gets `floorplan_df`'s cap, the grid's diagonal, as an
-untrained model at logit 0 does for thresholds below 0.5).
+floorplan: free where P(free) > threshold, DF = `baselines.floorplan_df` of the whole
+predicted floorplan P(free) > df_threshold (the model predicts every cell of the square,
+covered or not), both thresholds chosen on val as for the free-space model (IoU, DF MAE)
+and stored in calibration.json.
 Scored like the remote models: covered points only, the same metrics, occluded_free and
 chance; headings = 1.
 
@@ -60,9 +67,9 @@ which the maximum over the 3 next actions of the cumulative probability reaches 
 minimum over actions of the decoded steps. Metrics: MAE, RMSE, within 0.25 m,
 overestimate; chance = the mean DF at the camera over CHANCE_FRAMES train frames.
 
-Calibration (epsilon, thresholds, the chance mean) is stored in calibration.json and
-reused by later evaluations of the same checkpoint with the same grid, headings, frames
-and seed; `recalibrate=True` recomputes it; a stored calibration made for anything else
+Calibration (epsilon, floorplan_epsilon, threshold, df_threshold, the chance mean) is
+stored in calibration.json and reused by later evaluations of the same checkpoint with
+the same grid, headings, frames, seed and CALIBRATION_VERSION; `recalibrate=True` recomputes it; a stored calibration made for anything else
 is recomputed (and replaced) automatically.
 
 The compiled per-batch functions are cached per (config, grid, headings, batch,
@@ -91,6 +98,7 @@ results, so rows of one table share frames; `depthmap_frame` is its per-frame fu
 """
 from __future__ import annotations
 
+import functools
 import json
 import math
 import zlib
@@ -121,6 +129,12 @@ CHANCE_FRAMES = 256
 EPS_CANDIDATES = tuple(round(k / 100, 2) for k in range(1, 100))
 DF_THRESHOLDS = tuple(round(k * 0.0625, 4) for k in range(0, 41))
 P_THRESHOLDS = tuple(round(k / 20, 2) for k in range(1, 20))
+P_DF_THRESHOLDS = P_THRESHOLDS + (0.975, 0.99, 0.995)
+"""P(free) thresholds tried for a binary model's DF (the MAE favours high ones)."""
+FLOORPLAN_EPS = tuple(round(k / 20, 2) for k in range(1, 20))
+"""Epsilons tried for a classification model's floorplan (with its DF epsilon)."""
+CALIBRATION_VERSION = 2
+"""Bumped when the calibration rules change (older calibration.json files are redone)."""
 DEPTHMAP_METHOD = "Simulated depthmap"
 SUPERVISED_METHOD = "Supervised"
 
@@ -437,8 +451,9 @@ def _build_chance_geom(camera, rc, ego: bool, n: int):
 
 
 def _grid_sums(df, free, gt, gt_free, covered, occluded, valid, chance, n: int):
-    """(sums of all covered points, of the occluded-free ones, of the chance baseline) of
-    a batch: every array (B, n*n) (or (B, n, n)), valid (B,)."""
+    """(sums of all covered points, of the occluded-free ones, of the chance baseline, of
+    the all-zero prediction) of a batch: every array (B, n*n) (or (B, n, n)), valid
+    (B,)."""
     B = gt.shape[0]
     g = lambda x: jnp.asarray(x).reshape(B, n, n)  # noqa: E731
     df, free, gt, gt_free = g(df), g(free), g(gt), g(gt_free)
@@ -446,31 +461,51 @@ def _grid_sums(df, free, gt, gt_free, covered, occluded, valid, chance, n: int):
     main = batch_sums(df, gt, mask, free, gt_free, mask)
     occ = df_sums(df, gt, mask & g(occluded) & gt_free)
     ch = df_sums(chance, gt, mask)
-    return main, occ, ch
+    return main, occ, ch, df_sums(0.0, gt, mask)
 
 
 def _build_score(config, n: int):
-    """jit fn(summary, gt_distance, gt_free, covered, occluded, valid, eps, thr, chance)
-    -> (sums of all points, sums of occluded-free points, sums of the chance baseline)."""
+    """jit fn(summary, gt_distance, gt_free, covered, occluded, valid, cp, chance) ->
+    (sums of all points, sums of occluded-free points, sums of the chance baseline);
+    cp = `_score_params(calibration)`."""
     cell = grid_cell(n, config.replay_config())
 
-    def fn(s, gt, gt_free, covered, occluded, valid, eps, thr, chance):
+    def fn(s, gt, gt_free, covered, occluded, valid, cp, chance):
         B = gt.shape[0]
-        if config.task == "supervised":
-            free = s > thr                                   # s = P(free), every cell
-            df = floorplan_df(free.reshape(B, n, n), cell)
+        if config.task == "supervised" or config.loss == "free_space":
+            # P(free): supervised s, free space 1 - P(occupied)
+            p = s if config.task == "supervised" else 1.0 - s
+            unknown = _unknown(config, covered)
+            free = p > cp["threshold"]
+            df_free = ((p > cp["df_threshold"]) | unknown).reshape(B, n, n)
+            df = floorplan_df(df_free, cell)
         elif config.loss == "classification":
-            df = df_from_distribution(s[:, :, None, :], eps, cumulative=False)
-            free = floorplan_from_df(df, thr)
-        elif config.loss == "free_space":
-            free = (s < thr) | ~covered
-            df = floorplan_df(free.reshape(B, n, n), cell)
+            df = df_from_distribution(s[:, :, None, :], cp["epsilon"], cumulative=False)
+            df_fp = df_from_distribution(s[:, :, None, :], cp["floorplan_epsilon"],
+                                         cumulative=False)
+            free = floorplan_from_df(df_fp, cp["threshold"])
         else:
             df = df_from_regression(s[..., None])
-            free = floorplan_from_df(df, thr)
+            free = floorplan_from_df(df, cp["threshold"])
         return _grid_sums(df, free, gt, gt_free, covered, occluded, valid, chance, n)
 
     return jax.jit(fn)
+
+
+def _unknown(config, covered):
+    """Cells a binary model says nothing about, free for its distance transform: the
+    uncovered cells (no pixel) of a free-space model; none for the supervised model,
+    which predicts every cell of the square."""
+    covered = jnp.asarray(covered, bool)
+    return jnp.zeros_like(covered) if config.task == "supervised" else ~covered
+
+
+def _score_params(cal: dict) -> dict:
+    """The calibrated decoding parameters (float32 scalars) the score functions take."""
+    eps = float(cal.get("epsilon", 0.5))
+    thr = float(cal.get("threshold", 0.0))
+    return {"epsilon": jnp.float32(eps), "floorplan_epsilon": jnp.float32(cal.get("floorplan_epsilon", eps)),
+            "threshold": jnp.float32(thr), "df_threshold": jnp.float32(cal.get("df_threshold", thr))}
 
 
 def _build_ego_score(config):
@@ -479,7 +514,7 @@ def _build_ego_score(config):
             df = df_from_distribution(s, eps)
         else:
             df = df_from_regression(s)
-        return df_sums(df, gt, valid), df_sums(chance, gt, valid)
+        return df_sums(df, gt, valid), df_sums(chance, gt, valid), df_sums(0.0, gt, valid)
 
     return jax.jit(fn)
 
@@ -567,26 +602,49 @@ def _calibrate(config, variables, data_dir, n, A, frames, seed, outputs_fn, prog
                                     cumulative=False)
         cal["epsilon"] = round(float(eps), 6)
         cal["val_mae"] = float(np.min(np.asarray(maes)))
-        df = _df_dist(jnp.asarray(s)[:, :, None, :], eps, cumulative=False)
-    elif config.task == "supervised":
-        # s = P(free); free = P(free) > thr
-        thr, ious = _choose_threshold(g(s), g(gt_free), g(covered), jnp.asarray(P_THRESHOLDS))
+        # the floorplan's own epsilon and DF threshold, jointly for the best val IoU
+        best = (-1.0, None, None)
+        for e in sorted(set(FLOORPLAN_EPS) | {cal["epsilon"]}):
+            df = _df_dist(jnp.asarray(s)[:, :, None, :], e, cumulative=False)
+            thr, ious = _choose_threshold(g(df), g(gt_free), g(covered),
+                                          jnp.asarray(DF_THRESHOLDS))
+            iou = float(np.max(np.asarray(ious)))
+            if iou > best[0]:
+                best = (iou, e, float(thr))
+        cal["floorplan_epsilon"] = round(float(best[1]), 6)
+        cal["threshold"] = round(best[2], 6)
+        cal["val_iou"] = best[0]
+        return cal
+    if config.task == "supervised" or config.loss == "free_space":
+        # p = P(free) (supervised: s; free space: s = P(occupied)); free = p > thr.
+        # Floorplan threshold: best val IoU; DF threshold: best val DF MAE of
+        # floorplan_df(p > thr) (the transform turns a few wrong free cells into large
+        # distances, so the IoU's threshold is a poor one for the DF)
+        p = g(s) if config.task == "supervised" else 1.0 - g(s)
+        thr, ious = _choose_threshold(p, g(gt_free), g(covered), jnp.asarray(P_THRESHOLDS))
         cal["threshold"] = round(float(thr), 6)
         cal["val_iou"] = float(np.max(np.asarray(ious)))
+        unknown = _unknown(config, g(covered))
+        cell = grid_cell(n, config.replay_config())
+        maes = [float(_floorplan_mae(p, g(gt), g(covered), unknown, jnp.float32(t), cell))
+                for t in P_DF_THRESHOLDS]
+        cal["df_threshold"] = float(P_DF_THRESHOLDS[int(np.argmin(maes))])
+        cal["val_mae"] = float(np.min(maes))
         return cal
-    elif config.loss == "free_space":
-        # free = P(occupied) < thr  <=>  -P > -thr
-        thr, ious = _choose_threshold(g(-s), g(gt_free), g(covered),
-                                      -jnp.asarray(P_THRESHOLDS))
-        cal["threshold"] = round(-float(thr), 6)
-        cal["val_iou"] = float(np.max(np.asarray(ious)))
-        return cal
-    else:
-        df = df_from_regression(jnp.asarray(s)[..., None])
+    df = df_from_regression(jnp.asarray(s)[..., None])
+    cal["val_mae"] = float(np.mean(np.abs(np.asarray(df) - gt)[np.asarray(covered)]))
     thr, ious = _choose_threshold(g(df), g(gt_free), g(covered), jnp.asarray(DF_THRESHOLDS))
     cal["threshold"] = round(float(thr), 6)
     cal["val_iou"] = float(np.max(np.asarray(ious)))
     return cal
+
+
+@functools.partial(jax.jit, static_argnames=("cell",))
+def _floorplan_mae(p, gt, covered, unknown, thr, cell: float):
+    """DF MAE on `covered` points of `baselines.floorplan_df((p > thr) | unknown)`; p,
+    gt, covered, unknown (F, n, n)."""
+    s = df_sums(floorplan_df((p > thr) | unknown, cell), gt, covered)
+    return s["abs_err"] / jnp.maximum(s["count"], 1).astype(jnp.float32)
 
 
 # ------------------------------------------------------------------ evaluation
@@ -666,7 +724,7 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, g
 
     # calibration: reuse when made for this checkpoint and these settings
     cal_file = workdir / EVAL_DIR / CALIBRATION_FILE
-    want = {"step": step, "grid": n, "headings": A, "frames": int(frames), "seed": int(seed),
+    want = {"version": CALIBRATION_VERSION, "step": step, "grid": n, "headings": A, "frames": int(frames), "seed": int(seed),
             "task": config.task, "loss": config.loss,
             "dataset_fingerprint": manifest.get("fingerprint")}
     cal = None
@@ -684,13 +742,12 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, g
                               progress))
         cal["chance"] = _train_mean(config, data_dir, n, seed, progress)
         _write_json(cal_file, cal)
-    eps = float(cal.get("epsilon", 0.5))
-    thr = float(cal.get("threshold", 0.0))
+    cp = _score_params(cal)
     chance = float(cal["chance"]["train_mean"])
 
     data = load_split_data(data_dir, split)
     tf = eval_frames(data.shape, frames, seed, split)
-    acc, occ, ch = Accumulator(), Accumulator(), Accumulator()
+    acc, occ, ch, zero = Accumulator(), Accumulator(), Accumulator(), Accumulator()
     grid_points = 0
     on_grid = config.task != "egocentric"
     if on_grid:
@@ -700,19 +757,21 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, g
     for out, valid in _predict(config, variables, data, tf, n, A, outputs_fn,
                                f"eval ({split})", progress):
         if on_grid:
-            m, o, c = score(out["summary"], out["gt_distance"], out["gt_free"],
-                            out["covered"], out["occluded"], valid, eps, thr, chance)
+            m, o, c, z = score(out["summary"], out["gt_distance"], out["gt_free"],
+                               out["covered"], out["occluded"], valid, cp, chance)
             occ.add(o)
             grid_points += int(valid.sum()) * n * n
         else:
-            m, c = score(out["summary"], out["gt_distance"], valid, eps, chance)
+            m, c, z = score(out["summary"], out["gt_distance"], valid, cp["epsilon"], chance)
         acc.add(jax.device_get(m))
         ch.add(jax.device_get(c))
+        zero.add(jax.device_get(z))
     r = acc.result()
     metrics = _df_part(r)
     res = {"run": str(workdir), "task": config.task, "loss": config.loss, "step": step,
            "split": split, "frames": int(len(tf)), "seed": int(seed), "metrics": metrics,
            "chance": {"train_mean": chance, **_df_part(ch.result())},
+           "zero": _df_part(zero.result()),
            "calibration": {**{k: v for k, v in cal.items() if k != "chance"},
                            "reused": reused},
            "dataset_fingerprint": manifest.get("fingerprint"),
@@ -753,7 +812,7 @@ def depthmap_frame(scene, pose, camera, replay, n: int, render=None,
 
 def _depthmap_fn(camera, rc, n: int, B: int):
     """jit fn(scenes, pose, frames (B,3), valid (B,), chance) -> (main, occluded-free,
-    chance) sums of a batch, cached per geometry."""
+    chance, zero) sums of a batch, cached per geometry."""
     k = ("depthmap", camera, rc, int(n), int(B))
     if k not in _GEOM_CACHE:
         from ..train.data import _renderer
@@ -826,14 +885,15 @@ def evaluate_depthmap(data_dir, *, camera, replay=None, split: str = "test",
     data = load_split_data(data_dir, split)
     tf = eval_frames(data.shape, frames, seed, split)
     fn = _depthmap_fn(camera, replay, n, EVAL_BATCH)
-    acc, occ, ch = Accumulator(), Accumulator(), Accumulator()
+    acc, occ, ch, zero = Accumulator(), Accumulator(), Accumulator(), Accumulator()
     grid_points = 0
     with _bar(len(tf), f"depthmap ({split})", progress) as bar:
         for f, valid in _batches(tf, EVAL_BATCH):
-            m, o, c = fn(data.scenes, data.pose, f, valid, chance)
+            m, o, c, z = fn(data.scenes, data.pose, f, valid, chance)
             acc.add(jax.device_get(m))
             occ.add(jax.device_get(o))
             ch.add(jax.device_get(c))
+            zero.add(jax.device_get(z))
             grid_points += int(valid.sum()) * n * n
             bar.update(int(valid.sum()))
     r = acc.result()
@@ -842,6 +902,7 @@ def evaluate_depthmap(data_dir, *, camera, replay=None, split: str = "test",
            "step": None, "split": split, "frames": int(len(tf)), "seed": int(seed),
            "grid": n, "metrics": metrics,
            "chance": {"train_mean": chance, **_df_part(ch.result())},
+           "zero": _df_part(zero.result()),
            "chance_info": chance_cal, "calibration": None,
            "dataset_fingerprint": manifest.get("fingerprint"),
            "within_m": DEFAULT_WITHIN, "step_m": STEP,
@@ -871,7 +932,8 @@ def format_table(results) -> str:
         results = [results]
     with_method = any(r.get("method") for r in results)
     head = ["run", "model", "split", "frames", "MAE", "RMSE", "% <= 0.25 m", "over",
-            "floor IoU", "pooled IoU", "occl.+free MAE (share)", "chance MAE", "covered"]
+            "floor IoU", "pooled IoU", "occl.+free MAE (share)", "chance MAE", "all-0 MAE",
+            "covered"]
     if with_method:
         head = ["method"] + head
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -882,7 +944,7 @@ def format_table(results) -> str:
         row = [run, _model_name(r), r["split"], str(r["frames"]),
                _fmt(m["mae"]), _fmt(m["rmse"]), _fmt(m["within"]), _fmt(m["overestimate"]),
                _fmt(m.get("iou")), _fmt(m.get("pooled_iou")), occ, _fmt(r["chance"]["mae"]),
-               _fmt(r.get("covered_fraction"))]
+               _fmt((r.get("zero") or {}).get("mae")), _fmt(r.get("covered_fraction"))]
         if with_method:
             row = [r.get("method") or _model_name(r)] + row
         lines.append("| " + " | ".join(row) + " |")
