@@ -21,17 +21,30 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
               "fig6_neighbours.png", "fig7_egocentric.png"):
         assert (rep / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", f
     assert "does NOT hold" in md or "holds" in md
-    # resume: everything is found done; nothing is retrained (final.json untouched)
-    stamps = {p: p.stat().st_mtime_ns for p in out.glob("runs/*/final.json")}
-    assert len(stamps) == len(paper.RUNS) + len(paper.EGO_RUNS)
-    paper.run_paper(out, scale="tiny", frames=4, grid=16, progress=False)
-    assert stamps == {p: p.stat().st_mtime_ns for p in out.glob("runs/*/final.json")}
-    # a partial run's report names what is missing
+    # a partial run's report names what is missing (report_only: nothing is run)
     import shutil
 
+    stamps = {p: p.stat().st_mtime_ns for p in out.glob("runs/*/final.json")}
+    assert len(stamps) == len(paper.RUNS) + len(paper.EGO_RUNS)
     shutil.rmtree(out / "runs" / "l2_noangle" / "eval")
     rep = paper.run_paper(out, scale="tiny", frames=4, grid=16, progress=False,
-                          report_only=True)
-    assert "Partial run" in (rep / "README.md").read_text()
+                          report_only=True, figures=False)
+    md = (rep / "README.md").read_text()
+    assert "Partial run" in md and "l2_noangle" in md.split("Partial run")[1].splitlines()[0]
+    assert not (out / "runs" / "l2_noangle" / "eval").exists()
+    # resume: only the missing evaluation and one made under older calibration rules
+    # (l1's, its version removed) are redone, nothing is retrained
+    f = out / "runs" / "l1" / "eval" / "test_metrics.json"
+    old = json.loads(f.read_text())
+    del old["calibration"]["settings"]["version"]
+    f.write_text(json.dumps(old))
+    untouched = out / "runs" / "cls" / "eval" / "test_metrics.json"
+    t_cls = untouched.stat().st_mtime_ns
+    rep = paper.run_paper(out, scale="tiny", frames=4, grid=16, progress=False, figures=False)
+    assert stamps == {p: p.stat().st_mtime_ns for p in out.glob("runs/*/final.json")}
+    assert (out / "runs" / "l2_noangle" / "eval" / "test_metrics.json").is_file()
+    assert paper.current_eval(json.loads(f.read_text()))
+    assert untouched.stat().st_mtime_ns == t_cls
+    assert "Partial run" not in (rep / "README.md").read_text()
     timing = json.loads((rep / "timing.json").read_text())
     assert timing["data"] > 0

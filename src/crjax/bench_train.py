@@ -23,8 +23,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 from .benchutil import median_time
 
 CONFIGS = ("cpu/remote_classification.json", "cpu/egocentric_classification.json",

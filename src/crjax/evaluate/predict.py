@@ -39,7 +39,7 @@ from . import run as _run
 from .baselines import floorplan_df
 from .decode import df_from_distribution, df_from_regression, first_step, floorplan_from_df
 from .decode import headings as heading_grid
-from .grid import eval_grid, frame_targets, grid_cell
+from .grid import grid_cell
 
 __all__ = ["predict_remote", "predict_egocentric", "load_calibration"]
 
@@ -95,26 +95,9 @@ def _build_remote_full(config, n: int, A: int, B: int):
     """jit fn(variables, scenes, pose, frames (B,3)) -> dict(image (B,H,W,3) uint8,
     out (B, n*n, A, K) probabilities / (B, n*n, A) steps / (B, n*n) P(occupied),
     gt_distance, gt_free, occluded (B, n*n), world_xy (B, n*n, 2))."""
-    from ..models import make_model
-    from ..models.pifu import RemoteModel
-    from ..train.data import _renderer
-
-    cam, rc = config.camera, config.replay_config()
-    model = make_model(config.model_config())
-    render = _renderer(cam)
-    grid = eval_grid(n, rc).reshape(-1, 2)
-    Q = n * n
-    hd = heading_grid(A) if A > 1 else jnp.zeros((1,), jnp.float32)
-    pc = max(1, min(Q, _run.QUERY_CHUNK // (B * A)))
-    nc = -(-Q // pc)
-    size = (cam.height, cam.width)
-    g_pix, g_depth, _ = _pixels(config, n)
-
-    def one_frame(scenes, pose, f):
-        scene = index_scene(scenes, f[0])
-        p = pose[f[0], f[1], f[2]]
-        out = render(scene, p)
-        return out.rgb, frame_targets(scene, p, cam, grid, out.depth)
+    su = _run.RemoteSetup(config, n, A, B)
+    Q, hd, pc, nc = su.Q, su.headings, su.pc, su.nc
+    g_pix, g_depth = su.pixel, su.depth
 
     def per_query(out):
         if config.loss == "classification":
@@ -124,8 +107,8 @@ def _build_remote_full(config, n: int, A: int, B: int):
         return _run._steps(config, out["regression"])
 
     def fn(variables, scenes, pose, frames):
-        rgb, t = jax.vmap(lambda f: one_frame(scenes, pose, f))(frames)
-        feats = model.apply(variables, rgb, False, method=RemoteModel.encode)
+        rgb, t = jax.vmap(lambda f: su.frame(scenes, pose, f))(frames)
+        feats = su.encode(variables, rgb)
         pad = nc * pc - Q
         pix = jnp.pad(g_pix, [(0, pad), (0, 0)]).reshape(nc, pc, 2)
         dep = jnp.pad(g_depth, [(0, pad)]).reshape(nc, pc)
@@ -136,8 +119,7 @@ def _build_remote_full(config, n: int, A: int, B: int):
             pixel = jnp.broadcast_to(jnp.repeat(px, A, 0), (B, pc * A, 2))
             depth = jnp.broadcast_to(jnp.repeat(dp, A, 0), (B, pc * A))
             heading = jnp.tile(hd, (B, pc))
-            out = model.apply(variables, feats, pixel, heading, depth, size,
-                              method=RemoteModel.decode)
+            out = su.decode(variables, feats, pixel, heading, depth)
             v = per_query(out)
             return v.reshape((B, pc, A) + v.shape[2:])
 
@@ -149,17 +131,6 @@ def _build_remote_full(config, n: int, A: int, B: int):
                     occluded=t["occluded"], world_xy=t["world_xy"])
 
     return jax.jit(fn)
-
-
-def _pixels(config, n: int):
-    """Pose-independent model inputs of the grid points, as in `run._build_remote`:
-    pixel (n*n, 2) clipped to the image, depth (n*n,), covered (n*n,)."""
-    cam = config.camera
-    grid = eval_grid(n, config.replay_config()).reshape(-1, 2)
-    g_pix, g_depth, g_cov = _run._project(grid, cam)
-    g_pix = jnp.stack([jnp.clip(g_pix[..., 0], 0.0, cam.width),
-                       jnp.clip(g_pix[..., 1], 0.0, cam.height)], -1)
-    return g_pix, g_depth, g_cov
 
 
 _FULL: dict = {}
@@ -258,7 +229,7 @@ def predict_remote(workdir, data_dir, frames, *, split: str = "test", grid: int 
         for k, v in d.items():
             parts.setdefault(k, []).append(v)
     d = {k: np.concatenate(v) for k, v in parts.items()}
-    g_pix, _, g_cov = _pixels(config, n)
+    g_pix, _, g_cov = _run.grid_inputs(config, n)
     covered = np.asarray(g_cov).reshape(n, n)
     out = d["out"]
     res = dict(image=d["image"], probs=None, steps=None, p_occupied=None, first_step=None,

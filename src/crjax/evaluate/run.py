@@ -289,40 +289,72 @@ def _steps(config, reg):
     return jnp.maximum(reg, 0.0)
 
 
-def _build_remote(config, n: int, A: int, B: int, outputs_fn):
-    """jit fn(variables, scenes, pose, frames (B,3)) -> dict(summary (B, n*n, ...),
-    gt_distance, gt_free, covered, occluded (B, n*n))."""
-    from ..models import make_model
-    from ..models.pifu import RemoteModel
-    from ..train.data import _renderer
+def grid_inputs(config, n: int):
+    """The remote model's inputs at the n x n evaluation grid points: pixel (n*n, 2)
+    clipped to the image, depth (n*n,), covered (n*n,) bool (projects inside the image).
 
-    cam, rc = config.camera, config.replay_config()
-    model = make_model(config.model_config())
-    render = _renderer(cam)
-    grid = eval_grid(n, rc).reshape(-1, 2)
-    Q = n * n
-    hd = heading_grid(A) if A > 1 else jnp.zeros((1,), jnp.float32)
-    pc = max(1, min(Q, QUERY_CHUNK // (B * A)))
-    nc = -(-Q // pc)
-    size = (cam.height, cam.width)
-    # pixels, depths and coverage of grid points do not depend on the pose: computed
-    # once from the ground frame (exact for the grid's symmetric points, e.g. the ones on
-    # the field of view's edge, whose coverage would otherwise flip with the rounding of
-    # each pose's world coordinates)
+    They do not depend on the pose, so they are computed once from the ground frame
+    (exact for the grid's symmetric points, e.g. the ones on the field of view's edge,
+    whose coverage would otherwise flip with the rounding of each pose's world
+    coordinates)."""
+    cam = config.camera
+    grid = eval_grid(n, config.replay_config()).reshape(-1, 2)
     g_pix, g_depth, g_cov = _project(grid, cam)
     g_pix = jnp.stack([jnp.clip(g_pix[..., 0], 0.0, cam.width),
                        jnp.clip(g_pix[..., 1], 0.0, cam.height)], -1)
+    return g_pix, g_depth, g_cov
 
-    def one_frame(scenes, pose, f):
+
+class RemoteSetup:
+    """What every remote evaluation builder shares for (config, grid n, headings A,
+    batch B): the model, the renderer, the grid and its pose-independent model inputs,
+    the headings and the query chunking, and `frame` (render + ground truth of a frame)."""
+
+    def __init__(self, config, n: int, A: int, B: int):
+        from ..models import make_model
+        from ..train.data import _renderer
+
+        cam = config.camera
+        self.model = make_model(config.model_config())
+        self.render = _renderer(cam)
+        self.camera = cam
+        self.grid = eval_grid(n, config.replay_config()).reshape(-1, 2)
+        self.Q = Q = n * n
+        self.headings = heading_grid(A) if A > 1 else jnp.zeros((1,), jnp.float32)
+        self.pc = pc = max(1, min(Q, QUERY_CHUNK // (B * A)))   # points per chunk
+        self.nc = -(-Q // pc)                                    # chunks
+        self.size = (cam.height, cam.width)
+        self.pixel, self.depth, self.covered = grid_inputs(config, n)
+
+    def frame(self, scenes, pose, f):
+        """(rgb, `frame_targets` dict) of frame f = (scene, walk, step)."""
         scene = index_scene(scenes, f[0])
         p = pose[f[0], f[1], f[2]]
-        out = render(scene, p)
-        t = frame_targets(scene, p, cam, grid, out.depth)
-        return out.rgb, t
+        out = self.render(scene, p)
+        return out.rgb, frame_targets(scene, p, self.camera, self.grid, out.depth)
+
+    def encode(self, variables, rgb):
+        from ..models.pifu import RemoteModel
+
+        return self.model.apply(variables, rgb, False, method=RemoteModel.encode)
+
+    def decode(self, variables, feats, pixel, heading, depth):
+        from ..models.pifu import RemoteModel
+
+        return self.model.apply(variables, feats, pixel, heading, depth, self.size,
+                                method=RemoteModel.decode)
+
+
+def _build_remote(config, n: int, A: int, B: int, outputs_fn):
+    """jit fn(variables, scenes, pose, frames (B,3)) -> dict(summary (B, n*n, ...),
+    gt_distance, gt_free, covered, occluded (B, n*n))."""
+    su = RemoteSetup(config, n, A, B)
+    Q, hd, pc, nc = su.Q, su.headings, su.pc, su.nc
+    g_pix, g_depth, g_cov = su.pixel, su.depth, su.covered
 
     def fn(variables, scenes, pose, frames):
-        rgb, t = jax.vmap(lambda f: one_frame(scenes, pose, f))(frames)
-        feats = model.apply(variables, rgb, False, method=RemoteModel.encode)
+        rgb, t = jax.vmap(lambda f: su.frame(scenes, pose, f))(frames)
+        feats = su.encode(variables, rgb)
         pix = jnp.broadcast_to(g_pix, (B, Q, 2))
         covered = jnp.broadcast_to(g_cov, (B, Q))
         pad = nc * pc - Q
@@ -334,8 +366,7 @@ def _build_remote(config, n: int, A: int, B: int, outputs_fn):
         q = {k: jnp.moveaxis(v.reshape((B, nc, pc) + v.shape[2:]), 1, 0) for k, v in q.items()}
 
         def decode(pixel, heading, depth):
-            return model.apply(variables, feats, pixel, heading, depth, size,
-                               method=RemoteModel.decode)
+            return su.decode(variables, feats, pixel, heading, depth)
 
         def chunk(c):
             # (B, pc) points x A headings -> (B, pc * A) queries, heading fastest

@@ -40,7 +40,8 @@ import numpy as np
 from .. import topography as topo
 from ..scene.core import DEFAULT_AGENT_RADIUS, index_scene, navigable
 from . import run as _run
-from .predict import _pixels, iter_remote, remote_setup
+from .predict import iter_remote, remote_setup
+from .run import grid_inputs
 
 __all__ = ["topography", "scene_types", "TYPED"]
 
@@ -98,7 +99,7 @@ def topography(workdir, data_dir, *, split: str = "test", frames: int = 32,
     topo._check_kind(kind)
     fr = _run.eval_frames(data.shape, frames, seed, split)
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, zlib.crc32(b"topography")])
-    g_pix, _, g_cov = _pixels(config, n)
+    g_pix, _, g_cov = grid_inputs(config, n)
     pixel = np.asarray(g_pix, np.float32).reshape(n, n, 2)
     covered = np.asarray(g_cov).reshape(n, n)
 

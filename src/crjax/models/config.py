@@ -24,7 +24,7 @@ import dataclasses
 import json
 from typing import Any
 
-from crjax.config import ConfigError
+from crjax.config import checker, fields_of
 
 KINDS = ("remote", "egocentric", "supervised")
 NORMS = ("group", "batch")
@@ -35,9 +35,7 @@ _DEFAULT_STEM = {"remote": "imagenet", "supervised": "imagenet", "egocentric": "
 _DEFAULT_IMAGE = {"remote": (64, 64), "supervised": (64, 64), "egocentric": (32, 32)}
 
 
-def _check(cond: bool, field: str, msg: str, value: Any) -> None:
-    if not cond:
-        raise ConfigError(f"model.{field}: {msg} (got {value!r})")
+_check = checker("model.")
 
 
 def _is_int(v: Any) -> bool:
@@ -155,11 +153,7 @@ class ModelConfig:
 
     @staticmethod
     def from_dict(d: dict) -> "ModelConfig":
-        d = dict(d)
-        known = {f.name for f in dataclasses.fields(ModelConfig)}
-        unknown = set(d) - known
-        if unknown:
-            raise ConfigError(f"model: unknown fields {sorted(unknown)}")
+        d = fields_of(ModelConfig, d, "model")
         for f in ("stage_sizes", "mlp", "image_size"):
             if isinstance(d.get(f), list):
                 d[f] = tuple(d[f])

@@ -14,7 +14,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from ..config import CameraConfig, ConfigError
+from ..config import CameraConfig, ConfigError, build, checker, fields_of
 
 TASKS = ("remote", "egocentric", "supervised")
 LOSSES = {
@@ -33,9 +33,7 @@ REMOTE_REPLAY = {"cap": 10, "square_near": 1.5, "square_size": 4.0}
 EGOCENTRIC_CAMERA = CameraConfig(width=32, height=32, hfov_deg=90.0, height_m=1.5, pitch_deg=0.0)
 
 
-def _check(cond: bool, field: str, msg: str, value: Any) -> None:
-    if not cond:
-        raise ConfigError(f"train.{field}: {msg} (got {value!r})")
+_check = checker("train.")
 
 
 def _pos_int(field: str, v: Any) -> None:
@@ -172,18 +170,9 @@ class TrainConfig:
             raise ConfigError(f"train: a config must be a JSON object (got {type(d).__name__})")
         d = dict(d)
         d.pop("comment", None)
-        known = {f.name for f in dataclasses.fields(TrainConfig)}
-        unknown = set(d) - known
-        if unknown:
-            raise ConfigError(f"train: unknown fields {sorted(unknown)}")
+        d = fields_of(TrainConfig, d, "train")
         if "camera" in d:
-            cam = d["camera"]
-            if not isinstance(cam, dict):
-                raise ConfigError(f"train.camera: must be an object (got {cam!r})")
-            try:
-                d["camera"] = CameraConfig(**cam)
-            except TypeError as e:
-                raise ConfigError(f"train.camera: {e}") from None
+            d["camera"] = build(CameraConfig, d["camera"], "train.camera")
         return TrainConfig(**d)
 
     @staticmethod
