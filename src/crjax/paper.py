@@ -398,7 +398,10 @@ def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, mis
         lines += ["", "## Topography (AUROC of 'same location type', JS divergence "
                   "minimised over rotation)", "", "```", json.dumps(
                       {k: v for k, v in topo.items() if not isinstance(v, (list, dict))
-                       or k == "auroc"}, indent=1, default=float), "```",
+                       or k in ("auroc", "type_counts")}, indent=1, default=float), "```",
+                  "Points are drawn balanced over the location types (up to 3 per type and "
+                  "frame); an AUROC involving a type with few points (see type_counts) is "
+                  "a rough figure.",
                   "Paper: 0.72 over all five types, 0.87 open vs crowded, 0.55 wall vs corner."]
     if figs:
         lines += ["", "## Figures", ""] + [f"![{Path(f).stem}]({Path(f).name})" for f in figs]

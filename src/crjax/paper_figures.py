@@ -34,11 +34,14 @@ def topography_stage(out: Path, data: dict, frames: int, progress: bool) -> dict
     rep = out / "report"
     f = rep / "topography.json"
     if f.is_file():
-        return json.loads(f.read_text())
+        old = json.loads(f.read_text())
+        if old.get("balanced"):  # made with the current (type-balanced) protocol
+            return old
     run = out / "runs" / "cls"
     if not (run / "final.json").is_file():
         return None
-    res = topography(run, data["noise"], frames=min(frames, 32), points_per_frame=16)
+    # 64 frames: open space is rare in furnished homes (3 points in 32 test frames)
+    res = topography(run, data["noise"], frames=min(frames, 64), points_per_frame=16)
     if res.get("queries"):
         qs = [dict(q, label=f"{q['type']}") for q in res["queries"]]
         for q in qs:

@@ -9,12 +9,17 @@ Protocol (`topography`):
 1. frames: `run.eval_frames(shape, frames, seed, split)` (the same seeded frames as
    `evaluate_run`); each is predicted as in `predict.predict_remote` (all A headings of
    `decode.headings(headings)`, every grid point of `grid.eval_grid(grid)`);
-2. points: per frame, up to `points_per_frame` grid points drawn without replacement
-   (seeded) among the covered points that are free in the ground truth (`gt_free`);
-   each point's P(t | alpha) (A, K) is the model's softmax at that point and heading;
-3. location types: `topography.location_types` of the point's world position in the
-   navigable mask of its scene (`scene.core.navigable`, the agent radius of the ground
-   truth), see `scene_types` for the coordinate conversion;
+2. location types: `topography.location_types` of the world position of every covered
+   grid point that is free in the ground truth (`gt_free`), in the navigable mask of
+   its scene (`scene.core.navigable`, the agent radius of the ground truth), see
+   `scene_types` for the coordinate conversion;
+3. points: per frame and scored type, up to max(1, points_per_frame // 5) of those
+   points drawn without replacement (seeded), so the rare types (open space above all:
+   a point 1.25 m from everything is rare in furnished homes) are represented as well as
+   the common ones (balanced=True, the default); balanced=False draws up to
+   `points_per_frame` points uniformly among the candidates, typed afterwards ("none"
+   included, left out of the scores). Each point's P(t | alpha) (A, K) is the model's
+   softmax at that point and heading;
 4. D = `topography.pairwise_divergence(P, kind)` (Eq. 4: minimised over the cyclic
    rotation of the heading axis; "js" is the final version's choice);
 5. AUROC of -D for "same type" (`topography.same_type_auroc`), over pairs of points from
@@ -77,7 +82,7 @@ def _pair_table(D, types, pair_mask, exclude) -> dict:
 def topography(workdir, data_dir, *, split: str = "test", frames: int = 32,
                points_per_frame: int = 16, seed: int = 0, kind: str = "js",
                grid: int = 64, headings: int = 32, k: int = 4,
-               return_points: bool = False) -> dict:
+               balanced: bool = True, return_points: bool = False) -> dict:
     """The topography analysis of the remote classification run in `workdir` on `split`
     of the dataset at `data_dir` (protocol in the module docstring). Returns a dict of
     plain numbers (NaN where undefined) and lists:
@@ -103,13 +108,27 @@ def topography(workdir, data_dir, *, split: str = "test", frames: int = 32,
     pixel = np.asarray(g_pix, np.float32).reshape(n, n, 2)
     covered = np.asarray(g_cov).reshape(n, n)
 
-    P, xy, cells, fidx, gt, images = [], [], [], [], [], []
+    per_type = max(1, int(points_per_frame) // len(TYPED))
+    P, xy, cells, fidx, gt, images, types = [], [], [], [], [], [], []
     f0 = 0
     for d in iter_remote(config, variables, data, fr, n, A):
         for j in range(len(d["image"])):
             cand = np.flatnonzero((covered & d["gt_free"][j]).ravel())
-            m = min(int(points_per_frame), len(cand))
-            sel = np.sort(rng.choice(cand, m, replace=False)) if m else cand[:0]
+            scene = index_scene(data.scenes, int(fr[f0 + j, 0]))
+            if balanced:
+                r, c = np.divmod(cand, n)
+                ct = scene_types(scene, d["world_xy"][j][r, c])
+                sel = [rng.choice(cand[ct == ty], min(per_type, int(np.sum(ct == ty))),
+                                  replace=False) for ty in TYPED]
+                sel = np.sort(np.concatenate(sel)).astype(np.int64)
+                types.append(ct[np.searchsorted(cand, sel)])
+            else:
+                m = min(int(points_per_frame), len(cand))
+                sel = np.sort(rng.choice(cand, m, replace=False)) if m else cand[:0]
+                r, c = np.divmod(sel, n)
+                types.append(scene_types(scene, d["world_xy"][j][r, c]) if m else
+                             np.zeros(0, np.int64))
+            m = len(sel)
             r, c = np.divmod(sel, n)
             P.append(d["out"][j][r, c])
             xy.append(d["world_xy"][j][r, c])
@@ -130,10 +149,8 @@ def topography(workdir, data_dir, *, split: str = "test", frames: int = 32,
         raise _run.EvalError(f"only {N} covered free points in {len(fr)} frames: nothing "
                              f"to compare")
 
-    types = np.full(N, topo.NONE, np.int64)
-    for s in np.unique(scene_of):
-        sel = scene_of == s
-        types[sel] = scene_types(index_scene(data.scenes, int(s)), xy[sel])
+    types = np.concatenate(types).astype(np.int64)
+    res["balanced"] = bool(balanced)
     res["type_counts"] = {topo.TYPE_NAMES[t]: int((types == t).sum())
                           for t in TYPED + (topo.NONE,)}
 
