@@ -181,8 +181,13 @@ def test_ground_truth_oracle_end_to_end(remote_run, data_dir, monkeypatch, loss)
     assert m["count"] == gts.size and (gts > 0).sum() > 0 and frees.any()
     assert res["zero"]["mae"] == pytest.approx(gts.mean(), rel=1e-4, abs=1e-7)
     assert res["zero"]["count"] == gts.size
+    pf = res["per_frame"]  # per-frame sums in frame order: every frame has the covered points
+    assert pf["count"] == [int(c.sum())] * len(frames)
+    assert sum(pf["abs_err"]) / sum(pf["count"]) == pytest.approx(m["mae"], rel=1e-5, abs=1e-7)
     if loss == "classification":
         errs = np.abs(0.25 * np.clip(np.round(gts / 0.25), 0, K - 1) - gts)
+        np.testing.assert_allclose(pf["abs_err"], errs.reshape(len(frames), -1).sum(1),
+                                   rtol=1e-4, atol=1e-5)
         assert m["mae"] < 0.13 and m["within"] == 1.0
         assert m["mae"] == pytest.approx(errs.mean(), rel=1e-3, abs=1e-6)
         assert m["rmse"] == pytest.approx(np.sqrt(np.mean(errs ** 2)), rel=1e-3, abs=1e-6)

@@ -309,3 +309,31 @@ def test_frame_targets_distance_free_and_occlusion(cam):
     np.testing.assert_allclose(tv["gt_distance"][1], tg["gt_distance"], atol=1e-5)
     for k in ("occluded", "covered"):
         assert np.mean(np.asarray(tv[k][1]) == np.asarray(tg[k])) > 0.995, k
+
+
+# ------------------------------------------------------------------ paired bootstrap
+def test_paired_bootstrap_mae_against_the_normal_approximation():
+    """Equal point counts per frame: the MAE difference is the mean of the per-frame
+    differences d_f / c, so the bootstrap interval must match the normal approximation
+    diff +- 1.96 sd(d) / sqrt(F) (to sampling error), and be one-sided when A is better
+    on every frame; identical methods give [0, 0]."""
+    from crjax.evaluate.metrics import paired_bootstrap_mae
+
+    rng = np.random.default_rng(3)
+    F, c = 400, 50
+    b = rng.gamma(2.0, 2.0, F)                   # per-frame abs-error sums of method B
+    a = b + rng.normal(-0.3, 1.0, F)              # A: 0.3 / 50 m better on average, noisy
+    cnt = np.full(F, c)
+    r = paired_bootstrap_mae(a, cnt, b, cnt, samples=4000, seed=1)
+    d = (a - b) / c
+    assert r["diff"] == pytest.approx(d.mean(), rel=1e-12)
+    half = 1.96 * d.std(ddof=1) / np.sqrt(F)
+    assert (r["hi"] - r["lo"]) / 2 == pytest.approx(half, rel=0.1)
+    assert (r["lo"] + r["hi"]) / 2 == pytest.approx(d.mean(), abs=0.15 * half)
+    assert r["frames"] == F and r["samples"] == 4000
+    same = paired_bootstrap_mae(b, cnt, b, cnt, samples=200)
+    assert same["diff"] == same["lo"] == same["hi"] == 0.0
+    better = paired_bootstrap_mae(b - 1.0, cnt, b, cnt, samples=200)
+    assert better["hi"] < 0 and better["diff"] == pytest.approx(-1.0 / c)
+    with pytest.raises(ValueError, match="length"):
+        paired_bootstrap_mae(a[:3], cnt, b, cnt)

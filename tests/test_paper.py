@@ -48,3 +48,21 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     assert "Partial run" not in (rep / "README.md").read_text()
     timing = json.loads((rep / "timing.json").read_text())
     assert timing["data"] > 0
+
+
+def test_compare_states_the_verdict_and_its_interval():
+    def res(errs, counts):
+        return {"metrics": {"mae": sum(errs) / sum(counts)}, "frames": len(errs), "seed": 0,
+                "per_frame": {"abs_err": errs, "count": counts}}
+
+    n = [10] * 40
+    good = res([1.0 + 0.01 * i for i in range(40)], n)
+    bad = res([2.0 + 0.01 * i for i in range(40)], n)
+    noisy = res([1.0 + 0.01 * i + (0.5 if i % 2 else -0.5) for i in range(40)], n)
+    r = {"good": good, "bad": bad, "noisy": noisy, "old": {"metrics": {"mae": 0.5}}}
+    s = paper.compare(r, "good", "bad", "<")
+    assert s.startswith("holds") and "significant" in s and "-0.100" in s
+    assert paper.compare(r, "bad", "good", "<").startswith("does NOT hold")
+    assert "within the noise" in paper.compare(r, "good", "noisy", "<")
+    assert "no per-frame errors" in paper.compare(r, "good", "old", "<")
+    assert paper.compare(r, "good", "missing") == "not measured"

@@ -176,11 +176,12 @@ def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
 
 
 def current_eval(res: dict) -> bool:
-    """True if an evaluation result was made under the current calibration rules."""
+    """True if an evaluation result was made under the current calibration rules and
+    carries the per-frame errors the trend statements' intervals need."""
     from .evaluate.run import CALIBRATION_VERSION
 
     settings = (res.get("calibration") or {}).get("settings") or {}
-    return settings.get("version") == CALIBRATION_VERSION
+    return settings.get("version") == CALIBRATION_VERSION and "per_frame" in res
 
 
 def collect(out: Path) -> dict:
@@ -280,38 +281,66 @@ def _csv(rows: list[dict]) -> str:
     return buf.getvalue()
 
 
-def _cmp(a, b, op: str) -> str:
-    if a is None or b is None:
+def _mae(res: dict, name: str):
+    return _get(res.get(name), "mae")
+
+
+def compare(res: dict, a: str, b: str, op: str = "<") -> str:
+    """The verdict on "MAE of `a` {op} MAE of `b`" ('<': a is better; '<=': a is at
+    least as good), with the paired bootstrap interval of the difference over the shared
+    test frames (`metrics.paired_bootstrap_mae`) when both results carry per-frame sums:
+    'holds' / 'does NOT hold', and whether the 95 % interval excludes 0."""
+    from .evaluate.metrics import paired_bootstrap_mae
+
+    ma, mb = _mae(res, a), _mae(res, b)
+    if ma is None or mb is None:
         return "not measured"
-    ok = a < b if op == "<" else a <= b
-    return "holds" if ok else "does NOT hold"
+    verdict = "holds" if (ma < mb if op == "<" else ma <= mb) else "does NOT hold"
+    pa, pb = (res[a].get("per_frame"), res[b].get("per_frame"))
+    same = (pa and pb and len(pa["count"]) == len(pb["count"])
+            and res[a].get("frames") == res[b].get("frames")
+            and res[a].get("seed") == res[b].get("seed"))
+    if not same:
+        return verdict + " (no per-frame errors for an interval)"
+    ci = paired_bootstrap_mae(pa["abs_err"], pa["count"], pb["abs_err"], pb["count"])
+    sig = ci["hi"] < 0 or ci["lo"] > 0
+    return (f"{verdict} (difference {ci['diff']:+.3f} m, 95 % interval [{ci['lo']:+.3f}, "
+            f"{ci['hi']:+.3f}] over {ci['frames']} frames: "
+            f"{'significant' if sig else 'within the noise'})")
 
 
-def trends(t1: dict, ego: dict) -> list[str]:
-    """The paper's claims, checked on our numbers (MAE in m)."""
-    m = {k: v["mae"] for k, v in t1.items()}
+def trends(res: dict) -> list[str]:
+    """The paper's claims, checked on our numbers (MAE in m) with paired bootstrap
+    intervals over the shared test frames (`compare`)."""
+    m = {k: _mae(res, k) for k in res}
     out = []
     for a, b, what in (("cls", "l1", "with angle"), ("cls_noangle", "l1_noangle", "without angle"),
                        ("cls_nonoise", "l1_nonoise", "no noise")):
         out.append(f"Classification beats Regression-L1 on DF MAE ({what}): "
-                   f"{_f(m.get(a), 3)} vs {_f(m.get(b), 3)} m: {_cmp(m.get(a), m.get(b), '<')}.")
+                   f"{_f(m.get(a), 3)} vs {_f(m.get(b), 3)} m: {compare(res, a, b, '<')}.")
     out.append(f"Angle conditioning helps classification: {_f(m.get('cls'), 3)} (angle) vs "
                f"{_f(m.get('cls_noangle'), 3)} m (no angle): "
-               f"{_cmp(m.get('cls'), m.get('cls_noangle'), '<')}.")
+               f"{compare(res, 'cls', 'cls_noangle', '<')}.")
     out.append(f"Training without noise is at least as good as with: "
                f"{_f(m.get('cls_nonoise'), 3)} (no noise) vs {_f(m.get('cls'), 3)} m (noise): "
-               f"{_cmp(m.get('cls_nonoise'), m.get('cls'), '<=')}.")
-    others = [v for k, v in m.items() if k not in ("supervised", "depthmap") and v is not None]
-    best = min(others) if others else None
+               f"{compare(res, 'cls_nonoise', 'cls', '<=')}.")
+    cr = [k for k in (r.name for r in RUNS) if k not in ("supervised",) and m.get(k) is not None]
+    best = min(cr, key=lambda k: m[k]) if cr else None
     out.append(f"Supervised is the upper bound: {_f(m.get('supervised'), 3)} m vs the best "
-               f"collision-replay model {_f(best, 3)} m: {_cmp(m.get('supervised'), best, '<=')}.")
-    e = {k: v for k, v in ego.items()}
+               f"collision-replay model ({best or '-'}) {_f(m.get(best) if best else None, 3)} m: "
+               f"{compare(res, 'supervised', best, '<=') if best else 'not measured'}.")
+    ov = {k: _get(res.get(k), "overestimate") for k in ("ego_cls", "ego_l1")}
     out.append(f"Egocentric: classification beats Regression-L1 on MAE: "
-               f"{_f(e.get('ego_cls', {}).get('mae'), 3)} vs {_f(e.get('ego_l1', {}).get('mae'), 3)}"
-               f" m: {_cmp(e.get('ego_cls', {}).get('mae'), e.get('ego_l1', {}).get('mae'), '<')}; "
-               f"overestimates {_f(e.get('ego_cls', {}).get('overestimate'))} (classification) vs "
-               f"{_f(e.get('ego_l1', {}).get('overestimate'))} (regression); the paper: about "
-               f"0.60 vs 0.90.")
+               f"{_f(m.get('ego_cls'), 3)} vs {_f(m.get('ego_l1'), 3)} m: "
+               f"{compare(res, 'ego_cls', 'ego_l1', '<')}; overestimates "
+               f"{_f(ov['ego_cls'])} (classification) vs {_f(ov['ego_l1'])} (regression); the "
+               f"paper: about 0.60 vs 0.90.")
+    z = next((r["zero"]["mae"] for r in res.values() if isinstance(r, dict) and r.get("zero")),
+             None)
+    if z is not None and best:
+        out.append(f"Against predicting DF = 0 everywhere (MAE {z:.3f} m), the best "
+                   f"collision-replay model ({best}, {m[best]:.3f} m) is "
+                   f"{100 * (1 - m[best] / z):.0f} % better.")
     return out
 
 
@@ -351,9 +380,7 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256, grid: i
     atomic_write_bytes(rep / "table1.csv", csv1.encode())
     atomic_write_bytes(rep / "egocentric.md", (md2 + "\n").encode())
     atomic_write_bytes(rep / "egocentric.csv", csv2.encode())
-    t1 = {r["row"]: r for r in rows1}
-    eg = {r["row"]: r for r in rows2}
-    statements = trends(t1, eg)
+    statements = trends(res)
     topo = None
     figs: list[str] = []
     if figures and (out / "data" / "noise" / "manifest.json").is_file():

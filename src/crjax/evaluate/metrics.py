@@ -197,3 +197,37 @@ class Accumulator:
                     precision=r(s["precision_sum"], s["precision_frames"]),
                     pooled_iou=r(tp, tp + fp + fn), pooled_precision=r(tp, tp + fp),
                     recall=r(tp, tp + fn), frames=s["iou_frames"], tp=tp, fp=fp, fn=fn)
+
+
+# ------------------------------------------------------------------ comparing two methods
+def paired_bootstrap_mae(abs_err_a, count_a, abs_err_b, count_b, samples: int = 2000,
+                         seed: int = 0, level: float = 0.95) -> dict:
+    """Is method A's pooled DF MAE lower than B's on the same test frames?
+
+    abs_err_*, count_*: (F,) per-frame sums of |error| (m) and point counts of the two
+    methods on the same F frames in the same order (`evaluate_run`'s "per_frame"). The
+    difference d = MAE_A - MAE_B (pooled: sum abs_err / sum count) and a percentile
+    bootstrap interval at `level`, resampling frames with replacement (the frames are
+    the independent units; points of one frame are not), the same resample for both
+    methods (paired). Host NumPy float64, seeded. Returns dict(diff, lo, hi, samples,
+    frames)."""
+    a1, c1, a2, c2 = (np.asarray(x, np.float64).reshape(-1) for x in
+                      (abs_err_a, count_a, abs_err_b, count_b))
+    F = a1.size
+    if not (c1.size == a2.size == c2.size == F) or F == 0:
+        raise ValueError(f"per-frame arrays must have one equal, non-zero length (got "
+                         f"{a1.size}, {c1.size}, {a2.size}, {c2.size})")
+    if not (0 < level < 1):
+        raise ValueError(f"level must be in (0, 1) (got {level})")
+    if c1.sum() <= 0 or c2.sum() <= 0:
+        raise ValueError("no scored points")
+    diff = a1.sum() / c1.sum() - a2.sum() / c2.sum()
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, F, (int(samples), F))
+    w = np.stack([np.bincount(r, minlength=F) for r in idx]).astype(np.float64)  # (S, F)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d = (w @ a1) / (w @ c1) - (w @ a2) / (w @ c2)
+    d = d[np.isfinite(d)]
+    q = (1 - level) / 2
+    lo, hi = np.quantile(d, [q, 1 - q])
+    return dict(diff=float(diff), lo=float(lo), hi=float(hi), samples=int(d.size), frames=int(F))

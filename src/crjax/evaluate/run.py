@@ -483,8 +483,8 @@ def _build_chance_geom(camera, rc, ego: bool, n: int):
 
 def _grid_sums(df, free, gt, gt_free, covered, occluded, valid, chance, n: int):
     """(sums of all covered points, of the occluded-free ones, of the chance baseline, of
-    the all-zero prediction) of a batch: every array (B, n*n) (or (B, n, n)), valid
-    (B,)."""
+    the all-zero prediction, per-frame {abs_err, count} (B,)) of a batch: every array
+    (B, n*n) (or (B, n, n)), valid (B,)."""
     B = gt.shape[0]
     g = lambda x: jnp.asarray(x).reshape(B, n, n)  # noqa: E731
     df, free, gt, gt_free = g(df), g(free), g(gt), g(gt_free)
@@ -492,7 +492,9 @@ def _grid_sums(df, free, gt, gt_free, covered, occluded, valid, chance, n: int):
     main = batch_sums(df, gt, mask, free, gt_free, mask)
     occ = df_sums(df, gt, mask & g(occluded) & gt_free)
     ch = df_sums(chance, gt, mask)
-    return main, occ, ch, df_sums(0.0, gt, mask)
+    frame = {"abs_err": jnp.sum(jnp.where(mask, jnp.abs(df - gt), 0.0), axis=(1, 2)),
+             "count": jnp.sum(mask, axis=(1, 2), dtype=jnp.int32)}
+    return main, occ, ch, df_sums(0.0, gt, mask), frame
 
 
 def _build_score(config, n: int):
@@ -545,7 +547,10 @@ def _build_ego_score(config):
             df = df_from_distribution(s, eps)
         else:
             df = df_from_regression(s)
-        return df_sums(df, gt, valid), df_sums(chance, gt, valid), df_sums(0.0, gt, valid)
+        frame = {"abs_err": jnp.where(valid, jnp.abs(df - gt), 0.0),
+                 "count": valid.astype(jnp.int32)}
+        return (df_sums(df, gt, valid), df_sums(chance, gt, valid), df_sums(0.0, gt, valid),
+                frame)
 
     return jax.jit(fn)
 
@@ -697,6 +702,13 @@ def _write_json(path: Path, obj) -> None:
     atomic_write_bytes(path, (json.dumps(_clean(obj), indent=1, sort_keys=True) + "\n").encode())
 
 
+def _add_frames(per_frame: dict, pf: dict, valid) -> None:
+    """Appends a batch's per-frame sums (padding frames dropped) to `per_frame`."""
+    v = np.asarray(valid, bool)
+    for k in per_frame:
+        per_frame[k].append(np.asarray(jax.device_get(pf[k]))[v])
+
+
 def _df_part(r: dict) -> dict:
     return {k: r[k] for k in ("mae", "rmse", "within", "overestimate", "count")}
 
@@ -723,7 +735,11 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, g
         supervised, iou (mean per-frame), pooled_iou, precision, recall, iou_frames;
       occluded_free (remote, supervised): mae, rmse, within, overestimate, count, share
         (of the covered points);
-      chance: train_mean (m) and the DF metrics of predicting it;
+      chance: train_mean (m) and the DF metrics of predicting it; zero: the DF metrics
+        of predicting 0 everywhere;
+      per_frame: {abs_err, count}: per evaluated frame (in `eval_frames` order) the sum
+        of |DF error| (m) and the number of scored points, for paired comparisons of
+        methods on the same frames (`metrics.paired_bootstrap_mae`);
       calibration: epsilon / threshold and their validation scores, reused (bool);
       covered_fraction (remote, supervised: covered / all grid points of the test
         frames), points;
@@ -779,6 +795,7 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, g
     data = load_split_data(data_dir, split)
     tf = eval_frames(data.shape, frames, seed, split)
     acc, occ, ch, zero = Accumulator(), Accumulator(), Accumulator(), Accumulator()
+    per_frame: dict = {"abs_err": [], "count": []}
     grid_points = 0
     on_grid = config.task != "egocentric"
     if on_grid:
@@ -788,12 +805,14 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, g
     for out, valid in _predict(config, variables, data, tf, n, A, outputs_fn,
                                f"eval ({split})", progress):
         if on_grid:
-            m, o, c, z = score(out["summary"], out["gt_distance"], out["gt_free"],
-                               out["covered"], out["occluded"], valid, cp, chance)
+            m, o, c, z, pf = score(out["summary"], out["gt_distance"], out["gt_free"],
+                                   out["covered"], out["occluded"], valid, cp, chance)
             occ.add(o)
             grid_points += int(valid.sum()) * n * n
         else:
-            m, c, z = score(out["summary"], out["gt_distance"], valid, cp["epsilon"], chance)
+            m, c, z, pf = score(out["summary"], out["gt_distance"], valid, cp["epsilon"],
+                                chance)
+        _add_frames(per_frame, pf, valid)
         acc.add(jax.device_get(m))
         ch.add(jax.device_get(c))
         zero.add(jax.device_get(z))
@@ -803,6 +822,7 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, g
            "split": split, "frames": int(len(tf)), "seed": int(seed), "metrics": metrics,
            "chance": {"train_mean": chance, **_df_part(ch.result())},
            "zero": _df_part(zero.result()),
+           "per_frame": {k: np.concatenate(v).tolist() for k, v in per_frame.items()},
            "calibration": {**{k: v for k, v in cal.items() if k != "chance"},
                            "reused": reused},
            "dataset_fingerprint": manifest.get("fingerprint"),
@@ -917,10 +937,12 @@ def evaluate_depthmap(data_dir, *, camera, replay=None, split: str = "test",
     tf = eval_frames(data.shape, frames, seed, split)
     fn = _depthmap_fn(camera, replay, n, EVAL_BATCH)
     acc, occ, ch, zero = Accumulator(), Accumulator(), Accumulator(), Accumulator()
+    per_frame: dict = {"abs_err": [], "count": []}
     grid_points = 0
     with _bar(len(tf), f"depthmap ({split})", progress) as bar:
         for f, valid in _batches(tf, EVAL_BATCH):
-            m, o, c, z = fn(data.scenes, data.pose, f, valid, chance)
+            m, o, c, z, pf = fn(data.scenes, data.pose, f, valid, chance)
+            _add_frames(per_frame, pf, valid)
             acc.add(jax.device_get(m))
             occ.add(jax.device_get(o))
             ch.add(jax.device_get(c))
@@ -934,6 +956,7 @@ def evaluate_depthmap(data_dir, *, camera, replay=None, split: str = "test",
            "grid": n, "metrics": metrics,
            "chance": {"train_mean": chance, **_df_part(ch.result())},
            "zero": _df_part(zero.result()),
+           "per_frame": {k: np.concatenate(v).tolist() for k, v in per_frame.items()},
            "chance_info": chance_cal, "calibration": None,
            "dataset_fingerprint": manifest.get("fingerprint"),
            "within_m": DEFAULT_WITHIN, "step_m": STEP,
