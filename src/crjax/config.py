@@ -21,37 +21,9 @@ class ConfigError(ValueError):
     """An invalid configuration value; the message names the field."""
 
 
-def checker(prefix: str = ""):
-    """A `check(cond, field, msg, value)` that raises `ConfigError("<prefix><field>: msg
-    (got value)")` when cond is false (one per config module: "", "train.", "model.")."""
-    def check(cond: bool, field: str, msg: str, value: Any) -> None:
-        if not cond:
-            raise ConfigError(f"{prefix}{field}: {msg} (got {value!r})")
-    return check
-
-
-_check = checker()
-
-
-def fields_of(cls, d: Any, name: str) -> dict:
-    """A copy of the dict `d` of a `cls` config, with a `ConfigError` naming `name` when
-    it is not a dict or has fields `cls` does not know."""
-    if not isinstance(d, dict):
-        raise ConfigError(f"{name}: must be an object (got {d!r})")
-    d = dict(d)
-    unknown = set(d) - {f.name for f in dataclasses.fields(cls)}
-    if unknown:
-        raise ConfigError(f"{name}: unknown fields {sorted(unknown)}")
-    return d
-
-
-def build(cls, d: Any, name: str):
-    """`cls(**d)` for a config dict, with unknown or missing fields a `ConfigError`."""
-    d = fields_of(cls, d, name)
-    try:
-        return cls(**d)
-    except TypeError as e:
-        raise ConfigError(f"{name}: {e}") from None
+def _check(cond: bool, field: str, msg: str, value: Any) -> None:
+    if not cond:
+        raise ConfigError(f"{field}: {msg} (got {value!r})")
 
 
 def _positive(field: str, value: float) -> None:
@@ -188,11 +160,15 @@ class WalkConfig:
 
     @staticmethod
     def from_dict(d: dict) -> "WalkConfig":
-        d = fields_of(WalkConfig, d, "walk")
+        d = dict(d)
+        known = {f.name for f in dataclasses.fields(WalkConfig)}
+        unknown = set(d) - known
+        if unknown:
+            raise ConfigError(f"walk: unknown fields {sorted(unknown)}")
         if "agent" in d:
-            d["agent"] = build(AgentConfig, d["agent"], "walk.agent")
+            d["agent"] = AgentConfig(**d["agent"])
         if "camera" in d:
-            d["camera"] = build(CameraConfig, d["camera"], "walk.camera")
+            d["camera"] = CameraConfig(**d["camera"])
         if "probs" in d:
             d["probs"] = tuple(d["probs"])
         return WalkConfig(**d)

@@ -24,7 +24,7 @@ import dataclasses
 import json
 from typing import Any
 
-from crjax.config import checker, fields_of
+from crjax.checks import checker, fields_of
 
 KINDS = ("remote", "egocentric", "supervised")
 NORMS = ("group", "batch")

@@ -14,7 +14,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from ..config import CameraConfig, ConfigError, build, checker, fields_of
+from ..checks import build, checker, fields_of
+from ..config import CameraConfig, ConfigError
 
 TASKS = ("remote", "egocentric", "supervised")
 LOSSES = {
