@@ -40,8 +40,8 @@ def fig3_collision_maps(first_step: np.ndarray, headings: Sequence[float],
                         square_near: float = 1.5, square_size: float = 4.0,
                         image: np.ndarray | None = None, title: str = "") -> str:
     """Fig. 3: the first step t with collision probability above epsilon, for several
-    headings. first_step: (A, n, n) in steps; free: (n, n) predicted free (points
-    predicted occupied are left out); covered: (n, n)."""
+    headings. first_step: (A, n, n) in steps; free: (n, n) the points to show (e.g. the
+    navigable or the predicted-free ones; the others are left blank); covered: (n, n)."""
     A = len(headings)
     cols = A + (1 if image is not None else 0)
     fig = _new_figure(2.6 * cols, 3.0)
@@ -53,7 +53,8 @@ def fig3_collision_maps(first_step: np.ndarray, headings: Sequence[float],
         axes[0].set_title("input frame")
         axes[0].axis("off")
         k = 1
-    vmax = float(np.nanmax(first_step)) if np.isfinite(first_step).any() else 10
+    shown = first_step[:, np.asarray(free & covered, bool)]
+    vmax = max(1.0, float(np.nanmax(shown))) if shown.size else 10.0
     for a in range(A):
         m = np.where(free & covered, first_step[a], np.nan)
         im = _map(axes[k + a], m, ext, cmap="viridis", vmin=0, vmax=vmax)
@@ -73,12 +74,18 @@ def _arrow(ax, heading, near, size):
 
 def fig4_distance_functions(rows: Sequence[dict], path: str | os.PathLike, *,
                             square_near: float = 1.5, square_size: float = 4.0,
-                            vmax: float = 2.5) -> str:
+                            vmax: float | None = None) -> str:
     """Fig. 4: distance functions per frame: rows of dict(image (h,w,3), gt (n,n),
-    covered (n,n), and named predictions {name: (n,n)} under key 'pred')."""
+    covered (n,n), and named predictions {name: (n,n)} under key 'pred'). vmax (m) of the
+    colour scale: default the largest covered ground-truth value shown, rounded up to
+    0.25 m (at least 0.5 m), so small distances stay visible."""
     names = list(rows[0]["pred"].keys())
     cols = 2 + len(names)
-    fig = _new_figure(2.5 * cols, 2.6 * len(rows))
+    if vmax is None:
+        g = np.concatenate([np.asarray(r["gt"])[np.asarray(r["covered"], bool)] for r in rows])
+        top = float(np.nanmax(g)) if g.size and np.isfinite(g).any() else 0.0
+        vmax = max(0.5, 0.25 * np.ceil(top / 0.25))
+    fig = _new_figure(2.6 * cols, 2.6 * len(rows))
     axes = np.array(fig.subplots(len(rows), cols)).reshape(len(rows), cols)
     ext = _extent(square_near, square_size)
     im = None
@@ -90,10 +97,12 @@ def fig4_distance_functions(rows: Sequence[dict], path: str | os.PathLike, *,
         for c, (name, df) in enumerate(panels):
             im = _map(axes[r, c + 1], np.where(cov, df, np.nan), ext, cmap="magma",
                       vmin=0, vmax=vmax)
+            if c > 0:
+                axes[r, c + 1].set_ylabel("")
             if r == 0:
-                axes[r, c + 1].set_title(name)
+                axes[r, c + 1].set_title(name, fontsize=9)
         if r == 0:
-            axes[r, 0].set_title("input frame")
+            axes[r, 0].set_title("input frame", fontsize=9)
     fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.6, label="distance function (m)")
     return _save(fig, path, 100)
 

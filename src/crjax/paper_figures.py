@@ -82,11 +82,19 @@ def figures_stage(out: Path, data: dict, results: dict, progress: bool) -> list[
         idx = _nearest(hs, FIG_HEADINGS_DEG)
         p = rep / "fig3_collision_maps.png"
         if not p.is_file():
-            figures.fig3_collision_maps(pred["first_step"][0][idx], hs[idx], pred["free"][0],
+            # per heading, the first t whose cumulative collision probability reaches the
+            # floorplan's epsilon (the DF's is small, about 0.1, and gives t = 0 nearly
+            # everywhere), on the navigable floor of the frame
+            from .evaluate.decode import first_step
+
+            fe = float(pred["floorplan_epsilon"])
+            fs = np.moveaxis(np.asarray(first_step(pred["probs"][0][..., None, :], fe)), -1, 0)
+            figures.fig3_collision_maps(fs[idx], hs[idx], pred["gt_free"][0],
                                         pred["covered"], p, square_near=rc.square_near,
                                         square_size=rc.square_size, image=pred["image"][0],
-                                        title="first step with collision probability > eps "
-                                              "(classification, trained with noise)")
+                                        title=f"first step t with P(collision within t) >= "
+                                              f"{fe:.2f}, navigable floor (classification, "
+                                              f"trained with noise)")
         made.append(str(p))
         p = rep / "fig4_distance_functions.png"
         if not p.is_file():
