@@ -432,5 +432,10 @@ def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, mis
                   "Paper: 0.72 over all five types, 0.87 open vs crowded, 0.55 wall vs corner."]
     if figs:
         lines += ["", "## Figures", ""] + [f"![{Path(f).stem}]({Path(f).name})" for f in figs]
-    lines += ["", "## Time (s)", "", "```", json.dumps(timing, indent=1), "```"]
+    total = sum(v for v in timing.values() if isinstance(v, (int, float)))
+    lines += ["", "## Time (s)", "",
+              f"Total {total:.0f} s = {total / 3600:.2f} h of wall time over every session of "
+              "this output directory (training resumed after an interruption counts once per "
+              "attempt; evaluations redone under newer rules count their last attempt).",
+              "", "```", json.dumps(timing, indent=1), "```"]
     atomic_write_bytes(rep / "README.md", ("\n".join(lines) + "\n").encode())
