@@ -435,7 +435,8 @@ def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, mis
     total = sum(v for v in timing.values() if isinstance(v, (int, float)))
     lines += ["", "## Time (s)", "",
               f"Total {total:.0f} s = {total / 3600:.2f} h of wall time over every session of "
-              "this output directory (training resumed after an interruption counts once per "
-              "attempt; evaluations redone under newer rules count their last attempt).",
+              "this output directory (a stage that was interrupted and resumed counts the "
+              "attempt that finished it, not the time before the interruption; an evaluation "
+              "redone under newer rules counts its last attempt).",
               "", "```", json.dumps(timing, indent=1), "```"]
     atomic_write_bytes(rep / "README.md", ("\n".join(lines) + "\n").encode())
