@@ -181,6 +181,8 @@ def test_ground_truth_oracle_end_to_end(remote_run, data_dir, monkeypatch, loss)
     assert m["count"] == gts.size and (gts > 0).sum() > 0 and frees.any()
     assert res["zero"]["mae"] == pytest.approx(gts.mean(), rel=1e-4, abs=1e-7)
     assert res["zero"]["count"] == gts.size
+    assert res["all_free"]["pooled_iou"] == pytest.approx(frees.mean(), rel=1e-5)
+    assert res["all_free"]["recall"] == 1.0
     pf = res["per_frame"]  # per-frame sums in frame order: every frame has the covered points
     assert pf["count"] == [int(c.sum())] * len(frames)
     assert sum(pf["abs_err"]) / sum(pf["count"]) == pytest.approx(m["mae"], rel=1e-5, abs=1e-7)

@@ -400,6 +400,8 @@ def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, mis
                    if isinstance(r, dict) and r.get("chance")), None)
     zero = next((r["zero"].get("mae") for r in res.values()
                  if isinstance(r, dict) and r.get("zero")), None)
+    all_free = next((r["all_free"].get("iou") for r in res.values()
+                     if isinstance(r, dict) and r.get("all_free")), None)
     spec = _data_specs(scale)["noise"]
     sp, cfg = spec["splits"], spec["config"]
     lines = [f"# Collision Replay with crjax: reduced-scale reproduction ({scale} scale)", "",
@@ -417,7 +419,8 @@ def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, mis
     lines += ["## Table 1: remote prediction (distance function in m, floorplan IoU)", "", md1, "",
              f"Chance (training-set mean): MAE {_f(chance, 3)} m (paper: {PUBLISHED_CHANCE_MAE}). "
              f"Predicting DF = 0 everywhere: MAE {_f(zero, 3)} m (the ground-truth DF is 0 "
-             "at most points of the square in these homes; the paper gives no such figure).",
+             "at most points of the square in these homes; the paper gives no such figure). "
+             f"Calling every covered point free: floor IoU {_f(all_free, 3)}.",
              "", "## Egocentric prediction (32 x 32 RGB)", "", md2, "",
              "## Trends (checked on our numbers)", ""]
     lines += [f"- {s}" for s in statements]

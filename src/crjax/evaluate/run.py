@@ -47,7 +47,8 @@ DF metrics on covered points that are occluded in the rendered view and free
 metrics of the constant prediction of the training-set mean GT distance, measured over
 the covered grid points of CHANCE_FRAMES seeded train frames (`eval_frames(..., seed,
 'train')`); `zero`: the DF metrics of predicting 0 everywhere (all blocked: the GT DF is 0
-at most points of the square in the built-in homes, so this is the bar to beat).
+at most points of the square in the built-in homes, so this is the bar to beat);
+`all_free`: the floorplan metrics of calling every covered point free (the IoU to beat).
 
 Supervised baseline (task 'supervised', Table 1 "Supervised"). Per frame the model's
 `floorplan_logits` (B, n, n), n = model.out_size, which must equal the evaluation grid
@@ -483,8 +484,8 @@ def _build_chance_geom(camera, rc, ego: bool, n: int):
 
 def _grid_sums(df, free, gt, gt_free, covered, occluded, valid, chance, n: int):
     """(sums of all covered points, of the occluded-free ones, of the chance baseline, of
-    the all-zero prediction, per-frame {abs_err, count} (B,)) of a batch: every array
-    (B, n*n) (or (B, n, n)), valid (B,)."""
+    the trivial predictions (DF 0, floorplan all free), per-frame {abs_err, count} (B,))
+    of a batch: every array (B, n*n) (or (B, n, n)), valid (B,)."""
     B = gt.shape[0]
     g = lambda x: jnp.asarray(x).reshape(B, n, n)  # noqa: E731
     df, free, gt, gt_free = g(df), g(free), g(gt), g(gt_free)
@@ -494,7 +495,9 @@ def _grid_sums(df, free, gt, gt_free, covered, occluded, valid, chance, n: int):
     ch = df_sums(chance, gt, mask)
     frame = {"abs_err": jnp.sum(jnp.where(mask, jnp.abs(df - gt), 0.0), axis=(1, 2)),
              "count": jnp.sum(mask, axis=(1, 2), dtype=jnp.int32)}
-    return main, occ, ch, df_sums(0.0, gt, mask), frame
+    # trivial references: DF = 0 everywhere (all blocked) and the all-free floorplan
+    trivial = batch_sums(jnp.zeros_like(gt), gt, mask, mask, gt_free, mask)
+    return main, occ, ch, trivial, frame
 
 
 def _build_score(config, n: int):
@@ -709,6 +712,10 @@ def _add_frames(per_frame: dict, pf: dict, valid) -> None:
         per_frame[k].append(np.asarray(jax.device_get(pf[k]))[v])
 
 
+def _free_part(r: dict) -> dict:
+    return {k: r[k] for k in ("iou", "pooled_iou", "precision", "recall")}
+
+
 def _df_part(r: dict) -> dict:
     return {k: r[k] for k in ("mae", "rmse", "within", "overestimate", "count")}
 
@@ -736,7 +743,8 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, g
       occluded_free (remote, supervised): mae, rmse, within, overestimate, count, share
         (of the covered points);
       chance: train_mean (m) and the DF metrics of predicting it; zero: the DF metrics
-        of predicting 0 everywhere;
+        of predicting 0 everywhere; all_free (grid models): iou, pooled_iou, precision,
+        recall of the floorplan that calls every covered point free;
       per_frame: {abs_err, count}: per evaluated frame (in `eval_frames` order) the sum
         of |DF error| (m) and the number of scored points, for paired comparisons of
         methods on the same frames (`metrics.paired_bootstrap_mae`);
@@ -832,6 +840,7 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, g
         res["method"] = SUPERVISED_METHOD
     if on_grid:
         res.update(grid=n, headings=A, **_grid_results(metrics, r, occ, grid_points))
+        res["all_free"] = _free_part(zero.result())
     else:
         res.update(points=int(len(tf)))
     _write_json(workdir / EVAL_DIR / f"{split}_metrics.json", res)
@@ -962,6 +971,7 @@ def evaluate_depthmap(data_dir, *, camera, replay=None, split: str = "test",
            "within_m": DEFAULT_WITHIN, "step_m": STEP,
            "camera": dataclasses.asdict(camera), "replay": dataclasses.asdict(replay)}
     res.update(_grid_results(metrics, r, occ, grid_points))
+    res["all_free"] = _free_part(zero.result())
     if out is not None:
         _write_json(Path(out), res)
     return res
