@@ -36,7 +36,6 @@ import numpy as np
 
 from ..scene.core import index_scene
 from . import run as _run
-from .baselines import floorplan_df
 from .decode import df_from_distribution, df_from_regression, first_step, floorplan_from_df
 from .decode import headings as heading_grid
 from .grid import grid_cell
@@ -200,7 +199,7 @@ def predict_remote(workdir, data_dir, frames, *, split: str = "test", grid: int 
       p_occupied (F, n, n) float32 (free_space; else None);
       df (F, n, n) float32 m, decoded as `evaluate_run` does (classification:
         `df_from_distribution(probs, epsilon)`; regression: `df_from_regression(steps)`;
-        free space: `baselines.floorplan_df` of P(free) > df_threshold or not covered);
+        free space: `run.binary_decode`'s, the uncovered points unknown);
       first_step (F, A, n, n) int32 (classification; else None): per heading the first t
         with cumulative P >= epsilon (`decode.first_step` of that heading alone), so
         df == STEP * min over headings of first_step (Fig. 3);
@@ -251,10 +250,9 @@ def predict_remote(workdir, data_dir, frames, *, split: str = "test", grid: int 
                    free=np.asarray(floorplan_from_df(df_fp, thr)))
     elif config.loss == "free_space":
         p = out.astype(np.float32)
-        free = ((1.0 - p) > thr) | ~covered
-        df_free = ((1.0 - p) > float(cal.get("df_threshold", thr))) | ~covered
-        df = np.asarray(floorplan_df(df_free, grid_cell(n, config.replay_config())), np.float32)
-        res.update(p_occupied=p, df=df, free=free)
+        free, df = _run.binary_decode(1.0 - p, ~covered, thr, float(cal.get("df_threshold", thr)),
+                                      grid_cell(n, config.replay_config()))
+        res.update(p_occupied=p, df=np.asarray(df, np.float32), free=np.asarray(free))
     else:
         steps = out.astype(np.float32)
         df = np.asarray(df_from_regression(steps), np.float32)

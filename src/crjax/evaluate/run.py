@@ -70,8 +70,9 @@ overestimate; chance = the mean DF at the camera over CHANCE_FRAMES train frames
 
 Calibration (epsilon, floorplan_epsilon, threshold, df_threshold, the chance mean) is
 stored in calibration.json and reused by later evaluations of the same checkpoint with
-the same grid, headings, frames, seed and CALIBRATION_VERSION; `recalibrate=True` recomputes it; a stored calibration made for anything else
-is recomputed (and replaced) automatically.
+the same grid, headings, frames, seed and CALIBRATION_VERSION; `recalibrate=True`
+recomputes it; a stored calibration made for anything else is recomputed (and replaced)
+automatically.
 
 The compiled per-batch functions are cached per (config, grid, headings, batch,
 outputs hook); frames go through them in fixed batches of EVAL_BATCH (the last batch is
@@ -306,6 +307,17 @@ def grid_inputs(config, n: int):
     return g_pix, g_depth, g_cov
 
 
+def _frame_fn(render, camera, grid):
+    """fn(scenes, pose, f) -> (rgb, `frame_targets` at `grid`) of frame f = (scene, walk,
+    step), rendered with `render` at the true pose."""
+    def fn(scenes, pose, f):
+        scene = index_scene(scenes, f[0])
+        p = pose[f[0], f[1], f[2]]
+        out = render(scene, p)
+        return out.rgb, frame_targets(scene, p, camera, grid, out.depth)
+    return fn
+
+
 class RemoteSetup:
     """What every remote evaluation builder shares for (config, grid n, headings A,
     batch B): the model, the renderer, the grid and its pose-independent model inputs,
@@ -326,13 +338,7 @@ class RemoteSetup:
         self.nc = -(-Q // pc)                                    # chunks
         self.size = (cam.height, cam.width)
         self.pixel, self.depth, self.covered = grid_inputs(config, n)
-
-    def frame(self, scenes, pose, f):
-        """(rgb, `frame_targets` dict) of frame f = (scene, walk, step)."""
-        scene = index_scene(scenes, f[0])
-        p = pose[f[0], f[1], f[2]]
-        out = self.render(scene, p)
-        return out.rgb, frame_targets(scene, p, self.camera, self.grid, out.depth)
+        self.frame = _frame_fn(self.render, cam, self.grid)  # (scenes, pose, f) -> (rgb, targets)
 
     def encode(self, variables, rgb):
         from ..models.pifu import RemoteModel
@@ -420,15 +426,9 @@ def _build_sup(config, n: int, B: int, outputs_fn):
 
     cam, rc = config.camera, config.replay_config()
     model = make_model(config.model_config())
-    render = _renderer(cam)
     grid = eval_grid(n, rc)
     g_cov = _project(grid, cam)[2]
-
-    def one_frame(scenes, pose, f):
-        scene = index_scene(scenes, f[0])
-        p = pose[f[0], f[1], f[2]]
-        out = render(scene, p)
-        return out.rgb, frame_targets(scene, p, cam, grid, out.depth)
+    one_frame = _frame_fn(_renderer(cam), cam, grid)
 
     def fn(variables, scenes, pose, frames):
         rgb, t = jax.vmap(lambda f: one_frame(scenes, pose, f))(frames)
@@ -511,10 +511,9 @@ def _build_score(config, n: int):
         if config.task == "supervised" or config.loss == "free_space":
             # P(free): supervised s, free space 1 - P(occupied)
             p = s if config.task == "supervised" else 1.0 - s
-            unknown = _unknown(config, covered)
-            free = p > cp["threshold"]
-            df_free = ((p > cp["df_threshold"]) | unknown).reshape(B, n, n)
-            df = floorplan_df(df_free, cell)
+            g = lambda x: x.reshape(B, n, n)  # noqa: E731
+            free, df = binary_decode(g(p), g(_unknown(config, covered)), cp["threshold"],
+                                     cp["df_threshold"], cell)
         elif config.loss == "classification":
             df = df_from_distribution(s[:, :, None, :], cp["epsilon"], cumulative=False)
             df_fp = df_from_distribution(s[:, :, None, :], cp["floorplan_epsilon"],
@@ -526,6 +525,15 @@ def _build_score(config, n: int):
         return _grid_sums(df, free, gt, gt_free, covered, occluded, valid, chance, n)
 
     return jax.jit(fn)
+
+
+def binary_decode(p_free, unknown, threshold, df_threshold, cell: float):
+    """(floorplan, DF) of a binary (free-space or supervised) model on (..., n, n) grids:
+    floorplan = P(free) > threshold or unknown; DF = `baselines.floorplan_df` of the
+    floorplan P(free) > df_threshold or unknown (cell static; thresholds chosen on val,
+    see the module docstring)."""
+    free = (p_free > threshold) | unknown
+    return free, floorplan_df((p_free > df_threshold) | unknown, cell)
 
 
 def _unknown(config, covered):
@@ -540,8 +548,10 @@ def _score_params(cal: dict) -> dict:
     """The calibrated decoding parameters (float32 scalars) the score functions take."""
     eps = float(cal.get("epsilon", 0.5))
     thr = float(cal.get("threshold", 0.0))
-    return {"epsilon": jnp.float32(eps), "floorplan_epsilon": jnp.float32(cal.get("floorplan_epsilon", eps)),
-            "threshold": jnp.float32(thr), "df_threshold": jnp.float32(cal.get("df_threshold", thr))}
+    return {"epsilon": jnp.float32(eps),
+            "floorplan_epsilon": jnp.float32(cal.get("floorplan_epsilon", eps)),
+            "threshold": jnp.float32(thr),
+            "df_threshold": jnp.float32(cal.get("df_threshold", thr))}
 
 
 def _build_ego_score(config):
@@ -680,9 +690,9 @@ def _calibrate(config, variables, data_dir, n, A, frames, seed, outputs_fn, prog
 
 @functools.partial(jax.jit, static_argnames=("cell",))
 def _floorplan_mae(p, gt, covered, unknown, thr, cell: float):
-    """DF MAE on `covered` points of `baselines.floorplan_df((p > thr) | unknown)`; p,
-    gt, covered, unknown (F, n, n)."""
-    s = df_sums(floorplan_df((p > thr) | unknown, cell), gt, covered)
+    """DF MAE on `covered` points of `binary_decode`'s DF at df_threshold thr; p, gt,
+    covered, unknown (F, n, n)."""
+    s = df_sums(binary_decode(p, unknown, thr, thr, cell)[1], gt, covered)
     return s["abs_err"] / jnp.maximum(s["count"], 1).astype(jnp.float32)
 
 
@@ -705,30 +715,53 @@ def _write_json(path: Path, obj) -> None:
     atomic_write_bytes(path, (json.dumps(_clean(obj), indent=1, sort_keys=True) + "\n").encode())
 
 
-def _add_frames(per_frame: dict, pf: dict, valid) -> None:
-    """Appends a batch's per-frame sums (padding frames dropped) to `per_frame`."""
-    v = np.asarray(valid, bool)
-    for k in per_frame:
-        per_frame[k].append(np.asarray(jax.device_get(pf[k]))[v])
-
-
-def _free_part(r: dict) -> dict:
-    return {k: r[k] for k in ("iou", "pooled_iou", "precision", "recall")}
-
-
 def _df_part(r: dict) -> dict:
     return {k: r[k] for k in ("mae", "rmse", "within", "overestimate", "count")}
 
 
-def _grid_results(metrics: dict, r: dict, occ: Accumulator, grid_points: int) -> dict:
-    """Adds the floorplan metrics of `r` (an Accumulator result) to `metrics`; returns
-    occluded_free, points and covered_fraction of a grid evaluation."""
-    metrics.update(iou=r["iou"], pooled_iou=r["pooled_iou"], precision=r["precision"],
-                   recall=r["recall"], iou_frames=r["frames"])
-    o = _df_part(occ.result())
-    o["share"] = o["count"] / r["count"] if r["count"] else float("nan")
-    return dict(occluded_free=o, points=grid_points,
-                covered_fraction=r["count"] / grid_points if grid_points else float("nan"))
+class _Totals:
+    """The running totals of an evaluation (`evaluate_run`, `evaluate_depthmap`): the
+    method's sums, the occluded-free ones (grid evaluations), the chance baseline's, the
+    trivial predictions' (DF 0, all free) and the per-frame error sums."""
+
+    def __init__(self, n: int | None):
+        self.n = n  # grid size; None for egocentric evaluations
+        self.main, self.occ, self.chance, self.trivial = (Accumulator() for _ in range(4))
+        self.frames: dict = {"abs_err": [], "count": []}
+        self.grid_points = 0
+
+    def add(self, valid, main, chance, trivial, frame, occ=None) -> None:
+        """One batch's outputs of a score function (`_grid_sums` or the egocentric one)."""
+        v = np.asarray(valid, bool)
+        for k in self.frames:
+            self.frames[k].append(np.asarray(jax.device_get(frame[k]))[v])
+        self.main.add(jax.device_get(main))
+        self.chance.add(jax.device_get(chance))
+        self.trivial.add(jax.device_get(trivial))
+        if occ is not None:
+            self.occ.add(jax.device_get(occ))
+        if self.n is not None:
+            self.grid_points += int(v.sum()) * self.n * self.n
+
+    def result(self, chance_mean: float) -> dict:
+        """The result keys every evaluation shares: metrics, chance, zero, per_frame and,
+        on a grid, occluded_free, points, covered_fraction, all_free."""
+        r, z = self.main.result(), self.trivial.result()
+        metrics = _df_part(r)
+        res = {"metrics": metrics, "chance": {"train_mean": chance_mean,
+                                              **_df_part(self.chance.result())},
+               "zero": _df_part(z),
+               "per_frame": {k: np.concatenate(v).tolist() for k, v in self.frames.items()}}
+        if self.n is not None:
+            metrics.update(iou=r["iou"], pooled_iou=r["pooled_iou"], precision=r["precision"],
+                           recall=r["recall"], iou_frames=r["frames"])
+            o = _df_part(self.occ.result())
+            o["share"] = o["count"] / r["count"] if r["count"] else float("nan")
+            gp = self.grid_points
+            res.update(occluded_free=o, points=gp,
+                       covered_fraction=r["count"] / gp if gp else float("nan"),
+                       all_free={k: z[k] for k in ("iou", "pooled_iou", "precision", "recall")})
+        return res
 
 
 def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, grid: int = 64,
@@ -779,8 +812,8 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, g
 
     # calibration: reuse when made for this checkpoint and these settings
     cal_file = workdir / EVAL_DIR / CALIBRATION_FILE
-    want = {"version": CALIBRATION_VERSION, "step": step, "grid": n, "headings": A, "frames": int(frames), "seed": int(seed),
-            "task": config.task, "loss": config.loss,
+    want = {"version": CALIBRATION_VERSION, "step": step, "grid": n, "headings": A,
+            "frames": int(frames), "seed": int(seed), "task": config.task, "loss": config.loss,
             "dataset_fingerprint": manifest.get("fingerprint")}
     cal = None
     if cal_file.is_file() and not recalibrate:
@@ -802,10 +835,8 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, g
 
     data = load_split_data(data_dir, split)
     tf = eval_frames(data.shape, frames, seed, split)
-    acc, occ, ch, zero = Accumulator(), Accumulator(), Accumulator(), Accumulator()
-    per_frame: dict = {"abs_err": [], "count": []}
-    grid_points = 0
     on_grid = config.task != "egocentric"
+    tot = _Totals(n if on_grid else None)
     if on_grid:
         score = _cached("score", config, n)
     else:
@@ -815,22 +846,12 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, g
         if on_grid:
             m, o, c, z, pf = score(out["summary"], out["gt_distance"], out["gt_free"],
                                    out["covered"], out["occluded"], valid, cp, chance)
-            occ.add(o)
-            grid_points += int(valid.sum()) * n * n
+            tot.add(valid, m, c, z, pf, occ=o)
         else:
-            m, c, z, pf = score(out["summary"], out["gt_distance"], valid, cp["epsilon"],
-                                chance)
-        _add_frames(per_frame, pf, valid)
-        acc.add(jax.device_get(m))
-        ch.add(jax.device_get(c))
-        zero.add(jax.device_get(z))
-    r = acc.result()
-    metrics = _df_part(r)
+            tot.add(valid, *score(out["summary"], out["gt_distance"], valid, cp["epsilon"],
+                                  chance))
     res = {"run": str(workdir), "task": config.task, "loss": config.loss, "step": step,
-           "split": split, "frames": int(len(tf)), "seed": int(seed), "metrics": metrics,
-           "chance": {"train_mean": chance, **_df_part(ch.result())},
-           "zero": _df_part(zero.result()),
-           "per_frame": {k: np.concatenate(v).tolist() for k, v in per_frame.items()},
+           "split": split, "frames": int(len(tf)), "seed": int(seed), **tot.result(chance),
            "calibration": {**{k: v for k, v in cal.items() if k != "chance"},
                            "reused": reused},
            "dataset_fingerprint": manifest.get("fingerprint"),
@@ -839,8 +860,7 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, g
     if config.task == "supervised":
         res["method"] = SUPERVISED_METHOD
     if on_grid:
-        res.update(grid=n, headings=A, **_grid_results(metrics, r, occ, grid_points))
-        res["all_free"] = _free_part(zero.result())
+        res.update(grid=n, headings=A)
     else:
         res.update(points=int(len(tf)))
     _write_json(workdir / EVAL_DIR / f"{split}_metrics.json", res)
@@ -945,33 +965,19 @@ def evaluate_depthmap(data_dir, *, camera, replay=None, split: str = "test",
     data = load_split_data(data_dir, split)
     tf = eval_frames(data.shape, frames, seed, split)
     fn = _depthmap_fn(camera, replay, n, EVAL_BATCH)
-    acc, occ, ch, zero = Accumulator(), Accumulator(), Accumulator(), Accumulator()
-    per_frame: dict = {"abs_err": [], "count": []}
-    grid_points = 0
+    tot = _Totals(n)
     with _bar(len(tf), f"depthmap ({split})", progress) as bar:
         for f, valid in _batches(tf, EVAL_BATCH):
             m, o, c, z, pf = fn(data.scenes, data.pose, f, valid, chance)
-            _add_frames(per_frame, pf, valid)
-            acc.add(jax.device_get(m))
-            occ.add(jax.device_get(o))
-            ch.add(jax.device_get(c))
-            zero.add(jax.device_get(z))
-            grid_points += int(valid.sum()) * n * n
+            tot.add(valid, m, c, z, pf, occ=o)
             bar.update(int(valid.sum()))
-    r = acc.result()
-    metrics = _df_part(r)
     res = {"run": None, "method": DEPTHMAP_METHOD, "task": "depthmap", "loss": None,
            "step": None, "split": split, "frames": int(len(tf)), "seed": int(seed),
-           "grid": n, "metrics": metrics,
-           "chance": {"train_mean": chance, **_df_part(ch.result())},
-           "zero": _df_part(zero.result()),
-           "per_frame": {k: np.concatenate(v).tolist() for k, v in per_frame.items()},
+           "grid": n, **tot.result(chance),
            "chance_info": chance_cal, "calibration": None,
            "dataset_fingerprint": manifest.get("fingerprint"),
            "within_m": DEFAULT_WITHIN, "step_m": STEP,
            "camera": dataclasses.asdict(camera), "replay": dataclasses.asdict(replay)}
-    res.update(_grid_results(metrics, r, occ, grid_points))
-    res["all_free"] = _free_part(zero.result())
     if out is not None:
         _write_json(Path(out), res)
     return res
