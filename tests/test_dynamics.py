@@ -93,6 +93,40 @@ def test_stop_point_is_within_1cm_of_first_contact():
     np.testing.assert_allclose(new[free_moves, :2], xy[free_moves] + 0.25 * d[free_moves], atol=1e-5)
 
 
+def test_packed_clearance_test_is_the_float_bound_rounded_down():
+    """`is_free` (one packed uint32 per point) against the float bound
+    `clearance_lower_bound` it rounds: never free where the bound is below the radius,
+    always free where the bound clears it by one code unit (0.14 mm)."""
+    from crjax.scene.core import clearance_lower_bound
+
+    h = room_scene_arrays()
+    s = make_scene(h, cell=0.05)
+    rng = np.random.default_rng(3)
+    bound = jax.jit(jax.vmap(lambda p: clearance_lower_bound(s, p)))
+    unit = 0.025 * math.sqrt(2) / dynamics.CLEARANCE_LEVELS
+    for r in (0.18, 0.1):
+        xy = rng.uniform(-0.2, 3.4, size=(20000, 2)).astype(np.float32)
+        near = xy[np.abs(np.asarray(bound(jnp.asarray(xy))) - r) < 0.02]  # points near the contour
+        xy = np.concatenate([xy] + [near + rng.normal(0, sd, near.shape).astype(np.float32)
+                                    for sd in (0.002, 0.0002)])
+        lb = np.asarray(bound(jnp.asarray(xy)))
+        free = np.asarray(jax.jit(lambda p: dynamics.is_free(s, p.T, jnp.float32(r)))(jnp.asarray(xy)))
+        assert not (free & (lb < r - 1e-6)).any()
+        assert free[lb >= r + unit + 1e-6].all()
+        assert 0.1 < free.mean() < 0.9 and (np.abs(lb - r) < unit).sum() > 10
+    # the packing itself: corner bytes of a hand-made 2 x 3 lattice (half = 1, radius 1)
+    unit = math.sqrt(2) / dynamics.CLEARANCE_LEVELS
+    d = np.array([[0.5, 1 + 0.5 * unit, 1 + 10.5 * unit], [9.0, 1 + 3.5 * unit, 1.0]], np.float32)
+    w = np.asarray(dynamics.pack_clearance(jnp.asarray(d), 1.0, 1.0))
+    byte = lambda v, k: (int(v) >> (8 * k)) & 255  # noqa: E731
+    # codes: D - r in [n u, (n+1) u) -> n + 1 (rounded down, with a 1/100 unit margin, so
+    # D = r exactly -> 0, blocked); D < r -> 0; an excess >= 254 u -> 255; missing corners 0
+    assert [byte(w[0, 0], k) for k in range(4)] == [0, 1, 255, 4]
+    assert [byte(w[0, 1], k) for k in range(4)] == [1, 11, 4, 0]
+    assert [byte(w[0, 2], k) for k in range(4)] == [11, 0, 0, 0]
+    assert [byte(w[1, 0], k) for k in range(4)] == [255, 4, 0, 0]
+
+
 def test_million_noisy_steps_never_overlap():
     h = room_scene_arrays()
     s = make_scene(h, cell=0.05)

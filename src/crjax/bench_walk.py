@@ -12,7 +12,8 @@ ratio}. Both sides do the same walk in the same scene, measured in the same run:
   vectorised over walks with a Python loop over steps: the same policy, the same ANS
   mixture sampling (numpy's Generator draws the component uniform and three normals),
   the same collision sweep (`samples` points and `bisections` halvings, the same
-  four-vertex clearance bound on the same `obstacle_dist` lattice), the same records.
+  four-vertex clearance bound on the same `obstacle_dist` lattice, rounded to the same
+  byte codes as `dynamics.pack_clearance`), the same records.
 
 Walks split over the JAX devices that exist when JAX starts: `--host-devices N` sets
 `XLA_FLAGS=--xla_force_host_platform_device_count=N` before importing JAX (the caller can
@@ -44,21 +45,35 @@ def _compose(pose, m):
                      _wrap(pose[:, 2] + m[:, 2])], 1)
 
 
-def _clearance_bound(dist, origin, half, x, y):
-    """The lower bound of `scene.clearance_lower_bound` at points (x, y), -1 off the grid."""
-    na, nb = dist.shape
+_LEVELS = 254  # dynamics.CLEARANCE_LEVELS (not imported here: JAX must start after main())
+
+
+def _corner_codes(dist, half, radius):
+    """`dynamics.pack_clearance`'s byte code of every lattice vertex, unpacked ((na, nb)
+    ints), computed with the same float32 operations."""
+    f32 = np.float32
+    unit = f32(half) * f32(np.sqrt(2.0) / _LEVELS)
+    x = (np.asarray(dist, f32) - f32(radius)) / unit - f32(0.01)
+    code = np.where(x >= 0, np.minimum(np.floor(x), f32(_LEVELS)) + 1, 0).astype(np.int64)
+    return code
+
+
+def _packed_free(code, origin, half, x, y):
+    """`dynamics.is_free` at points (x, y): some corner v of the lattice square has code
+    s >= 1 and (s - 1) u >= |p - v|, u = sqrt(2) half / 254; False off the grid."""
+    na, nb = code.shape
     a = (y - origin[1]) / half
     b = (x - origin[0]) / half
     a0 = np.clip(np.floor(a), 0, na - 2).astype(np.intp)
     b0 = np.clip(np.floor(b), 0, nb - 2).astype(np.intp)
     fa, fb = a - a0, b - b0
-    lb = np.full(x.shape, -np.inf)
+    free = np.zeros(x.shape, bool)
     for da in (0, 1):
         for db in (0, 1):
-            d = dist[a0 + da, b0 + db] - half * np.hypot(fa - da, fb - db)
-            lb = np.maximum(lb, d)
+            s = code[a0 + da, b0 + db]
+            free |= (s >= 1) & ((s - 1) ** 2 * (2.0 / _LEVELS ** 2) >= (fa - da) ** 2 + (fb - db) ** 2)
     inside = (a >= 0) & (a <= na - 1) & (b >= 0) & (b <= nb - 1)
-    return np.where(inside, lb, -1.0)
+    return free & inside
 
 
 def numpy_walks(scene, config, starts: np.ndarray, uniforms: np.ndarray | None = None,
@@ -78,10 +93,9 @@ def numpy_walks(scene, config, starts: np.ndarray, uniforms: np.ndarray | None =
     if agent.noise not in ("ans", "none") or agent.odometry != "commanded":
         raise ValueError("numpy_walks: noise 'ans' or 'none' with 'commanded' odometry only")
     rng = np.random.default_rng(0) if rng is None else rng
-    dist = np.asarray(scene.obstacle_dist, np.float64)
     origin = np.asarray(scene.origin, np.float64)
     half = float(scene.cell) / 2
-    radius = agent.radius
+    code = _corner_codes(scene.obstacle_dist, np.float32(scene.cell) * np.float32(0.5), agent.radius)
     spec = step_spec(config)
     n_s, n_b = spec.samples, spec.bisections
     probs = np.asarray(POLICY_PROBS.get(config.policy) or config.probs, np.float32)
@@ -121,7 +135,7 @@ def numpy_walks(scene, config, starts: np.ndarray, uniforms: np.ndarray | None =
         count = np.zeros(n, np.int32)
         for i in range(1, n_s + 1):
             p = pose[:, :2] + (i / n_s) * delta
-            run &= _clearance_bound(dist, origin, half, p[:, 0], p[:, 1]) >= radius
+            run &= _packed_free(code, origin, half, p[:, 0], p[:, 1])
             count += run
         clipped = count < n_s
         lo = count / n_s
@@ -129,7 +143,7 @@ def numpy_walks(scene, config, starts: np.ndarray, uniforms: np.ndarray | None =
         for _ in range(n_b):
             mid = 0.5 * (lo + hi)
             p = pose[:, :2] + mid[:, None] * delta
-            ok = _clearance_bound(dist, origin, half, p[:, 0], p[:, 1]) >= radius
+            ok = _packed_free(code, origin, half, p[:, 0], p[:, 1])
             lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
         f = np.where(clipped, lo, 1.0)
         new = np.concatenate([pose[:, :2] + f[:, None] * delta, target[:, 2:]], 1)

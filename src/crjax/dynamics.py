@@ -7,15 +7,17 @@ Write for one agent, vmap at the call site (brax/gymnax style):
 Collisions: the agent is a cylinder of `params.radius`. A motion translates the body
 along a straight segment (and rotates it, which never collides for a cylinder). The
 segment is swept at `spec.samples` evenly spaced points (at most `sweep_spacing`, 5 cm,
-apart) with a conservative clearance bound (`scene.clearance_lower_bound`, evaluated as
-`is_free`: the same bound compared with the radius in squared form, no square roots,
-from four 1-D gathers of the flat `obstacle_dist` table). If one is
-blocked, `spec.bisections` bisection steps between the last free and the first blocked
-sample locate the contact to within `collision_resolution` (1 cm); the body stops at the
-free end of that bracket and the step's collision flag is set. The rotation is always
-executed. Because the bound never exceeds the true clearance, no pose ever ends with the
-cylinder overlapping an obstacle; between sweep samples an obstacle corner can graze the
-swept body by at most spacing^2 / (8 radius) (1.7 mm at 5 cm and 0.18 m) unnoticed.
+apart) with a conservative clearance bound: `scene.clearance_lower_bound` minus the
+radius, rounded down to byte codes packed four to a uint32 per lattice vertex
+(`pack_clearance`, `is_free`), so a test is one scalar gather, no square roots. If one
+is blocked, `spec.bisections` bisection steps between the last free and the first
+blocked sample locate the contact to within `collision_resolution` (1 cm); the body
+stops at the free end of that bracket and the step's collision flag is set. The
+rotation is always executed. Because the bound never exceeds the true clearance, no
+pose ever ends with the cylinder overlapping an obstacle; between sweep samples an
+obstacle corner can graze the swept body by at most spacing^2 / (8 radius) (1.7 mm at
+5 cm and 0.18 m) unnoticed. The rounding stops a body at most 0.14 mm (at 5 cm cells)
+earlier than the unrounded bound would.
 """
 from __future__ import annotations
 
@@ -218,14 +220,20 @@ def relative(pose0: jax.Array, pose1: jax.Array) -> jax.Array:
 
 
 # ------------------------------------------------------------------- collisions
+CLEARANCE_LEVELS = 254
+"""Codes 1..255 of the packed clearance table (see `pack_clearance`)."""
+_CODE_MARGIN = np.float32(0.01)  # codes round down by at least 1/100 level (float safety)
+
+
 @struct.dataclass
 class Grid:
-    """The collision view of a scene: its `obstacle_dist` lattice as a flat table.
+    """The collision view of one or several scenes: packed corner codes of their
+    `obstacle_dist` lattices (`pack_clearance`) in one flat table.
 
-    table: (L,) float32, row-major half-lattice distances of one or several scenes.
-    base: () int32, offset of this scene's lattice in `table`. origin: (2,) world (x, y)
-    of the lattice's vertex (0, 0). half: () half a cell (m). shape: (rows, cols) of the
-    lattice (static). Rollouts put all scenes in one table with a per-walk `base`.
+    table: (L,) uint32 codes, row-major per lattice. base: () int32, offset of this
+    scene's lattice in `table`. origin: (2,) world (x, y) of the lattice's vertex (0, 0).
+    half: () half a cell (m), the lattice spacing. shape: (rows, cols) of the lattice
+    (static). Rollouts put all scenes in one table with a per-walk `base`.
     """
 
     table: jax.Array
@@ -235,13 +243,43 @@ class Grid:
     shape: tuple = struct.field(pytree_node=False)
 
 
-def grid_of(scene: Scene | Grid) -> Grid:
-    """The `Grid` of an (unbatched) scene; a `Grid` is returned as it is."""
+def pack_clearance(dist: jax.Array, half: jax.Array, radius: jax.Array) -> jax.Array:
+    """Per lattice vertex (i, j), one uint32 holding a byte code for each corner of the
+    lattice square whose lower corner it is: (i, j), (i, j+1), (i+1, j), (i+1, j+1) in
+    bits 0-7, 8-15, 16-23, 24-31.
+
+    A corner's code s says how far its distance D exceeds the radius: 0 if D < radius,
+    else 1 + the excess in units of u = sqrt(2) * half / 254, rounded down and capped
+    at 255 (an excess of at least sqrt(2) * half, the farthest a point of the square
+    gets from a corner, frees every point of the square). So (s - 1) u never exceeds
+    D - radius (by 1/100 of a unit at least: float rounding stays on the safe side) and
+    falls short of it by less than u (0.14 mm at 5 cm cells) below the cap.
+    dist: (..., rows, cols) lattice distances (m); half, radius: scalars or (...).
+    Returns (..., rows, cols) uint32; the last row and column pack only what exists.
+    """
+    dist = jnp.asarray(dist, jnp.float32)
+    half = jnp.asarray(half, jnp.float32)[..., None, None]
+    unit = half * np.float32(math.sqrt(2.0) / CLEARANCE_LEVELS)
+    x = (dist - jnp.asarray(radius, jnp.float32)) / unit - _CODE_MARGIN
+    code = jnp.where(x >= 0, jnp.minimum(jnp.floor(x), np.float32(CLEARANCE_LEVELS)) + 1, 0)
+    code = code.astype(jnp.uint32)
+    right = jnp.pad(code[..., :, 1:], [(0, 0)] * (code.ndim - 1) + [(0, 1)])
+    down = jnp.pad(code[..., 1:, :], [(0, 0)] * (code.ndim - 2) + [(0, 1), (0, 0)])
+    diag = jnp.pad(right[..., 1:, :], [(0, 0)] * (code.ndim - 2) + [(0, 1), (0, 0)])
+    return code | (right << 8) | (down << 16) | (diag << 24)
+
+
+def grid_of(scene: Scene | Grid, radius: jax.Array | float | None = None) -> Grid:
+    """The `Grid` of an (unbatched) scene for an agent of `radius`; a `Grid` is returned
+    as it is (it was packed for its radius)."""
     if isinstance(scene, Grid):
         return scene
+    if radius is None:
+        raise ValueError("grid_of(scene): a radius is needed to pack the clearance table")
     na, nb = scene.obstacle_dist.shape[-2:]
-    return Grid(table=scene.obstacle_dist.reshape(-1), base=jnp.int32(0), origin=scene.origin,
-                half=scene.cell * 0.5, shape=(int(na), int(nb)))
+    half = scene.cell * 0.5
+    return Grid(table=pack_clearance(scene.obstacle_dist, half, radius).reshape(-1), base=jnp.int32(0),
+                origin=scene.origin, half=half, shape=(int(na), int(nb)))
 
 
 def _take1d(table: jax.Array, idx: jax.Array) -> jax.Array:
@@ -251,14 +289,19 @@ def _take1d(table: jax.Array, idx: jax.Array) -> jax.Array:
     return jax.lax.gather(table, idx[..., None], dn, (1,), mode=jax.lax.GatherScatterMode.PROMISE_IN_BOUNDS)
 
 
-def _free(g: Grid, x: jax.Array, y: jax.Array, radius: jax.Array) -> jax.Array:
-    """Elementwise over points (x, y): `clearance_lower_bound(scene, p) >= radius`.
+_CODE_SCALE = np.float32(2.0 / CLEARANCE_LEVELS ** 2)  # ((s - 1) u / half)^2 = (s - 1)^2 * this
 
-    The bound is max over the 4 lattice vertices v around p of D(v) - |p - v|, so the
-    point is free iff some vertex has e = D(v) - radius >= 0 and e^2 >= |p - v|^2: the
-    same test without square roots (equal up to float rounding, ~1e-7 m). Four scalar
-    gathers from the flat table (indices clipped to the lattice here, so the gathers
-    skip XLA's bounds handling).
+
+def _free(g: Grid, x: jax.Array, y: jax.Array) -> jax.Array:
+    """Elementwise over points (x, y): the packed clearance bound says a cylinder of the
+    grid's radius fits there.
+
+    The bound is max over the 4 lattice vertices v around p of (s_v - 1) u - |p - v|
+    (`pack_clearance`): `scene.clearance_lower_bound(p) - radius` rounded down by less
+    than u. The point is free iff some corner has s >= 1 and ((s - 1) u)^2 >= |p - v|^2,
+    in lattice units and without square roots. One scalar gather from the flat table
+    per point (the index clipped to the lattice here, so the gather skips XLA's bounds
+    handling); the four codes are unpacked with vector shifts.
     """
     na, nb = g.shape
     inv = 1.0 / g.half  # a multiply (a divide would be a separate XLA loop per test)
@@ -266,25 +309,27 @@ def _free(g: Grid, x: jax.Array, y: jax.Array, radius: jax.Array) -> jax.Array:
     b = (x - g.origin[0]) * inv
     a0 = jnp.clip(jnp.floor(a).astype(jnp.int32), 0, na - 2)
     b0 = jnp.clip(jnp.floor(b).astype(jnp.int32), 0, nb - 2)
-    i = g.base + a0 * nb + b0
+    w = _take1d(g.table, g.base + a0 * nb + b0)
     fa = a - a0.astype(a.dtype)
     fb = b - b0.astype(b.dtype)
     ga, gb = fa - 1.0, fb - 1.0
-    h2 = g.half * g.half
 
-    def corner(j, da, db):
-        e = _take1d(g.table, j) - radius
-        return (e >= 0) & (e * e >= h2 * (da * da + db * db))
+    def corner(shift, da, db):
+        s = ((w >> np.uint32(shift)) & np.uint32(0xFF)).astype(jnp.int32)
+        e = (s - 1).astype(jnp.float32)
+        return (s >= 1) & (e * e * _CODE_SCALE >= da * da + db * db)
 
-    free = corner(i, fa, fb) | corner(i + 1, fa, gb) | corner(i + nb, ga, fb) | corner(i + nb + 1, ga, gb)
+    free = corner(0, fa, fb) | corner(8, fa, gb) | corner(16, ga, fb) | corner(24, ga, gb)
     inside = (a >= 0) & (a <= na - 1) & (b >= 0) & (b <= nb - 1)
     return free & inside
 
 
 def is_free(scene: Scene | Grid, xy: jax.Array, radius: jax.Array) -> jax.Array:
     """True if a cylinder of `radius` at `xy` (2, ...) certainly overlaps no obstacle:
-    `clearance_lower_bound(scene, xy) >= radius` (see `_free`)."""
-    return _free(grid_of(scene), xy[0], xy[1], radius)
+    `clearance_lower_bound(scene, xy) >= radius` up to the packing's rounding, which
+    only ever says "blocked" (see `_free`, `pack_clearance`). With a `Grid`, `radius`
+    must be the one it was packed for."""
+    return _free(grid_of(scene, radius), xy[0], xy[1])
 
 
 SWEEP_GROUP = 2  # sweep samples per materialised loop (more than ~2 and LLVM stops vectorising)
@@ -304,14 +349,14 @@ def resolve_motion(scene: Scene | Grid, pose: jax.Array, motion: jax.Array, radi
     inside every later gather that reads it (and one loop holding all the sweep's
     gathers does not vectorise).
     """
-    g = grid_of(scene)
+    g = grid_of(scene, radius)
     target = compose(pose, motion)
     yaw, dx, dy = materialize((target[2], target[0] - pose[0], target[1] - pose[1]))
     n = spec.samples
     k = jnp.int32(0)
     for i in range(n):  # the number of leading free samples
         f = np.float32(i + 1) / np.float32(n)
-        ok = _free(g, pose[0] + f * dx, pose[1] + f * dy, radius)
+        ok = _free(g, pose[0] + f * dx, pose[1] + f * dy)
         k = k + ((k == i) & ok).astype(jnp.int32)
         if (i % SWEEP_GROUP == SWEEP_GROUP - 1) or i == n - 1:
             k = materialize(k)
@@ -319,7 +364,7 @@ def resolve_motion(scene: Scene | Grid, pose: jax.Array, motion: jax.Array, radi
     q = k
     for j in range(spec.bisections):
         mid = (2 * q + 1).astype(jnp.float32) / np.float32(n * 2 ** (j + 1))
-        ok = _free(g, pose[0] + mid * dx, pose[1] + mid * dy, radius)
+        ok = _free(g, pose[0] + mid * dx, pose[1] + mid * dy)
         q = materialize(2 * q + ok.astype(jnp.int32))
     f = jnp.where(collided, q.astype(jnp.float32) / np.float32(n * 2 ** spec.bisections), 1.0)
     return jnp.stack([pose[0] + f * dx, pose[1] + f * dy, yaw]), collided

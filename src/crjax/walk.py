@@ -16,9 +16,10 @@ axis of every array (a `lax.scan` over a vmapped step). Each walk's randomness i
 inside the loop from a counter-based generator (`noise.step_words`: Threefry-2x32 of the
 walk's seed and the step index, 4 words a step), so nothing is precomputed or stored per
 step, and a walk's numbers depend on neither the batch nor the walk length. Collision
-tests gather from one flat table of all scenes' lattices (`dynamics.Grid`); the step's
-stages are `dynamics.materialize`d so XLA computes each once. Records are written
-walk-major in blocks of `OUT_BLOCK` steps. With several local devices the walks are split
+tests gather from one flat table of all scenes' packed clearance codes (`dynamics.Grid`,
+built once per rollout for the walks' radius); the step's stages are
+`dynamics.materialize`d so XLA computes each once. Records are written walk-major in
+blocks of `OUT_BLOCK` steps. With several local devices the walks are split
 over them (`shard_map`; on CPU start JAX with
 XLA_FLAGS=--xla_force_host_platform_device_count=<cores>, see `crjax.bench_walk`).
 """
@@ -34,8 +35,8 @@ from flax import struct
 from jax.sharding import Mesh, PartitionSpec
 
 from .config import TURN_AROUND, AgentConfig, CameraConfig, WalkConfig  # noqa: F401 (re-exported)
-from .dynamics import (Grid, StepSpec, WalkParams, WalkState, is_free, materialize, step_spec,
-                       step_with, walk_params)
+from .dynamics import (Grid, StepSpec, WalkParams, WalkState, is_free, materialize, pack_clearance,
+                       step_spec, step_with, walk_params)
 from .noise import (rand_from_words, stack_rand, step_word_list, step_words, uniform_from_bits,
                     walk_seed, words_per_step)
 from .scene.core import Scene, SceneError
@@ -184,7 +185,8 @@ def walk_one(key: jax.Array, scene: Scene, params: WalkParams, spec: StepSpec, s
     na, nb = scene.obstacle_dist.shape[-2:]
     pose, est, action, coll, fp, fe = _walks(
         walk_seed(key_steps)[None], jnp.asarray(pose0, jnp.float32)[None], jnp.zeros((1,), jnp.int32),
-        scene.origin[None], (scene.cell * 0.5)[None], scene.obstacle_dist.reshape(-1),
+        scene.origin[None], (scene.cell * 0.5)[None],
+        pack_clearance(scene.obstacle_dist, scene.cell * 0.5, params.radius).reshape(-1),
         (int(na), int(nb)), params, spec, steps, policy)
     return Trajectory(pose=pose[0], est_pose=est[0], action=action[0], collided=coll[0],
                       final_pose=fp[0], final_est_pose=fe[0])
@@ -250,7 +252,7 @@ def _compiled(config: WalkConfig, policy: Policy, with_start: bool, single: bool
         lanes = [seeds.reshape(b, 2), pose0.reshape(b, 3).astype(jnp.float32),
                  per_walk(jnp.arange(s_, dtype=jnp.int32) * lattice), per_walk(scenes.origin),
                  per_walk(scenes.cell * 0.5)]
-        table = scenes.obstacle_dist.reshape(-1)
+        table = pack_clearance(scenes.obstacle_dist, scenes.cell * 0.5, params.radius).reshape(-1)
         kernel = functools.partial(_walks, shape=(int(na), int(nb)), spec=spec, steps=steps,
                                    policy=policy)
         if mesh is None or b < MIN_WALKS_PER_DEVICE * mesh.devices.size:

@@ -283,7 +283,8 @@ def clearance_lower_bound(scene: Scene, xy: jax.Array) -> jax.Array:
     dist(v) - |xy - v| never exceeds it; it is exact at vertices and typically within a
     few millimetres elsewhere. Collisions use it, so a cylinder of radius r at a point
     with bound >= r never overlaps an obstacle. Points off the grid get -1.
-    (`crjax.dynamics.is_free` evaluates `bound >= r` without square roots.)
+    (`crjax.dynamics.is_free` evaluates `bound >= r`, the bound rounded down to byte
+    codes, without square roots.)
     """
     half = scene.cell * 0.5
     na, nb = scene.obstacle_dist.shape[-2:]
