@@ -73,15 +73,22 @@ class WalkState:
 
 
 def max_translation(agent: AgentConfig) -> float:
-    """A bound (m) on the translation of any sampled motion, to size the collision test."""
+    """A bound (m) on the translation of a sampled motion, to size the collision sweep
+    (0.2835 m for the default 'ans' model). A longer motion (ever more unlikely) is
+    swept with proportionally wider spacing."""
     if agent.noise == "pyrobot":
         from .noise import _pyrobot_arrays
 
         mean, std, lo, hi = _pyrobot_arrays(agent)
         n = max(abs(lo[:, :2]).max(), abs(hi[:, :2]).max()) * agent.noise_multiplier
         return agent.forward_m + math.sqrt(2) * n
-    if agent.noise == "ans":
-        return 1.1 * agent.forward_m + 0.03  # 0.25 m +- >10 sigma of the fitted spread
+    if agent.noise == "ans":  # 10 sigma beyond the mean of every mixture component
+        from .noise import ans_actuation
+
+        w, mu, cov = ans_actuation(agent)
+        sd = np.sqrt(np.diagonal(cov, axis1=-2, axis2=-1))
+        reach = np.hypot(np.abs(mu[..., 0]) + 10 * sd[..., 0], np.abs(mu[..., 1]) + 10 * sd[..., 1])
+        return float(reach[w > 0].max())
     return agent.forward_m
 
 
