@@ -401,8 +401,11 @@ def step_with(rand: dict, scene: Scene, state: WalkState, action: jax.Array,
     else:
         # dead reckoning from the commanded motion; a forward move that bumped is assumed
         # not to have moved (the bump sensor tells the agent it was stopped)
+        # (per component: a `where` over the stacked (3,) vector makes XLA's CPU backend
+        # transpose it under vmap and run the step's last loop unvectorised)
         cmd = commanded(action, params.noise)
-        reading = jnp.where(collided, cmd * jnp.array([0.0, 0.0, 1.0]), cmd)
+        moved = jnp.where(collided, 0.0, 1.0).astype(cmd.dtype)
+        reading = jnp.stack([cmd[0] * moved, cmd[1] * moved, cmd[2]])
     est = compose(state.est_pose, reading)
     new = WalkState(pose=pose, est_pose=est, collided=collided, t=state.t + 1)
     return new, {"motion": motion, "collided": collided, "clipped": clipped}
