@@ -127,7 +127,15 @@ def test_one_remote_step_per_head(walks, loss):
     if loss == "free_space":
         w = load_walk_data  # free-space uses the same walks, a different validity mask
         del w
-    batch = make_batch_fn(cfg)(walks, step_key(0, 0))
+    # a regression head starts at 0 steps: a batch whose labels are all 0 rightly has no
+    # gradient, so take the first batch with a positive label
+    make = make_batch_fn(cfg)
+    for i in range(32):
+        batch = make(walks, step_key(0, i))
+        if loss == "free_space" or (np.asarray(batch["label"])[np.asarray(batch["mask"])] > 0).any():
+            break
+    else:
+        pytest.fail("no batch with a positive label in 32 tries")
     state = init_state(cfg, jax.random.key(0))
     p0 = jax.tree.map(np.asarray, state.params)
     step = make_train_step(cfg)
