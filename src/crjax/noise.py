@@ -304,10 +304,19 @@ def draw(key: jax.Array, model: str, odometry: str, shape: tuple[int, ...] = ())
 
 
 # ------------------------------------------------------------------------ samplers
-# The per-action tables are read with flat 1-D gathers (one scalar per entry), the
-# pattern XLA's CPU backend does fastest under vmap, and the 3x3 product is unrolled.
-def _take(table: jax.Array, idx: jax.Array) -> jax.Array:
-    return jnp.take(table.reshape(-1), idx, mode="clip")
+# The per-action tables are tiny (4 actions x K components), so a row is picked by a
+# chain of selects on the row index: exact, and vectorised under vmap (XLA's CPU
+# backend runs a gather one lane at a time). The 3x3 product is unrolled.
+def _rows(table: jax.Array, idx: jax.Array) -> list[jax.Array]:
+    """Row `idx` (clipped to the rows) of `table` (R, ...) for every element of idx:
+    a list of its entries (flattened), each shaped like idx."""
+    t = jnp.asarray(table).reshape(table.shape[0], -1)
+    idx = jnp.clip(jnp.asarray(idx, jnp.int32), 0, t.shape[0] - 1)
+    out = [jnp.broadcast_to(t[0, i], idx.shape) for i in range(t.shape[1])]
+    for r in range(1, t.shape[0]):
+        hit = idx == r
+        out = [jnp.where(hit, t[r, i], o) for i, o in enumerate(out)]
+    return out
 
 
 def _action(action: jax.Array) -> jax.Array:
@@ -318,16 +327,18 @@ def _mixture_sample(u, z, action, w, mu, chol):
     """mu[a, k] + chol[a, k] @ z with component k chosen by u against the cumulative
     weights of action a's mixture. w (4, K), mu (4, K, 3), chol (4, K, 3, 3)."""
     kmax = w.shape[-1]
-    cw = jnp.cumsum(w, axis=-1)
+    cw = _rows(jnp.cumsum(w, axis=-1), action)
     k = jnp.int32(0)
     for j in range(kmax - 1):
-        k = k + (u >= _take(cw, action * kmax + j)).astype(jnp.int32)
+        k = k + (u >= cw[j]).astype(jnp.int32)
     c = action * kmax + jnp.minimum(k, kmax - 1)
+    m = _rows(mu.reshape(-1, 3), c)
+    ch = _rows(chol.reshape(-1, 9), c)
     out = []
     for i in range(3):
-        v = _take(mu, c * 3 + i)
+        v = m[i]
         for j in range(3):
-            v = v + _take(chol, c * 9 + 3 * i + j) * z[..., j]
+            v = v + ch[3 * i + j] * z[..., j]
         out.append(v)
     return jnp.stack(out, axis=-1)
 
@@ -339,14 +350,10 @@ def _pyrobot_sample(u, action, p: NoiseParams):
     safe_tab = jnp.where(p.py_std > 0, p.py_std, 1.0)
     a_tab = ndtr((p.py_lo - p.py_mean) / safe_tab)  # per-action tables, not per sample
     b_tab = ndtr((p.py_hi - p.py_mean) / safe_tab)
-    idx = [action * 3 + i for i in range(3)]
-    mean = jnp.stack([_take(p.py_mean, j) for j in idx])
-    std = jnp.stack([_take(p.py_std, j) for j in idx])
-    a = jnp.stack([_take(a_tab, j) for j in idx])
-    b = jnp.stack([_take(b_tab, j) for j in idx])
+    mean, std, a, b = (jnp.stack(_rows(t, action)) for t in (p.py_mean, p.py_std, a_tab, b_tab))
     z = ndtri(a + u * (b - a))
     n = jnp.where(std > 0, mean + std * z, mean) * p.multiplier
-    cmd0, cmd2 = _take(p.commanded, action * 3), _take(p.commanded, action * 3 + 2)
+    cmd0, _, cmd2 = _rows(p.commanded, action)
     sign = jnp.where(action == 2, -1.0, 1.0)  # yaw noise follows the turn; ccw for moves
     # habitat-sim's lateral axis points right; ours points left
     return jnp.stack([cmd0 + n[0], -n[1], cmd2 + sign * n[2]])
@@ -355,7 +362,7 @@ def _pyrobot_sample(u, action, p: NoiseParams):
 def commanded(action: jax.Array, p: NoiseParams) -> jax.Array:
     """The commanded motion (3,) of `action`."""
     a = _action(action)
-    return jnp.stack([_take(p.commanded, a * 3 + i) for i in range(3)])
+    return jnp.stack(_rows(p.commanded, a))
 
 
 def sample_actuation(rand: dict, action: jax.Array, p: NoiseParams, model: str) -> jax.Array:
