@@ -156,3 +156,24 @@ def test_step_traces_once():
     for i, (sc, a) in enumerate([(s1, FORWARD), (s2, TURN_LEFT), (s1, TURN_RIGHT), (s2, TURN_AROUND)]):
         st, _ = f(jax.random.key(i), sc, st, jnp.int32(a))
     chex.clear_trace_counter()
+
+
+def test_step_with_a_packed_grid_equals_step_with_the_scene():
+    s = make_scene(room_scene_arrays(), cell=0.05)
+    cfg = WalkConfig()
+    spec, params = dynamics.step_spec(cfg), dynamics.walk_params(cfg)
+    g = dynamics.grid_of(s, params.radius)
+    st = dynamics.WalkState(pose=jnp.array([0.6, 0.6, 2.4]), est_pose=jnp.array([0.6, 0.6, 2.4]),
+                            collided=jnp.array(False), t=jnp.int32(0))
+    f = jax.jit(lambda sc, st, k: dynamics.step(k, sc, st, jnp.int32(FORWARD), params, spec))
+    bumped = 0
+    for i in range(12):
+        a, info_a = f(s, st, jax.random.key(i))
+        b, info_b = f(g, st, jax.random.key(i))
+        np.testing.assert_array_equal(np.asarray(a.pose), np.asarray(b.pose))
+        assert bool(info_a["collided"]) == bool(info_b["collided"])
+        bumped += bool(info_a["collided"])
+        st = a
+    assert 0 < bumped < 12
+    with pytest.raises(ValueError, match="radius"):
+        dynamics.grid_of(s)

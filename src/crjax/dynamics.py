@@ -388,7 +388,9 @@ def step_with(rand: dict, scene: Scene, state: WalkState, action: jax.Array,
 
     Returns the new state and info {'motion': sampled motion (3,), 'collided': a forward
     move was stopped by an obstacle, 'clipped': any motion was stopped}.
-    scene: unbatched `Scene` (or its `Grid`); action: () int32 in 0..3.
+    scene: unbatched `Scene`, or its `grid_of(scene, params.radius)`: a `Scene` has its
+    clearance table packed on every call, so pass the `Grid` when stepping one scene
+    many times. action: () int32 in 0..3.
     """
     motion = sample_actuation(rand, action, params.noise, spec.noise)
     pose, clipped = resolve_motion(scene, state.pose, motion, params.radius, spec)
