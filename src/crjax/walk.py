@@ -35,8 +35,8 @@ from flax import struct
 from jax.sharding import Mesh, PartitionSpec
 
 from .config import TURN_AROUND, AgentConfig, CameraConfig, WalkConfig  # noqa: F401 (re-exported)
-from .dynamics import (Grid, StepSpec, WalkParams, WalkState, is_free, materialize, pack_clearance,
-                       step_spec, step_with, walk_params)
+from .dynamics import (Grid, StepSpec, WalkParams, WalkState, grid_of, is_free, materialize,
+                       pack_clearance, step_spec, step_with, walk_params)
 from .noise import (rand_from_words, stack_rand, step_word_list, step_words, uniform_from_bits,
                     walk_seed, words_per_step)
 from .scene.core import Scene, SceneError
@@ -78,8 +78,10 @@ class Trajectory:
     depth: jax.Array | None = None
 
 
-def sample_start(key: jax.Array, scene: Scene, radius: jax.Array) -> jax.Array:
-    """A random collision-free pose (3,) in the scene's largest navigable component."""
+def sample_start(key: jax.Array, scene: Scene, radius: jax.Array, grid: Grid | None = None) -> jax.Array:
+    """A random collision-free pose (3,) in the scene's largest navigable component.
+    grid: the scene's `dynamics.grid_of(scene, radius)` when the caller has it (else the
+    clearance table is packed here)."""
     k_cell, k_jit, k_yaw = jax.random.split(key, 3)
     ok = scene.reachable.reshape(-1)
     cdf = jnp.cumsum(ok.astype(jnp.float32))
@@ -88,7 +90,7 @@ def sample_start(key: jax.Array, scene: Scene, radius: jax.Array) -> jax.Array:
     w = scene.height.shape[-1]
     centre = scene.origin + (jnp.stack([idx % w, idx // w]).astype(jnp.float32) + 0.5) * scene.cell
     jittered = centre + (jax.random.uniform(k_jit, (2,)) - 0.5) * scene.cell
-    xy = jnp.where(is_free(scene, jittered, radius), jittered, centre)
+    xy = jnp.where(is_free(scene if grid is None else grid, jittered, radius), jittered, centre)
     yaw = jax.random.uniform(k_yaw, (), minval=-jnp.pi, maxval=jnp.pi)
     return jnp.concatenate([xy, yaw[None]])
 
@@ -181,13 +183,11 @@ def walk_one(key: jax.Array, scene: Scene, params: WalkParams, spec: StepSpec, s
     """One walk of `steps` steps in one scene (no images), from its walk key: the same
     walk as the one `rollout` runs for that key."""
     key_start, key_steps = jax.random.split(key)
-    pose0 = sample_start(key_start, scene, params.radius) if start_pose is None else start_pose
-    na, nb = scene.obstacle_dist.shape[-2:]
+    g = grid_of(scene, params.radius)
+    pose0 = sample_start(key_start, scene, params.radius, g) if start_pose is None else start_pose
     pose, est, action, coll, fp, fe = _walks(
         walk_seed(key_steps)[None], jnp.asarray(pose0, jnp.float32)[None], jnp.zeros((1,), jnp.int32),
-        scene.origin[None], (scene.cell * 0.5)[None],
-        pack_clearance(scene.obstacle_dist, scene.cell * 0.5, params.radius).reshape(-1),
-        (int(na), int(nb)), params, spec, steps, policy)
+        scene.origin[None], g.half[None], g.table, g.shape, params, spec, steps, policy)
     return Trajectory(pose=pose[0], est_pose=est[0], action=action[0], collided=coll[0],
                       final_pose=fp[0], final_est_pose=fe[0])
 
@@ -239,22 +239,25 @@ def _compiled(config: WalkConfig, policy: Policy, with_start: bool, single: bool
         s_, n_ = scene_ids.shape[0], walk_ids.shape[0]
         keys = walk_keys(key, scene_ids, walk_ids)
         split = jax.vmap(jax.vmap(jax.random.split))(keys)  # (S, N, 2): start, steps
+        na, nb = scenes.obstacle_dist.shape[-2:]
+        shape = (int(na), int(nb))
+        bases = jnp.arange(s_, dtype=jnp.int32) * (na * nb)
+        # all scenes' packed clearance codes in one flat table, scene s at bases[s]
+        table = pack_clearance(scenes.obstacle_dist, scenes.cell * 0.5, params.radius).reshape(-1)
         if with_start:
             pose0 = start_poses
         else:
-            pose0 = jax.vmap(lambda sc, ks: jax.vmap(lambda k: sample_start(k, sc, params.radius))(ks))(
-                scenes, split[:, :, 0])
+            def starts(sc, ks, base):
+                g = Grid(table=table, base=base, origin=sc.origin, half=sc.cell * 0.5, shape=shape)
+                return jax.vmap(lambda k: sample_start(k, sc, params.radius, g))(ks)
+
+            pose0 = jax.vmap(starts)(scenes, split[:, :, 0], bases)
         seeds = jax.vmap(jax.vmap(walk_seed))(split[:, :, 1])
-        na, nb = scenes.obstacle_dist.shape[-2:]
-        lattice = na * nb
         b = s_ * n_
         per_walk = lambda x: jnp.broadcast_to(x[:, None], (s_, n_) + x.shape[1:]).reshape((b,) + x.shape[1:])  # noqa: E731
-        lanes = [seeds.reshape(b, 2), pose0.reshape(b, 3).astype(jnp.float32),
-                 per_walk(jnp.arange(s_, dtype=jnp.int32) * lattice), per_walk(scenes.origin),
-                 per_walk(scenes.cell * 0.5)]
-        table = pack_clearance(scenes.obstacle_dist, scenes.cell * 0.5, params.radius).reshape(-1)
-        kernel = functools.partial(_walks, shape=(int(na), int(nb)), spec=spec, steps=steps,
-                                   policy=policy)
+        lanes = [seeds.reshape(b, 2), pose0.reshape(b, 3).astype(jnp.float32), per_walk(bases),
+                 per_walk(scenes.origin), per_walk(scenes.cell * 0.5)]
+        kernel = functools.partial(_walks, shape=shape, spec=spec, steps=steps, policy=policy)
         if mesh is None or b < MIN_WALKS_PER_DEVICE * mesh.devices.size:
             out = kernel(*lanes, table=table, params=params)
         else:
