@@ -79,9 +79,3 @@ def test_fast_path_building_blocks():
     w = np.asarray(jax.jit(dynamics.wrap_angle)(a))
     assert w.min() >= -np.pi - 1e-6 and w.max() < np.pi + 1e-6
     assert np.abs(np.sin(w) - np.sin(a)).max() < 1e-4
-
-
-def test_numpy_code_levels_match_dynamics():
-    from crjax import bench_walk, dynamics
-
-    assert bench_walk._LEVELS == dynamics.CLEARANCE_LEVELS

@@ -12,8 +12,9 @@ ratio}. Both sides do the same walk in the same scene, measured in the same run:
   vectorised over walks with a Python loop over steps: the same policy, the same ANS
   mixture sampling (numpy's Generator draws the component uniform and three normals),
   the same collision sweep (`samples` points and `bisections` halvings, the same
-  four-vertex clearance bound on the same `obstacle_dist` lattice, rounded to the same
-  byte codes as `dynamics.pack_clearance`), the same records.
+  four-vertex clearance bound on the same `obstacle_dist` lattice, rounded to the byte
+  codes of `dynamics.pack_clearance`, which packs them once before the loop), the same
+  records.
 
 Walks split over the JAX devices that exist when JAX starts: `--host-devices N` sets
 `XLA_FLAGS=--xla_force_host_platform_device_count=N` before importing JAX (the caller can
@@ -45,22 +46,10 @@ def _compose(pose, m):
                      _wrap(pose[:, 2] + m[:, 2])], 1)
 
 
-_LEVELS = 254  # dynamics.CLEARANCE_LEVELS (not imported here: JAX must start after main())
-
-
-def _corner_codes(dist, half, radius):
-    """`dynamics.pack_clearance`'s byte code of every lattice vertex, unpacked ((na, nb)
-    ints), computed with the same float32 operations."""
-    f32 = np.float32
-    unit = f32(half) * f32(np.sqrt(2.0) / _LEVELS)
-    x = (np.asarray(dist, f32) - f32(radius)) / unit - f32(0.01)
-    code = np.where(x >= 0, np.minimum(np.floor(x), f32(_LEVELS)) + 1, 0).astype(np.int64)
-    return code
-
-
-def _packed_free(code, origin, half, x, y):
+def _packed_free(code, levels, origin, half, x, y):
     """`dynamics.is_free` at points (x, y): some corner v of the lattice square has code
-    s >= 1 and (s - 1) u >= |p - v|, u = sqrt(2) half / 254; False off the grid."""
+    s >= 1 and (s - 1) u >= |p - v|, u = sqrt(2) half / levels; False off the grid.
+    code: (na, nb) the byte code of every lattice vertex (`dynamics.pack_clearance`)."""
     na, nb = code.shape
     a = (y - origin[1]) / half
     b = (x - origin[0]) / half
@@ -71,7 +60,7 @@ def _packed_free(code, origin, half, x, y):
     for da in (0, 1):
         for db in (0, 1):
             s = code[a0 + da, b0 + db]
-            free |= (s >= 1) & ((s - 1) ** 2 * (2.0 / _LEVELS ** 2) >= (fa - da) ** 2 + (fb - db) ** 2)
+            free |= (s >= 1) & ((s - 1) ** 2 * (2.0 / levels ** 2) >= (fa - da) ** 2 + (fb - db) ** 2)
     inside = (a >= 0) & (a <= na - 1) & (b >= 0) & (b <= nb - 1)
     return free & inside
 
@@ -86,7 +75,7 @@ def numpy_walks(scene, config, starts: np.ndarray, uniforms: np.ndarray | None =
     (default drawn from `rng`). Returns {'pose', 'est_pose': (N, T, 3), 'action',
     'collided': (N, T), 'final_pose', 'final_est_pose': (N, 3)}.
     """
-    from .dynamics import POLICY_PROBS, step_spec
+    from .dynamics import CLEARANCE_LEVELS, POLICY_PROBS, pack_clearance, step_spec
     from .noise import ans_actuation, commanded_motion
 
     agent = config.agent
@@ -95,7 +84,9 @@ def numpy_walks(scene, config, starts: np.ndarray, uniforms: np.ndarray | None =
     rng = np.random.default_rng(0) if rng is None else rng
     origin = np.asarray(scene.origin, np.float64)
     half = float(scene.cell) / 2
-    code = _corner_codes(scene.obstacle_dist, np.float32(scene.cell) * np.float32(0.5), agent.radius)
+    # the lattice's codes as crjax packs them (setup, not timed per step): the low byte of
+    # each vertex's word is its own corner's code
+    code = np.asarray(pack_clearance(scene.obstacle_dist, scene.cell * 0.5, agent.radius)) & 0xFF
     spec = step_spec(config)
     n_s, n_b = spec.samples, spec.bisections
     probs = np.asarray(POLICY_PROBS.get(config.policy) or config.probs, np.float32)
@@ -135,7 +126,7 @@ def numpy_walks(scene, config, starts: np.ndarray, uniforms: np.ndarray | None =
         count = np.zeros(n, np.int32)
         for i in range(1, n_s + 1):
             p = pose[:, :2] + (i / n_s) * delta
-            run &= _packed_free(code, origin, half, p[:, 0], p[:, 1])
+            run &= _packed_free(code, CLEARANCE_LEVELS, origin, half, p[:, 0], p[:, 1])
             count += run
         clipped = count < n_s
         lo = count / n_s
@@ -143,7 +134,7 @@ def numpy_walks(scene, config, starts: np.ndarray, uniforms: np.ndarray | None =
         for _ in range(n_b):
             mid = 0.5 * (lo + hi)
             p = pose[:, :2] + mid[:, None] * delta
-            ok = _packed_free(code, origin, half, p[:, 0], p[:, 1])
+            ok = _packed_free(code, CLEARANCE_LEVELS, origin, half, p[:, 0], p[:, 1])
             lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
         f = np.where(clipped, lo, 1.0)
         new = np.concatenate([pose[:, :2] + f[:, None] * delta, target[:, 2:]], 1)
