@@ -281,6 +281,14 @@ def _csv(rows: list[dict]) -> str:
     return buf.getvalue()
 
 
+def _reference(res: dict, key: str, field: str):
+    """`field` of the reference `key` ('chance', 'zero', 'all_free') of the first result
+    in `res` that has one (the Table 1 runs come first and share their test frames), or
+    None."""
+    return next((r[key].get(field) for r in res.values() if isinstance(r, dict) and r.get(key)),
+                None)
+
+
 def _mae(res: dict, name: str):
     return _get(res.get(name), "mae")
 
@@ -335,8 +343,7 @@ def trends(res: dict) -> list[str]:
                f"{compare(res, 'ego_cls', 'ego_l1', '<')}; overestimates "
                f"{_f(ov['ego_cls'])} (classification) vs {_f(ov['ego_l1'])} (regression); the "
                f"paper: about 0.60 vs 0.90.")
-    z = next((r["zero"]["mae"] for r in res.values() if isinstance(r, dict) and r.get("zero")),
-             None)
+    z = _reference(res, "zero", "mae")
     if z is not None and best:
         out.append(f"Against predicting DF = 0 everywhere (MAE {z:.3f} m), the best "
                    f"collision-replay model ({best}, {m[best]:.3f} m) is "
@@ -396,12 +403,9 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256, grid: i
 
 def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, missing,
             grid) -> None:
-    chance = next((r.get("chance", {}).get("mae") for r in res.values()
-                   if isinstance(r, dict) and r.get("chance")), None)
-    zero = next((r["zero"].get("mae") for r in res.values()
-                 if isinstance(r, dict) and r.get("zero")), None)
-    all_free = next((r["all_free"].get("iou") for r in res.values()
-                     if isinstance(r, dict) and r.get("all_free")), None)
+    chance = _reference(res, "chance", "mae")
+    zero = _reference(res, "zero", "mae")
+    all_free = _reference(res, "all_free", "iou")
     spec = _data_specs(scale)["noise"]
     sp, cfg = spec["splits"], spec["config"]
     lines = [f"# Collision Replay with crjax: reduced-scale reproduction ({scale} scale)", "",

@@ -502,8 +502,7 @@ def _grid_sums(df, free, gt, gt_free, covered, occluded, valid, chance, n: int):
 
 def _build_score(config, n: int):
     """jit fn(summary, gt_distance, gt_free, covered, occluded, valid, cp, chance) ->
-    (sums of all points, sums of occluded-free points, sums of the chance baseline);
-    cp = `_score_params(calibration)`."""
+    `_grid_sums` of the decoded batch; cp = `_score_params(calibration)`."""
     cell = grid_cell(n, config.replay_config())
 
     def fn(s, gt, gt_free, covered, occluded, valid, cp, chance):
@@ -891,8 +890,8 @@ def depthmap_frame(scene, pose, camera, replay, n: int, render=None,
 
 
 def _depthmap_fn(camera, rc, n: int, B: int):
-    """jit fn(scenes, pose, frames (B,3), valid (B,), chance) -> (main, occluded-free,
-    chance, zero) sums of a batch, cached per geometry."""
+    """jit fn(scenes, pose, frames (B,3), valid (B,), chance) -> `_grid_sums` of a batch,
+    cached per geometry."""
     k = ("depthmap", camera, rc, int(n), int(B))
     if k not in _GEOM_CACHE:
         from ..train.data import _renderer
