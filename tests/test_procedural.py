@@ -4,8 +4,9 @@ import pytest
 from scipy import ndimage
 
 from crjax.scene import make_scene, materials as mat, navigable
-from crjax.scene.procedural import (SPLITS, generate_home, min_grid_cells, navigable_cells,
-                                    procedural_scene, procedural_scenes, split_seeds)
+from crjax.scene.procedural import (PRESETS, SPLITS, generate_home, home_style, min_grid_cells,
+                                    navigable_cells, procedural_scene, procedural_scenes,
+                                    split_seeds)
 
 CELL = 0.05
 CEIL = 2.6
@@ -13,14 +14,21 @@ VALID_IDS = {mat.VOID, *mat.WALLS, *mat.FLOORS, *mat.FURNITURE}
 CONN_SEEDS = list(range(20))
 
 
-@pytest.fixture(scope="module")
-def homes256():
-    return {s: generate_home(s, (256, 256), return_layout=True) for s in range(30)}
+@pytest.fixture(scope="module", params=sorted(PRESETS))
+def style(request):
+    return PRESETS[request.param]
 
 
 @pytest.fixture(scope="module")
-def homes128():
-    return {s: generate_home(s, (128, 128), return_layout=True) for s in CONN_SEEDS}
+def homes256(style):
+    """30 homes of the preset at its own dataset grid (288 gibson, 256 compact)."""
+    g = (style.grid, style.grid)
+    return {s: generate_home(s, g, homes=style, return_layout=True) for s in range(30)}
+
+
+@pytest.fixture(scope="module")
+def homes128(style):
+    return {s: generate_home(s, (128, 128), homes=style, return_layout=True) for s in CONN_SEEDS}
 
 
 # ------------------------------------------------------------------------ seeds
@@ -117,7 +125,7 @@ def _rooms_union_connected(layout):
     return len({find(i) for i in range(len(layout.rooms))}) == 1
 
 
-def test_doorways_wide_free_and_through_walls(homes256, homes128):
+def test_doorways_wide_free_and_through_walls(homes256, homes128, style):
     t_seen = set()
     for h, m, lay in list(homes256.values()) + list(homes128.values()):
         t = lay.wall_cells
@@ -126,7 +134,7 @@ def test_doorways_wide_free_and_through_walls(homes256, homes128):
         for d in lay.doorways:
             a, b = lay.rooms[d.rooms[0]], lay.rooms[d.rooms[1]]
             w_cells = (d.x1 - d.x0) if d.along == 1 else (d.y1 - d.y0)
-            assert w_cells == d.width and 0.8 - 1e-9 <= d.width * CELL
+            assert w_cells == d.width and style.door_width[0] - 1e-9 <= d.width * CELL
             # the opening is free floor over its whole width and the wall's thickness
             assert np.all(h[d.y0:d.y1, d.x0:d.x1] == 0)
             # it runs through the wall from room a's interior to room b's
@@ -163,7 +171,7 @@ def test_furniture_inside_rooms_and_clear_of_zones(homes256):
 
 
 # ------------------------------------------------------------- rooms, materials
-def test_rooms_varied_and_materials(homes256):
+def test_rooms_varied_and_materials(homes256, style):
     counts = []
     for h, m, lay in homes256.values():
         n = len(lay.rooms)
@@ -190,7 +198,7 @@ def test_rooms_varied_and_materials(homes256):
     halls = [r for _, _, lay in homes256.values() for r in lay.rooms if r.kind == "hall"]
     for r in halls:
         w = min(r.y1 - r.y0, r.x1 - r.x0) * CELL
-        assert 1.0 - 1e-9 <= w <= 1.6 + 1e-9
+        assert style.hall_width[0] - 1e-9 <= w <= style.hall_width[1] + 1e-9
         assert max(r.y1 - r.y0, r.x1 - r.x0) >= 2 * min(r.y1 - r.y0, r.x1 - r.x0)
     # some homes are not rectangles (L shapes): the footprint's bounding box holds void
     l_shapes = 0
@@ -201,7 +209,7 @@ def test_rooms_varied_and_materials(homes256):
     assert 3 <= l_shapes < len(homes256)
 
 
-def test_furniture_heights_and_kinds(homes256):
+def test_furniture_heights_and_kinds(homes256, style):
     low = tall = 0
     kinds = set()
     counts = []
@@ -233,7 +241,41 @@ def test_furniture_heights_and_kinds(homes256):
         for f in lay.furniture:
             r = lay.rooms[f.room]
             free += (f.y0 > r.y0 and f.x0 > r.x0 and f.y1 < r.y1 and f.x1 < r.x1)
-    assert free > 30
+    # compact homes place a third of the 'anywhere' pieces free-standing, open (gibson)
+    # homes a tenth: only dining tables and the odd armchair or plant stand free
+    assert free > (30 if style.name == "compact" else 5)
+
+
+def test_gibson_homes_are_larger_and_more_open():
+    """The gibson preset's rooms are larger, fewer of its pieces stand free of the walls
+    and fewer of its homes have a hallway than the compact preset's, on the same seeds."""
+    area, free, halls = {}, {}, {}
+    for name in ("gibson", "compact"):
+        st = PRESETS[name]
+        lays = [generate_home(s, (st.grid, st.grid), homes=name, return_layout=True)[2]
+                for s in range(30)]
+        rooms = [r for lay in lays for r in lay.rooms]
+        area[name] = np.mean([(r.y1 - r.y0) * (r.x1 - r.x0) * CELL ** 2 for r in rooms])
+        halls[name] = np.mean([any(r.kind == "hall" for r in lay.rooms) for lay in lays])
+        n_free = sum(f.y0 > lay.rooms[f.room].y0 and f.x0 > lay.rooms[f.room].x0
+                     and f.y1 < lay.rooms[f.room].y1 and f.x1 < lay.rooms[f.room].x1
+                     for lay in lays for f in lay.furniture)
+        free[name] = n_free / sum(len(lay.furniture) for lay in lays)
+    assert area["gibson"] > 1.4 * area["compact"]
+    assert free["gibson"] < 0.8 * free["compact"], free
+    assert halls["gibson"] < halls["compact"]
+
+
+def test_presets_named_and_unknown_rejected():
+    assert home_style("gibson") is PRESETS["gibson"] and home_style(PRESETS["compact"]).name == "compact"
+    with pytest.raises(ValueError, match="unknown home preset 'loft'.*gibson, compact"):
+        home_style("loft")
+    with pytest.raises(ValueError, match="unknown home preset"):
+        generate_home(0, (96, 96), homes="loft")
+    a = generate_home(3, (128, 128), homes="gibson")[0]
+    b = generate_home(3, (128, 128), homes="compact")[0]
+    assert not np.array_equal(a, b)
+    np.testing.assert_array_equal(generate_home(3, (128, 128))[0], a)  # gibson is the default
 
 
 # ----------------------------------------------------------------- small grids

@@ -1,9 +1,11 @@
 """Command line: `crjax ...` or `python -m crjax ...`.
 
-    crjax data OUT [--train 360 --val 35 --test 35 --grid 256 --cell 0.05 --walks 10
+    crjax data OUT [--homes gibson|compact --train 360 --val 35 --test 35 --grid 288
+                    --cell 0.05 --walks 10
                     --steps 500 --noise ans|pyrobot|none --turn-deg 10 | --egocentric
                     --images --seed 0 --force --no-progress]
-    crjax scene export --seed S [--split train] [--grid 256] [--force] OUT.glb
+    crjax stats DATA [--out DIR] [--split test] [--frames 256] [--grid 64] [--force]
+    crjax scene export --seed S [--split train] [--homes gibson] [--grid 288] [--force] OUT.glb
     crjax scene import MESH OUT.npz [--cell 0.05] [--up-axis z] [--grid H[xW]] [--force]
     crjax train --config CFG.json [--data DATA] [--workdir DIR] [--steps N] [--force]
     crjax eval --workdir DIR [--data DATA] [--split test] [--frames 256] [--grid 64]
@@ -65,12 +67,18 @@ def _counts(text: str) -> tuple[int, int, int]:
 
 
 # ------------------------------------------------------------------ parser
+HOMES_HELP = ("procedural home preset: gibson (large open homes whose statistics match the "
+              "paper's Gibson scenes; the default) or compact (the original small-room homes)")
+
+
 def _add_walk_args(p: argparse.ArgumentParser, *, hidden: bool = False) -> None:
     h = (lambda s: argparse.SUPPRESS) if hidden else (lambda s: s)
+    p.add_argument("--homes", default=None, metavar="NAME", help=HOMES_HELP)
     p.add_argument("--walks", type=int, default=10, help=h("walks per scene (default 10)"))
     p.add_argument("--steps", type=int, default=500, help=h("steps per walk (default 500)"))
-    p.add_argument("--grid", type=_grid, default=(256, 256), metavar="N|HxW",
-                   help=h("scene grid in cells (default 256)"))
+    p.add_argument("--grid", type=_grid, default=None, metavar="N|HxW",
+                   help=h("scene grid in cells (default: the home preset's, 288 for gibson, "
+                          "256 for compact)"))
     p.add_argument("--cell", type=float, default=0.05, help=h("cell size in m (default 0.05)"))
     p.add_argument("--seed", type=int, default=0, help=h("base seed of the walks (default 0)"))
     p.add_argument("--scenes-per-chunk", type=int, default=8,
@@ -109,6 +117,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="replace a different dataset in OUT / write into a non-empty directory")
     p.set_defaults(func=cmd_data)
 
+    p = sub.add_parser("stats", help="evaluation-square statistics of a dataset's frames",
+                       description="Per split: free share, DF = 0 share, mean DF, chance and "
+                                   "all-zero MAE, occluded-and-free share, visible share of "
+                                   "the free points, over the frames `crjax eval` scores, "
+                                   "beside the paper's Gibson figures; writes stats.json, "
+                                   "stats.md and the DF histogram df_hist.png.")
+    p.add_argument("data", metavar="DATA", help="dataset directory")
+    p.add_argument("--out", default=None,
+                   help="directory for stats.json/.md/df_hist.png (default out/stats/NAME)")
+    p.add_argument("--split", action="append", default=None,
+                   help="a split to describe (repeatable; default every split)")
+    p.add_argument("--frames", type=int, default=256, help="frames per split (default 256)")
+    p.add_argument("--grid", type=int, default=64, help="evaluation grid n x n (default 64)")
+    p.add_argument("--seed", type=int, default=0, help="frame selection seed (default 0)")
+    p.add_argument("--force", action="store_true", help="overwrite earlier statistics in OUT")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_stats)
+
     p = sub.add_parser("scene", help="export or import scenes")
     ssub = p.add_subparsers(dest="scene_command", metavar="ACTION", required=True)
     q = ssub.add_parser("export", help="procedural scene -> GLB mesh")
@@ -117,7 +143,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="scene index S within --split (its procedural seed is "
                         "split_seeds(split, 1, start=S)[0]; for train that is S)")
     q.add_argument("--split", default="train", help="train, val or test (default train)")
-    q.add_argument("--grid", type=_grid, default=(256, 256), metavar="N|HxW")
+    q.add_argument("--homes", default="gibson", metavar="NAME", help=HOMES_HELP)
+    q.add_argument("--grid", type=_grid, default=None, metavar="N|HxW",
+                   help="scene grid in cells (default: the preset's)")
     q.add_argument("--cell", type=float, default=0.05)
     q.add_argument("--force", action="store_true", help="overwrite OUT.glb")
     q.set_defaults(func=cmd_scene_export)
@@ -218,7 +246,8 @@ def _generate(out, splits, args, *, force, images=False):
 
     return generate(out, splits=splits, grid=args.grid, cell=args.cell,
                     config=_walk_config(args), seed=args.seed, images=images, force=force,
-                    progress=not args.no_progress, scenes_per_chunk=args.scenes_per_chunk)
+                    progress=not args.no_progress, scenes_per_chunk=args.scenes_per_chunk,
+                    **({"homes": args.homes} if getattr(args, "homes", None) else {}))
 
 
 def cmd_data(args) -> int:
@@ -249,6 +278,24 @@ def cmd_data(args) -> int:
     print(f"wrote {out}: {n} scenes ({', '.join(f'{k} {v}' for k, v in splits.items())}), "
           f"{m['walks_per_scene']} walks x {m['steps']} steps each, "
           f"{size / 1e6:.1f} MB in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def cmd_stats(args) -> int:
+    from . import stats
+
+    if args.frames < 1:
+        raise CLIError(f"--frames must be >= 1, got {args.frames}")
+    if args.grid < 1:
+        raise CLIError(f"--grid must be >= 1, got {args.grid}")
+    out = Path(args.out) if args.out else Path("out") / "stats" / Path(args.data).resolve().name
+    if (out / "stats.json").exists() and not args.force:
+        raise CLIError(f"{out} already holds statistics; pass --force to overwrite them")
+    res = stats.dataset_stats(args.data, splits=args.split, frames=args.frames,
+                              seed=args.seed, n=args.grid, progress=not args.no_progress)
+    print(stats.format_table(res))
+    for p in stats.write(res, out).values():
+        print(f"wrote {p}")
     return 0
 
 
@@ -326,7 +373,11 @@ def cmd_scene_export(args) -> int:
     _refuse_existing(args.out, args.force)
     if not (args.cell > 0):
         raise CLIError(f"--cell must be a positive number of metres, got {args.cell}")
-    grid = _check_grid(args.grid, args.cell)
+    try:
+        style = procedural.home_style(args.homes)
+    except ValueError as e:
+        raise CLIError(str(e)) from None
+    grid = _check_grid(style.grid if args.grid is None else args.grid, args.cell)
     if args.split not in procedural.SPLITS:
         raise CLIError(f"unknown split {args.split!r}; expected one of "
                        f"{', '.join(procedural.SPLITS)}")
@@ -336,9 +387,9 @@ def cmd_scene_export(args) -> int:
         seed = procedural.split_seeds(args.split, 1, start=args.seed)[0]
     except ValueError as e:
         raise CLIError(str(e)) from None
-    scene = procedural.procedural_scene(seed, grid=grid, cell=args.cell)
+    scene = procedural.procedural_scene(seed, grid=grid, cell=args.cell, homes=style)
     export_glb(scene, args.out)
-    print(f"wrote {args.out}: {args.split} scene {args.seed} (procedural seed {seed}), "
+    print(f"wrote {args.out}: {args.split} {style.name} home {args.seed} (procedural seed {seed}), "
           f"grid {grid[0]}x{grid[1]} at {args.cell} m")
     return 0
 

@@ -31,7 +31,7 @@ identical bytes).
 - `format` = "crjax-dataset", `format_version` (int), `status` ("incomplete" while being
   written, "complete" when every chunk is present and verified).
 - `fingerprint`: SHA-256 of the canonical JSON of everything that determines the
-  content (`format_version`, `code`, `config`, `seed`, `grid`, `cell`, `max_dist`, the
+  content (`format_version`, `code`, `config`, `seed`, `homes`, `grid`, `cell`, `max_dist`, the
   scene seeds of every split, `images`, `depth_dtype`, `scenes_per_chunk`). A re-run with
   the same fingerprint resumes; a different one is refused unless forced.
 - `code`: SHA-256 of the source of the modules that decide the content (config, noise,
@@ -39,6 +39,8 @@ identical bytes).
   renderer too with images), so chunks made by different code are never mixed.
 - `config`: the full `crjax.config.WalkConfig` as a dict (`WalkConfig.from_dict`
   rebuilds it); `config.render` records whether images were stored.
+- `homes`: the procedural home preset (`crjax.scene.procedural.PRESETS`; datasets
+  written before presets existed hold the "compact" homes and have no such field).
 - `seed`, `grid` [H, W], `cell` (m), `max_dist` (m, the clip of the distance fields),
   `walks_per_scene` N, `steps` T, `images`, `depth_dtype`, `scenes_per_chunk`.
 - `splits`: per split `num_scenes`, `scene_seeds` (procedural seeds, in order) and
@@ -115,9 +117,10 @@ FORMAT_FILE = "FORMAT.md"
 SPLIT_NAMES = ("train", "val", "test")  # == crjax.scene.procedural.SPLITS
 PAPER_SPLITS = {"train": 360, "val": 35, "test": 35}
 DEFAULT_SPLITS = dict(PAPER_SPLITS)  # ~45 s on 2 CPU cores (10 x 500 steps per scene)
-DEFAULT_GRID = (256, 256)
 DEFAULT_CELL = 0.05
 DEPTH_DTYPE = "float16"
+DEFAULT_HOMES = "gibson"  # == crjax.scene.procedural.DEFAULT_HOMES
+LEGACY_HOMES = "compact"  # the homes of datasets whose manifest names no preset
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 
 SCENE_KEYS = ("scene_seed", "height", "material", "cell", "origin", "ceiling",
@@ -368,9 +371,9 @@ def code_hash(images: bool = False) -> str:
     return h.hexdigest()
 
 
-def _spec(config, seed, grid, cell, seeds, images, scenes_per_chunk) -> dict:
+def _spec(config, seed, grid, cell, seeds, images, scenes_per_chunk, homes) -> dict:
     return {"format_version": FORMAT_VERSION, "code": code_hash(images),
-            "config": config.to_dict(), "seed": seed,
+            "config": config.to_dict(), "seed": seed, "homes": homes,
             "grid": list(grid), "cell": cell, "max_dist": DEFAULT_MAX_DIST,
             "scene_seeds": seeds, "images": images,
             "depth_dtype": DEPTH_DTYPE if images else None,
@@ -393,6 +396,7 @@ def _new_manifest(spec: dict, fp: str, config: WalkConfig) -> dict:
     return {
         "format": FORMAT_NAME, "format_version": FORMAT_VERSION, "status": "incomplete",
         "fingerprint": fp, "code": spec["code"], "config": spec["config"], "seed": spec["seed"],
+        "homes": spec["homes"],
         "grid": spec["grid"], "cell": spec["cell"], "max_dist": spec["max_dist"],
         "walks_per_scene": config.walks_per_scene, "steps": config.steps,
         "images": spec["images"], "depth_dtype": spec["depth_dtype"],
@@ -439,7 +443,7 @@ def _spec_diff(old: Mapping, new: Mapping, prefix: str = "") -> list[str]:
 def _old_spec(m: Mapping) -> dict:
     return {"format_version": m.get("format_version"), "code": m.get("code"),
             "config": m.get("config"),
-            "seed": m.get("seed"), "grid": m.get("grid"), "cell": m.get("cell"),
+            "seed": m.get("seed"), "homes": m.get("homes", LEGACY_HOMES), "grid": m.get("grid"), "cell": m.get("cell"),
             "max_dist": m.get("max_dist"),
             "scene_seeds": {k: v.get("scene_seeds") for k, v in m.get("splits", {}).items()},
             "images": m.get("images"), "depth_dtype": m.get("depth_dtype"),
@@ -487,7 +491,9 @@ def _format_text(manifest: Mapping) -> str:
     counts = ", ".join(f"{k} {v['num_scenes']}" for k, v in manifest["splits"].items())
     g = manifest["grid"]
     head = (f"# crjax random-walk dataset (format {FORMAT_NAME} v{FORMAT_VERSION})\n\n"
-            f"Scenes per split: {counts}. Grid {g[0]} x {g[1]} cells of {manifest['cell']} m; "
+            f"Scenes per split: {counts}, procedural homes "
+            f"{manifest.get('homes', LEGACY_HOMES)!r}. Grid {g[0]} x {g[1]} cells of "
+            f"{manifest['cell']} m; "
             f"{manifest['walks_per_scene']} walks of {manifest['steps']} steps per scene; "
             f"images: {'yes' if manifest['images'] else 'no'}; "
             f"{manifest['scenes_per_chunk']} scenes per chunk.\n"
@@ -496,23 +502,24 @@ def _format_text(manifest: Mapping) -> str:
 
 
 # ------------------------------------------------------------------ generation
-def _make_scene(seed: int, grid: tuple[int, int], cell: float, radius: float) -> Scene:
+def _make_scene(seed: int, grid: tuple[int, int], cell: float, radius: float,
+                homes: str) -> Scene:
     """The procedural scene of `seed` (module-level so tests can substitute it)."""
     from .scene import procedural
 
     return procedural.procedural_scene(int(seed), grid=grid, cell=cell, agent_radius=radius,
-                                       max_dist=DEFAULT_MAX_DIST)
+                                       max_dist=DEFAULT_MAX_DIST, homes=homes)
 
 
 def _chunk_arrays(seeds: list[int], key, config: WalkConfig, grid, cell, scenes_per_chunk,
-                  images: bool) -> dict[str, np.ndarray]:
+                  images: bool, homes: str) -> dict[str, np.ndarray]:
     import jax
     import jax.numpy as jnp
 
     from .walk import rollout
 
     radius = config.agent.radius
-    scenes = [_make_scene(s, grid, cell, radius) for s in seeds]
+    scenes = [_make_scene(s, grid, cell, radius, homes) for s in seeds]
     per = [scene_arrays(sc) for sc in scenes]
     arrays: dict[str, np.ndarray] = {"scene_seed": np.asarray(seeds, np.int64)}
     for k in SCENE_KEYS[1:]:
@@ -544,15 +551,18 @@ def _chunk_arrays(seeds: list[int], key, config: WalkConfig, grid, cell, scenes_
 
 
 def generate(out_dir: str | os.PathLike, *, splits: Mapping[str, int] | None = None,
-             grid: int | tuple[int, int] = DEFAULT_GRID, cell: float = DEFAULT_CELL,
+             grid: int | tuple[int, int] | None = None, cell: float = DEFAULT_CELL,
              config: WalkConfig = WalkConfig(), seed: int = 0, images: bool = False,
-             force: bool = False, progress: bool = True, scenes_per_chunk: int = 8) -> Path:
+             force: bool = False, progress: bool = True, scenes_per_chunk: int = 8,
+             homes: str = DEFAULT_HOMES) -> Path:
     """Generate (or resume, or verify) a random-walk dataset in `out_dir`; returns its path.
 
     splits: {"train": n, "val": n, "test": n} scene counts (default `DEFAULT_SPLITS`, the
     paper's 360/35/35; omitted splits are absent). Scene i of a split is the
-    procedural home `split_seeds(split, n)[i]` on a `grid` of `cell` m cells, built for
-    `config.agent.radius`. config: the walks (default 10 walks of 500 steps per scene).
+    procedural home `split_seeds(split, n)[i]` of preset `homes`
+    (`crjax.scene.procedural.PRESETS`: 'gibson', the default, or 'compact') on a `grid`
+    of `cell` m cells (default: the preset's grid, `HomeStyle.grid`: 288 x 288 for gibson,
+    256 x 256 for compact), built for `config.agent.radius`. config: the walks (default 10 walks of 500 steps per scene).
     seed: base of the walk keys. images: also store RGB-D frames for every step
     (rendered from scene + pose; large). scenes_per_chunk: scenes per `.npz` file.
 
@@ -564,17 +574,22 @@ def generate(out_dir: str | os.PathLike, *, splits: Mapping[str, int] | None = N
     the problem for invalid arguments.
     """
     splits = DEFAULT_SPLITS if splits is None else splits
+    from .scene import procedural
+
+    try:
+        style = procedural.home_style(homes)
+    except ValueError as e:
+        raise DatasetError(str(e)) from None
+    grid = style.grid if grid is None else grid
     splits, grid, cell, seed, spc = _check_args(splits, grid, cell, config, seed,
                                                 scenes_per_chunk)
     images = bool(images or config.render)
     config = dataclasses.replace(config, render=images)
-    from .scene import procedural
-
     try:
         seeds = {k: [int(s) for s in procedural.split_seeds(k, n)] for k, n in splits.items()}
     except ValueError as e:
         raise DatasetError(str(e)) from None
-    spec = _spec(config, seed, grid, cell, seeds, images, spc)
+    spec = _spec(config, seed, grid, cell, seeds, images, spc, homes)
     fp = fingerprint(spec)
 
     out = Path(out_dir)
@@ -655,7 +670,7 @@ def generate(out_dir: str | os.PathLike, *, splits: Mapping[str, int] | None = N
                 if key is None:
                     key = split_key(seed, name)
                 chunk_seeds = info["scene_seeds"][c["first"]:c["first"] + c["count"]]
-                arrays = _chunk_arrays(chunk_seeds, key, config, grid, cell, spc, images)
+                arrays = _chunk_arrays(chunk_seeds, key, config, grid, cell, spc, images, homes)
                 write_npz(out / rel, arrays)
                 record(rel)
                 save_manifest()

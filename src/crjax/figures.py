@@ -17,7 +17,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .plots import _new_figure, _save
+from .plots import new_figure, save_png
 
 STEP = 0.25
 
@@ -44,7 +44,7 @@ def fig3_collision_maps(first_step: np.ndarray, headings: Sequence[float],
     navigable or the predicted-free ones; the others are left blank); covered: (n, n)."""
     A = len(headings)
     cols = A + (1 if image is not None else 0)
-    fig = _new_figure(2.6 * cols, 3.0)
+    fig = new_figure(2.6 * cols, 3.0)
     axes = np.atleast_1d(fig.subplots(1, cols))
     ext = _extent(square_near, square_size)
     k = 0
@@ -63,7 +63,7 @@ def fig3_collision_maps(first_step: np.ndarray, headings: Sequence[float],
     fig.colorbar(im, ax=list(axes[k:]), shrink=0.8, label="first step with P > eps")
     if title:
         fig.suptitle(title)
-    return _save(fig, path, 100)
+    return save_png(fig, path, 100)
 
 
 def _arrow(ax, heading, near, size):
@@ -85,7 +85,7 @@ def fig4_distance_functions(rows: Sequence[dict], path: str | os.PathLike, *,
         g = np.concatenate([np.asarray(r["gt"])[np.asarray(r["covered"], bool)] for r in rows])
         top = float(np.nanmax(g)) if g.size and np.isfinite(g).any() else 0.0
         vmax = max(0.5, 0.25 * np.ceil(top / 0.25))
-    fig = _new_figure(2.6 * cols, 2.6 * len(rows))
+    fig = new_figure(2.6 * cols, 2.6 * len(rows))
     axes = np.array(fig.subplots(len(rows), cols)).reshape(len(rows), cols)
     ext = _extent(square_near, square_size)
     im = None
@@ -104,7 +104,7 @@ def fig4_distance_functions(rows: Sequence[dict], path: str | os.PathLike, *,
         if r == 0:
             axes[r, 0].set_title("input frame", fontsize=9)
     fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.6, label="distance function (m)")
-    return _save(fig, path, 100)
+    return save_png(fig, path, 100)
 
 
 def fig5_distributions(probs: np.ndarray, titles: Sequence[str], path: str | os.PathLike,
@@ -112,7 +112,7 @@ def fig5_distributions(probs: np.ndarray, titles: Sequence[str], path: str | os.
     """Fig. 5: P(t | alpha) heat maps: probs (P, A, K) for P points (rows alpha, columns
     t, last column "K-1 or more")."""
     P, A, K = probs.shape
-    fig = _new_figure(3.0 * P, 3.0)
+    fig = new_figure(3.0 * P, 3.0)
     axes = np.atleast_1d(fig.subplots(1, P))
     deg = np.degrees(np.asarray(headings))
     im = None
@@ -124,14 +124,14 @@ def fig5_distributions(probs: np.ndarray, titles: Sequence[str], path: str | os.
         if p == 0:
             axes[p].set_ylabel("heading alpha (deg)")
     fig.colorbar(im, ax=list(axes), shrink=0.8, label="P(t | alpha)")
-    return _save(fig, path, 100)
+    return save_png(fig, path, 100)
 
 
 def fig6_neighbours(queries: Sequence[dict], path: str | os.PathLike) -> str:
     """Fig. 6: nearest neighbours: each query dict(image, pixel (2,), label, neighbours:
     [dict(image, pixel, label, divergence)])."""
     k = max(len(q["neighbours"]) for q in queries)
-    fig = _new_figure(2.2 * (k + 1), 2.4 * len(queries))
+    fig = new_figure(2.2 * (k + 1), 2.4 * len(queries))
     axes = np.array(fig.subplots(len(queries), k + 1)).reshape(len(queries), k + 1)
     for r, q in enumerate(queries):
         items = [dict(q, divergence=None)] + list(q["neighbours"])
@@ -146,7 +146,7 @@ def fig6_neighbours(queries: Sequence[dict], path: str | os.PathLike) -> str:
                     mec="#ff2a2a", mew=2)
             t = ("query: " if c == 0 else f"JS {it['divergence']:.3f}: ") + str(it.get("label", ""))
             ax.set_title(t, fontsize=8)
-    return _save(fig, path, 100)
+    return save_png(fig, path, 100)
 
 
 def fig7_egocentric(images: np.ndarray, probs: np.ndarray, gt: np.ndarray,
@@ -154,7 +154,7 @@ def fig7_egocentric(images: np.ndarray, probs: np.ndarray, gt: np.ndarray,
     """Fig. 7: egocentric predictions on 32 x 32 frames: images (N,32,32,3), probs
     (N, 3, K) for the next actions left / forward / right, gt and predicted DF (N,) m."""
     N, _, K = probs.shape
-    fig = _new_figure(2.2 * N, 4.2)
+    fig = new_figure(2.2 * N, 4.2)
     axes = np.array(fig.subplots(2, N)).reshape(2, N)
     colors = ("#2ca02c", "#1f77b4", "#d62728")
     names = ("left", "forward", "right")
@@ -168,4 +168,4 @@ def fig7_egocentric(images: np.ndarray, probs: np.ndarray, gt: np.ndarray,
         if i == 0:
             axes[1, i].set_ylabel("P(t | action)")
             axes[1, i].legend(fontsize=7)
-    return _save(fig, path, 100)
+    return save_png(fig, path, 100)

@@ -489,7 +489,7 @@ def figure_2(path: str | os.PathLike, free=None, probs=DEFAULT_PROBS, locations=
     the min and mean estimates against the number of independent samples per (cell,
     heading), sampled (solid) and exact (dashed), and their mean absolute errors.
     Writes the PNG atomically and returns the path."""
-    from .plots import _new_figure, _save
+    from .plots import new_figure, save_png
 
     free = fig2_map() if free is None else _check_free(free)
     locations = FIG2_LOCATIONS if locations is None else tuple(tuple(x) for x in locations)
@@ -497,7 +497,7 @@ def figure_2(path: str | os.PathLike, free=None, probs=DEFAULT_PROBS, locations=
     dt = distance_transform(free)
     conv = convergence_curves(free, probs, sample_counts, key)
 
-    fig = _new_figure(15, 7.5)
+    fig = new_figure(15, 7.5)
     gs = fig.add_gridspec(2, 4, height_ratios=[1.1, 1], hspace=0.45, wspace=0.42)
     ax = fig.add_subplot(gs[0, 0])
     ax.imshow(free, origin="lower", cmap="gray", vmin=0, vmax=1, interpolation="nearest")
@@ -548,4 +548,4 @@ def figure_2(path: str | os.PathLike, free=None, probs=DEFAULT_PROBS, locations=
         if i == 0:
             ax.set_ylabel("probability")
             ax.legend(title="heading", fontsize=7)
-    return _save(fig, path, dpi)
+    return save_png(fig, path, dpi)

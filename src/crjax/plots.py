@@ -17,14 +17,15 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["contact_sheet", "topdown", "scene_image", "training_curves"]
+__all__ = ["contact_sheet", "topdown", "scene_image", "training_curves", "new_figure", "save_png"]
 
 _WALK_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#17becf", "#e377c2",
                 "#8c564b", "#bcbd22", "#7f7f7f", "#d62728")
 _COLLISION_COLOR = "#e8151b"
 
 
-def _new_figure(w: float, h: float):
+def new_figure(w: float, h: float):
+    """A matplotlib Figure of w x h inches on its own Agg canvas (no pyplot state)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -33,7 +34,8 @@ def _new_figure(w: float, h: float):
     return fig
 
 
-def _save(fig, path: str | os.PathLike, dpi: int) -> str:
+def save_png(fig, path: str | os.PathLike, dpi: int) -> str:
+    """Write `fig` as a PNG at `path` atomically (byte-stable metadata); returns the path."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, facecolor="white", bbox_inches="tight",
                 pad_inches=0.08, metadata={"Software": None})
@@ -77,7 +79,7 @@ def contact_sheet(frames: Any, path: str | os.PathLike, ncols: int = 8,
     top = 0.45 if suptitle else 0.0
     bottom = 0.55 if scalar else 0.0
     total_h = ch * nrows + top + bottom
-    fig = _new_figure(cw * ncols, total_h)
+    fig = new_figure(cw * ncols, total_h)
     if scalar:
         finite = frames[np.isfinite(frames)]
         vmax = float(finite.max()) if vmax is None and finite.size else (vmax or 1.0)
@@ -119,7 +121,7 @@ def contact_sheet(frames: Any, path: str | os.PathLike, ncols: int = 8,
             cb.set_label(label, fontsize=8)
     if suptitle:
         fig.suptitle(suptitle, fontsize=10, y=1.0 - 0.12 / total_h, va="top")
-    return _save(fig, path, dpi)
+    return save_png(fig, path, dpi)
 
 
 # ------------------------------------------------------------------ top-down maps
@@ -228,7 +230,7 @@ def topdown(scene: Any, trajectories: Any, path: str | os.PathLike, max_walks: i
     aspect = max((y1 - y0) / max(x1 - x0, 1) for y0, y1, x0, x1 in sizes)
     pw = 4.2
     ph = min(max(pw * aspect, 2.0), 8.0)
-    fig = _new_figure(pw * ns + 0.4, ph + 0.9)
+    fig = new_figure(pw * ns + 0.4, ph + 0.9)
     axes = fig.subplots(1, ns, squeeze=False)[0]
     fig.subplots_adjust(left=0.02 + 0.05 / ns, right=0.99, top=1 - 0.35 / (ph + 0.9),
                         bottom=0.75 / (ph + 0.9), wspace=0.18)
@@ -289,7 +291,7 @@ def topdown(scene: Any, trajectories: Any, path: str | os.PathLike, max_walks: i
                 mpatches.Patch(color=(0.55, 0.42, 0.30), label="furniture (darker = taller)")]
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8,
                    frameon=False, bbox_to_anchor=(0.5, 0.0))
-    return _save(fig, path, dpi)
+    return save_png(fig, path, dpi)
 
 
 def training_curves(metrics_jsonl: str | os.PathLike, path: str | os.PathLike,
@@ -306,7 +308,7 @@ def training_curves(metrics_jsonl: str | os.PathLike, path: str | os.PathLike,
                 recs.append(json.loads(line))
     tr = [r for r in recs if r.get("kind") == "train"]
     va = [r for r in recs if r.get("kind") == "val"]
-    fig = _new_figure(10, 3.6)
+    fig = new_figure(10, 3.6)
     ax1, ax2 = fig.subplots(1, 2, gridspec_kw={"wspace": 0.5})
     if tr:
         steps = np.array([r["step"] for r in tr])
@@ -334,4 +336,4 @@ def training_curves(metrics_jsonl: str | os.PathLike, path: str | os.PathLike,
     ax2.set_title("validation (fixed frames and points)")
     if title:
         fig.suptitle(title)
-    return _save(fig, path, 100)
+    return save_png(fig, path, 100)

@@ -38,6 +38,7 @@ from .core import (DEFAULT_AGENT_RADIUS, DEFAULT_CEILING, DEFAULT_CELL,
                    DEFAULT_FLOOR_CLEARANCE, Scene, make_scene)
 
 __all__ = ["SPLITS", "split_seeds", "generate_home", "procedural_scene", "procedural_scenes",
+           "HomeStyle", "PRESETS", "DEFAULT_HOMES", "home_style",
            "HomeLayout", "Room", "Doorway", "Furniture", "navigable_cells", "min_grid_cells"]
 
 # ----------------------------------------------------------------------------- seeds
@@ -59,6 +60,64 @@ def split_seeds(split: str, n: int, start: int = 0) -> list[int]:
                          f"range of {_SPLIT_SIZE} seeds")
     base = _SPLIT_BASE[split]
     return list(range(base + start, base + start + n))
+
+
+# ----------------------------------------------------------------------------- styles
+@dataclass(frozen=True)
+class HomeStyle:
+    """The knobs of the generator that make one kind of home (a named preset of `PRESETS`).
+
+    grid: the grid side (cells) datasets of these homes use by default. fill: smallest footprint side as a fraction of the grid's (the side is uniform in
+    [fill, 1] of it). room_area: m^2 per room, lo..hi (the target room count is the
+    footprint's area over a uniform draw from it), clipped to `rooms` (lo, hi).
+    l_shape: probability of an L-shaped footprint. hall: probability of a hallway (homes
+    of >= 4 rooms); hall_width, door_width: (lo, hi) m. loops: probability that each
+    adjacency beyond the spanning tree also gets a doorway. open_plan: probability that a
+    doorway between two rooms of `open_kinds` is a wide opening of at least `open_min`
+    of the shared wall. free_standing: probability that a piece placed "anywhere" stands
+    free of the walls. programs: the furniture programs per room type (`_PROGRAMS` key).
+    """
+    name: str
+    grid: int = 256
+    fill: float = 0.6
+    room_area: tuple[float, float] = (9.0, 20.0)
+    rooms: tuple[int, int] = (3, 8)
+    l_shape: float = 0.4
+    hall: float = 0.75
+    hall_width: tuple[float, float] = (1.0, 1.6)
+    door_width: tuple[float, float] = (0.8, 1.2)
+    loops: float = 0.2
+    open_plan: float = 0.35
+    open_kinds: tuple[str, ...] = ("living", "kitchen", "hall")
+    open_min: float = 0.5
+    free_standing: float = 0.35
+    programs: str = "compact"
+
+
+PRESETS = {
+    # larger, open homes whose evaluation-square statistics match the paper's Gibson
+    # figures (`crjax stats`): big rooms, open-plan living areas, few hallways, furniture
+    # along the walls
+    "gibson": HomeStyle("gibson", grid=288, fill=0.85, room_area=(14.0, 28.0), rooms=(4, 8),
+                        l_shape=0.3, hall=0.3, hall_width=(1.2, 1.8), door_width=(0.9, 1.3),
+                        loops=0.4, open_plan=0.6,
+                        open_kinds=("living", "kitchen", "hall", "study"), open_min=0.5,
+                        free_standing=0.1, programs="open"),
+    # the original built-in homes: small rooms, hallways, furniture anywhere
+    "compact": HomeStyle("compact"),
+}
+DEFAULT_HOMES = "gibson"
+
+
+def home_style(homes: str | HomeStyle) -> HomeStyle:
+    """The `HomeStyle` of a preset name (or the style itself); ValueError naming the
+    presets for an unknown name."""
+    if isinstance(homes, HomeStyle):
+        return homes
+    if homes not in PRESETS:
+        raise ValueError(f"unknown home preset {homes!r}; the presets are "
+                         f"{', '.join(PRESETS)}")
+    return PRESETS[homes]
 
 
 # ----------------------------------------------------------------------------- layout
@@ -184,19 +243,21 @@ def _intersects(a, b) -> bool:
 
 
 class _Ctx:
-    """Per-home constants in cells."""
+    """Per-home constants in cells, and the home style."""
 
-    def __init__(self, rng: np.random.Generator, cell: float, ceiling: float, radius: float):
+    def __init__(self, rng: np.random.Generator, cell: float, ceiling: float, radius: float,
+                 style: HomeStyle):
         self.rng = rng
+        self.style = style
         self.cell = cell
         self.ceiling = ceiling
         self.radius = radius
         self.t = max(1, int(round(rng.uniform(0.10, 0.15) / cell)))
         self.min_room = _min_room(cell)
-        self.hall_min = int(math.ceil(1.0 / cell))
-        self.hall_max = max(self.hall_min, int(math.floor(1.6 / cell)))
-        self.door_min = int(math.ceil(0.8 / cell))
-        self.door_max = max(self.door_min, int(math.floor(1.2 / cell)))
+        self.hall_min = int(math.ceil(style.hall_width[0] / cell))
+        self.hall_max = max(self.hall_min, int(math.floor(style.hall_width[1] / cell)))
+        self.door_min = int(math.ceil(style.door_width[0] / cell))
+        self.door_max = max(self.door_min, int(math.floor(style.door_width[1] / cell)))
         self.jamb = max(1, int(round(0.05 / cell)))
         self.zone_depth = int(math.ceil(0.7 / cell))
         self.zone_margin = int(round(0.1 / cell))
@@ -238,15 +299,15 @@ def _split_pos(ctx: _Ctx, rect, axis: int, lo_size: int, hi_size: int) -> int | 
 
 def _floor_plan(ctx: _Ctx, box) -> tuple[list[tuple], list[bool]]:
     """Rooms (interior rects) and hallway flags partitioning the footprint interior `box`."""
-    rng, t, mr = ctx.rng, ctx.t, ctx.min_room
+    rng, t, mr, st = ctx.rng, ctx.t, ctx.min_room, ctx.style
     leaves: list[tuple] = [box]
     hall: list[bool] = [False]
     ih, iw = _dims(box)
     area = ih * iw * ctx.cell ** 2
-    target = int(np.clip(round(area / rng.uniform(9.0, 20.0)), 3, 8))
+    target = int(np.clip(round(area / rng.uniform(*st.room_area)), *st.rooms))
 
     # L shape: split along the long axis, then shorten one side across the other axis
-    if rng.random() < 0.4:
+    if rng.random() < st.l_shape:
         axis = 1 if iw >= ih else 0
         other = 1 - axis
         pos = _split_pos(ctx, box, axis, mr, mr)
@@ -267,7 +328,7 @@ def _floor_plan(ctx: _Ctx, box) -> tuple[list[tuple], list[bool]]:
                 leaves, hall = [a, tuple(b)], [False, False]
 
     # hallway along the long axis of the largest region, possibly with an end room
-    if target >= 4 and rng.random() < 0.75:
+    if target >= 4 and rng.random() < st.hall:
         i = int(np.argmax([_dims(r)[0] * _dims(r)[1] for r in leaves]))
         reg = leaves[i]
         h, w = _dims(reg)
@@ -384,13 +445,14 @@ def _doors(ctx: _Ctx, rooms, hall, kinds):
             rest.append(e)
     if len({_find(parent, i) for i in range(len(rooms))}) != 1:
         return None
-    chosen += [e for e in rest if rng.random() < 0.2]
+    st = ctx.style
+    chosen += [e for e in rest if rng.random() < st.loops]
     doors = []
     for (i, j, along, lo, hi, o0, o1) in chosen:
         span = o1 - o0 - 2 * ctx.jamb
-        open_plan = {kinds[i], kinds[j]} <= {"living", "kitchen", "hall"} and rng.random() < 0.35
+        open_plan = {kinds[i], kinds[j]} <= set(st.open_kinds) and rng.random() < st.open_plan
         if open_plan:
-            w = int(rng.integers(min(span, max(ctx.door_min, span // 2)), span + 1))
+            w = int(rng.integers(min(span, max(ctx.door_min, int(span * st.open_min))), span + 1))
         else:
             w = int(rng.integers(ctx.door_min, min(ctx.door_max, span) + 1))
         d0 = int(rng.integers(o0 + ctx.jamb, o1 - ctx.jamb - w + 1))
@@ -619,7 +681,7 @@ _COUNTER = ((lambda c: _g_counter(c, True), "corner"), (lambda c: _g_counter(c, 
             (lambda c: _g_counter(c, False, True), "wall"))
 _DINING = ((_g_dining, "free"), (lambda c: _g_dining(c, True), "wall"))
 _BED = ((_g_bed, "wall"), (_g_bed_side, "wall"), (lambda c: _g_bed(c, True), "wall"))
-_PROGRAMS = {
+_COMPACT = {
     "living": [(_one(_g_couch, "wall"), 1.0), (_one(_g_armchair, "any"), 0.6),
                (_one(_g_sideboard, "wall"), 0.7), (_one(_g_shelf, "wall"), (0, 2)),
                (_one(_g_plant, "corner"), (0, 2)), (_one(_g_plant, "free"), 0.3),
@@ -639,6 +701,26 @@ _PROGRAMS = {
              (_one(_g_console, "wall"), 0.5), (_one(_g_plant, "corner"), 0.4),
              (_one(_g_clutter, "wall"), (0, 2))],
 }
+# open homes: most pieces against the walls, little clutter, dining tables the only
+# free-standing groups
+_OPEN = {
+    "living": [(_one(_g_couch, "wall"), 1.0), (_one(_g_armchair, "wall"), 0.5),
+               (_one(_g_sideboard, "wall"), 0.6), (_one(_g_shelf, "wall"), (0, 2)),
+               (_one(_g_plant, "corner"), (0, 2)), (_DINING, 0.4),
+               (_one(_g_clutter, "wall"), (0, 1))],
+    "kitchen": [(_COUNTER, 1.0), (_DINING, 0.5), (_one(_g_shelf, "wall"), 0.2),
+                (_one(_g_plant, "corner"), 0.2), (_one(_g_clutter, "wall"), (0, 1))],
+    "bedroom": [(_BED, 1.0), (_one(_g_wardrobe, "wall"), 0.8), (_one(_g_desk, "wall"), 0.3),
+                (_one(_g_shelf, "wall"), 0.2), (_one(_g_plant, "corner"), 0.2),
+                (_one(_g_clutter, "wall"), (0, 2))],
+    "bathroom": _COMPACT["bathroom"],
+    "study": [(_one(_g_desk, "wall"), 1.0), (_one(_g_shelf, "wall"), (1, 2)),
+              (_one(_g_armchair, "wall"), 0.4), (_one(_g_plant, "corner"), 0.3),
+              (_one(_g_clutter, "wall"), (0, 1))],
+    "hall": [(_one(_g_shelf, "wall"), 0.2), (_one(_g_console, "wall"), 0.3),
+             (_one(_g_plant, "corner"), 0.3)],
+}
+_PROGRAMS = {"compact": _COMPACT, "open": _OPEN}
 
 
 class _RoomPlacer:
@@ -691,7 +773,8 @@ class _RoomPlacer:
         if not corner_ok and mode == "corner":
             mode = "wall"
         for _ in range(tries):
-            m = mode if mode != "any" else ("free" if rng.random() < 0.35 else "wall")
+            m = mode if mode != "any" else (
+                "free" if rng.random() < ctx.style.free_standing else "wall")
             side = int(rng.integers(0, 4))
             mirror = bool(rng.random() < 0.5)
             wall_len = (rx1 - rx0) if side < 2 else (ry1 - ry0)
@@ -751,7 +834,7 @@ def _furnish(ctx: _Ctx, rooms, kinds, doors):
     groups = []  # (room, [(box, h, m, kind)])
     for ri, (rect, kind) in enumerate(zip(rooms, kinds)):
         placer = _RoomPlacer(ctx, rect, zones[ri])
-        for alternatives, how in _PROGRAMS[kind]:
+        for alternatives, how in _PROGRAMS[ctx.style.programs][kind]:
             if isinstance(how, tuple):
                 n = int(rng.integers(how[0], how[1] + 1))
             else:
@@ -815,8 +898,8 @@ def _draw(height, material, groups, keep):
 
 def generate_home(seed: int, grid: tuple[int, int] = (256, 256), cell: float = DEFAULT_CELL,
                   ceiling: float = DEFAULT_CEILING, *, agent_radius: float = DEFAULT_AGENT_RADIUS,
-                  return_layout: bool = False):
-    """One seeded random home on a `grid` of `cell` m cells.
+                  homes: str | HomeStyle = DEFAULT_HOMES, return_layout: bool = False):
+    """One seeded random home of preset `homes` (`PRESETS`) on a `grid` of `cell` m cells.
 
     Returns (height, material): float32 (H, W) occupied height in m (0 = open floor,
     walls and outside = `ceiling`) and int32 (H, W) material ids; with
@@ -833,8 +916,9 @@ def generate_home(seed: int, grid: tuple[int, int] = (256, 256), cell: float = D
     if min(gh, gw) < need:
         raise ValueError(f"grid {gh}x{gw} is too small for a home at cell {cell} m: each side "
                          f"needs at least {need} cells ({need * cell:.2f} m)")
+    style = home_style(homes)
     rng = np.random.default_rng(seed)
-    ctx = _Ctx(rng, float(cell), float(ceiling), float(agent_radius))
+    ctx = _Ctx(rng, float(cell), float(ceiling), float(agent_radius), style)
     t, mr = ctx.t, ctx.min_room
 
     doors = None
@@ -842,7 +926,7 @@ def generate_home(seed: int, grid: tuple[int, int] = (256, 256), cell: float = D
         full = min(gh, gw) < 2 * need or attempt >= 10  # small grids: use all of it
         size = []  # footprint (with outer walls) in cells, per axis
         for avail in (gh - 2, gw - 2):
-            lo = max(mr + 2 * t, int(0.6 * avail))
+            lo = max(mr + 2 * t, int(ctx.style.fill * avail))
             size.append(avail if full else int(rng.integers(lo, avail + 1)))
         oy = 1 + int(rng.integers(0, gh - 2 - size[0] + 1))
         ox = 1 + int(rng.integers(0, gw - 2 - size[1] + 1))
@@ -911,16 +995,17 @@ def generate_home(seed: int, grid: tuple[int, int] = (256, 256), cell: float = D
 
 # -------------------------------------------------------------------------- scenes
 def procedural_scene(seed: int, grid: tuple[int, int] = (256, 256), cell: float = DEFAULT_CELL,
-                     **make_scene_kwargs) -> Scene:
-    """`make_scene` of `generate_home(seed, grid, cell)`; `ceiling` and `agent_radius` in
-    the keyword arguments are used by both."""
+                     *, homes: str | HomeStyle = DEFAULT_HOMES, **make_scene_kwargs) -> Scene:
+    """`make_scene` of `generate_home(seed, grid, cell, homes=homes)`; `ceiling` and
+    `agent_radius` in the keyword arguments are used by both."""
     gen = {k: make_scene_kwargs[k] for k in ("ceiling", "agent_radius") if k in make_scene_kwargs}
-    height, material = generate_home(seed, grid, cell, **gen)
+    height, material = generate_home(seed, grid, cell, homes=homes, **gen)
     return make_scene(height, material, cell=cell, **make_scene_kwargs)
 
 
 def procedural_scenes(split: str, n: int, grid: tuple[int, int] = (256, 256),
-                      cell: float = DEFAULT_CELL, start: int = 0, **make_scene_kwargs) -> list[Scene]:
-    """Scenes for seeds `split_seeds(split, n, start)`."""
-    return [procedural_scene(s, grid, cell, **make_scene_kwargs)
+                      cell: float = DEFAULT_CELL, start: int = 0, *,
+                      homes: str | HomeStyle = DEFAULT_HOMES, **make_scene_kwargs) -> list[Scene]:
+    """Scenes of preset `homes` for seeds `split_seeds(split, n, start)`."""
+    return [procedural_scene(s, grid, cell, homes=homes, **make_scene_kwargs)
             for s in split_seeds(split, n, start)]
