@@ -36,9 +36,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="split the CPU into N XLA host devices, one per core by default, so "
                          "the batch axis is sharded over all cores (set before JAX starts)")
     args = ap.parse_args(argv)
-    if args.host_devices > 1 and "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
-        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
-                                   f" --xla_force_host_platform_device_count={args.host_devices}")
+    from .hostflags import set_xla_flags
+
+    set_xla_flags(host_devices=args.host_devices)
     import jax
 
     jax.config.update("jax_compilation_cache_dir", os.path.join(".cache", "jax"))

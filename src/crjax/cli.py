@@ -304,9 +304,12 @@ def cmd_train(args) -> int:
 
     cfg = TrainConfig.load(args.config, steps=args.steps)
     workdir = args.workdir or str(Path("out") / "train" / Path(args.config).stem)
+    from .evaluate.run import val_probe
+
     try:
         summary = train_and_evaluate(cfg, args.data, workdir, force=args.force,
-                                     progress=not args.no_progress)
+                                     progress=not args.no_progress,
+                                     probe=val_probe(cfg, args.data))
     except KeyboardInterrupt:
         print(f"interrupted; run the same command again to resume from the latest "
               f"checkpoint in {workdir}", file=sys.stderr)
@@ -480,8 +483,11 @@ def cmd_demo(args) -> int:
 
         cfg = demo_config(args.train_steps)
         run = out / "train"
+        from .evaluate.run import val_probe
+
         summary = train_and_evaluate(cfg, data, run, force=args.force,
-                                     progress=not args.no_progress)
+                                     progress=not args.no_progress,
+                                     probe=val_probe(cfg, data))
         p = plots.training_curves(run / METRICS_FILE, out / "training.png",
                                   title=f"demo: remote classification, {cfg.steps} steps")
         print(f"wrote {p}")
@@ -511,12 +517,11 @@ def cmd_bench(argv: Sequence[str]) -> int:
 # ------------------------------------------------------------------ entry point
 def use_all_cores() -> None:
     """Split the CPU into one XLA host device per core (before JAX starts), so rollouts
-    shard their batch axis over every core. Leaves an explicit XLA_FLAGS setting alone."""
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "jax" not in sys.modules and "xla_force_host_platform_device_count" not in flags:
-        n = os.cpu_count() or 1
-        if n > 1:
-            os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+    shard their batch axis over every core, and set crjax's CPU flags
+    (`crjax.hostflags`). Leaves explicit XLA_FLAGS settings alone."""
+    from .hostflags import set_xla_flags
+
+    set_xla_flags(host_devices=os.cpu_count() or 1)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

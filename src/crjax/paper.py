@@ -147,7 +147,7 @@ def stage_data(out: Path, scale: str, progress: bool) -> dict[str, Path]:
 def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
                progress: bool, timing: dict, save_timing) -> dict:
     """Train (or resume) and evaluate each run in turn, so partial results accumulate."""
-    from .evaluate.run import evaluate_run
+    from .evaluate.run import evaluate_run, val_probe
     from .train import train_and_evaluate
 
     res = {}
@@ -156,7 +156,9 @@ def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
         if not (wd / "final.json").is_file():
             _say(f"train {r.name} ({r.config} on {r.data})")
             t0 = time.perf_counter()
-            train_and_evaluate(load_config(r, scale), data[r.data], wd, progress=progress)
+            cfg = load_config(r, scale)
+            train_and_evaluate(cfg, data[r.data], wd, progress=progress,
+                               probe=val_probe(cfg, data[r.data]))
             timing[f"train {r.name}"] = timing.get(f"train {r.name}", 0.0) + time.perf_counter() - t0
             save_timing()
         f = wd / "eval" / "test_metrics.json"

@@ -17,7 +17,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["contact_sheet", "topdown", "scene_image", "training_curves", "new_figure", "save_png"]
+__all__ = ["contact_sheet", "topdown", "scene_image", "training_curves", "df_curve",
+           "new_figure", "save_png"]
 
 _WALK_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#17becf", "#e377c2",
                 "#8c564b", "#bcbd22", "#7f7f7f", "#d62728")
@@ -294,10 +295,26 @@ def topdown(scene: Any, trajectories: Any, path: str | os.PathLike, max_walks: i
     return save_png(fig, path, dpi)
 
 
+def df_curve(ax, val_records, label: str = "model", color: str = "#08519c",
+             zero: bool = True) -> None:
+    """Validation DF MAE per step (`evaluate.run.val_probe` records) on `ax`, with the
+    all-zero prediction's MAE on the same points as a dashed line."""
+    vs = [r["step"] for r in val_records]
+    ax.plot(vs, [r["df_mae"] for r in val_records], "o-", color=color, ms=3, label=label)
+    if zero and val_records:
+        ax.axhline(val_records[-1]["df_zero_mae"], color="#d62728", ls="--", lw=1,
+                   label="predict 0")
+    ax.set_xlabel("step")
+    ax.set_ylabel("val DF MAE (m)")
+    ax.set_title("validation DF MAE (decoded)")
+    ax.legend(fontsize=8)
+
+
 def training_curves(metrics_jsonl: str | os.PathLike, path: str | os.PathLike,
                     title: str = "") -> str:
-    """Training loss and learning rate per step, and validation NLL against the
-    label-frequency prior, from a run's metrics.jsonl (`crjax.train`)."""
+    """Training loss and learning rate per step, validation NLL against the
+    label-frequency prior and, where recorded, the decoded validation DF MAE against
+    predicting 0, from a run's metrics.jsonl (`crjax.train`)."""
     import json
 
     recs = []
@@ -308,8 +325,10 @@ def training_curves(metrics_jsonl: str | os.PathLike, path: str | os.PathLike,
                 recs.append(json.loads(line))
     tr = [r for r in recs if r.get("kind") == "train"]
     va = [r for r in recs if r.get("kind") == "val"]
-    fig = new_figure(10, 3.6)
-    ax1, ax2 = fig.subplots(1, 2, gridspec_kw={"wspace": 0.5})
+    has_df = any("df_mae" in r for r in va)
+    fig = new_figure(15 if has_df else 10, 3.6)
+    axes = fig.subplots(1, 3 if has_df else 2, gridspec_kw={"wspace": 0.5})
+    ax1, ax2 = axes[0], axes[1]
     if tr:
         steps = np.array([r["step"] for r in tr])
         loss = np.array([r["loss"] for r in tr])
@@ -334,6 +353,8 @@ def training_curves(metrics_jsonl: str | os.PathLike, path: str | os.PathLike,
         ax2.legend(fontsize=8)
         ax2.set_xlabel("step")
     ax2.set_title("validation (fixed frames and points)")
+    if has_df:
+        df_curve(axes[2], [r for r in va if "df_mae" in r])
     if title:
         fig.suptitle(title)
     return save_png(fig, path, 100)

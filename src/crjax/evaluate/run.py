@@ -616,10 +616,10 @@ def _train_mean_geom(camera, rc, ego, data_dir, n, seed, progress) -> dict:
             "train_points": count}
 
 
-def _calibrate(config, variables, data_dir, n, A, frames, seed, outputs_fn, progress) -> dict:
+def _calibrate(config, variables, val: SplitData, n, A, frames, seed, outputs_fn,
+               progress) -> dict:
     """The validation choices (epsilon, floorplan threshold) of a remote or egocentric
-    model, measured on `frames` seeded val frames."""
-    val = load_split_data(data_dir, "val")
+    model, measured on `frames` seeded frames of the val split `val`."""
     vf = eval_frames(val.shape, frames, seed, "val")
     parts: dict[str, list] = {}
     for out, valid in _predict(config, variables, val, vf, n, A, outputs_fn, "calibrate (val)",
@@ -685,6 +685,38 @@ def _calibrate(config, variables, data_dir, n, A, frames, seed, outputs_fn, prog
     cal["threshold"] = round(float(thr), 6)
     cal["val_iou"] = float(np.max(np.asarray(ious)))
     return cal
+
+
+def val_probe(config, data_dir, *, frames: int = 64, grid: int = 32, headings: int = 32,
+              seed: int = 0) -> Callable:
+    """A learning-curve probe for `train.train_and_evaluate(..., probe=...)`: fn(state) ->
+    {"df_mae", "df_zero_mae"} (+ "iou" for grid models) of the model in `state` on a
+    fixed set of `frames` val frames (`eval_frames(..., seed, "val")`), decoded on a
+    `grid` x `grid` grid with `headings` headings exactly as `evaluate_run` decodes, with
+    its decoding choices (epsilon, thresholds) made on these same frames (so the numbers
+    are slightly optimistic, equally at every step). df_zero_mae: predicting 0 on the same
+    points. The val split is loaded once, when the probe is made."""
+    val = load_split_data(data_dir, "val")
+    ego = config.task == "egocentric"
+    n = int(config.model_config().out_size) if config.task == "supervised" else int(grid)
+    A = 3 if ego else _num_headings(config, headings)
+    vf = eval_frames(val.shape, frames, seed, "val")
+    fn = _chance_fn(config.camera, config.replay_config(), ego, n, EVAL_BATCH)
+    total, count = 0.0, 0
+    for f, valid in _batches(vf, EVAL_BATCH):
+        s, c = fn(val.scenes, val.pose, f, valid)
+        total, count = total + float(s), count + int(c)
+    zero = total / max(count, 1)
+
+    def probe(state) -> dict:
+        cal = _calibrate(config, _variables(state), val, n, A, frames, seed, model_outputs,
+                         False)
+        out = {"df_mae": cal["val_mae"], "df_zero_mae": zero}
+        if "val_iou" in cal:
+            out["iou"] = cal["val_iou"]
+        return out
+
+    return probe
 
 
 @functools.partial(jax.jit, static_argnames=("cell",))
@@ -825,8 +857,8 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, g
     reused = cal is not None
     if cal is None:
         cal = {"settings": want}
-        cal.update(_calibrate(config, variables, data_dir, n, A, frames, seed, outputs_fn,
-                              progress))
+        cal.update(_calibrate(config, variables, load_split_data(data_dir, "val"), n, A,
+                              frames, seed, outputs_fn, progress))
         cal["chance"] = _train_mean(config, data_dir, n, seed, progress)
         _write_json(cal_file, cal)
     cp = _score_params(cal)

@@ -22,6 +22,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from .conv import Conv
 from .resnet import CONV_INIT
 
 
@@ -39,13 +40,13 @@ class FPN(nn.Module):
 
     @nn.compact
     def __call__(self, feats: Sequence[jnp.ndarray]) -> jnp.ndarray:
-        lat = [nn.Conv(self.dim, (1, 1), kernel_init=CONV_INIT, name=f"lateral{i}")(f)
+        lat = [Conv(self.dim, (1, 1), kernel_init=CONV_INIT, name=f"lateral{i}")(f)
                for i, f in enumerate(feats)]
         tops = [lat[-1]]
         for i in range(len(lat) - 2, -1, -1):
             tops.append(lat[i] + resize(tops[-1], lat[i].shape[1:3], "nearest"))
         tops = tops[::-1]  # finest first again
-        outs = [nn.Conv(self.dim, (3, 3), padding=((1, 1), (1, 1)), kernel_init=CONV_INIT,
+        outs = [Conv(self.dim, (3, 3), padding=((1, 1), (1, 1)), kernel_init=CONV_INIT,
                         name=f"output{i}")(p)
                 for i, p in enumerate(tops)]
         hw = outs[0].shape[1:3]

@@ -23,6 +23,8 @@ from typing import Sequence
 import flax.linen as nn
 import jax.numpy as jnp
 
+from .conv import Conv
+
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
@@ -64,13 +66,27 @@ class Norm(nn.Module):
         return nn.GroupNorm(num_groups=num_groups(x.shape[-1]), epsilon=1e-5)(x)
 
 
-def conv(features: int, kernel: int, stride: int = 1, name: str | None = None) -> nn.Conv:
-    """Bias-free conv with torchvision's symmetric padding kernel // 2."""
+def conv(features: int, kernel: int, stride: int = 1, name: str | None = None) -> Conv:
+    """Bias-free conv with torchvision's symmetric padding kernel // 2 (`conv.Conv`:
+    patches + matmul on CPU, XLA's convolution elsewhere)."""
     p = kernel // 2
-    return nn.Conv(features, (kernel, kernel), strides=(stride, stride),
-                   padding=((p, p), (p, p)), use_bias=False,
-                   kernel_init=CONV_INIT,
-                   name=name)
+    return Conv(features, (kernel, kernel), strides=(stride, stride),
+                padding=((p, p), (p, p)), use_bias=False, kernel_init=CONV_INIT, name=name)
+
+
+def max_pool_3x3_s2(x: jnp.ndarray) -> jnp.ndarray:
+    """3 x 3 max pool, stride 2, padding 1 (torchvision's stem pool), as a maximum over
+    three strided row slices, then three column slices: the values of `nn.max_pool`, and
+    a gradient of selects instead of XLA:CPU's select-and-scatter (about 5x faster on
+    the stem's 32 x 32 x 16 maps). Ties pass the gradient to both sides, as any jnp
+    maximum does; the stem's ties are ReLU zeros, whose gradient is 0 anyway."""
+    H, W = x.shape[1], x.shape[2]
+    xp = jnp.pad(x, ((0, 0), (1, 1), (1, 1), (0, 0)), constant_values=-jnp.inf)
+    oh, ow = (H - 1) // 2 + 1, (W - 1) // 2 + 1
+    r = [xp[:, i:i + 2 * (oh - 1) + 1:2] for i in range(3)]
+    r = jnp.maximum(jnp.maximum(r[0], r[1]), r[2])
+    c = [r[:, :, j:j + 2 * (ow - 1) + 1:2] for j in range(3)]
+    return jnp.maximum(jnp.maximum(c[0], c[1]), c[2])
 
 
 class BasicBlock(nn.Module):
@@ -112,7 +128,7 @@ class ResNet(nn.Module):
         if self.stem == "imagenet":
             x = conv(self.base_width, 7, 2, name="stem_conv")(x)
             x = nn.relu(Norm(self.norm, name="stem_norm")(x, train))
-            x = nn.max_pool(x, (3, 3), strides=(2, 2), padding=((1, 1), (1, 1)))
+            x = max_pool_3x3_s2(x)
         elif self.stem == "small":
             x = conv(self.base_width, 3, 1, name="stem_conv")(x)
             x = nn.relu(Norm(self.norm, name="stem_norm")(x, train))

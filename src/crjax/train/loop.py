@@ -199,11 +199,14 @@ def _mesh():
 def train_and_evaluate(config: TrainConfig, data_dir: str | Path, workdir: str | Path, *,
                        force: bool = False, progress: bool = True,
                        stop_after: int | None = None, tensorboard: bool = True,
-                       max_scenes: int | None = None, prefetch: int = 2) -> dict:
+                       max_scenes: int | None = None, prefetch: int = 2,
+                       probe: Callable | None = None) -> dict:
     """Train `config` on the dataset at `data_dir`, checkpointing into `workdir`.
 
     Resumes from the latest checkpoint. stop_after: return after this many optimiser
     steps in total (for tests and time-boxed runs; the final evaluation is skipped).
+    probe: fn(state) -> dict of extra validation numbers recorded with every evaluation
+    (`crjax.evaluate.run.val_probe`: the decoded val DF MAE; the CLI passes it).
     prefetch: batches in flight ahead of the step (>= 1; 2 keeps the step from ever
     waiting for its input on a 2-core CPU; results do not depend on it).
     Returns the final summary (also written to workdir/final.json)."""
@@ -284,6 +287,7 @@ def train_and_evaluate(config: TrainConfig, data_dir: str | Path, workdir: str |
                 t_log, n_log = now, 0
             if done % config.eval_every == 0 and done != config.steps:
                 last_eval = evaluate(config, state, val, prior, eval_step, eval_batch)
+                last_eval.update(probe(state) if probe is not None else {})
                 log.write(done, "val", last_eval)
             if done % config.checkpoint_every == 0 or done == end:
                 save_checkpoint(mngr, state, record)
@@ -295,6 +299,7 @@ def train_and_evaluate(config: TrainConfig, data_dir: str | Path, workdir: str |
                    "prior_logp": [float(x) for x in prior]}
         if summary["step"] >= config.steps:
             last_eval = evaluate(config, state, val, prior, eval_step, eval_batch)
+            last_eval.update(probe(state) if probe is not None else {})
             log.write(summary["step"], "val", last_eval)
             summary["val"] = last_eval
             if "nll" in last_eval:
