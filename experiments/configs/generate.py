@@ -70,6 +70,20 @@ def supervised(scale):
             **{k: base[k] for k in keep}, "shift_frac": 0.0}
 
 
+def depth(scale):
+    """The monocular depth network of the predicted-depthmap baseline (Table 1
+    "Predicted depthmap"): the remote configs' backbone, FPN, camera and schedule, L1 on
+    log depth against the renderer's depth of the training frames."""
+    base = remote("classification", False, scale)
+    model = {"kind": "depth", "base_width": base["model"]["base_width"],
+             "fpn_dim": base["model"]["fpn_dim"], "image_size": base["model"]["image_size"]}
+    keep = ("camera", "replay", "steps", "batch_frames", "checkpoint_every", "eval_every",
+            "log_every", "val_frames")
+    return {"comment": f"monocular depth network of the predicted-depthmap baseline, "
+                       f"{scale} scale", "task": "depth", "loss": "depth_l1", "model": model,
+            **{k: base[k] for k in keep}}
+
+
 def main():
     for scale in ("cpu", "paper"):
         out = HERE / scale
@@ -82,6 +96,7 @@ def main():
         for loss in EGO_LOSSES:
             files[f"egocentric_{loss}.json"] = egocentric(loss, scale)
         files["supervised.json"] = supervised(scale)
+        files["depth_prediction.json"] = depth(scale)
         for name, cfg in files.items():
             (out / name).write_text(json.dumps(cfg, indent=1) + "\n")
         print(f"{out}: {len(files)} configs")

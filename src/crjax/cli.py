@@ -183,7 +183,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", default="data", help="dataset directory (default data)")
     p.add_argument("--split", default="test", help="split to evaluate (default test)")
     p.add_argument("--frames", type=int, default=256, help="test frames (default 256)")
-    p.add_argument("--grid", type=int, default=64, help="evaluation grid n x n (default 64)")
+    p.add_argument("--grid", type=int, default=None,
+                   help="evaluation grid n x n (default 64; a supervised run: its own)")
     p.add_argument("--headings", type=int, default=32,
                    help="headings decoded per point (default 32)")
     p.add_argument("--seed", type=int, default=0, help="frame selection seed (default 0)")
@@ -198,10 +199,15 @@ def build_parser() -> argparse.ArgumentParser:
                                    "(report in OUT/report); re-run to resume.")
     p.add_argument("out", metavar="OUT", nargs="?", default="out/paper")
     p.add_argument("--scale", default="cpu", choices=("cpu", "paper", "tiny"),
-                   help="cpu (about 2.5 h on 2 cores), paper (the paper's sizes, GPU), tiny "
+                   help="cpu (at most 4 h on 2 cores), paper (the paper's sizes, GPU), tiny "
                         "(smoke test)")
+    p.add_argument("--homes", default="gibson", metavar="NAME", help=HOMES_HELP)
     p.add_argument("--frames", type=int, default=256, help="test frames per method")
-    p.add_argument("--grid", type=int, default=64, help="evaluation grid (n x n)")
+    p.add_argument("--grid", type=int, default=None,
+                   help="evaluation grid n x n (default the scale's: 64, tiny 16)")
+    p.add_argument("--budgets", default=None, metavar="N,N,...",
+                   help="step budgets of the budget study (default the scale's: cpu "
+                        "1500,3000,6000,12000; 'none' skips it)")
     p.add_argument("--report-only", action="store_true",
                    help="rebuild OUT/report from the results that exist (a partial run)")
     p.add_argument("--no-progress", action="store_true")
@@ -337,9 +343,23 @@ def cmd_eval(args) -> int:
 def cmd_paper(args) -> int:
     from .paper import run_paper
 
+    budgets = None
+    if args.budgets is not None:
+        try:
+            budgets = () if args.budgets == "none" else tuple(
+                int(v) for v in args.budgets.split(","))
+        except ValueError:
+            raise CLIError(f"--budgets must be N,N,... or 'none' (got {args.budgets!r})") from None
+        if any(b < 1 for b in budgets):
+            raise CLIError(f"--budgets must be positive step counts (got {args.budgets!r})")
     try:
         rep = run_paper(args.out, scale=args.scale, frames=args.frames, grid=args.grid,
-                        progress=not args.no_progress, report_only=args.report_only)
+                        homes=args.homes, progress=not args.no_progress,
+                        report_only=args.report_only, budgets=budgets)
+    except ValueError as e:
+        if isinstance(e, _expected_errors()):
+            raise
+        raise CLIError(str(e)) from None
     except KeyboardInterrupt:
         print(f"interrupted; run the same command again to resume ({args.out})",
               file=sys.stderr)

@@ -48,6 +48,7 @@ PUBLISHED = {
     "l1_nonoise": dict(mae=0.11, rmse=0.22, within=0.83, iou=0.49),
     "supervised": dict(mae=0.08, rmse=0.19, within=0.90, iou=0.66),
     "depthmap": dict(mae=0.09, rmse=0.20, within=0.87, iou=0.57),
+    "depth_pred": dict(mae=0.16, rmse=0.32, within=0.75, iou=0.27),
     "ego_cls": dict(mae=0.58, rmse=0.79, within=0.36, overestimate=0.60),
     "ego_l1": dict(mae=0.96, rmse=1.14, within=0.20, overestimate=0.90),
 }
@@ -75,28 +76,57 @@ RUNS = (  # in the order they are trained (the most telling first, for partial r
     Run("l1_nonoise", "remote_regression_l1.json", "nonoise", "Regression-L1", "yes", "no"),
     Run("l2", "remote_regression_l2.json", "noise", "Regression-L2", "yes", "yes"),
     Run("l2_noangle", "remote_regression_l2_noangle.json", "noise", "Regression-L2", "no", "yes"),
+    Run("depth_pred", "depth_prediction.json", "nonoise", "Predicted depthmap", "-", "no"),
 )
 EGO_RUNS = (
     Run("ego_cls", "egocentric_classification.json", "ego", "Classification", "-", "yes"),
     Run("ego_l1", "egocentric_regression_l1.json", "ego", "Regression-L1", "-", "yes"),
 )
 TABLE1_ORDER = ("cls_noangle", "l1_noangle", "l2_noangle", "cls", "l1", "l2", "free_space",
-                "cls_nonoise", "l1_nonoise", "supervised", "depthmap")
+                "cls_nonoise", "l1_nonoise", "supervised", "depthmap", "depth_pred")
+
+
+@dataclasses.dataclass(frozen=True)
+class Scale:
+    """configs: the folder of experiments/configs/ the runs' configs come from (tiny
+    shrinks the cpu ones); grid: the evaluation grid (n x n), which is also the
+    supervised model's output size at this scale."""
+    configs: str
+    grid: int
+
+
+SCALES = {"cpu": Scale("cpu", 64), "paper": Scale("paper", 64), "tiny": Scale("cpu", 16)}
 
 
 def _configs_dir(scale: str) -> Path:
-    return Path(__file__).resolve().parents[2] / "experiments" / "configs" / (
-        "cpu" if scale == "tiny" else scale)
+    return Path(__file__).resolve().parents[2] / "experiments" / "configs" / SCALES[scale].configs
 
 
-def _data_specs(scale: str) -> dict:
+def check_scale(scale: str, grid: int | None) -> int:
+    """The evaluation grid of a suite at `scale` (`grid`, default the scale's own);
+    ValueError naming the mismatch, before anything is trained, if a run's model cannot
+    be evaluated on it (the supervised model predicts its own out_size x out_size grid)."""
+    if scale not in SCALES:
+        raise ValueError(f"scale must be one of {', '.join(SCALES)} (got {scale!r})")
+    n = SCALES[scale].grid if grid is None else int(grid)
+    for r in RUNS + EGO_RUNS:
+        cfg = load_config(r, scale)
+        if cfg.task == "supervised" and cfg.model_config().out_size != n:
+            size = cfg.model_config().out_size
+            raise ValueError(f"the supervised model of scale {scale!r} predicts a {size} x "
+                             f"{size} floorplan; evaluate the suite with grid={size} (got "
+                             f"grid={n}); leave --grid out to use the scale's own")
+    return n
+
+
+def _data_specs(scale: str, homes: str = "gibson") -> dict:
     from .config import AgentConfig, WalkConfig
 
     if scale == "tiny":
-        kw = dict(splits={"train": 3, "val": 1, "test": 1}, grid=(96, 96))
+        kw = dict(splits={"train": 3, "val": 1, "test": 1}, grid=(96, 96), homes=homes)
         walk = dict(steps=120, walks_per_scene=2)
     else:
-        kw = dict(splits={"train": 360, "val": 35, "test": 35})
+        kw = dict(splits={"train": 360, "val": 35, "test": 35}, homes=homes)
         walk = {}
     return {"noise": dict(kw, config=WalkConfig(**walk)),
             "nonoise": dict(kw, config=WalkConfig(agent=AgentConfig(noise="none"), **walk)),
@@ -134,14 +164,38 @@ def _say(msg: str) -> None:
 
 
 # ------------------------------------------------------------------ stages
-def stage_data(out: Path, scale: str, progress: bool) -> dict[str, Path]:
-    from .dataset import generate
+def stage_data(out: Path, scale: str, progress: bool, homes: str = "gibson") -> dict[str, Path]:
+    from .dataset import DatasetError, generate, load_manifest
 
     paths = {}
-    for key, spec in _data_specs(scale).items():
+    for key, spec in _data_specs(scale, homes).items():
+        d = out / "data" / key
+        if (d / "manifest.json").is_file():
+            have = load_manifest(d).get("homes", "compact")
+            if have != homes:
+                raise DatasetError(f"{out} holds a suite on the {have!r} homes; run the "
+                                   f"{homes!r} homes into another output directory")
         _say(f"data {key}")
-        paths[key] = generate(out / "data" / key, progress=progress, **spec)
+        paths[key] = generate(d, progress=progress, **spec)
     return paths
+
+
+def stage_stats(out: Path, data: dict, frames: int, progress: bool) -> dict:
+    """Evaluation-square statistics (`crjax.stats`) of every dataset of the suite: all
+    splits of the noisy dataset (the one every method is scored on), the test split of
+    the others; report/stats.json, stats.md, df_hist.png. Kept once written."""
+    from . import stats
+
+    f = out / "report" / "stats.json"
+    if f.is_file():
+        return json.loads(f.read_text())
+    cols = {}
+    for key, d in data.items():
+        s = stats.dataset_stats(d, splits=None if key == "noise" else ["test"],
+                                frames=frames, progress=progress)
+        cols.update({f"{key} {split}": v for split, v in s.items()})
+    stats.write(cols, out / "report")
+    return cols
 
 
 def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
@@ -249,8 +303,6 @@ def table1(results: dict) -> tuple[str, str, list[dict]]:
                                         _f(x["overestimate"]), _f(x["occluded_free_mae"]),
                                         _f(x["paper_mae"]), _f(x["paper_rmse"]),
                                         _f(x["paper_within"]), _f(x["paper_iou"])]) + " |")
-    lines.append("| Predicted depthmap (monocular depth network) | - | no | not reproduced "
-                 "(needs a monocular depth network) | | | | | | 0.16 | 0.32 | 0.75 | 0.27 |")
     return "\n".join(lines), _csv(rows), rows
 
 
@@ -334,7 +386,8 @@ def trends(res: dict) -> list[str]:
     out.append(f"Training without noise is at least as good as with: "
                f"{_f(m.get('cls_nonoise'), 3)} (no noise) vs {_f(m.get('cls'), 3)} m (noise): "
                f"{compare(res, 'cls_nonoise', 'cls', '<=')}.")
-    cr = [k for k in (r.name for r in RUNS) if k not in ("supervised",) and m.get(k) is not None]
+    cr = [k for k in (r.name for r in RUNS) if k not in ("supervised", "depth_pred")
+          and m.get(k) is not None]
     best = min(cr, key=lambda k: m[k]) if cr else None
     out.append(f"Supervised is the upper bound: {_f(m.get('supervised'), 3)} m vs the best "
                f"collision-replay model ({best or '-'}) {_f(m.get(best) if best else None, 3)} m: "
@@ -354,12 +407,21 @@ def trends(res: dict) -> list[str]:
 
 
 # ------------------------------------------------------------------ main
-def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256, grid: int = 64,
-              progress: bool = True, figures: bool = True, report_only: bool = False) -> Path:
+def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
+              grid: int | None = None, homes: str = "gibson", progress: bool = True,
+              figures: bool = True, report_only: bool = False,
+              budgets: tuple[int, ...] | None = None) -> Path:
     """Run (or resume) the whole suite into `out`; returns the report directory.
-    report_only: rebuild the report from the results that exist (a partial run)."""
-    if scale not in ("cpu", "paper", "tiny"):
-        raise ValueError(f"scale must be cpu, paper or tiny (got {scale!r})")
+    grid: the evaluation grid (default the scale's: 64, tiny 16). homes: the procedural
+    home preset of every dataset. budgets: the step budgets of the budget study
+    (default `paper_budget.BUDGETS[scale]`; () skips it). report_only: rebuild the
+    report from the results that exist (a partial run)."""
+    from . import paper_budget
+    from .scene.procedural import home_style
+
+    grid = check_scale(scale, grid)
+    home_style(homes)
+    budgets = paper_budget.BUDGETS[scale] if budgets is None else tuple(budgets)
     out = Path(out)
     rep = out / "report"
     rep.mkdir(parents=True, exist_ok=True)
@@ -374,15 +436,22 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256, grid: i
         return v
 
     save = lambda: atomic_write_bytes(timing_file, _json_bytes(timing))  # noqa: E731
+    cls_cfg = load_config(RUNS[0], scale)
     if report_only:
         res = collect(out)
         data = {k: out / "data" / k for k in ("noise", "nonoise", "ego")}
+        budget_res = paper_budget.collect(out, cls_cfg.steps, budgets)
+        have = all((d / "manifest.json").is_file() for d in data.values())
+        stats_res = stage_stats(out, data, frames, progress) if have else None
     else:
-        data = timed("data", lambda: stage_data(out, scale, progress))
+        data = timed("data", lambda: stage_data(out, scale, progress, homes))
+        stats_res = timed("stats", lambda: stage_stats(out, data, frames, progress))
         res = stage_runs(out, scale, data, RUNS[:6] + EGO_RUNS + RUNS[6:], frames, grid,
                          progress, timing, save)
         res["depthmap"] = timed("depthmap", lambda: stage_depthmap(out, scale, data, frames,
                                                                    grid, progress))
+        budget_res = timed("budget study", lambda: paper_budget.stage_budget(
+            out, cls_cfg, data["noise"], budgets, frames, grid, progress, _say))
     md1, csv1, rows1 = table1(res)
     md2, csv2, rows2 = ego_table(res)
     atomic_write_bytes(rep / "table1.md", (md1 + "\n").encode())
@@ -398,20 +467,90 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256, grid: i
         topo = timed("topography", lambda: paper_figures.topography_stage(out, data, frames, progress))
         figs = timed("figures", lambda: paper_figures.figures_stage(out, data, res, progress))
     missing = [r.name for r in RUNS + EGO_RUNS if r.name not in res]
-    _report(rep, scale, md1, md2, statements, res, topo, figs, timing, missing, grid)
+    extra = {"homes": homes, "stats": stats_res, "budget": budget_res, "budgets": budgets,
+             "main_steps": cls_cfg.steps}
+    if figures:
+        extra["curves"] = curves_figure(out, rep / "learning_curves.png")
+        if budget_res:
+            extra["budget_png"] = paper_budget.figure(out, budget_res, cls_cfg.steps,
+                                                      rep / "budget.png")
+    _report(rep, scale, md1, md2, statements, res, topo, figs, timing, missing, grid, extra)
     _say(f"report: {rep / 'README.md'}")
     return rep
 
 
+def curves_figure(out: Path, path: Path) -> str | None:
+    """learning_curves.png: validation DF MAE per step of every run of the suite (one
+    panel each), with the all-zero MAE on the same validation points."""
+    from .paper_budget import read_curve
+    from .plots import df_curve, new_figure, save_png
+
+    curves = [(r, read_curve(out / "runs" / r.name)) for r in RUNS + EGO_RUNS]
+    curves = [(r, c) for r, c in curves if c]
+    if not curves:
+        return None
+    cols = 4
+    rows = -(-len(curves) // cols)
+    fig = new_figure(4.0 * cols, 3.0 * rows)
+    axes = fig.subplots(rows, cols, squeeze=False, gridspec_kw={"hspace": 0.6, "wspace": 0.35})
+    for ax, (r, c) in zip(axes.ravel(), curves):
+        df_curve(ax, c, label=r.name)
+        ax.set_title(f"{r.name}: {r.method}", fontsize=9)
+    for ax in axes.ravel()[len(curves):]:
+        ax.axis("off")
+    return save_png(fig, path, 90)
+
+
+def _report_homes(extra: dict) -> list[str]:
+    from . import stats
+
+    if not extra.get("stats"):
+        return []
+    return ["## The homes: statistics of the evaluation square", "",
+            f"`crjax stats` of each dataset ({extra['homes']!r} homes), over the frames "
+            "the methods are scored on, beside the paper's Gibson figures. Chance MAE is "
+            "the MAE of predicting the training-set mean DF; the all-zero MAE is the "
+            "mean DF.", "", stats.format_table(extra["stats"]),
+            "![DF histogram](df_hist.png)", ""]
+
+
+def _report_budget(extra: dict) -> list[str]:
+    from . import paper_budget
+
+    res = extra.get("budget") or {}
+    if not res:
+        return []
+    rows = paper_budget.summary(res)
+    any_r = next(iter(res.values()))
+    zero = (any_r.get("zero") or {}).get("mae")
+    chance = (any_r.get("chance") or {}).get("mae")
+    flat = paper_budget.flattens_at(rows)
+    lines = ["## Budget study (classification, angle, noise)", "",
+             "Each budget is a run of its own with the paper's schedule stretched to it; "
+             "test DF MAE on the suite's test frames.", "",
+             paper_budget.table(rows, zero, chance), ""]
+    if flat is not None:
+        lines.append(f"The curve flattens after {flat} steps: doubling the budget beyond "
+                     f"it gains less than {100 * paper_budget.FLAT_GAIN:.0f} % of MAE.")
+    else:
+        lines.append("The curve has not flattened within the budgets tried: every doubling "
+                     f"gained at least {100 * paper_budget.FLAT_GAIN:.0f} % of MAE.")
+    lines += [f"The suite's runs train {extra['main_steps']} steps (the main config's budget).",
+              "", "![budget study](budget.png)", ""]
+    return lines
+
+
 def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, missing,
-            grid) -> None:
+            grid, extra: dict | None = None) -> None:
+    extra = extra or {}
     chance = _reference(res, "chance", "mae")
     zero = _reference(res, "zero", "mae")
     all_free = _reference(res, "all_free", "iou")
-    spec = _data_specs(scale)["noise"]
+    spec = _data_specs(scale, extra.get("homes", "gibson"))["noise"]
     sp, cfg = spec["splits"], spec["config"]
     lines = [f"# Collision Replay with crjax: reduced-scale reproduction ({scale} scale)", "",
-             f"Procedural homes instead of Gibson scans ({sp['train']}/{sp['val']}/"
+             f"Procedural homes (the {extra.get('homes', 'gibson')!r} preset) instead of "
+             f"Gibson scans ({sp['train']}/{sp['val']}/"
              f"{sp['test']} scenes, {cfg.walks_per_scene} walks x {cfg.steps} steps each); "
              "networks and training length per "
              f"experiments/configs/{'cpu' if scale == 'tiny' else scale}/"
@@ -419,6 +558,7 @@ def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, mis
              "scored on the same test frames (the noisy dataset's test split; ground truth "
              f"from the scenes), on the {grid} x {grid} grid of the 4 m x 4 m square "
              "1.5-5.5 m in front of the camera, covered points only.", ""]
+    lines += _report_homes(extra)
     if missing:
         lines += [f"**Partial run**: not yet trained/evaluated: {', '.join(missing)} "
                   "(re-run the command to continue).", ""]
@@ -439,6 +579,11 @@ def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, mis
                   "frame); an AUROC involving a type with few points (see type_counts) is "
                   "a rough figure.",
                   "Paper: 0.72 over all five types, 0.87 open vs crowded, 0.55 wall vs corner."]
+    lines += [""] + _report_budget(extra)
+    if extra.get("curves"):
+        lines += ["## Learning curves", "", "Validation DF MAE (decoded on 64 fixed val "
+                  "frames, 32 x 32 grid, decoding choices made on the same frames) at "
+                  "every evaluation of every run.", "", "![learning curves](learning_curves.png)"]
     if figs:
         lines += ["", "## Figures", ""] + [f"![{Path(f).stem}]({Path(f).name})" for f in figs]
     total = sum(v for v in timing.values() if isinstance(v, (int, float)))

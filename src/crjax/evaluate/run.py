@@ -139,6 +139,10 @@ CALIBRATION_VERSION = 2
 """Bumped when the calibration rules change (older calibration.json files are redone)."""
 DEPTHMAP_METHOD = "Simulated depthmap"
 SUPERVISED_METHOD = "Supervised"
+PREDICTED_DEPTH_METHOD = "Predicted depthmap"
+DEPTH_REL_TOLS = (0.0, 0.02, 0.05, 0.1, 0.15, 0.2, 0.3)
+"""Visibility slacks the predicted-depthmap baseline chooses from on val (best DF MAE):
+a predicted depth is never exactly the floor's, unlike the renderer's."""
 
 
 class EvalError(ValueError):
@@ -223,7 +227,7 @@ def model_outputs(decode: Callable, query: dict) -> dict:
 
 
 def _num_headings(config, A: int) -> int:
-    if config.task == "supervised":
+    if config.task in ("supervised", "depth"):
         return 1
     if config.loss == "free_space" or not config.model_config().use_angle:
         return 1
@@ -448,6 +452,43 @@ def _build_sup(config, n: int, B: int, outputs_fn):
     return jax.jit(fn)
 
 
+def _build_depth(config, n: int, B: int, outputs_fn):
+    """jit fn(variables, scenes, pose, frames (B,3)) -> dict(summary (B, H, W) predicted
+    z-depth m, gt_distance, gt_free, covered, occluded (B, n*n))."""
+    from ..models import make_model
+    from ..train.data import _renderer
+
+    cam, rc = config.camera, config.replay_config()
+    model = make_model(config.model_config())
+    grid = eval_grid(n, rc)
+    g_cov = _project(grid, cam)[2]
+    one_frame = _frame_fn(_renderer(cam), cam, grid)
+
+    def fn(variables, scenes, pose, frames):
+        rgb, t = jax.vmap(lambda f: one_frame(scenes, pose, f))(frames)
+        query = dict(image=rgb, frame=frames, gt_free=t["gt_free"],
+                     gt_distance=t["gt_distance"])
+        out = outputs_fn(lambda: model.apply(variables, rgb, train=False), query)
+        flat = lambda x: x.reshape(B, n * n)  # noqa: E731
+        covered = jnp.broadcast_to(g_cov, (B, n, n))
+        return dict(summary=jnp.exp(out["log_depth"].astype(jnp.float32)),
+                    gt_distance=flat(t["gt_distance"]), gt_free=flat(t["gt_free"]),
+                    covered=flat(covered), occluded=flat(t["occluded"] & covered))
+
+    return jax.jit(fn)
+
+
+def depth_decode(config, depth, n: int, rel_tol):
+    """(floorplan, DF) (B, n, n) of predicted depth images (B, H, W): the simulated
+    depthmap's rule (`baselines.depthmap_free`) with visibility slack rel_tol."""
+    cam, rc = config.camera, config.replay_config()
+    g_pix, g_depth, _ = _project(eval_grid(n, rc), cam)
+    cell = grid_cell(n, rc)
+    d = jax.vmap(lambda im: depthmap_free(im, cam, g_pix, g_depth, DEFAULT_AGENT_RADIUS,
+                                          cell=cell, rel_tol=rel_tol))(depth)
+    return d["free"], d["df"]
+
+
 _GEOM_CACHE: dict = {}
 
 
@@ -507,7 +548,9 @@ def _build_score(config, n: int):
 
     def fn(s, gt, gt_free, covered, occluded, valid, cp, chance):
         B = gt.shape[0]
-        if config.task == "supervised" or config.loss == "free_space":
+        if config.task == "depth":
+            free, df = depth_decode(config, s, n, cp["rel_tol"])
+        elif config.task == "supervised" or config.loss == "free_space":
             # P(free): supervised s, free space 1 - P(occupied)
             p = s if config.task == "supervised" else 1.0 - s
             g = lambda x: x.reshape(B, n, n)  # noqa: E731
@@ -550,7 +593,8 @@ def _score_params(cal: dict) -> dict:
     return {"epsilon": jnp.float32(eps),
             "floorplan_epsilon": jnp.float32(cal.get("floorplan_epsilon", eps)),
             "threshold": jnp.float32(thr),
-            "df_threshold": jnp.float32(cal.get("df_threshold", thr))}
+            "df_threshold": jnp.float32(cal.get("df_threshold", thr)),
+            "rel_tol": jnp.float32(cal.get("rel_tol", 0.0))}
 
 
 def _build_ego_score(config):
@@ -568,6 +612,9 @@ def _build_ego_score(config):
 
 
 _BUILDERS = {"remote": _build_remote, "ego": _build_ego, "sup": _build_sup,
+             "depth": _build_depth,
+             "depth_decode": lambda config, n: jax.jit(
+                 lambda depth, tol: depth_decode(config, depth, n, tol)),
              "score": _build_score, "ego_score": _build_ego_score}
 
 
@@ -586,6 +633,8 @@ def _predict(config, variables, data, frames, n, A, outputs_fn, desc, progress):
         fn = _cached("remote", config, n, A, B, outputs_fn)
     elif config.task == "supervised":
         fn = _cached("sup", config, n, B, outputs_fn)
+    elif config.task == "depth":
+        fn = _cached("depth", config, n, B, outputs_fn)
     else:
         fn = _cached("ego", config, B, outputs_fn)
     with _bar(len(frames), desc, progress) as bar:
@@ -642,6 +691,17 @@ def _calibrate(config, variables, val: SplitData, n, A, frames, seed, outputs_fn
     F = s.shape[0]
     covered, gt_free = d["covered"], d["gt_free"]
     g = lambda x: jnp.asarray(x).reshape(F, n, n)  # noqa: E731
+    if config.task == "depth":  # the visibility slack of the best val DF MAE
+        best, decode = None, _cached("depth_decode", config, n)
+        for tol in DEPTH_REL_TOLS:
+            free, df = decode(jnp.asarray(s), jnp.float32(tol))
+            mae = float(np.mean(np.abs(np.asarray(df) - np.asarray(g(gt)))[np.asarray(g(covered))]))
+            if best is None or mae < best[0]:
+                iou = _choose_threshold(free.astype(jnp.float32), g(gt_free), g(covered),
+                                        jnp.asarray([0.5]))[1]
+                best = (mae, tol, float(np.max(np.asarray(iou))))
+        cal.update(rel_tol=best[1], val_mae=best[0], val_iou=best[2])
+        return cal
     if config.loss == "classification":
         # s holds the max over headings of the cumulative probability: with
         # cumulative=False the rule "first t with s >= eps" is the published one
@@ -795,7 +855,8 @@ class _Totals:
         return res
 
 
-def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, grid: int = 64,
+def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256,
+                 grid: int | None = None,
                  headings: int = 32, seed: int = 0, recalibrate: bool = False,
                  progress: bool = True, outputs_fn: Callable | None = None) -> dict:
     """Evaluate the latest checkpoint of the run in `workdir` on `split` of the dataset at
@@ -821,9 +882,11 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, g
 
     workdir = Path(workdir)
     config, state, record = load_run(workdir)
-    if config.task not in ("remote", "egocentric", "supervised"):
+    if grid is None:  # the supervised model's own grid, else the paper's 64 x 64
+        grid = config.model_config().out_size if config.task == "supervised" else 64
+    if config.task not in ("remote", "egocentric", "supervised", "depth"):
         raise EvalError(f"evaluating task {config.task!r} is not supported (remote, "
-                        f"egocentric and supervised runs are)")
+                        f"egocentric, supervised and depth runs are)")
     if split not in ("train", "val", "test"):
         raise EvalError(f"unknown split {split!r}; expected train, val or test")
     for name, v in (("frames", frames), ("grid", grid), ("headings", headings)):
@@ -890,6 +953,8 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256, g
            "within_m": DEFAULT_WITHIN, "step_m": STEP}
     if config.task == "supervised":
         res["method"] = SUPERVISED_METHOD
+    if config.task == "depth":
+        res["method"] = PREDICTED_DEPTH_METHOD
     if on_grid:
         res.update(grid=n, headings=A)
     else:

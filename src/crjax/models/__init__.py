@@ -16,6 +16,7 @@ import jax.numpy as jnp
 
 from . import losses  # noqa: F401
 from .config import ModelConfig
+from .depth import DepthModel
 from .egocentric import EgocentricModel
 from .fpn import FPN
 from .initialize import variables_like
@@ -24,10 +25,10 @@ from .resnet import ResNet
 from .supervised import SupervisedModel
 
 __all__ = ["ModelConfig", "make_model", "init_params", "RemoteModel", "EgocentricModel",
-           "SupervisedModel", "ResNet", "FPN", "losses"]
+           "SupervisedModel", "DepthModel", "ResNet", "FPN", "losses"]
 
 _MODELS = {"remote": RemoteModel, "egocentric": EgocentricModel,
-           "supervised": SupervisedModel}
+           "supervised": SupervisedModel, "depth": DepthModel}
 
 
 def make_model(config: ModelConfig):

@@ -12,6 +12,8 @@ Three kinds of network share one config type:
 - ``"supervised"``: the strongly supervised encoder-decoder baseline that predicts a dense
   floorplan of the 4 m x 4 m square in front of the agent
   (`crjax.models.supervised.SupervisedModel`).
+- ``"depth"``: the monocular depth network of the predicted-depthmap baseline, on the
+  remote model's ResNet + FPN (`crjax.models.depth.DepthModel`).
 
 Settings left as ``None`` are resolved per kind in ``__post_init__`` (so a saved config
 is always explicit): ``stage_sizes`` (2,2,2,2) = ResNet-18 for remote/supervised and
@@ -26,13 +28,16 @@ from typing import Any
 
 from crjax.checks import checker, fields_of
 
-KINDS = ("remote", "egocentric", "supervised")
+KINDS = ("remote", "egocentric", "supervised", "depth")
 NORMS = ("group", "batch")
 STEMS = ("imagenet", "small")
 
-_DEFAULT_STAGES = {"remote": (2, 2, 2, 2), "supervised": (2, 2, 2, 2), "egocentric": (2, 2, 2)}
-_DEFAULT_STEM = {"remote": "imagenet", "supervised": "imagenet", "egocentric": "small"}
-_DEFAULT_IMAGE = {"remote": (64, 64), "supervised": (64, 64), "egocentric": (32, 32)}
+_DEFAULT_STAGES = {"remote": (2, 2, 2, 2), "supervised": (2, 2, 2, 2), "egocentric": (2, 2, 2),
+                   "depth": (2, 2, 2, 2)}
+_DEFAULT_STEM = {"remote": "imagenet", "supervised": "imagenet", "egocentric": "small",
+                 "depth": "imagenet"}
+_DEFAULT_IMAGE = {"remote": (64, 64), "supervised": (64, 64), "egocentric": (32, 32),
+                  "depth": (64, 64)}
 
 
 _check = checker("model.")

@@ -95,3 +95,10 @@ def floorplan_bce(logits, target, mask) -> tuple[jnp.ndarray, jnp.ndarray]:
     """logits (B, S, S), target (B, S, S) in {0, 1} (1 = occupied), mask (B, S, S)."""
     t = _where_mask(mask, jnp.asarray(target, jnp.float32), 0.0)
     return _masked_mean(sigmoid_bce(logits, t), mask)
+
+
+def depth_l1(log_depth, depth, mask) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """Mean |log(predicted depth) - log(depth)| over masked pixels (scale-relative L1,
+    the usual monocular-depth loss). log_depth (B, H, W); depth (B, H, W) m > 0."""
+    err = jnp.abs(log_depth - jnp.log(jnp.maximum(jnp.asarray(depth, jnp.float32), 1e-3)))
+    return _masked_mean(err, mask)

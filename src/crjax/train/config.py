@@ -17,13 +17,16 @@ from typing import Any
 from ..checks import build, checker, fields_of
 from ..config import CameraConfig, ConfigError
 
-TASKS = ("remote", "egocentric", "supervised")
+TASKS = ("remote", "egocentric", "supervised", "depth")
 LOSSES = {
     "remote": ("classification", "regression_l1", "regression_l2", "free_space"),
     "egocentric": ("classification", "regression_l1", "regression_l2"),
     # the strongly supervised encoder-decoder baseline (the paper's upper bound): a
     # dense floorplan BCE against ground truth (`crjax.models.losses.floorplan_bce`)
     "supervised": ("floorplan",),
+    # the monocular depth network of the predicted-depthmap baseline: L1 on log depth
+    # against the renderer's depth of the frame (`crjax.models.losses.depth_l1`)
+    "depth": ("depth_l1",),
 }
 # the paper's camera: forward facing (pitch 0), 1.5 m above the floor, 90 degree field of
 # view. Its floor is in view from 1.5 m ahead, so the 4 m x 4 m label / evaluation square
@@ -52,7 +55,8 @@ class TrainConfig:
     """One training run.
 
     task: 'remote' (PIFu model on floor points), 'egocentric' (model on the frame
-    itself, one output per next action) or 'supervised' (the strongly supervised
+    itself, one output per next action), 'depth' (the monocular depth network of the
+    predicted-depthmap baseline, L1 on log depth) or 'supervised' (the strongly supervised
     encoder-decoder baseline: a dense floorplan of the evaluation square from
     ground truth, `crjax.train.data`). loss: 'classification' (NLL over the 11 step
     classes), 'regression_l1' (smoothed L1 on log(1 + steps)), 'regression_l2' (MSE on

@@ -31,6 +31,10 @@ mirrors the image and the target's columns together (the grid is symmetric about
 optical axis, so column c of the mirrored frame is column n - 1 - c); there is no image
 shift for this task (a shifted image would no longer match its target; `shift_frac` is
 ignored).
+Depth batch (the predicted-depthmap baseline's network): image (B,H,W,3) uint8; depth
+(B,H,W) float32 the renderer's z-depth (m) of the same frame, mirrored and shifted
+with the image; mask (B,H,W) bool, False on the columns an image shift uncovers;
+frame (B,3) int32. Frames uniform over all (scene, walk, step), at the true pose.
 """
 from __future__ import annotations
 
@@ -237,8 +241,21 @@ def _supervised_frame(key, data: WalkData, config: TrainConfig, render_fn, train
             "frame": jnp.stack([s, n, i]).astype(jnp.int32)}
 
 
+def _depth_frame(key, data: WalkData, config: TrainConfig, render_fn, train: bool):
+    S, N, T = data.shape
+    k_s, k_n, k_i, k_aug = jax.random.split(key, 4)
+    s = jax.random.randint(k_s, (), 0, S)
+    n = jax.random.randint(k_n, (), 0, N)
+    i = jax.random.randint(k_i, (), 0, T)
+    out = render_fn(index_scene(data.scenes, s), data.pose[s, n, i])
+    flip, dx = _flip_shift(k_aug, config, train)
+    depth = _augment_image(out.depth[..., None], flip, dx)[..., 0]
+    return {"image": _augment_image(out.rgb, flip, dx), "depth": depth,
+            "mask": depth > 0, "frame": jnp.stack([s, n, i]).astype(jnp.int32)}
+
+
 _FRAME_FNS = {"remote": _remote_frame, "egocentric": _ego_frame,
-              "supervised": _supervised_frame}
+              "supervised": _supervised_frame, "depth": _depth_frame}
 
 
 @functools.lru_cache(maxsize=16)
@@ -282,11 +299,11 @@ def label_prior(data: WalkData, config: TrainConfig, *, batches: int = 64,
                 key: jax.Array | None = None) -> np.ndarray:
     """(cap+1,) log frequencies of the training labels, measured on samples drawn the
     way training draws them (add-one smoothed): the label-frequency prior.
-    The supervised task has no step labels: it gets the uniform prior log(1 / K)
-    (harmless; its evaluation reports no NLL)."""
+    The supervised and depth tasks have no step labels: they get the uniform prior
+    log(1 / K) (harmless; their evaluation reports no NLL)."""
     rc = config.replay_config()
     K = rc.cap + 1
-    if config.task == "supervised":
+    if config.task in ("supervised", "depth"):
         return np.full((K,), -np.log(K), np.float32)
     key = jax.random.key(config.seed + 1) if key is None else key
     if config.task == "egocentric":

@@ -130,6 +130,8 @@ def task_loss(config: TrainConfig, out: dict, batch: dict):
     """(mean loss over valid samples, number of valid samples) for the config's loss."""
     if config.task == "supervised":  # one sample per grid cell
         return L.floorplan_bce(out["floorplan_logits"], batch["target"], batch["mask"])
+    if config.task == "depth":  # one sample per pixel
+        return L.depth_l1(out["log_depth"], batch["depth"], batch["mask"])
     if config.task == "egocentric":  # pick the output of the frame's next action
         a = batch["action"]
         logits = jnp.take_along_axis(out["logits"], a[:, None, None], axis=1)[:, 0]

@@ -1,0 +1,131 @@
+"""The budget study of `crjax paper`: the main method (classification, angle, noise) trained
+at several step budgets, each with its own learning-rate schedule, to show where more
+training stops paying and to choose the CPU-scale budgets from it.
+
+Runs `budget_<N>` land in OUT/runs/ beside the suite's; the budget equal to the main
+config's own steps is the suite's `cls` run itself (not trained twice). Each is
+evaluated on the suite's test frames, and its learning curve (validation DF MAE from
+`evaluate.run.val_probe` at every evaluation) is read from its metrics.jsonl. The
+report gets `budget.png` (curves and final test MAE against the budget) and a table
+with the gain of each budget over the previous one.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+BUDGETS = {"cpu": (1500, 3000, 6000, 12000), "paper": (), "tiny": (2, 3)}
+FLAT_GAIN = 0.03
+"""A budget 'flattens' the curve when doubling it gains less than this share of MAE."""
+
+
+def read_curve(workdir: Path) -> list[dict]:
+    """The validation records with a decoded DF MAE of a run's metrics.jsonl."""
+    f = Path(workdir) / "metrics.jsonl"
+    if not f.is_file():
+        return []
+    recs = [json.loads(x) for x in f.read_text().splitlines() if x.strip()]
+    return [r for r in recs if r.get("kind") == "val" and "df_mae" in r]
+
+
+def budget_dirs(out: Path, main_steps: int, budgets) -> dict[int, Path]:
+    """{budget: run directory}; the main config's own budget is runs/cls."""
+    return {n: out / "runs" / ("cls" if n == main_steps else f"budget_{n}") for n in budgets}
+
+
+def stage_budget(out: Path, cls_config, data_dir: Path, budgets, frames: int, grid: int,
+                 progress: bool, say) -> dict:
+    """Train (or resume) and evaluate every budget; returns {budget: test result}."""
+    from .evaluate.run import evaluate_run, val_probe
+    from .train import train_and_evaluate
+
+    res = {}
+    for n, wd in budget_dirs(out, cls_config.steps, budgets).items():
+        cfg = dataclasses.replace(cls_config, steps=int(n))
+        if not (wd / "final.json").is_file():
+            say(f"budget study: train {n} steps ({wd.name})")
+            train_and_evaluate(cfg, data_dir, wd, progress=progress,
+                               probe=val_probe(cfg, data_dir))
+        f = wd / "eval" / "test_metrics.json"
+        res[n] = (json.loads(f.read_text()) if f.is_file() else
+                  evaluate_run(wd, data_dir, frames=frames, grid=grid, progress=progress))
+    return res
+
+
+def collect(out: Path, main_steps: int, budgets) -> dict:
+    """{budget: test result} of the budget runs evaluated so far (a partial report)."""
+    res = {}
+    for n, wd in budget_dirs(out, main_steps, budgets).items():
+        f = wd / "eval" / "test_metrics.json"
+        if f.is_file():
+            res[n] = json.loads(f.read_text())
+    return res
+
+
+def summary(res: dict) -> list[dict]:
+    """Rows per budget: steps, test MAE / IoU, the gain over the previous budget."""
+    rows, prev = [], None
+    for n in sorted(res):
+        m = res[n]["metrics"]
+        gain = None if prev is None else (prev - m["mae"]) / prev
+        rows.append({"steps": int(n), "mae": m["mae"], "iou": m.get("iou"),
+                     "gain_over_previous": gain})
+        prev = m["mae"]
+    return rows
+
+
+def flattens_at(rows: list[dict]) -> int | None:
+    """The smallest budget after which doubling gains less than FLAT_GAIN of MAE."""
+    for a, b in zip(rows, rows[1:]):
+        if b["gain_over_previous"] is not None and b["gain_over_previous"] < FLAT_GAIN:
+            return a["steps"]
+    return None
+
+
+def table(rows: list[dict], zero: float | None, chance: float | None) -> str:
+    lines = ["| steps | test DF MAE (m) | gain over previous | floor IoU | MAE / all-zero | "
+             "MAE / chance |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        g = "-" if r["gain_over_previous"] is None else f"{100 * r['gain_over_previous']:+.1f} %"
+        lines.append("| " + " | ".join([
+            str(r["steps"]), f"{r['mae']:.3f}", g,
+            "-" if r["iou"] is None else f"{r['iou']:.3f}",
+            "-" if not zero else f"{r['mae'] / zero:.2f}",
+            "-" if not chance else f"{r['mae'] / chance:.2f}"]) + " |")
+    return "\n".join(lines)
+
+
+def figure(out: Path, res: dict, main_steps: int, path: Path) -> str:
+    """budget.png: validation DF MAE per step for every budget (left) and test DF MAE
+    against the budget (right), with the all-zero and chance MAE."""
+    from .plots import new_figure, save_png
+
+    fig = new_figure(11, 4.0)
+    ax1, ax2 = fig.subplots(1, 2, gridspec_kw={"wspace": 0.3})
+    dirs = budget_dirs(out, main_steps, res)
+    for n in sorted(res):
+        c = read_curve(dirs[n])
+        if c:
+            ax1.plot([r["step"] for r in c], [r["df_mae"] for r in c], "o-", ms=3,
+                     label=f"{n} steps")
+    ax1.set_xlabel("step")
+    ax1.set_ylabel("val DF MAE (m)")
+    ax1.set_title("learning curves (each budget its own schedule)")
+    ax1.legend(fontsize=8)
+    rows = summary(res)
+    ax2.plot([r["steps"] for r in rows], [r["mae"] for r in rows], "o-", color="#08519c",
+             label="classification (angle, noise)")
+    any_r = next(iter(res.values()))
+    for key, colour, label in (("zero", "#d62728", "predict 0"),
+                               ("chance", "#ff7f0e", "chance (train mean)")):
+        v = (any_r.get(key) or {}).get("mae")
+        if v is not None:
+            ax2.axhline(v, color=colour, ls="--", lw=1, label=label)
+    ax2.set_xscale("log")
+    ax2.set_xticks([r["steps"] for r in rows], [str(r["steps"]) for r in rows])
+    ax2.set_xlabel("training steps (budget)")
+    ax2.set_ylabel("test DF MAE (m)")
+    ax2.set_title("test DF MAE against the budget")
+    ax2.legend(fontsize=8)
+    return save_png(fig, path, 100)
