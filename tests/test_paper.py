@@ -2,6 +2,8 @@
 import csv
 import json
 
+import pytest
+
 from crjax import paper
 
 
@@ -9,8 +11,10 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     out = tmp_path / "paper"
     rep = paper.run_paper(out, scale="tiny", frames=4, grid=16, progress=False)
     md = (rep / "README.md").read_text()
-    for section in ("## Table 1", "## Egocentric", "## Trends", "## Topography", "## Figures"):
-        assert section in md
+    for section in ("## Table 1", "## Egocentric", "## Trends", "## Topography", "## Figures",
+                    "## The homes", "## Budget study", "## Learning curves",
+                    "## The main method against the trivial baselines"):
+        assert section in md, section
     rows = list(csv.DictReader(open(rep / "table1.csv")))
     assert [r["row"] for r in rows] == list(paper.TABLE1_ORDER)
     assert all(r["mae"] != "" for r in rows), "every Table 1 row was evaluated"
@@ -20,12 +24,21 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     for f in ("fig2_gridworld.png", "fig3_collision_maps.png", "fig4_distance_functions.png",
               "fig6_neighbours.png", "fig7_egocentric.png"):
         assert (rep / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", f
-    assert "does NOT hold" in md or "holds" in md
+    # every goal and trend is stated with its verdict
+    goals = md.split("## The main method against the trivial baselines")[1].split("##")[0]
+    assert goals.count("hold") == 3 and "interval" in goals
+    assert "Predicted depthmap" in md and "gibson" in md
+    for f in ("budget.png", "learning_curves.png", "df_hist.png"):
+        assert (rep / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", f
+    stats = json.loads((rep / "stats.json").read_text())
+    assert {"noise train", "noise test", "nonoise test", "ego test"} <= set(stats)
     # a partial run's report names what is missing (report_only: nothing is run)
     import shutil
 
     stamps = {p: p.stat().st_mtime_ns for p in out.glob("runs/*/final.json")}
-    assert len(stamps) == len(paper.RUNS) + len(paper.EGO_RUNS)
+    # the runs and the budget study's extra run (budget 2; budget 3 is the cls run itself)
+    assert len(stamps) == len(paper.RUNS) + len(paper.EGO_RUNS) + 1
+    assert (out / "runs" / "budget_2" / "final.json").is_file()
     shutil.rmtree(out / "runs" / "l2_noangle" / "eval")
     rep = paper.run_paper(out, scale="tiny", frames=4, grid=16, progress=False,
                           report_only=True, figures=False)
@@ -48,6 +61,16 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     assert "Partial run" not in (rep / "README.md").read_text()
     timing = json.loads((rep / "timing.json").read_text())
     assert timing["data"] > 0
+
+
+def test_scale_grid_mismatch_refused_before_training(tmp_path):
+    with pytest.raises(ValueError, match="predicts a 16 x 16 floorplan; evaluate the suite "
+                                         "with grid=16"):
+        paper.run_paper(tmp_path / "p", scale="tiny", grid=64, progress=False)
+    assert not (tmp_path / "p" / "data").exists()
+    assert paper.check_scale("tiny", None) == 16 and paper.check_scale("cpu", None) == 64
+    with pytest.raises(ValueError, match="unknown home preset"):
+        paper.run_paper(tmp_path / "q", scale="tiny", homes="castle", progress=False)
 
 
 def test_compare_states_the_verdict_and_its_interval():

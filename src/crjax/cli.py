@@ -218,10 +218,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "figures (PNG) into OUT_DIR.")
     p.add_argument("out", metavar="OUT_DIR")
     p.add_argument("--force", action="store_true")
-    p.add_argument("--scenes", type=_counts, default=(16, 4, 2), help=argparse.SUPPRESS)
+    p.add_argument("--scenes", type=_counts, default=(32, 4, 4), help=argparse.SUPPRESS)
     p.add_argument("--frames", type=int, default=32, help=argparse.SUPPRESS)
-    p.add_argument("--train-steps", type=int, default=400,
-                   help="steps of the short training run (0: no training; default 400)")
+    p.add_argument("--train-steps", type=int, default=1000,
+                   help="steps of the short training run (0: no training; default 1000)")
     p.add_argument("--eval-frames", type=int, default=64,
                    help="test frames the demo's model is evaluated on (default 64)")
     _add_walk_args(p, hidden=True)
@@ -439,47 +439,6 @@ def cmd_scene_import(args) -> int:
     return 0
 
 
-def _demo_figures(data: Path, out: Path, n_frames: int) -> list[Path]:
-    import numpy as np
-
-    from . import plots
-    from .config import WalkConfig
-    from .dataset import SPLIT_NAMES, load_manifest, load_split, render_walks, scene_from_arrays
-
-    m = load_manifest(data)
-    cfg = WalkConfig.from_dict(m["config"])
-    written, loaded = [], {}
-    for split in [k for k in SPLIT_NAMES if k in m["splits"]]:
-        if m["splits"][split]["num_scenes"] == 0:
-            continue
-        a = loaded[split] = load_split(data, split)
-        k = min(4, len(a["scene_seed"]))
-        sub = {key: v[:k] for key, v in a.items()}
-        p = out / f"topdown_{split}.png"
-        plots.topdown(sub, sub, p, max_walks=3, max_scenes=k,
-                      titles=[f"{split} scene {i} (seed {int(s)})"
-                              for i, s in enumerate(sub["scene_seed"])])
-        written.append(p)
-    first = loaded.get("train") or next(iter(loaded.values()))
-    # frames of walk 0 of the first scene, re-rendered exactly from scene + pose
-    scene = scene_from_arrays(first, 0)
-    rgb, depth = render_walks(scene, first["pose"][0, 0], cfg.camera)
-    t = first["pose"].shape[2]
-    idx = np.unique(np.linspace(0, t - 1, min(n_frames, t)).round().astype(int))
-    coll = first["collided"][0, 0]
-    titles = [f"t={i}" + (" bump" if coll[i] else "") for i in idx]
-    seed = int(first["scene_seed"][0])
-    p = out / "frames_rgb.png"
-    plots.contact_sheet(rgb[idx], p, ncols=8, titles=titles,
-                        suptitle=f"scene seed {seed}, walk 0: RGB, {len(idx)} of {t} steps")
-    written.append(p)
-    p = out / "frames_depth.png"
-    plots.contact_sheet(depth[idx], p, ncols=8, titles=titles, label="depth (m)",
-                        suptitle=f"scene seed {seed}, walk 0: depth")
-    written.append(p)
-    return written
-
-
 def cmd_demo(args) -> int:
     from .dataset import MANIFEST
 
@@ -490,33 +449,38 @@ def cmd_demo(args) -> int:
     if out.is_dir() and any(out.iterdir()) and not (data / MANIFEST).is_file() and not args.force:
         raise CLIError(f"{out} is not empty and holds no crjax demo; choose another "
                        f"directory or pass --force")
+    import time
+
+    from . import demo
+
+    t0 = time.perf_counter()
     tr, va, te = args.scenes
     _generate(data, {"train": tr, "val": va, "test": te}, args, force=args.force)
     print(f"dataset: {data}")
-    for p in _demo_figures(data, out, args.frames):
+    for p in demo.overview_figures(data, out, args.frames):
         print(f"wrote {p}")
     if args.train_steps > 0:
         from . import plots
+        from .evaluate.run import evaluate_run, format_table, val_probe
         from .train import train_and_evaluate
         from .train.config import demo_config
         from .train.loop import METRICS_FILE
 
         cfg = demo_config(args.train_steps)
         run = out / "train"
-        from .evaluate.run import val_probe
-
         summary = train_and_evaluate(cfg, data, run, force=args.force,
                                      progress=not args.no_progress,
-                                     probe=val_probe(cfg, data))
+                                     probe=val_probe(cfg, data, frames=32))
         p = plots.training_curves(run / METRICS_FILE, out / "training.png",
                                   title=f"demo: remote classification, {cfg.steps} steps")
         print(f"wrote {p}")
         print(_train_summary(summary, run))
-        from .evaluate.run import evaluate_run, format_table
-
         res = evaluate_run(run, data, frames=args.eval_frames, progress=not args.no_progress)
         print(f"\ntest split ({args.eval_frames} frames; distance function in m):")
         print(format_table(res))
+        print(demo.verdict(res))
+        print(f"wrote {demo.prediction_figure(run, data, out / 'predictions.png', args.eval_frames)}")
+    print(f"demo took {time.perf_counter() - t0:.0f} s")
     return 0
 
 

@@ -169,3 +169,42 @@ def fig7_egocentric(images: np.ndarray, probs: np.ndarray, gt: np.ndarray,
             axes[1, i].set_ylabel("P(t | action)")
             axes[1, i].legend(fontsize=7)
     return save_png(fig, path, 100)
+
+
+def prediction_panels(rows: Sequence[dict], path: str | os.PathLike, *,
+                      square_near: float = 1.5, square_size: float = 4.0,
+                      title: str = "") -> str:
+    """Per frame, side by side: the RGB frame, the ground-truth DF on the square, the
+    predicted DF (one colour scale, 0 to the largest ground truth shown) and the
+    predicted floorplan (free light, blocked dark; the true free set's outline in red).
+    rows: dicts of image (h, w, 3), gt (n, n), df (n, n), free (n, n) bool, gt_free
+    (n, n) bool, covered (n, n) bool; uncovered points are left blank."""
+    g = np.concatenate([np.asarray(r["gt"])[np.asarray(r["covered"], bool)] for r in rows])
+    vmax = max(0.5, 0.25 * np.ceil(float(np.nanmax(g)) / 0.25)) if g.size else 1.0
+    fig = new_figure(2.6 * 4, 2.6 * len(rows))
+    axes = np.array(fig.subplots(len(rows), 4)).reshape(len(rows), 4)
+    ext = _extent(square_near, square_size)
+    im = None
+    for r, row in enumerate(rows):
+        cov = np.asarray(row["covered"], bool)
+        axes[r, 0].imshow(row["image"])
+        axes[r, 0].axis("off")
+        for c, key in ((1, "gt"), (2, "df")):
+            im = _map(axes[r, c], np.where(cov, row[key], np.nan), ext, cmap="magma",
+                      vmin=0, vmax=vmax)
+        _map(axes[r, 3], np.where(cov, np.asarray(row["free"], float), np.nan), ext,
+             cmap="Greys_r", vmin=-0.3, vmax=1.2)
+        n = np.asarray(row["gt_free"]).shape[0]
+        k = (np.arange(n) + 0.5) * square_size / n  # cell centres, as `_map` draws them
+        axes[r, 3].contour(k - square_size / 2, square_near + square_size - k,
+                           np.asarray(row["gt_free"], float), levels=[0.5],
+                           colors="#d62728", linewidths=0.8)
+        if r == 0:
+            for c, t in enumerate(("input frame", "ground-truth DF", "predicted DF",
+                                   "predicted floorplan (red: true free)")):
+                axes[r, c].set_title(t, fontsize=9)
+    fig.colorbar(im, ax=axes[:, 1:3].ravel().tolist(), shrink=0.6,
+                 label="distance function (m)")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return save_png(fig, path, 100)

@@ -237,7 +237,8 @@ def current_eval(res: dict) -> bool:
     from .evaluate.run import CALIBRATION_VERSION
 
     settings = (res.get("calibration") or {}).get("settings") or {}
-    return settings.get("version") == CALIBRATION_VERSION and "per_frame" in res
+    return (settings.get("version") == CALIBRATION_VERSION
+            and "zero_abs_err" in (res.get("per_frame") or {}))
 
 
 def collect(out: Path) -> dict:
@@ -371,6 +372,53 @@ def compare(res: dict, a: str, b: str, op: str = "<") -> str:
             f"{'significant' if sig else 'within the noise'})")
 
 
+GOALS = {"chance": 0.5, "zero": 0.8, "iou_gain": 0.10}
+TOPO_GOAL = 0.65
+"""What the main method must reach (issue 10): DF MAE at most 0.5 x chance and 0.8 x
+all-zero, floor IoU at least the all-free IoU + 0.10."""
+
+
+def _interval(ci: dict, key: str) -> str:
+    return (f"{ci[key]:+.3f}" if key == "diff" else f"{ci[key]:.3f}") + (
+        f" (95 % interval [{ci['lo']:.3f}, {ci['hi']:.3f}] over {ci['frames']} frames)")
+
+
+def goals(res: dict, name: str = "cls") -> list[str]:
+    """The main method's goals against the trivial baselines on the same test frames,
+    each with a paired bootstrap interval over frames; a goal holds when its whole
+    interval is on the right side."""
+    from .evaluate.metrics import paired_bootstrap_mean_diff, paired_bootstrap_ratio
+
+    pf = (res.get(name) or {}).get("per_frame") or {}
+    if "zero_abs_err" not in pf:
+        return [f"Goals of {name}: not measured."]
+    out = []
+    for key, label in (("chance", "chance (training-set mean)"), ("zero", "predicting 0")):
+        ci = paired_bootstrap_ratio(pf["abs_err"], pf["count"], pf[f"{key}_abs_err"],
+                                    pf["count"])
+        ok = "holds" if ci["hi"] <= GOALS[key] else "does NOT hold"
+        out.append(f"DF MAE of {name} / MAE of {label} = {_interval(ci, 'ratio')}; goal "
+                   f"<= {GOALS[key]}: {ok}.")
+    ci = paired_bootstrap_mean_diff(pf["iou"], pf["all_free_iou"])
+    ok = "holds" if ci["lo"] >= GOALS["iou_gain"] else "does NOT hold"
+    out.append(f"Floor IoU of {name} minus the all-free IoU (per frame) = "
+               f"{_interval(ci, 'diff')}; goal >= +{GOALS['iou_gain']:.2f}: {ok}.")
+    return out
+
+
+def _ego_over(res: dict) -> str:
+    from .evaluate.metrics import paired_bootstrap_mean_diff
+
+    a, b = ((res.get(k) or {}).get("per_frame") or {} for k in ("ego_l1", "ego_cls"))
+    if "over" not in a or "over" not in b or len(a["over"]) != len(b["over"]):
+        return "Egocentric regression overestimates more often than classification: not measured."
+    ci = paired_bootstrap_mean_diff(a["over"], b["over"])
+    ok = "holds" if ci["lo"] > 0 else "does NOT hold"
+    return (f"Egocentric regression overestimates more often than classification: share "
+            f"of frames overestimated, regression minus classification = "
+            f"{_interval(ci, 'diff')}: {ok} (the paper: about 0.90 vs 0.60).")
+
+
 def trends(res: dict) -> list[str]:
     """The paper's claims, checked on our numbers (MAE in m) with paired bootstrap
     intervals over the shared test frames (`compare`)."""
@@ -398,6 +446,7 @@ def trends(res: dict) -> list[str]:
                f"{compare(res, 'ego_cls', 'ego_l1', '<')}; overestimates "
                f"{_f(ov['ego_cls'])} (classification) vs {_f(ov['ego_l1'])} (regression); the "
                f"paper: about 0.60 vs 0.90.")
+    out.append(_ego_over(res))
     z = _reference(res, "zero", "mae")
     if z is not None and best:
         out.append(f"Against predicting DF = 0 everywhere (MAE {z:.3f} m), the best "
@@ -568,7 +617,9 @@ def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, mis
              "at most points of the square in these homes; the paper gives no such figure). "
              f"Calling every covered point free: floor IoU {_f(all_free, 3)}.",
              "", "## Egocentric prediction (32 x 32 RGB)", "", md2, "",
-             "## Trends (checked on our numbers)", ""]
+             "## The main method against the trivial baselines", ""]
+    lines += [f"- {s}" for s in goals(res)]
+    lines += ["", "## Trends (checked on our numbers)", ""]
     lines += [f"- {s}" for s in statements]
     if topo:
         lines += ["", "## Topography (AUROC of 'same location type', JS divergence "
@@ -579,6 +630,10 @@ def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, mis
                   "frame); an AUROC involving a type with few points (see type_counts) is "
                   "a rough figure.",
                   "Paper: 0.72 over all five types, 0.87 open vs crowded, 0.55 wall vs corner."]
+        a = (topo.get("auroc") or {}).get("all")
+        if a is not None:
+            lines += ["", f"AUROC over all location types {a:.3f}; goal >= {TOPO_GOAL}: "
+                      f"{'holds' if a >= TOPO_GOAL else 'does NOT hold'}."]
     lines += [""] + _report_budget(extra)
     if extra.get("curves"):
         lines += ["## Learning curves", "", "Validation DF MAE (decoded on 64 fixed val "

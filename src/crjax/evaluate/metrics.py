@@ -200,6 +200,58 @@ class Accumulator:
 
 
 # ------------------------------------------------------------------ comparing two methods
+def _resample_weights(F: int, samples: int, seed: int) -> np.ndarray:
+    """(samples, F) float64 counts of each frame in bootstrap resamples of F frames."""
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, F, (int(samples), F))
+    return np.stack([np.bincount(r, minlength=F) for r in idx]).astype(np.float64)
+
+
+def paired_bootstrap_ratio(num_a, den_a, num_b, den_b, samples: int = 2000, seed: int = 0,
+                           level: float = 0.95) -> dict:
+    """Ratio r = (sum num_a / sum den_a) / (sum num_b / sum den_b) of two pooled means on
+    the same F frames (e.g. a model's DF MAE over predicting 0's: abs_err, count,
+    zero_abs_err, count of `evaluate_run`'s per_frame), with a paired percentile
+    bootstrap interval over frames. Returns dict(ratio, lo, hi, samples, frames)."""
+    a1, c1, a2, c2 = (np.asarray(x, np.float64).reshape(-1) for x in
+                      (num_a, den_a, num_b, den_b))
+    F = a1.size
+    if not (c1.size == a2.size == c2.size == F) or F == 0:
+        raise ValueError("per-frame arrays must have one equal, non-zero length")
+    if not (0 < level < 1):
+        raise ValueError(f"level must be in (0, 1) (got {level})")
+    r = (a1.sum() / c1.sum()) / (a2.sum() / c2.sum())
+    w = _resample_weights(F, samples, seed)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d = ((w @ a1) / (w @ c1)) / ((w @ a2) / (w @ c2))
+    d = d[np.isfinite(d)]
+    q = (1 - level) / 2
+    lo, hi = np.quantile(d, [q, 1 - q])
+    return dict(ratio=float(r), lo=float(lo), hi=float(hi), samples=int(d.size), frames=int(F))
+
+
+def paired_bootstrap_mean_diff(x_a, x_b, samples: int = 2000, seed: int = 0,
+                               level: float = 0.95) -> dict:
+    """Mean over frames of x_a - x_b (per-frame values on the same frames, e.g. a model's
+    floorplan IoU and the all-free IoU; frames where either is NaN / None are left out),
+    with a percentile bootstrap interval over frames. Returns dict(diff, lo, hi,
+    samples, frames)."""
+    a = np.asarray([np.nan if v is None else v for v in x_a], np.float64)
+    b = np.asarray([np.nan if v is None else v for v in x_b], np.float64)
+    if a.shape != b.shape:
+        raise ValueError("per-frame arrays must have equal lengths")
+    ok = np.isfinite(a) & np.isfinite(b)
+    dd = (a - b)[ok]
+    if dd.size == 0:
+        raise ValueError("no frame where both values are defined")
+    w = _resample_weights(dd.size, samples, seed)
+    m = (w @ dd) / w.sum(1)
+    q = (1 - level) / 2
+    lo, hi = np.quantile(m, [q, 1 - q])
+    return dict(diff=float(dd.mean()), lo=float(lo), hi=float(hi), samples=int(m.size),
+                frames=int(dd.size))
+
+
 def paired_bootstrap_mae(abs_err_a, count_a, abs_err_b, count_b, samples: int = 2000,
                          seed: int = 0, level: float = 0.95) -> dict:
     """Is method A's pooled DF MAE lower than B's on the same test frames?
@@ -222,9 +274,7 @@ def paired_bootstrap_mae(abs_err_a, count_a, abs_err_b, count_b, samples: int = 
     if c1.sum() <= 0 or c2.sum() <= 0:
         raise ValueError("no scored points")
     diff = a1.sum() / c1.sum() - a2.sum() / c2.sum()
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, F, (int(samples), F))
-    w = np.stack([np.bincount(r, minlength=F) for r in idx]).astype(np.float64)  # (S, F)
+    w = _resample_weights(F, samples, seed)  # (S, F)
     with np.errstate(invalid="ignore", divide="ignore"):
         d = (w @ a1) / (w @ c1) - (w @ a2) / (w @ c2)
     d = d[np.isfinite(d)]

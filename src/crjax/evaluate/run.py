@@ -118,7 +118,7 @@ from .decode import (STEP, choose_epsilon, choose_threshold, df_from_distributio
                      df_from_regression, floorplan_from_df)
 from .decode import headings as heading_grid
 from .grid import eval_grid, frame_targets, grid_cell, project_grid
-from .metrics import DEFAULT_WITHIN, Accumulator, batch_sums, df_sums
+from .metrics import DEFAULT_WITHIN, Accumulator, batch_sums, df_sums, frame_iou
 
 EVAL_DIR = "eval"
 CALIBRATION_FILE = "calibration.json"
@@ -534,8 +534,12 @@ def _grid_sums(df, free, gt, gt_free, covered, occluded, valid, chance, n: int):
     main = batch_sums(df, gt, mask, free, gt_free, mask)
     occ = df_sums(df, gt, mask & g(occluded) & gt_free)
     ch = df_sums(chance, gt, mask)
-    frame = {"abs_err": jnp.sum(jnp.where(mask, jnp.abs(df - gt), 0.0), axis=(1, 2)),
-             "count": jnp.sum(mask, axis=(1, 2), dtype=jnp.int32)}
+    per = lambda x: jnp.sum(jnp.where(mask, x, 0.0), axis=(1, 2))  # noqa: E731
+    frame = {"abs_err": per(jnp.abs(df - gt)),
+             "count": jnp.sum(mask, axis=(1, 2), dtype=jnp.int32),
+             "zero_abs_err": per(gt), "chance_abs_err": per(jnp.abs(chance - gt)),
+             "iou": frame_iou(free, gt_free, mask)["iou"],
+             "all_free_iou": frame_iou(mask, gt_free, mask)["iou"]}
     # trivial references: DF = 0 everywhere (all blocked) and the all-free floorplan
     trivial = batch_sums(jnp.zeros_like(gt), gt, mask, mask, gt_free, mask)
     return main, occ, ch, trivial, frame
@@ -604,7 +608,10 @@ def _build_ego_score(config):
         else:
             df = df_from_regression(s)
         frame = {"abs_err": jnp.where(valid, jnp.abs(df - gt), 0.0),
-                 "count": valid.astype(jnp.int32)}
+                 "count": valid.astype(jnp.int32),
+                 "zero_abs_err": jnp.where(valid, gt, 0.0),
+                 "chance_abs_err": jnp.where(valid, jnp.abs(chance - gt), 0.0),
+                 "over": (valid & (df > gt)).astype(jnp.int32)}
         return (df_sums(df, gt, valid), df_sums(chance, gt, valid), df_sums(0.0, gt, valid),
                 frame)
 
@@ -818,14 +825,14 @@ class _Totals:
     def __init__(self, n: int | None):
         self.n = n  # grid size; None for egocentric evaluations
         self.main, self.occ, self.chance, self.trivial = (Accumulator() for _ in range(4))
-        self.frames: dict = {"abs_err": [], "count": []}
+        self.frames: dict = {}
         self.grid_points = 0
 
     def add(self, valid, main, chance, trivial, frame, occ=None) -> None:
         """One batch's outputs of a score function (`_grid_sums` or the egocentric one)."""
         v = np.asarray(valid, bool)
-        for k in self.frames:
-            self.frames[k].append(np.asarray(jax.device_get(frame[k]))[v])
+        for k in frame:
+            self.frames.setdefault(k, []).append(np.asarray(jax.device_get(frame[k]))[v])
         self.main.add(jax.device_get(main))
         self.chance.add(jax.device_get(chance))
         self.trivial.add(jax.device_get(trivial))
@@ -870,9 +877,13 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256,
       chance: train_mean (m) and the DF metrics of predicting it; zero: the DF metrics
         of predicting 0 everywhere; all_free (grid models): iou, pooled_iou, precision,
         recall of the floorplan that calls every covered point free;
-      per_frame: {abs_err, count}: per evaluated frame (in `eval_frames` order) the sum
-        of |DF error| (m) and the number of scored points, for paired comparisons of
-        methods on the same frames (`metrics.paired_bootstrap_mae`);
+      per_frame: per evaluated frame (in `eval_frames` order): abs_err, the sum of |DF
+        error| (m), count, the number of scored points, zero_abs_err / chance_abs_err,
+        the same sums of predicting 0 / the chance constant, and on a grid iou /
+        all_free_iou, the frame's floorplan IoU and that of calling every point free
+        (None where undefined); egocentric: over, 1 where the DF is overestimated. For
+        paired comparisons on the same frames (`metrics.paired_bootstrap_mae`,
+        `metrics.paired_bootstrap_ratio`);
       calibration: epsilon / threshold and their validation scores, reused (bool);
       covered_fraction (remote, supervised: covered / all grid points of the test
         frames), points;

@@ -196,11 +196,12 @@ class TrainConfig:
         return TrainConfig.from_dict(d)
 
 
-def demo_config(steps: int = 400) -> TrainConfig:
+def demo_config(steps: int = 1000) -> TrainConfig:
     """The short remote classification run of `crjax demo` (a few minutes on 2 cores):
-    the CPU-scale model of experiments/configs/cpu/remote_classification.json, fewer
-    steps, smaller batches."""
+    the CPU-scale model of experiments/configs/cpu/remote_classification.json with
+    fewer steps (its budget study: the decoded val DF MAE is most of the way down after
+    1000 of them)."""
     return TrainConfig(model={"kind": "remote", "base_width": 16, "fpn_dim": 64,
                               "mlp": [128, 128, 64]},
-                       steps=steps, batch_frames=16, points_per_frame=64,
-                       checkpoint_every=100, eval_every=200, log_every=10, val_frames=128)
+                       steps=steps, batch_frames=32, points_per_frame=64,
+                       checkpoint_every=250, eval_every=250, log_every=10, val_frames=128)
