@@ -203,8 +203,7 @@ def prediction_panels(rows: Sequence[dict], path: str | os.PathLike, *,
             for c, t in enumerate(("input frame", "ground-truth DF", "predicted DF",
                                    "predicted floorplan (red: true free)")):
                 axes[r, c].set_title(t, fontsize=9)
-    fig.colorbar(im, ax=axes[:, 1:3].ravel().tolist(), shrink=0.6,
-                 label="distance function (m)")
+    fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.5, label="distance function (m)")
     if title:
         fig.suptitle(title, fontsize=10)
     return save_png(fig, path, 100)

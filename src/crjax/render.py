@@ -610,6 +610,14 @@ def _chunked_vmap(core, chunk: int):
     return fn
 
 
+@functools.lru_cache(maxsize=16)
+def cached_renderer(camera: CameraConfig):
+    """`make_renderer(camera)` with the default settings, made once per camera: the one
+    renderer training batches, evaluation and statistics share (not jitted itself; it is
+    traced into their jitted functions)."""
+    return make_renderer(camera)
+
+
 @functools.lru_cache(maxsize=32)
 def _jitted(camera: CameraConfig, march_cells: int | None, batched: bool):
     fn = make_renderer(camera, march_cells=march_cells)

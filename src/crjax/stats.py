@@ -55,10 +55,10 @@ def _frame_fn(camera, replay, n: int):
     """jit fn(scenes, pose, frames (B, 3)) -> per-frame (covered, gt_distance, gt_free,
     occluded), each (B, n, n)."""
     from .evaluate.grid import eval_grid, frame_targets, project_grid
-    from .render import make_renderer
+    from .render import cached_renderer
     from .scene.core import index_scene
 
-    render = make_renderer(camera)
+    render = cached_renderer(camera)
     grid = eval_grid(n, replay)
     covered = project_grid(grid, camera)[2]  # pose independent, as `crjax eval` scores
 

@@ -262,9 +262,9 @@ def predict_remote(workdir, data_dir, frames, *, split: str = "test", grid: int 
 
 # ------------------------------------------------------------------ egocentric
 def _build_ego_images(config, B: int):
-    from ..train.data import _renderer
+    from ..render import cached_renderer
 
-    render = _renderer(config.camera)
+    render = cached_renderer(config.camera)
 
     def fn(scenes, pose, frames):
         def one(f):

@@ -329,11 +329,11 @@ class RemoteSetup:
 
     def __init__(self, config, n: int, A: int, B: int):
         from ..models import make_model
-        from ..train.data import _renderer
+        from ..render import cached_renderer
 
         cam = config.camera
         self.model = make_model(config.model_config())
-        self.render = _renderer(cam)
+        self.render = cached_renderer(cam)
         self.camera = cam
         self.grid = eval_grid(n, config.replay_config()).reshape(-1, 2)
         self.Q = Q = n * n
@@ -399,10 +399,10 @@ def _build_ego(config, B: int, outputs_fn):
     """jit fn(variables, scenes, pose, frames) -> dict(probs (B,3,K) or steps (B,3),
     gt_distance (B,))."""
     from ..models import make_model
-    from ..train.data import _renderer
+    from ..render import cached_renderer
 
     model = make_model(config.model_config())
-    render = _renderer(config.camera)
+    render = cached_renderer(config.camera)
 
     def one_frame(scenes, pose, f):
         scene = index_scene(scenes, f[0])
@@ -426,13 +426,13 @@ def _build_sup(config, n: int, B: int, outputs_fn):
     """jit fn(variables, scenes, pose, frames (B,3)) -> dict(summary (B, n*n) P(free),
     gt_distance, gt_free, covered, occluded (B, n*n))."""
     from ..models import make_model
-    from ..train.data import _renderer
+    from ..render import cached_renderer
 
     cam, rc = config.camera, config.replay_config()
     model = make_model(config.model_config())
     grid = eval_grid(n, rc)
     g_cov = _project(grid, cam)[2]
-    one_frame = _frame_fn(_renderer(cam), cam, grid)
+    one_frame = _frame_fn(cached_renderer(cam), cam, grid)
 
     def fn(variables, scenes, pose, frames):
         rgb, t = jax.vmap(lambda f: one_frame(scenes, pose, f))(frames)
@@ -456,13 +456,13 @@ def _build_depth(config, n: int, B: int, outputs_fn):
     """jit fn(variables, scenes, pose, frames (B,3)) -> dict(summary (B, H, W) predicted
     z-depth m, gt_distance, gt_free, covered, occluded (B, n*n))."""
     from ..models import make_model
-    from ..train.data import _renderer
+    from ..render import cached_renderer
 
     cam, rc = config.camera, config.replay_config()
     model = make_model(config.model_config())
     grid = eval_grid(n, rc)
     g_cov = _project(grid, cam)[2]
-    one_frame = _frame_fn(_renderer(cam), cam, grid)
+    one_frame = _frame_fn(cached_renderer(cam), cam, grid)
 
     def fn(variables, scenes, pose, frames):
         rgb, t = jax.vmap(lambda f: one_frame(scenes, pose, f))(frames)
@@ -983,9 +983,9 @@ def depthmap_frame(scene, pose, camera, replay, n: int, render=None,
     `baselines.depthmap_free` on the `eval_grid(n, replay)` points projected with
     `grid.project_grid`. Returns dict(df, free, observed_free, gt_distance, gt_free,
     covered, occluded), each (n, n)."""
-    from ..train.data import _renderer
+    from ..render import cached_renderer
 
-    render = render or _renderer(camera)
+    render = render or cached_renderer(camera)
     grid = eval_grid(n, replay)
     g_pix, g_depth, g_cov = _project(grid, camera)
     out = render(scene, pose)
@@ -1002,9 +1002,9 @@ def _depthmap_fn(camera, rc, n: int, B: int):
     cached per geometry."""
     k = ("depthmap", camera, rc, int(n), int(B))
     if k not in _GEOM_CACHE:
-        from ..train.data import _renderer
+        from ..render import cached_renderer
 
-        render = _renderer(camera)
+        render = cached_renderer(camera)
 
         def fn(scenes, pose, frames, valid, chance):
             def one(f):

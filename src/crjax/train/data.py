@@ -38,7 +38,6 @@ frame (B,3) int32. Frames uniform over all (scene, walk, step), at the true pose
 """
 from __future__ import annotations
 
-import functools
 from pathlib import Path
 
 import jax
@@ -50,7 +49,7 @@ from .. import replay
 from ..config import TURN_AROUND
 from ..dataset import load_split, scenes_from_chunk
 from ..evaluate.grid import eval_grid, frame_targets
-from ..render import make_renderer
+from ..render import cached_renderer
 from ..scene.core import Scene, index_scene
 from .config import TrainConfig
 from .step import cached
@@ -258,11 +257,6 @@ _FRAME_FNS = {"remote": _remote_frame, "egocentric": _ego_frame,
               "supervised": _supervised_frame, "depth": _depth_frame}
 
 
-@functools.lru_cache(maxsize=16)
-def _renderer(camera):
-    return make_renderer(camera)
-
-
 @cached
 def make_batch_fn(config: TrainConfig, *, train: bool = True, batch: int | None = None,
                   sharded: bool = False):
@@ -270,7 +264,7 @@ def make_batch_fn(config: TrainConfig, *, train: bool = True, batch: int | None 
     `config.batch_frames`) frames. With `train`, augmentations are applied. sharded:
     the batch axis of the outputs is split over all local devices (data parallel)."""
     B = int(batch or config.batch_frames)
-    render_fn = _renderer(config.camera)
+    render_fn = cached_renderer(config.camera)
     frame = _FRAME_FNS[config.task]
 
     def batch_fn(data: WalkData, key: jax.Array) -> dict:
