@@ -422,9 +422,10 @@ def _build_ego(config, B: int, outputs_fn):
     return jax.jit(fn)
 
 
-def _build_sup(config, n: int, B: int, outputs_fn):
-    """jit fn(variables, scenes, pose, frames (B,3)) -> dict(summary (B, n*n) P(free),
-    gt_distance, gt_free, covered, occluded (B, n*n))."""
+def _build_image_model(config, n: int, B: int, outputs_fn, summarize: Callable):
+    """jit fn(variables, scenes, pose, frames (B,3)) -> dict(summary, gt_distance,
+    gt_free, covered, occluded (B, n*n)) of a model of the whole image (supervised,
+    depth): summary = summarize(model outputs) of the frames rendered at the true pose."""
     from ..models import make_model
     from ..render import cached_renderer
 
@@ -440,42 +441,30 @@ def _build_sup(config, n: int, B: int, outputs_fn):
         query = dict(image=rgb, frame=frames, gt_free=t["gt_free"],
                      gt_distance=t["gt_distance"], covered=covered)
         out = outputs_fn(lambda: model.apply(variables, rgb, train=False), query)
+        flat = lambda x: x.reshape(B, n * n)  # noqa: E731
+        return dict(summary=summarize(out), gt_distance=flat(t["gt_distance"]),
+                    gt_free=flat(t["gt_free"]), covered=flat(covered),
+                    occluded=flat(t["occluded"] & covered))
+
+    return jax.jit(fn)
+
+
+def _build_sup(config, n: int, B: int, outputs_fn):
+    """`_build_image_model` of a supervised model: summary (B, n*n) P(free)."""
+    def summarize(out):
         logits = out["floorplan_logits"]
         if tuple(logits.shape) != (B, n, n):
             raise EvalError(f"supervised floorplan_logits have shape {tuple(logits.shape)}, "
                             f"expected {(B, n, n)} (the evaluation grid)")
-        flat = lambda x: x.reshape(B, n * n)  # noqa: E731
-        return dict(summary=flat(supervised_prob_free(logits)),
-                    gt_distance=flat(t["gt_distance"]), gt_free=flat(t["gt_free"]),
-                    covered=flat(covered), occluded=flat(t["occluded"] & covered))
+        return supervised_prob_free(logits).reshape(B, n * n)
 
-    return jax.jit(fn)
+    return _build_image_model(config, n, B, outputs_fn, summarize)
 
 
 def _build_depth(config, n: int, B: int, outputs_fn):
-    """jit fn(variables, scenes, pose, frames (B,3)) -> dict(summary (B, H, W) predicted
-    z-depth m, gt_distance, gt_free, covered, occluded (B, n*n))."""
-    from ..models import make_model
-    from ..render import cached_renderer
-
-    cam, rc = config.camera, config.replay_config()
-    model = make_model(config.model_config())
-    grid = eval_grid(n, rc)
-    g_cov = _project(grid, cam)[2]
-    one_frame = _frame_fn(cached_renderer(cam), cam, grid)
-
-    def fn(variables, scenes, pose, frames):
-        rgb, t = jax.vmap(lambda f: one_frame(scenes, pose, f))(frames)
-        query = dict(image=rgb, frame=frames, gt_free=t["gt_free"],
-                     gt_distance=t["gt_distance"])
-        out = outputs_fn(lambda: model.apply(variables, rgb, train=False), query)
-        flat = lambda x: x.reshape(B, n * n)  # noqa: E731
-        covered = jnp.broadcast_to(g_cov, (B, n, n))
-        return dict(summary=jnp.exp(out["log_depth"].astype(jnp.float32)),
-                    gt_distance=flat(t["gt_distance"]), gt_free=flat(t["gt_free"]),
-                    covered=flat(covered), occluded=flat(t["occluded"] & covered))
-
-    return jax.jit(fn)
+    """`_build_image_model` of a depth network: summary (B, H, W) predicted z-depth m."""
+    return _build_image_model(config, n, B, outputs_fn,
+                              lambda out: jnp.exp(out["log_depth"].astype(jnp.float32)))
 
 
 def depth_decode(config, depth, n: int, rel_tol):

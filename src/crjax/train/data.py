@@ -222,12 +222,17 @@ def supervised_grid(config: TrainConfig) -> jax.Array:
     return eval_grid(config.model_config().out_size, config.replay_config())
 
 
-def _supervised_frame(key, data: WalkData, config: TrainConfig, render_fn, train: bool):
+def _uniform_frame(key, data: WalkData):
+    """(s, n, i) of a frame drawn uniformly over all (scene, walk, step)."""
     S, N, T = data.shape
-    k_s, k_n, k_i, k_aug = jax.random.split(key, 4)
-    s = jax.random.randint(k_s, (), 0, S)
-    n = jax.random.randint(k_n, (), 0, N)
-    i = jax.random.randint(k_i, (), 0, T)
+    k_s, k_n, k_i = jax.random.split(key, 3)
+    return (jax.random.randint(k_s, (), 0, S), jax.random.randint(k_n, (), 0, N),
+            jax.random.randint(k_i, (), 0, T))
+
+
+def _supervised_frame(key, data: WalkData, config: TrainConfig, render_fn, train: bool):
+    k_f, k_aug = jax.random.split(key)
+    s, n, i = _uniform_frame(k_f, data)
     scene, pose = index_scene(data.scenes, s), data.pose[s, n, i]
     out = render_fn(scene, pose)
     tg = frame_targets(scene, pose, config.camera, supervised_grid(config))
@@ -241,11 +246,8 @@ def _supervised_frame(key, data: WalkData, config: TrainConfig, render_fn, train
 
 
 def _depth_frame(key, data: WalkData, config: TrainConfig, render_fn, train: bool):
-    S, N, T = data.shape
-    k_s, k_n, k_i, k_aug = jax.random.split(key, 4)
-    s = jax.random.randint(k_s, (), 0, S)
-    n = jax.random.randint(k_n, (), 0, N)
-    i = jax.random.randint(k_i, (), 0, T)
+    k_f, k_aug = jax.random.split(key)
+    s, n, i = _uniform_frame(k_f, data)
     out = render_fn(index_scene(data.scenes, s), data.pose[s, n, i])
     flip, dx = _flip_shift(k_aug, config, train)
     depth = _augment_image(out.depth[..., None], flip, dx)[..., 0]
