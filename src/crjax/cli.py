@@ -218,12 +218,12 @@ def build_parser() -> argparse.ArgumentParser:
                                    "figures (PNG) into OUT_DIR.")
     p.add_argument("out", metavar="OUT_DIR")
     p.add_argument("--force", action="store_true")
-    p.add_argument("--scenes", type=_counts, default=(32, 4, 4), help=argparse.SUPPRESS)
+    p.add_argument("--scenes", type=_counts, default=(200, 20, 35), help=argparse.SUPPRESS)
     p.add_argument("--frames", type=int, default=32, help=argparse.SUPPRESS)
     p.add_argument("--train-steps", type=int, default=1000,
                    help="steps of the short training run (0: no training; default 1000)")
-    p.add_argument("--eval-frames", type=int, default=64,
-                   help="test frames the demo's model is evaluated on (default 64)")
+    p.add_argument("--eval-frames", type=int, default=128,
+                   help="test frames the demo's model is evaluated on (default 128)")
     _add_walk_args(p, hidden=True)
     p.set_defaults(func=cmd_demo)
 

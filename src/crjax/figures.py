@@ -199,6 +199,11 @@ def prediction_panels(rows: Sequence[dict], path: str | os.PathLike, *,
         axes[r, 3].contour(k - square_size / 2, square_near + square_size - k,
                            np.asarray(row["gt_free"], float), levels=[0.5],
                            colors="#d62728", linewidths=0.8)
+        for c in (2, 3):
+            axes[r, c].set_ylabel("")
+        if r < len(rows) - 1:
+            for c in (1, 2, 3):
+                axes[r, c].set_xlabel("")
         if r == 0:
             for c, t in enumerate(("input frame", "ground-truth DF", "predicted DF",
                                    "predicted floorplan (red: true free)")):

@@ -1,29 +1,35 @@
 """`make paper` / `crjax paper OUT`: the whole reduced-scale reproduction suite.
 
-    crjax paper report_run [--scale cpu|paper|tiny] [--frames 256]
+    crjax paper OUT [--scale cpu|paper|tiny] [--homes gibson|compact] [--frames 256]
 
 Stages, each resumable (a finished stage's outputs are kept; training resumes from its
 latest checkpoint; re-running the command continues where it stopped):
 
-1. data: three datasets of procedural homes (360/35/35 scenes, 10 walks x 500 steps):
-   `noise` (ANS actuation noise, the paper's default), `nonoise` (exact motion) and `ego`
-   (ANS noise, +/-45 degree turns, for the egocentric model).
-2. training: every Table 1 variant that the simulator can produce (RUNS), from the
-   configs of experiments/configs/<scale>/, plus the two egocentric models.
+1. data: three datasets of procedural homes of one preset (`--homes`, default gibson;
+   360/35/35 scenes, 10 walks x 500 steps): `noise` (ANS actuation noise, the paper's
+   default), `nonoise` (exact motion) and `ego` (ANS noise, +/-45 degree turns, for the
+   egocentric model); then their evaluation-square statistics (`crjax.stats`).
+2. training: every Table 1 variant that the simulator can produce (RUNS: the remote
+   models, free space, supervised, and the monocular depth network of the predicted-
+   depthmap baseline), from the configs of experiments/configs/<scale>/, plus the two
+   egocentric models; each records its decoded validation DF MAE at every evaluation.
 3. evaluation on the test split of the noisy dataset (the same frames for every
    method; ground truth comes from the scenes): `crjax.evaluate.run.evaluate_run`, and
    the analytical depthmap baseline.
-4. tables: Table 1 and the egocentric table as Markdown and CSV, the published numbers
-   beside ours, and the trend statements checked on our numbers.
-5. topography (AUROC of "same location type" from predicted P(t | alpha)) and figures
-   2-7 (PNG).
+4. the budget study of the main method (`crjax.paper_budget`).
+5. tables: Table 1 and the egocentric table as Markdown and CSV, the published numbers
+   beside ours, the main method's goals against the trivial baselines and the trend
+   statements, each with a paired bootstrap interval over the shared test frames.
+6. topography (AUROC of "same location type" from predicted P(t | alpha)), figures 2-7,
+   the learning curves and the budget study (PNG).
 
 Everything lands in OUT: data/, runs/<name>/, report/ (README.md, table1.md/.csv,
-egocentric.md/.csv, topography.json, fig*.png, timing.json).
+egocentric.md/.csv, stats.md/.json, topography.json, fig*.png, budget.png,
+learning_curves.png, df_hist.png, timing.json).
 
-Scales: `cpu` uses experiments/configs/cpu (about 2.5 hours on a 2-core CPU: ten remote
-runs of ~10 min, two egocentric runs, evaluation); `paper` uses experiments/configs/paper
-(the paper's network sizes and epochs, for a GPU); `tiny` is a smoke test (minutes).
+Scales carry their evaluation grid: `cpu` uses experiments/configs/cpu (at most 4 hours
+on a 2-core CPU), `paper` experiments/configs/paper (the paper's network sizes and
+epochs, for a GPU), `tiny` is a smoke test (minutes, a 16 x 16 grid).
 """
 from __future__ import annotations
 
