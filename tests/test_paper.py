@@ -9,7 +9,8 @@ from crjax import paper
 
 def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     out = tmp_path / "paper"
-    rep = paper.run_paper(out, scale="tiny", frames=4, grid=16, progress=False)
+    # the budget study at the main config's own budget only: the cls run itself
+    rep = paper.run_paper(out, scale="tiny", frames=4, grid=16, progress=False, budgets=(3,))
     md = (rep / "README.md").read_text()
     for section in ("## Table 1", "## Egocentric", "## Trends", "## Topography", "## Figures",
                     "## The homes", "## Budget study", "## Learning curves",
@@ -36,12 +37,12 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     import shutil
 
     stamps = {p: p.stat().st_mtime_ns for p in out.glob("runs/*/final.json")}
-    # the runs and the budget study's extra run (budget 2; budget 3 is the cls run itself)
+    # the runs and the learning-rate experiment (no extra budget run)
     assert len(stamps) == len(paper.RUNS) + len(paper.EGO_RUNS) + 1
-    assert (out / "runs" / "budget_2" / "final.json").is_file()
+    assert "Learning rate: the main run with 5x" in md
     shutil.rmtree(out / "runs" / "l2_noangle" / "eval")
     rep = paper.run_paper(out, scale="tiny", frames=4, grid=16, progress=False,
-                          report_only=True, figures=False)
+                          report_only=True, figures=False, budgets=(3,))
     md = (rep / "README.md").read_text()
     assert "Partial run" in md and "l2_noangle" in md.split("Partial run")[1].splitlines()[0]
     assert not (out / "runs" / "l2_noangle" / "eval").exists()
@@ -53,7 +54,8 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     f.write_text(json.dumps(old))
     untouched = out / "runs" / "cls" / "eval" / "test_metrics.json"
     t_cls = untouched.stat().st_mtime_ns
-    rep = paper.run_paper(out, scale="tiny", frames=4, grid=16, progress=False, figures=False)
+    rep = paper.run_paper(out, scale="tiny", frames=4, grid=16, progress=False, figures=False,
+                          budgets=(3,))
     assert stamps == {p: p.stat().st_mtime_ns for p in out.glob("runs/*/final.json")}
     assert (out / "runs" / "l2_noangle" / "eval" / "test_metrics.json").is_file()
     assert paper.current_eval(json.loads(f.read_text()))
@@ -61,6 +63,24 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     assert "Partial run" not in (rep / "README.md").read_text()
     timing = json.loads((rep / "timing.json").read_text())
     assert timing["data"] > 0
+
+
+def test_budget_summary_gain_and_flattening():
+    from crjax import paper_budget as PB
+
+    def res(mae):
+        return {"metrics": {"mae": mae, "iou": 0.5}, "zero": {"mae": 0.25},
+                "chance": {"mae": 0.32}}
+
+    rows = PB.summary({3000: res(0.20), 1500: res(0.21), 6000: res(0.195), 12000: res(0.194)})
+    assert [r["steps"] for r in rows] == [1500, 3000, 6000, 12000]
+    assert rows[0]["gain_over_previous"] is None
+    assert rows[1]["gain_over_previous"] == pytest.approx(0.01 / 0.21)
+    # 3000 -> 6000 gains 2.5 % < 3 %: the curve flattens after 3000 steps
+    assert PB.flattens_at(rows) == 3000
+    assert PB.flattens_at(PB.summary({1: res(0.4), 2: res(0.3), 4: res(0.2)})) is None
+    t = PB.table(rows, 0.25, 0.32)
+    assert "| 3000 | 0.200 | +4.8 % | 0.500 | 0.80 | 0.62 |" in t
 
 
 def test_scale_grid_mismatch_refused_before_training(tmp_path):

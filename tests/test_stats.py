@@ -2,8 +2,6 @@
 analytic geometry (distance to walls and a box, the shadow of a box by 2-D ray
 intersection), agreement with the baselines `crjax eval` reports, and the CLI."""
 import json
-import subprocess
-import sys
 
 import jax.numpy as jnp
 import numpy as np
@@ -129,14 +127,12 @@ def test_box_shadow_and_distance_match_geometry():
 
 
 # ------------------------------------------------------------- datasets
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def tiny_data(tmp_path_factory):
-    from crjax.config import WalkConfig
-    from crjax.dataset import generate
+    """The evaluation tests' shared tiny dataset (3/1/1 scenes of 96 x 96 cells)."""
+    from helpers import make_eval_dataset, once, shared_root
 
-    out = tmp_path_factory.mktemp("stats") / "data"
-    return generate(out, splits={"train": 2, "val": 1, "test": 1}, grid=96,
-                    config=WalkConfig(steps=40, walks_per_scene=2), progress=False)
+    return once(shared_root(tmp_path_factory, "eval_run_shared"), "ds", make_eval_dataset)
 
 
 def test_dataset_stats_agree_with_eval_baselines(tiny_data):
@@ -158,17 +154,17 @@ def test_dataset_stats_agree_with_eval_baselines(tiny_data):
         assert 0 <= v["free"] <= 1 and v["free"] + v["df0"] == pytest.approx(1.0, abs=0.02)
 
 
-def test_cli_stats_writes_refuses_and_names_bad_split(tiny_data, tmp_path):
+def test_cli_stats_writes_refuses_and_names_bad_split(tiny_data, tmp_path, capsys):
+    from crjax import cli
+
     out = tmp_path / "st"
-    cmd = [sys.executable, "-m", "crjax", "stats", str(tiny_data), "--out", str(out),
-           "--frames", "8", "--no-progress"]
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
-    assert "chance MAE (m)" in r.stdout and "Gibson (paper)" in r.stdout
+    argv = ["stats", str(tiny_data), "--out", str(out), "--frames", "8", "--no-progress"]
+    assert cli.main(argv) == 0
+    stdout = capsys.readouterr().out
+    assert "chance MAE (m)" in stdout and "Gibson (paper)" in stdout
     js = json.loads((out / "stats.json").read_text())
     assert set(js) == {"train", "val", "test"} and js["test"]["frames"] == 8
     assert (out / "df_hist.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    assert r.returncode == 2 and "--force" in r.stderr
-    r = subprocess.run(cmd + ["--force", "--split", "bogus"], capture_output=True, text=True)
-    assert r.returncode == 2 and "no split 'bogus'" in r.stderr
+    assert cli.main(argv) == 2 and "--force" in capsys.readouterr().err
+    assert cli.main(argv + ["--force", "--split", "bogus"]) == 2
+    assert "no split 'bogus'" in capsys.readouterr().err

@@ -496,6 +496,8 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
         res = collect(out)
         data = {k: out / "data" / k for k in ("noise", "nonoise", "ego")}
         budget_res = paper_budget.collect(out, cls_cfg.steps, budgets)
+        f = out / "runs" / paper_budget.LR_RUN / "eval" / "test_metrics.json"
+        lr_res = json.loads(f.read_text()) if f.is_file() else None
         have = all((d / "manifest.json").is_file() for d in data.values())
         stats_res = stage_stats(out, data, frames, progress) if have else None
     else:
@@ -507,6 +509,8 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
                                                                    grid, progress))
         budget_res = timed("budget study", lambda: paper_budget.stage_budget(
             out, cls_cfg, data["noise"], budgets, frames, grid, progress, _say))
+        lr_res = (timed("learning-rate experiment", lambda: paper_budget.stage_lr(
+            out, cls_cfg, data["noise"], frames, grid, progress, _say)) if budgets else None)
     md1, csv1, rows1 = table1(res)
     md2, csv2, rows2 = ego_table(res)
     atomic_write_bytes(rep / "table1.md", (md1 + "\n").encode())
@@ -523,14 +527,16 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
         figs = timed("figures", lambda: paper_figures.figures_stage(out, data, res, progress))
     missing = [r.name for r in RUNS + EGO_RUNS if r.name not in res]
     extra = {"homes": homes, "stats": stats_res, "budget": budget_res, "budgets": budgets,
-             "main_steps": cls_cfg.steps}
+             "main_steps": cls_cfg.steps,
+             "lr_lines": paper_budget.lr_lines(out, res.get("cls"), lr_res)}
     if figures:
         extra["curves"] = curves_figure(out, rep / "learning_curves.png")
         if budget_res:
             extra["budget_png"] = paper_budget.figure(out, budget_res, cls_cfg.steps,
                                                       rep / "budget.png")
     _report(rep, scale, md1, md2, statements, res, topo, figs, timing, missing, grid, extra)
-    _say(f"report: {rep / 'README.md'}")
+    total = sum(v for v in timing.values() if isinstance(v, (int, float)))
+    _say(f"report: {rep / 'README.md'} (stages took {total / 3600:.2f} h in all)")
     return rep
 
 
@@ -591,7 +597,7 @@ def _report_budget(extra: dict) -> list[str]:
         lines.append("The curve has not flattened within the budgets tried: every doubling "
                      f"gained at least {100 * paper_budget.FLAT_GAIN:.0f} % of MAE.")
     lines += [f"The suite's runs train {extra['main_steps']} steps (the main config's budget).",
-              "", "![budget study](budget.png)", ""]
+              ""] + extra.get("lr_lines", []) + ["![budget study](budget.png)", ""]
     return lines
 
 

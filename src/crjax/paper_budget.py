@@ -16,6 +16,10 @@ import json
 from pathlib import Path
 
 BUDGETS = {"cpu": (1500, 3000, 6000, 12000), "paper": (), "tiny": (2, 3)}
+LR_FACTOR = 5.0
+"""The learning-rate experiment: the main config with its initial and peak learning
+rates this many times higher, at the same budget (run `cls_lr5`)."""
+LR_RUN = "cls_lr5"
 FLAT_GAIN = 0.03
 """A budget 'flattens' the curve when doubling it gains less than this share of MAE."""
 
@@ -51,6 +55,49 @@ def stage_budget(out: Path, cls_config, data_dir: Path, budgets, frames: int, gr
         res[n] = (json.loads(f.read_text()) if f.is_file() else
                   evaluate_run(wd, data_dir, frames=frames, grid=grid, progress=progress))
     return res
+
+
+def lr_config(cls_config):
+    return dataclasses.replace(cls_config, lr_init=cls_config.lr_init * LR_FACTOR,
+                               lr_peak=cls_config.lr_peak * LR_FACTOR)
+
+
+def stage_lr(out: Path, cls_config, data_dir: Path, frames: int, grid: int, progress: bool,
+             say) -> dict:
+    """Train (or resume) and evaluate the learning-rate experiment; its test result."""
+    from .evaluate.run import evaluate_run, val_probe
+    from .train import train_and_evaluate
+
+    wd = out / "runs" / LR_RUN
+    cfg = lr_config(cls_config)
+    if not (wd / "final.json").is_file():
+        say(f"learning-rate experiment: train {LR_RUN} (peak {cfg.lr_peak:g})")
+        train_and_evaluate(cfg, data_dir, wd, progress=progress,
+                           probe=val_probe(cfg, data_dir))
+    f = wd / "eval" / "test_metrics.json"
+    return json.loads(f.read_text()) if f.is_file() else evaluate_run(
+        wd, data_dir, frames=frames, grid=grid, progress=progress)
+
+
+def lr_lines(out: Path, base: dict | None, fast: dict | None) -> list[str]:
+    """The learning-rate experiment's statement: final val NLL and DF MAE of both runs
+    and the paired interval of their test DF MAE difference."""
+    from .evaluate.metrics import paired_bootstrap_mae
+
+    if not base or not fast:
+        return []
+    nll = []
+    for name in ("cls", LR_RUN):
+        f = out / "runs" / name / "final.json"
+        nll.append(json.loads(f.read_text()).get("val", {}).get("nll") if f.is_file() else None)
+    pa, pb = fast["per_frame"], base["per_frame"]
+    ci = paired_bootstrap_mae(pa["abs_err"], pa["count"], pb["abs_err"], pb["count"])
+    fmt = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
+    return [f"Learning rate: the main run with {LR_FACTOR:g}x its initial and peak learning "
+            f"rates ({LR_RUN}), the same budget: final val NLL {fmt(nll[1])} against "
+            f"{fmt(nll[0])}; test DF MAE {fast['metrics']['mae']:.3f} against "
+            f"{base['metrics']['mae']:.3f} m (difference {ci['diff']:+.3f}, 95 % interval "
+            f"[{ci['lo']:+.3f}, {ci['hi']:+.3f}] over {ci['frames']} frames).", ""]
 
 
 def collect(out: Path, main_steps: int, budgets) -> dict:
