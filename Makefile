@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 test: setup
-	$(PY) -m pytest -n 2 --durations=10 tests
+	$(PY) -m pytest -n 2 --reruns 1 --only-rerun "crashed while running" --durations=10 tests
 
 demo: setup
 	$(PY) -m crjax demo $(OUT)/demo $(if $(FORCE),--force,)

@@ -207,8 +207,10 @@ def test_one_supervised_step_changes_params(room_walks):
 
 
 def test_tiny_supervised_batch_overfits(room_walks):
-    cfg = sup_config(steps=100, lr_init=3e-3, lr_peak=3e-3, lr_end=3e-3)
+    cfg = sup_config(steps=100, lr_init=1e-2, lr_peak=1e-2, lr_end=1e-2)
     batch = make_batch_fn(cfg, train=False)(room_walks, step_key(0, 1))
+    p = float(np.asarray(batch["target"]).mean())
+    prior = -(p * np.log(p) + (1 - p) * np.log(1 - p))  # best constant prediction's loss
     state = init_state(cfg, jax.random.key(0))
     step = make_train_step(cfg)
     losses = []
@@ -216,7 +218,8 @@ def test_tiny_supervised_batch_overfits(room_walks):
         state, m = step(state, batch)
         losses.append(float(m["loss"]))
     assert losses[0] == pytest.approx(np.log(2.0), rel=1e-4)
-    assert losses[-1] < 0.3 * losses[0], (losses[0], losses[-1])
+    # far below what any image-blind prediction can reach: the model fits these four images
+    assert losses[-1] < 0.5 * prior, (prior, losses[-1])
 
 
 def test_supervised_train_and_evaluate_end_to_end(tmp_path):

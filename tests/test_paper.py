@@ -7,10 +7,19 @@ import pytest
 from crjax import paper
 
 
+# the main run, a regression and an egocentric model: the other rows are these configs
+# with other data, without the angle input or with another loss, or models trained and
+# evaluated end to end in their own tests (supervised in test_baselines, depth in
+# test_depth); every config is loaded in
+# test_every_run_config_loads_and_runs_are_selected_by_name
+TINY_RUNS = ("cls", "l1", "ego_cls")
+
+
 def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     out = tmp_path / "paper"
     # the budget study at the main config's own budget only: the cls run itself
-    rep = paper.run_paper(out, scale="tiny", frames=4, grid=16, progress=False, budgets=(3,))
+    kw = dict(scale="tiny", frames=4, grid=16, progress=False, budgets=(3,), runs=TINY_RUNS)
+    rep = paper.run_paper(out, **kw)
     md = (rep / "README.md").read_text()
     for section in ("## Table 1", "## Egocentric", "## Trends", "## Topography", "## Figures",
                     "## The homes", "## Budget study", "## Learning curves",
@@ -18,17 +27,22 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
         assert section in md, section
     rows = list(csv.DictReader(open(rep / "table1.csv")))
     assert [r["row"] for r in rows] == list(paper.TABLE1_ORDER)
-    assert all(r["mae"] != "" for r in rows), "every Table 1 row was evaluated"
+    evaluated = {r["row"] for r in rows if r["mae"] != ""}
+    assert evaluated == {"cls", "l1", "depthmap"}, evaluated
     assert float(rows[3]["paper_mae"]) == 0.11  # published numbers beside ours
     ego = list(csv.DictReader(open(rep / "egocentric.csv")))
     assert [r["row"] for r in ego] == ["ego_cls", "ego_l1"]
+    assert ego[0]["mae"] != "" and ego[1]["mae"] == ""
     for f in ("fig2_gridworld.png", "fig3_collision_maps.png", "fig4_distance_functions.png",
               "fig6_neighbours.png", "fig7_egocentric.png"):
         assert (rep / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", f
-    # every goal and trend is stated with its verdict
+    # every goal is stated with its verdict; the trends name what was not run
     goals = md.split("## The main method against the trivial baselines")[1].split("##")[0]
     assert goals.count("hold") == 3 and "interval" in goals
     assert "Predicted depthmap" in md and "gibson" in md
+    partial = md.split("**Partial run**")[1].splitlines()[0]
+    assert all(n in partial for n in ("cls_noangle", "l2", "supervised", "depth_pred", "ego_l1"))
+    assert not any(f" {n}," in partial or f" {n} " in partial for n in TINY_RUNS)
     for f in ("budget.png", "learning_curves.png", "df_hist.png"):
         assert (rep / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", f
     stats = json.loads((rep / "stats.json").read_text())
@@ -37,15 +51,14 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     import shutil
 
     stamps = {p: p.stat().st_mtime_ns for p in out.glob("runs/*/final.json")}
-    # the runs and the learning-rate experiment (no extra budget run)
-    assert len(stamps) == len(paper.RUNS) + len(paper.EGO_RUNS) + 1
+    # the chosen runs and the learning-rate experiment (no extra budget run)
+    assert sorted(p.parent.name for p in stamps) == sorted(TINY_RUNS + ("cls_lr5",))
     assert "Learning rate: the main run with 5x" in md
-    shutil.rmtree(out / "runs" / "l2_noangle" / "eval")
-    rep = paper.run_paper(out, scale="tiny", frames=4, grid=16, progress=False,
-                          report_only=True, figures=False, budgets=(3,))
+    shutil.rmtree(out / "runs" / "ego_cls" / "eval")
+    rep = paper.run_paper(out, **kw, report_only=True, figures=False)
     md = (rep / "README.md").read_text()
-    assert "Partial run" in md and "l2_noangle" in md.split("Partial run")[1].splitlines()[0]
-    assert not (out / "runs" / "l2_noangle" / "eval").exists()
+    assert "ego_cls" in md.split("Partial run")[1].splitlines()[0]
+    assert not (out / "runs" / "ego_cls" / "eval").exists()
     # resume: only the missing evaluation and one made under older calibration rules
     # (l1's, its version removed) are redone, nothing is retrained
     f = out / "runs" / "l1" / "eval" / "test_metrics.json"
@@ -54,15 +67,37 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     f.write_text(json.dumps(old))
     untouched = out / "runs" / "cls" / "eval" / "test_metrics.json"
     t_cls = untouched.stat().st_mtime_ns
-    rep = paper.run_paper(out, scale="tiny", frames=4, grid=16, progress=False, figures=False,
-                          budgets=(3,))
+    rep = paper.run_paper(out, **kw, figures=False)
     assert stamps == {p: p.stat().st_mtime_ns for p in out.glob("runs/*/final.json")}
-    assert (out / "runs" / "l2_noangle" / "eval" / "test_metrics.json").is_file()
+    assert (out / "runs" / "ego_cls" / "eval" / "test_metrics.json").is_file()
     assert paper.current_eval(json.loads(f.read_text()))
     assert untouched.stat().st_mtime_ns == t_cls
-    assert "Partial run" not in (rep / "README.md").read_text()
+    assert "ego_cls" not in (rep / "README.md").read_text().split("Partial run")[1].splitlines()[0]
     timing = json.loads((rep / "timing.json").read_text())
     assert timing["data"] > 0
+
+
+def test_every_run_config_loads_and_runs_are_selected_by_name(capsys):
+    from crjax.cli import build_parser
+
+    for scale in ("cpu", "paper", "tiny"):
+        for r in paper.RUNS + paper.EGO_RUNS:
+            cfg = paper.load_config(r, scale)
+            assert cfg.steps >= 1 and cfg.model_config().kind in (
+                "remote", "egocentric", "supervised", "depth"), (scale, r.name)
+            if scale == "tiny":
+                assert cfg.steps == 3 and cfg.model_config().base_width == 4
+    names = [r.name for r in paper.select_runs(None)]
+    assert sorted(names) == sorted(r.name for r in paper.RUNS + paper.EGO_RUNS)
+    assert [r.name for r in paper.select_runs(("l1", "cls"))] == ["cls", "l1"]
+    with pytest.raises(ValueError, match="unknown run.*castle.*the suite's runs are cls, l1"):
+        paper.select_runs(("cls", "castle"))
+    with pytest.raises(ValueError, match="must include 'cls'"):
+        paper.select_runs(("l1",))
+    # the CLI's help names every run, in training order
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["paper", "--help"])
+    assert ", ".join(names) in " ".join(capsys.readouterr().out.split())
 
 
 def test_budget_summary_gain_and_flattening():

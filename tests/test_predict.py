@@ -243,11 +243,13 @@ def test_predict_egocentric(data_dir, tmp_path, monkeypatch):
 
 # ------------------------------------------------------------------ topography
 def test_topography_on_the_tiny_run(shared_run, data_dir):
-    r = topography(shared_run, data_dir, frames=4, points_per_frame=8, grid=N, headings=A,
+    F = 6  # the first test frames with covered free points in both test scenes
+    r = topography(shared_run, data_dir, frames=F, points_per_frame=8, grid=N, headings=A,
                    return_points=True)
-    assert r["frames"] == 4 and r["headings"] == A and r["kind"] == "js" and r["balanced"]
+    assert r["frames"] == F and r["headings"] == A and r["kind"] == "js" and r["balanced"]
+    assert len(np.unique(r["point_data"]["scene"])) == 2
     # balanced: at most max(1, 8 // 5) = 1 point per frame and scored type, none "none"
-    assert 0 < r["points"] <= 4 * 5 and r["type_counts"]["none"] == 0
+    assert 0 < r["points"] <= F * 5 and r["type_counts"]["none"] == 0
     pd = r["point_data"]
     for f in np.unique(pd["frame_index"]):
         tf = pd["types"][pd["frame_index"] == f]
@@ -258,9 +260,9 @@ def test_topography_on_the_tiny_run(shared_run, data_dir):
         sel = pd["scene"] == s
         np.testing.assert_array_equal(
             pd["types"][sel], scene_types(index_scene(data.scenes, int(s)), pd["world_xy"][sel]))
-    u = topography(shared_run, data_dir, frames=4, points_per_frame=8, grid=N, headings=A,
+    u = topography(shared_run, data_dir, frames=F, points_per_frame=8, grid=N, headings=A,
                    balanced=False)
-    assert not u["balanced"] and 0 < u["points"] <= 32
+    assert not u["balanced"] and 0 < u["points"] <= F * 8
     assert sum(u["type_counts"].values()) == u["points"]
     assert sum(r["type_counts"].values()) == r["points"]
     assert set(r["type_counts"]) == set(topo.TYPE_NAMES)

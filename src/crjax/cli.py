@@ -208,6 +208,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--budgets", default=None, metavar="N,N,...",
                    help="step budgets of the budget study (default the scale's: cpu "
                         "1500,3000,6000,12000; 'none' skips it)")
+    p.add_argument("--runs", default=None, metavar="NAME,NAME,...",
+                   help="train and evaluate only these runs (must include cls; default "
+                        "all: cls, l1, cls_noangle, cls_nonoise, free_space, supervised, "
+                        "ego_cls, ego_l1, l1_noangle, l1_nonoise, l2, l2_noangle, "
+                        "depth_pred); the report lists the others as missing")
     p.add_argument("--report-only", action="store_true",
                    help="rebuild OUT/report from the results that exist (a partial run)")
     p.add_argument("--no-progress", action="store_true")
@@ -355,7 +360,8 @@ def cmd_paper(args) -> int:
     try:
         rep = run_paper(args.out, scale=args.scale, frames=args.frames, grid=args.grid,
                         homes=args.homes, progress=not args.no_progress,
-                        report_only=args.report_only, budgets=budgets)
+                        report_only=args.report_only, budgets=budgets,
+                        runs=None if args.runs is None else tuple(args.runs.split(",")))
     except ValueError as e:
         if isinstance(e, _expected_errors()):
             raise

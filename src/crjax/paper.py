@@ -462,20 +462,43 @@ def trends(res: dict) -> list[str]:
 
 
 # ------------------------------------------------------------------ main
+def select_runs(names: tuple[str, ...] | None) -> tuple[Run, ...]:
+    """The runs to train, in training order (`RUNS[:6]`, the egocentric ones, the rest);
+    names: a subset of their names (None: all). Unknown names are refused, listing the
+    known ones, and so is a subset without the main run "cls"."""
+    order = RUNS[:6] + EGO_RUNS + RUNS[6:]
+    if names is None:
+        return order
+    known = [r.name for r in order]
+    bad = [n for n in names if n not in known]
+    if bad:
+        raise ValueError(f"unknown run(s) {', '.join(bad)}; the suite's runs are "
+                         f"{', '.join(known)}")
+    if "cls" not in names:
+        raise ValueError("runs must include 'cls', the main run the budget study, "
+                         "topography and figures build on")
+    return tuple(r for r in order if r.name in names)
+
+
 def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
               grid: int | None = None, homes: str = "gibson", progress: bool = True,
               figures: bool = True, report_only: bool = False,
-              budgets: tuple[int, ...] | None = None) -> Path:
+              budgets: tuple[int, ...] | None = None,
+              runs: tuple[str, ...] | None = None) -> Path:
     """Run (or resume) the whole suite into `out`; returns the report directory.
     grid: the evaluation grid (default the scale's: 64, tiny 16). homes: the procedural
     home preset of every dataset. budgets: the step budgets of the budget study
-    (default `paper_budget.BUDGETS[scale]`; () skips it). report_only: rebuild the
-    report from the results that exist (a partial run)."""
+    (default `paper_budget.BUDGETS[scale]`; () skips it). runs: train and evaluate only
+    these runs (names of RUNS and EGO_RUNS; default all; "cls" is always needed, the
+    budget study, topography and figures build on it); the report names the rest as
+    missing. report_only: rebuild the report from the results that exist (a partial
+    run)."""
     from . import paper_budget
     from .scene.procedural import home_style
 
     grid = check_scale(scale, grid)
     home_style(homes)
+    chosen = select_runs(runs)
     budgets = paper_budget.BUDGETS[scale] if budgets is None else tuple(budgets)
     out = Path(out)
     rep = out / "report"
@@ -503,8 +526,7 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
     else:
         data = timed("data", lambda: stage_data(out, scale, progress, homes))
         stats_res = timed("stats", lambda: stage_stats(out, data, frames, progress))
-        res = stage_runs(out, scale, data, RUNS[:6] + EGO_RUNS + RUNS[6:], frames, grid,
-                         progress, timing, save)
+        res = stage_runs(out, scale, data, chosen, frames, grid, progress, timing, save)
         res["depthmap"] = timed("depthmap", lambda: stage_depthmap(out, scale, data, frames,
                                                                    grid, progress))
         budget_res = timed("budget study", lambda: paper_budget.stage_budget(
@@ -622,7 +644,7 @@ def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, mis
     lines += _report_homes(extra)
     if missing:
         lines += [f"**Partial run**: not yet trained/evaluated: {', '.join(missing)} "
-                  "(re-run the command to continue).", ""]
+                  "(re-run the command to continue; one run with `--runs` leaves the others out).", ""]
     lines += ["## Table 1: remote prediction (distance function in m, floorplan IoU)", "", md1, "",
              f"Chance (training-set mean): MAE {_f(chance, 3)} m (paper: {PUBLISHED_CHANCE_MAE}). "
              f"Predicting DF = 0 everywhere: MAE {_f(zero, 3)} m (the ground-truth DF is 0 "
