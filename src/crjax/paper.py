@@ -519,8 +519,7 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
         res = collect(out)
         data = {k: out / "data" / k for k in ("noise", "nonoise", "ego")}
         budget_res = paper_budget.collect(out, cls_cfg.steps, budgets)
-        f = out / "runs" / paper_budget.LR_RUN / "eval" / "test_metrics.json"
-        lr_res = json.loads(f.read_text()) if f.is_file() else None
+        lr_res = paper_budget.lr_result(out)
         have = all((d / "manifest.json").is_file() for d in data.values())
         stats_res = stage_stats(out, data, frames, progress) if have else None
     else:
@@ -644,7 +643,8 @@ def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, mis
     lines += _report_homes(extra)
     if missing:
         lines += [f"**Partial run**: not yet trained/evaluated: {', '.join(missing)} "
-                  "(re-run the command to continue; one run with `--runs` leaves the others out).", ""]
+                  "(re-run the command to continue; one run with `--runs` leaves the "
+                  "others out).", ""]
     lines += ["## Table 1: remote prediction (distance function in m, floorplan IoU)", "", md1, "",
              f"Chance (training-set mean): MAE {_f(chance, 3)} m (paper: {PUBLISHED_CHANCE_MAE}). "
              f"Predicting DF = 0 everywhere: MAE {_f(zero, 3)} m (the ground-truth DF is 0 "

@@ -74,9 +74,14 @@ def stage_lr(out: Path, cls_config, data_dir: Path, frames: int, grid: int, prog
         say(f"learning-rate experiment: train {LR_RUN} (peak {cfg.lr_peak:g})")
         train_and_evaluate(cfg, data_dir, wd, progress=progress,
                            probe=val_probe(cfg, data_dir))
-    f = wd / "eval" / "test_metrics.json"
-    return json.loads(f.read_text()) if f.is_file() else evaluate_run(
-        wd, data_dir, frames=frames, grid=grid, progress=progress)
+    return lr_result(out) or evaluate_run(wd, data_dir, frames=frames, grid=grid,
+                                          progress=progress)
+
+
+def lr_result(out: Path) -> dict | None:
+    """The learning-rate experiment's test result, if it has been evaluated."""
+    f = out / "runs" / LR_RUN / "eval" / "test_metrics.json"
+    return json.loads(f.read_text()) if f.is_file() else None
 
 
 def lr_lines(out: Path, base: dict | None, fast: dict | None) -> list[str]:
