@@ -169,7 +169,8 @@ def test_config_and_batch_target_is_ground_truth(room_walks):
     res = make_eval_step(cfg)(state, {**batch, "prior_logp": jnp.asarray(prior)})
     assert set(res) == {"loss_sum", "count"} and float(res["count"]) == 4 * 16 * 16
     np.testing.assert_allclose(float(res["loss_sum"]) / float(res["count"]), np.log(2.0),
-                               rtol=1e-5)  # zero-initialised head: logit 0 everywhere
+                               rtol=1e-4)  # zero-initialised head: logit 0 everywhere
+    # (rtol: a float32 sum of 1024 terms, in an order the compiler chooses)
 
 
 def test_flip_mirrors_image_and_target_together_without_shift(room_walks):

@@ -26,8 +26,9 @@ EVAL = dict(frames=8, grid=16, headings=8, progress=False)  # one batch of 8 fra
 
 
 def tiny(**kw) -> TrainConfig:
-    base = dict(model=TINY_MODEL, steps=3, batch_frames=4, points_per_frame=8,
-                checkpoint_every=3, eval_every=100, log_every=1, val_frames=4)
+    # the shapes and schedule of test_train's tiny(): the compilation cache serves both
+    base = dict(model=TINY_MODEL, steps=6, batch_frames=4, points_per_frame=8,
+                checkpoint_every=6, eval_every=100, log_every=1, val_frames=4)
     base.update(kw)
     return TrainConfig(**base)
 
@@ -66,7 +67,7 @@ def _finite(x):
 # ------------------------------------------------------------------ remote
 def test_remote_classification_metrics_calibration_and_reuse(remote_run, data_dir):
     res = evaluate_run(remote_run, data_dir, recalibrate=True, **EVAL)
-    assert res["task"] == "remote" and res["loss"] == "classification" and res["step"] == 3
+    assert res["task"] == "remote" and res["loss"] == "classification" and res["step"] == 6
     assert res["frames"] == 8 and res["grid"] == 16 and res["headings"] == 8
     m = res["metrics"]
     for k in ("mae", "rmse", "within", "overestimate", "iou", "pooled_iou", "recall"):
@@ -87,7 +88,7 @@ def test_remote_classification_metrics_calibration_and_reuse(remote_run, data_di
     calf = remote_run / EVAL_DIR / CALIBRATION_FILE
     stored = json.loads(calf.read_text())
     assert stored["epsilon"] == pytest.approx(cal["epsilon"])
-    assert stored["settings"]["step"] == 3 and "chance" in stored
+    assert stored["settings"]["step"] == 6 and "chance" in stored
     saved = json.loads((remote_run / EVAL_DIR / "test_metrics.json").read_text())
     assert saved["metrics"]["mae"] == pytest.approx(m["mae"])
     # a second evaluation reuses the stored calibration and gives the same numbers

@@ -29,8 +29,9 @@ N, A = 16, 8
 
 
 def tiny(**kw) -> TrainConfig:
-    base = dict(model=TINY_MODEL, steps=1, batch_frames=4, points_per_frame=8,
-                checkpoint_every=1, eval_every=100, log_every=1, val_frames=4)
+    # the train step of test_train's tiny() (the compilation cache serves both)
+    base = dict(model=TINY_MODEL, steps=6, batch_frames=4, points_per_frame=8,
+                checkpoint_every=6, eval_every=100, log_every=1, val_frames=4)
     base.update(kw)
     return TrainConfig(**base)
 
@@ -320,3 +321,78 @@ def test_scene_types_converts_world_coordinates():
     other = make_scene(h, origin=(-7.5, 11.0))
     t2 = scene_types(other, pts - np.array([ox, oy]) + np.array([-7.5, 11.0]))
     np.testing.assert_array_equal(t, t2)
+
+
+# ------------------------------------------------------------------ error breakdown
+def test_point_classes_and_parts_hand_worked():
+    from crjax.evaluate.breakdown import class_parts, point_classes
+
+    gt_free = np.array([[[False, True], [True, True]]])
+    occluded = np.array([[[True, False], [True, False]]])
+    covered = np.array([[True, True], [True, False]])     # the last point is outside
+    c = point_classes(gt_free, occluded, covered)
+    assert [c[k].sum() for k in ("occupied", "visible free", "occluded free")] == [1, 1, 1]
+    assert c["occupied"][0, 0, 0] and c["visible free"][0, 0, 1] and c["occluded free"][0, 1, 0]
+    gt = np.array([[[0.0, 0.5], [1.0, 2.0]]])
+    pred = np.array([[[0.3, 0.5], [0.4, 9.0]]])            # errors 0.3, 0, 0.6 (and 7 outside)
+    r = class_parts(pred, gt, c)
+    assert r["parts"] == pytest.approx({"occupied": 0.1, "visible free": 0.0,
+                                        "occluded free": 0.2})
+    assert r["mae"] == pytest.approx(0.3)
+
+
+def test_error_breakdown_of_the_tiny_run(remote_run, data_dir, capsys):
+    from crjax import cli
+    from crjax.evaluate.breakdown import CLASSES, error_breakdown
+
+    res = error_breakdown(remote_run, data_dir, frames=8, grid=N, headings=A)
+    assert [r["name"] for r in res["rows"]] == ["predicting 0", "the run",
+                                                "the run, occupancy known"]
+    zero, own, oracle = res["rows"]
+    for r in res["rows"]:
+        assert r["mae"] == pytest.approx(sum(r["parts"].values()))
+    cl = res["classes"]
+    assert sum(cl[k]["share"] for k in CLASSES) == pytest.approx(1.0)
+    assert zero["parts"]["occupied"] == 0.0 and oracle["parts"]["occupied"] == 0.0
+    for k in ("visible free", "occluded free"):
+        assert zero["parts"][k] == pytest.approx(cl[k]["share"] * cl[k]["gt_mean"], rel=1e-5)
+    # the run's own row is evaluate_run's MAE on the same frames, grid and headings
+    ev = evaluate_run(remote_run, data_dir, **EVAL)
+    assert own["mae"] == pytest.approx(ev["metrics"]["mae"], rel=1e-4)
+    assert own["epsilon"] == ev["calibration"]["epsilon"]
+    # the oracle's epsilon is the best on val, decoded here independently
+    val = predict_remote(remote_run, data_dir, eval_frames(
+        run_mod.load_split_data(data_dir, "val").shape, 8, 0, "val"), split="val",
+        grid=N, headings=A)
+    K = val["probs"].shape[-1]
+    cov = np.broadcast_to(val["covered"], val["gt"].shape)
+
+    def val_mae(eps):
+        df = np.where(val["gt_free"], _df_numpy(val["probs"], eps, K), 0.0)
+        return np.abs(df - val["gt"])[cov].mean()
+
+    assert val_mae(oracle["epsilon"]) <= min(val_mae(e) for e in run_mod.EPS_CANDIDATES) + 1e-9
+    # the AUROCs, against scipy's Mann-Whitney U on predictions made here
+    from scipy.stats import mannwhitneyu
+
+    t = predict_remote(remote_run, data_dir, _frames(data_dir, 8), grid=N, headings=A)
+    pts = np.broadcast_to(t["covered"], t["gt"].shape)
+    free = t["gt_free"][pts]
+    steps = (t["probs"] * np.arange(K)).sum(-1).mean(-1)[pts]
+    vis = (~t["occluded"])[pts].astype(float)
+    for name, s in (("the run", steps), ("visible in the frame", vis)):
+        u = mannwhitneyu(s[free], s[~free]).statistic / (free.sum() * (~free).sum())
+        # (abs: float32 against float64 expected steps may order near-ties differently)
+        assert res["free_auroc"][name] == pytest.approx(u, abs=1e-4), name
+    # the command prints the table and writes the result
+    assert cli.main(["breakdown", "--workdir", str(remote_run), "--data", str(data_dir),
+                     "--frames", "8", "--grid", str(N), "--headings", str(A)]) == 0
+    out = capsys.readouterr().out
+    assert "| the run, occupancy known |" in out and "occluded free" in out
+    stored = json.loads((remote_run / EVAL_DIR / "breakdown_test.json").read_text())
+    assert stored["rows"][1]["mae"] == pytest.approx(own["mae"])
+    assert cli.main(["breakdown", "--workdir", str(remote_run), "--data", str(data_dir),
+                     "--split", "dev"]) == 2
+    assert "unknown split 'dev'" in capsys.readouterr().err
+    with pytest.raises(EvalError, match="frames must be a positive integer"):
+        error_breakdown(remote_run, data_dir, frames=0)

@@ -210,12 +210,14 @@ def test_resume_equals_uninterrupted_and_checkpoints_round_trip(data_dir, tmp_pa
 
 
 def test_refuses_other_runs_and_bad_checkpoints(data_dir, tmp_path):
-    cfg = tiny(steps=3)
+    # configs that differ only where the compiled programs do not (the persistent
+    # compilation cache serves the other tests' tiny() programs)
+    cfg, other_cfg = tiny(), tiny(log_every=3)
     wd = tmp_path / "run"
     train_and_evaluate(cfg, data_dir, wd, progress=False, stop_after=3)
     assert list(wd.glob("events.out.tfevents.*"))  # TensorBoard scalars were written
     with pytest.raises(TrainError, match="different training run"):
-        train_and_evaluate(tiny(steps=4), data_dir, wd, progress=False)
+        train_and_evaluate(other_cfg, data_dir, wd, progress=False)
     other = tmp_path / "junk"
     other.mkdir()
     (other / "x.txt").write_text("x")
@@ -229,9 +231,9 @@ def test_refuses_other_runs_and_bad_checkpoints(data_dir, tmp_path):
     with pytest.raises(TrainError, match="corrupt"):
         train_and_evaluate(cfg, data_dir, wd, progress=False)
     # --force starts over
-    out = train_and_evaluate(tiny(steps=4), data_dir, wd, progress=False, force=True,
+    out = train_and_evaluate(other_cfg, data_dir, wd, progress=False, force=True,
                              tensorboard=False)
-    assert int(out["state"].step) == 4
+    assert int(out["state"].step) == other_cfg.steps
 
 
 def test_non_finite_loss_stops_and_keeps_last_good_checkpoint(data_dir, tmp_path):
@@ -254,15 +256,15 @@ def test_cli_train_trains_resumes_and_reports(data_dir, tmp_path, capsys):
     from crjax.cli import main
 
     cfg_file = tmp_path / "tiny.json"
-    cfg_file.write_text(json.dumps(tiny(steps=4).to_dict()))
+    cfg_file.write_text(json.dumps(tiny().to_dict()))
     wd = tmp_path / "cli"
     argv = ["train", "--config", str(cfg_file), "--data", str(data_dir), "--workdir", str(wd),
             "--no-progress"]
     assert main(argv) == 0
     out = capsys.readouterr().out
-    assert "trained 4 steps" in out and "label-frequency prior" in out
+    assert "trained 6 steps" in out and "label-frequency prior" in out
     final = json.loads((wd / "final.json").read_text())
-    assert final["step"] == 4 and final["val"]["samples"] > 0
+    assert final["step"] == 6 and final["val"]["samples"] > 0
     # a different config in the same workdir is refused with one error line
     assert main(argv + ["--steps", "5"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -287,7 +289,8 @@ def test_checkpoint_from_two_devices_resumes_on_one(data_dir, tmp_path):
             "import jax; assert len(jax.devices()) == 2; "
             "cfg = TrainConfig.from_dict(json.load(open(sys.argv[1]))); "
             "train_and_evaluate(cfg, sys.argv[2], sys.argv[3], progress=False, stop_after=3)")
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+    flags = os.environ.get("XLA_FLAGS", "")  # the suite's compiler flags, two host devices
+    env = dict(os.environ, XLA_FLAGS=f"{flags} --xla_force_host_platform_device_count=2",
                JAX_PLATFORMS="cpu")
     r = subprocess.run([sys.executable, "-c", code, str(cfg_file), str(data_dir), str(wd)],
                        env=env, capture_output=True, text=True, timeout=600)

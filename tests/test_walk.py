@@ -177,7 +177,9 @@ def test_sharded_over_two_host_devices_gives_the_same_walks(scenes, tmp_path):
     script = textwrap.dedent(f"""
         import os, sys
         sys.path.insert(0, {os.path.dirname(__file__)!r})
-        os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+        # the parent's compiler flags plus two host devices: bitwise equality is only
+        # meaningful under the same compiler settings
+        os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
         import jax, numpy as np
         from crjax import walk
         from crjax.config import WalkConfig

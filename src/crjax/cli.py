@@ -86,6 +86,23 @@ def _add_walk_args(p: argparse.ArgumentParser, *, hidden: bool = False) -> None:
     p.add_argument("--no-progress", action="store_true", help=h("no progress bar"))
 
 
+def _add_breakdown(sub) -> None:
+    p = sub.add_parser("breakdown", help="where a remote run's DF error comes from",
+                       description="Split the DF MAE of the remote run in WORKDIR into the "
+                                   "parts of occupied, visible free and occluded free "
+                                   "points, beside predicting 0 and the run's DF with the "
+                                   "occupancy known (crjax.evaluate.breakdown); prints a "
+                                   "Markdown table, writes WORKDIR/eval/breakdown_<split>.json.")
+    p.add_argument("--workdir", required=True, help="run directory of `crjax train`")
+    p.add_argument("--data", default="data", help="dataset directory (default data)")
+    p.add_argument("--split", default="test", help="split to break down (default test)")
+    p.add_argument("--frames", type=int, default=48, help="frames per split (default 48)")
+    p.add_argument("--grid", type=int, default=32, help="grid n x n (default 32)")
+    p.add_argument("--headings", type=int, default=8, help="headings per point (default 8)")
+    p.add_argument("--seed", type=int, default=0, help="frame selection seed (default 0)")
+    p.set_defaults(func=cmd_breakdown)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -192,6 +209,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="choose epsilon / thresholds on val again")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_eval)
+
+    _add_breakdown(sub)
 
     p = sub.add_parser("paper", help="the whole reduced-scale reproduction (resumable)",
                        description="Datasets, every Table 1 variant, the egocentric models, "
@@ -342,6 +361,25 @@ def cmd_eval(args) -> int:
                        grid=args.grid, headings=args.headings, seed=args.seed,
                        recalibrate=args.recalibrate, progress=not args.no_progress)
     print(format_table(res))
+    return 0
+
+
+def cmd_breakdown(args) -> int:
+    import json
+    from pathlib import Path
+
+    from .atomic import atomic_write_bytes
+    from .evaluate.breakdown import error_breakdown, format_breakdown
+    from .evaluate.run import EVAL_DIR
+
+    if args.split not in ("train", "val", "test"):
+        raise CLIError(f"unknown split {args.split!r}; expected train, val or test")
+    res = error_breakdown(args.workdir, args.data, split=args.split, frames=args.frames,
+                          grid=args.grid, headings=args.headings, seed=args.seed)
+    out = Path(args.workdir) / EVAL_DIR / f"breakdown_{args.split}.json"
+    atomic_write_bytes(out, (json.dumps(res, indent=1) + "\n").encode())
+    print(format_breakdown(res))
+    print(f"written: {out}")
     return 0
 
 
