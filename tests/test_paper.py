@@ -23,7 +23,8 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     md = (rep / "README.md").read_text()
     for section in ("## Table 1", "## Egocentric", "## Trends", "## Topography", "## Figures",
                     "## The homes", "## Budget study", "## Learning curves",
-                    "## The main method against the trivial baselines"):
+                    "## The main method against the trivial baselines",
+                    "## Where the error comes from"):
         assert section in md, section
     rows = list(csv.DictReader(open(rep / "table1.csv")))
     assert [r["row"] for r in rows] == list(paper.TABLE1_ORDER)
@@ -45,6 +46,11 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     assert not any(f" {n}," in partial or f" {n} " in partial for n in TINY_RUNS)
     for f in ("budget.png", "learning_curves.png", "df_hist.png"):
         assert (rep / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", f
+    # the error breakdown of cls and l1, on the suite's frames, in the report
+    for name in ("cls", "l1"):
+        b = json.loads((out / "runs" / name / "eval" / "breakdown_test.json").read_text())
+        assert b["frames"] == 4 and b["grid"] == 16 and f"**{name}**:" in md
+        assert [r["name"] for r in b["rows"]][-1] == "the run, occupancy known"
     stats = json.loads((rep / "stats.json").read_text())
     assert {"noise train", "noise test", "nonoise test", "ego test"} <= set(stats)
     # a partial run's report names what is missing (report_only: nothing is run)

@@ -16,7 +16,8 @@ latest checkpoint; re-running the command continues where it stopped):
 3. evaluation on the test split of the noisy dataset (the same frames for every
    method; ground truth comes from the scenes): `crjax.evaluate.run.evaluate_run`, and
    the analytical depthmap baseline.
-4. the budget study of the main method (`crjax.paper_budget`).
+4. the budget study of the main method (`crjax.paper_budget`), and where the main
+   runs' DF error comes from (`crjax.evaluate.breakdown`).
 5. tables: Table 1 and the egocentric table as Markdown and CSV, the published numbers
    beside ours, the main method's goals against the trivial baselines and the trend
    statements, each with a paired bootstrap interval over the shared test frames.
@@ -235,6 +236,51 @@ def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
         timing[f"eval {r.name}"] = time.perf_counter() - t0
         save_timing()
     return res
+
+
+BREAKDOWN_RUNS = ("cls", "l1")  # the main method and its regression counterpart
+
+
+def stage_breakdown(out: Path, res: dict, data: dict, frames: int, grid: int) -> dict:
+    """`crjax.evaluate.breakdown` of the BREAKDOWN_RUNS that were evaluated, on the
+    suite's test frames (grid at most 32: the per-heading distributions stay in memory),
+    kept in runs/<name>/eval/breakdown_test.json and redone only for a newer checkpoint
+    or other frames."""
+    from .evaluate.breakdown import error_breakdown
+
+    done = {}
+    for name in BREAKDOWN_RUNS:
+        if name not in res:
+            continue
+        f = out / "runs" / name / "eval" / "breakdown_test.json"
+        n = min(grid, 32)
+        old = json.loads(f.read_text()) if f.is_file() else None
+        if old and (old.get("step"), old.get("frames"), old.get("grid")) == (
+                res[name].get("step"), res[name].get("frames"), n):
+            done[name] = old
+            continue
+        _say(f"error breakdown of {name}")
+        done[name] = error_breakdown(out / "runs" / name, data["noise"], frames=frames, grid=n)
+        atomic_write_bytes(f, _json_bytes(done[name]))
+    return done
+
+
+def _report_breakdown(extra: dict) -> list[str]:
+    from .evaluate.breakdown import format_breakdown
+
+    found = extra.get("breakdown") or {}
+    if not found:
+        return []
+    lines = ["## Where the error comes from (`crjax breakdown`)", "",
+             "The DF MAE split into the parts of occupied, visible free and occluded free "
+             "points, beside the same run's DF with the occupancy known (0 at every truly "
+             "occupied point; epsilon chosen again on val). Collision replay labels only "
+             "points the agent stood on, so a model must infer occupied points from the "
+             "image alone; the AUROC line says how well it tells them from free ones, "
+             "against what visibility alone tells.", ""]
+    for name, b in found.items():
+        lines += [f"**{name}**: " + format_breakdown(b), ""]
+    return lines
 
 
 def current_eval(res: dict) -> bool:
@@ -522,6 +568,8 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
         lr_res = paper_budget.lr_result(out)
         have = all((d / "manifest.json").is_file() for d in data.values())
         stats_res = stage_stats(out, data, frames, progress) if have else None
+        breakdown = {n: json.loads(f.read_text()) for n in BREAKDOWN_RUNS
+                     if (f := out / "runs" / n / "eval" / "breakdown_test.json").is_file()}
     else:
         data = timed("data", lambda: stage_data(out, scale, progress, homes))
         stats_res = timed("stats", lambda: stage_stats(out, data, frames, progress))
@@ -532,6 +580,8 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
             out, cls_cfg, data["noise"], budgets, frames, grid, progress, _say))
         lr_res = (timed("learning-rate experiment", lambda: paper_budget.stage_lr(
             out, cls_cfg, data["noise"], frames, grid, progress, _say)) if budgets else None)
+        breakdown = timed("error breakdown", lambda: stage_breakdown(out, res, data, frames,
+                                                                     grid))
     md1, csv1, rows1 = table1(res)
     md2, csv2, rows2 = ego_table(res)
     atomic_write_bytes(rep / "table1.md", (md1 + "\n").encode())
@@ -548,6 +598,7 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
         figs = timed("figures", lambda: paper_figures.figures_stage(out, data, res, progress))
     missing = [r.name for r in RUNS + EGO_RUNS if r.name not in res]
     extra = {"homes": homes, "stats": stats_res, "budget": budget_res, "budgets": budgets,
+             "breakdown": breakdown,
              "main_steps": cls_cfg.steps,
              "lr_lines": paper_budget.lr_lines(out, res.get("cls"), lr_res)}
     if figures:
@@ -655,6 +706,7 @@ def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, mis
     lines += [f"- {s}" for s in goals(res)]
     lines += ["", "## Trends (checked on our numbers)", ""]
     lines += [f"- {s}" for s in statements]
+    lines += [""] + _report_breakdown(extra)
     if topo:
         lines += ["", "## Topography (AUROC of 'same location type', JS divergence "
                   "minimised over rotation)", "", "```", json.dumps(

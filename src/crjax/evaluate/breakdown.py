@@ -84,8 +84,8 @@ def _predict(workdir, data_dir, split, frames, grid, headings, seed) -> dict:
 def error_breakdown(workdir, data_dir, *, split: str = "test", frames: int = 48,
                     grid: int = 32, headings: int = 8, seed: int = 0) -> dict:
     """The breakdown (module docstring) of the remote run in `workdir` on `frames` frames
-    of `split` of the dataset at `data_dir`. Returns dict(split, frames, grid, headings,
-    loss, classes {class: {"share", "gt_mean"}}, rows [{"name", "epsilon", "mae",
+    of `split` of the dataset at `data_dir`. Returns dict(split, step (the checkpoint),
+    seed, frames, grid, headings, loss, classes {class: {"share", "gt_mean"}}, rows [{"name", "epsilon", "mae",
     "parts"}]). `EvalError` for runs that are not remote classification or regression."""
     if not (isinstance(frames, (int, np.integer)) and frames >= 1):
         raise _run.EvalError(f"frames must be a positive integer (got {frames!r})")
@@ -97,7 +97,8 @@ def error_breakdown(workdir, data_dir, *, split: str = "test", frames: int = 48,
     classes = point_classes(test["gt_free"], test["occluded"], test["covered"])
     n = sum(int(m.sum()) for m in classes.values())
     gt = test["gt"]
-    out = {"split": split, "frames": int(len(test["frames"])), "grid": int(grid),
+    out = {"split": split, "step": int(test["step"]), "seed": int(seed),
+           "frames": int(len(test["frames"])), "grid": int(grid),
            "headings": int(test["headings"].shape[0]), "loss": cfg.loss,
            "classes": {k: {"share": float(m.sum() / n),
                            "gt_mean": float(gt[m].mean()) if m.any() else 0.0}
