@@ -244,8 +244,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true")
     p.add_argument("--scenes", type=_counts, default=(200, 20, 35), help=argparse.SUPPRESS)
     p.add_argument("--frames", type=int, default=32, help=argparse.SUPPRESS)
-    p.add_argument("--train-steps", type=int, default=1000,
-                   help="steps of the short training run (0: no training; default 1000)")
+    p.add_argument("--train-steps", type=int, default=900,
+                   help="steps of the short training run (0: no training; default 900)")
     p.add_argument("--eval-frames", type=int, default=128,
                    help="test frames the demo's model is evaluated on (default 128)")
     _add_walk_args(p, hidden=True)
@@ -519,7 +519,8 @@ def cmd_demo(args) -> int:
                                   title=f"demo: remote classification, {cfg.steps} steps")
         print(f"wrote {p}")
         print(_train_summary(summary, run))
-        res = evaluate_run(run, data, frames=args.eval_frames, progress=not args.no_progress)
+        res = evaluate_run(run, data, frames=args.eval_frames, headings=demo.HEADINGS,
+                           progress=not args.no_progress)
         print(f"\ntest split ({args.eval_frames} frames; distance function in m):")
         print(format_table(res))
         print(demo.verdict(res))

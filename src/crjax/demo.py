@@ -15,8 +15,14 @@ import numpy as np
 
 PANEL_FRAMES = 4
 MIN_FREE_SHARE = 0.2
-"""The frames shown are the first PANEL_FRAMES evaluated test frames in which at least
-this share of the covered square is free (a frame facing a wall shows nothing)."""
+FIGURE_CANDIDATES = 32
+"""The frames shown are the first PANEL_FRAMES of the first FIGURE_CANDIDATES evaluated
+test frames in which at least this share of the covered square is free (a frame facing
+a wall shows nothing)."""
+HEADINGS = 8
+"""Headings the demo decodes per point (evaluation and figure; `evaluate_run`'s default
+is 32). Decoding the gibson CPU-scale classification run with 1, 8 or 32 headings gave the
+same test DF MAE (0.206 m), and 8 make the demo's evaluation about three times cheaper."""
 
 
 def overview_figures(data: Path, out: Path, n_frames: int) -> list[Path]:
@@ -61,15 +67,16 @@ def overview_figures(data: Path, out: Path, n_frames: int) -> list[Path]:
 
 def prediction_figure(run: Path, data: Path, path: Path, frames: int) -> Path:
     """predictions.png of the trained run (after `evaluate_run`, whose calibration it
-    decodes with): the first PANEL_FRAMES of the `frames` evaluated test frames with at
-    least MIN_FREE_SHARE of the covered square free."""
+    decodes with): the first PANEL_FRAMES of the first FIGURE_CANDIDATES of the `frames`
+    evaluated test frames (`eval_frames` subsets are prefixes of one order) with at least
+    MIN_FREE_SHARE of the covered square free."""
     from .evaluate.predict import predict_remote
     from .evaluate.run import eval_frames, load_split_data
     from .figures import prediction_panels
 
     shape = load_split_data(data, "test").shape
-    cand = eval_frames(shape, frames, 0, "test")
-    p = predict_remote(run, data, cand)
+    cand = eval_frames(shape, min(frames, FIGURE_CANDIDATES), 0, "test")
+    p = predict_remote(run, data, cand, headings=HEADINGS)
     cov = p["covered"]
     share = np.array([p["gt_free"][i][cov].mean() for i in range(len(cand))])
     pick = [i for i in range(len(cand)) if share[i] >= MIN_FREE_SHARE][:PANEL_FRAMES]

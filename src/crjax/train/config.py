@@ -196,12 +196,13 @@ class TrainConfig:
         return TrainConfig.from_dict(d)
 
 
-def demo_config(steps: int = 1000) -> TrainConfig:
-    """The short remote classification run of `crjax demo` (a few minutes on 2 cores):
-    the CPU-scale model of experiments/configs/cpu/remote_classification.json with
-    fewer steps and a 7.5x higher peak learning rate (1.5e-3: after 1000 steps on 360
-    gibson homes its test DF MAE was 0.216 m, 0.785 x predicting 0, against 0.234 m at
-    the paper's 2e-4)."""
+def demo_config(steps: int = 900) -> TrainConfig:
+    """The short remote classification run of `crjax demo` (under 5 minutes on 2 cores
+    in all): the CPU-scale model of experiments/configs/cpu/remote_classification.json
+    with fewer steps and a 7.5x higher peak learning rate (1.5e-3: after 1000 steps on
+    the demo's gibson homes its test DF MAE was 0.216 m, 0.785 x predicting 0, against
+    0.234 m at the paper's 2e-4; 900 steps gave 0.220 m, 0.83 x, and keep the demo
+    within 5 minutes)."""
     return TrainConfig(model={"kind": "remote", "base_width": 16, "fpn_dim": 64,
                               "mlp": [128, 128, 64]},
                        steps=steps, batch_frames=32, points_per_frame=64,
