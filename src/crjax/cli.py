@@ -86,6 +86,13 @@ def _add_walk_args(p: argparse.ArgumentParser, *, hidden: bool = False) -> None:
     p.add_argument("--no-progress", action="store_true", help=h("no progress bar"))
 
 
+def _add_run_args(p: argparse.ArgumentParser, split_help: str) -> None:
+    """--workdir (a trained run), --data and --split, as `eval` and `breakdown` take them."""
+    p.add_argument("--workdir", required=True, help="run directory of `crjax train`")
+    p.add_argument("--data", default="data", help="dataset directory (default data)")
+    p.add_argument("--split", default="test", help=split_help)
+
+
 def _add_breakdown(sub) -> None:
     p = sub.add_parser("breakdown", help="where a remote run's DF error comes from",
                        description="Split the DF MAE of the remote run in WORKDIR into the "
@@ -93,9 +100,7 @@ def _add_breakdown(sub) -> None:
                                    "points, beside predicting 0 and the run's DF with the "
                                    "occupancy known (crjax.evaluate.breakdown); prints a "
                                    "Markdown table, writes WORKDIR/eval/breakdown_<split>.json.")
-    p.add_argument("--workdir", required=True, help="run directory of `crjax train`")
-    p.add_argument("--data", default="data", help="dataset directory (default data)")
-    p.add_argument("--split", default="test", help="split to break down (default test)")
+    _add_run_args(p, "split to break down (default test)")
     p.add_argument("--frames", type=int, default=48, help="frames per split (default 48)")
     p.add_argument("--grid", type=int, default=32, help="grid n x n (default 32)")
     p.add_argument("--headings", type=int, default=8, help="headings per point (default 8)")
@@ -196,9 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "a split of DATA (epsilon / thresholds chosen on val and "
                                    "stored in WORKDIR/eval/calibration.json); prints a "
                                    "Markdown table and writes WORKDIR/eval/<split>_metrics.json.")
-    p.add_argument("--workdir", required=True, help="run directory of `crjax train`")
-    p.add_argument("--data", default="data", help="dataset directory (default data)")
-    p.add_argument("--split", default="test", help="split to evaluate (default test)")
+    _add_run_args(p, "split to evaluate (default test)")
     p.add_argument("--frames", type=int, default=256, help="test frames (default 256)")
     p.add_argument("--grid", type=int, default=None,
                    help="evaluation grid n x n (default 64; a supervised run: its own)")
