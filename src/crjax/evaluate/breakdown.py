@@ -85,8 +85,11 @@ def error_breakdown(workdir, data_dir, *, split: str = "test", frames: int = 48,
                     grid: int = 32, headings: int = 8, seed: int = 0) -> dict:
     """The breakdown (module docstring) of the remote run in `workdir` on `frames` frames
     of `split` of the dataset at `data_dir`. Returns dict(split, step (the checkpoint),
-    seed, frames, grid, headings, loss, classes {class: {"share", "gt_mean"}}, rows [{"name", "epsilon", "mae",
-    "parts"}]). `EvalError` for runs that are not remote classification or regression."""
+    seed, frames, grid, headings, loss, classes {class: {"share", "gt_mean"}}, rows
+    [{"name", "epsilon", "mae", "parts"}], free_auroc {"the run", "visible in the
+    frame"}). A run without a calibration is evaluated first (`evaluate_run` at this
+    grid and headings, as `predict_remote(calibrate=True)` does). `EvalError` for runs
+    that are not remote classification or regression."""
     if not (isinstance(frames, (int, np.integer)) and frames >= 1):
         raise _run.EvalError(f"frames must be a positive integer (got {frames!r})")
     cfg = _run.load_run(workdir)[0]
