@@ -40,6 +40,7 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     # every goal is stated with its verdict; the trends name what was not run
     goals = md.split("## The main method against the trivial baselines")[1].split("##")[0]
     assert goals.count("hold") == 3 and "interval" in goals
+    assert "Why (`crjax breakdown`" in goals and "with the occupancy known" in goals
     assert "Predicted depthmap" in md and "gibson" in md
     partial = md.split("**Partial run**")[1].splitlines()[0]
     assert all(n in partial for n in ("cls_noangle", "l2", "supervised", "depth_pred", "ego_l1"))
@@ -60,6 +61,7 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     # the chosen runs and the learning-rate experiment (no extra budget run)
     assert sorted(p.parent.name for p in stamps) == sorted(TINY_RUNS + ("cls_lr5",))
     assert "Learning rate: the main run with 5x" in md
+    assert "Only 1 budget evaluated so far" in md  # no verdict on a curve of one point
     shutil.rmtree(out / "runs" / "ego_cls" / "eval")
     rep = paper.run_paper(out, **kw, report_only=True, figures=False)
     md = (rep / "README.md").read_text()

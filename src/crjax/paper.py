@@ -265,6 +265,22 @@ def stage_breakdown(out: Path, res: dict, data: dict, frames: int, grid: int) ->
     return done
 
 
+def _why_goals(found: dict, chance, zero) -> list[str]:
+    """The main run's breakdown in one statement under its goals (nothing without it)."""
+    b = found.get("cls")
+    if not b or not chance or not zero:
+        return []
+    own, known = b["rows"][1]["mae"], b["rows"][-1]["mae"]
+    a = b["free_auroc"]
+    return [f"- Why (`crjax breakdown`, {b['frames']} test frames on a {b['grid']} x "
+            f"{b['grid']} grid): the run's DF MAE there is {own:.3f} m; with the "
+            f"occupancy known its own distributions decode to {known:.3f} m "
+            f"({known / chance:.2f} x chance, {known / zero:.2f} x predicting 0). The "
+            "gap is the occupied points, which collision replay never labels: the run "
+            f"tells free from occupied points with AUROC {a['the run']:.3f}, against "
+            f"{a['visible in the frame']:.3f} for visibility alone."]
+
+
 def _report_breakdown(extra: dict) -> list[str]:
     from .evaluate.breakdown import format_breakdown
 
@@ -665,6 +681,9 @@ def _report_budget(extra: dict) -> list[str]:
     if flat is not None:
         lines.append(f"The curve flattens after {flat} steps: doubling the budget beyond "
                      f"it gains less than {100 * paper_budget.FLAT_GAIN:.0f} % of MAE.")
+    elif len(rows) < 2:
+        lines.append(f"Only {len(rows)} budget evaluated so far: the curve needs at least "
+                     "two (re-run the command to continue).")
     else:
         lines.append("The curve has not flattened within the budgets tried: every doubling "
                      f"gained at least {100 * paper_budget.FLAT_GAIN:.0f} % of MAE.")
@@ -704,6 +723,7 @@ def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, mis
              "", "## Egocentric prediction (32 x 32 RGB)", "", md2, "",
              "## The main method against the trivial baselines", ""]
     lines += [f"- {s}" for s in goals(res)]
+    lines += _why_goals(extra.get("breakdown") or {}, chance, zero)
     lines += ["", "## Trends (checked on our numbers)", ""]
     lines += [f"- {s}" for s in statements]
     lines += [""] + _report_breakdown(extra)
