@@ -11,7 +11,7 @@ never rerun.
 The suite compiles far more than it runs (tiny shapes, many distinct programs): XLA's
 backend optimisation level 0 and no expensive LLVM passes halve the compile time of a
 tiny train step (10.4 -> 4.9 s on this project's 2-core Xeon) and cut a cold suite from
-766 to 593 s. Tests that compare two processes bitwise pass these flags on to the child
+766 to 593 s (545-565 s once the tiny runs of several modules shared one train step). Tests that compare two processes bitwise pass these flags on to the child
 (results may differ in the last bit between optimisation levels, never between runs)."""
 import os
 
