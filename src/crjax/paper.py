@@ -17,7 +17,7 @@ latest checkpoint; re-running the command continues where it stopped):
    method; ground truth comes from the scenes): `crjax.evaluate.run.evaluate_run`, and
    the analytical depthmap baseline.
 4. the budget study of the main method (`crjax.paper_budget`), and where the main
-   runs' DF error comes from (`crjax.evaluate.breakdown`).
+   runs' DF error comes from (`crjax.paper_breakdown`).
 5. tables: Table 1 and the egocentric table as Markdown and CSV, the published numbers
    beside ours, the main method's goals against the trivial baselines and the trend
    statements, each with a paired bootstrap interval over the shared test frames.
@@ -42,6 +42,7 @@ import math
 import time
 from pathlib import Path
 
+from . import paper_breakdown
 from .atomic import atomic_write_bytes
 
 # published numbers (final version, Table 1 and the egocentric table)
@@ -236,67 +237,6 @@ def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
         timing[f"eval {r.name}"] = time.perf_counter() - t0
         save_timing()
     return res
-
-
-BREAKDOWN_RUNS = ("cls", "l1")  # the main method and its regression counterpart
-
-
-def stage_breakdown(out: Path, res: dict, data: dict, frames: int, grid: int) -> dict:
-    """`crjax.evaluate.breakdown` of the BREAKDOWN_RUNS that were evaluated, on the
-    suite's test frames (grid at most 32: the per-heading distributions stay in memory),
-    kept in runs/<name>/eval/breakdown_test.json and redone only for a newer checkpoint
-    or other frames."""
-    from .evaluate.breakdown import error_breakdown
-
-    done = {}
-    for name in BREAKDOWN_RUNS:
-        if name not in res:
-            continue
-        f = out / "runs" / name / "eval" / "breakdown_test.json"
-        n = min(grid, 32)
-        old = json.loads(f.read_text()) if f.is_file() else None
-        if old and (old.get("step"), old.get("frames"), old.get("grid")) == (
-                res[name].get("step"), res[name].get("frames"), n):
-            done[name] = old
-            continue
-        _say(f"error breakdown of {name}")
-        done[name] = error_breakdown(out / "runs" / name, data["noise"], frames=frames, grid=n)
-        atomic_write_bytes(f, _json_bytes(done[name]))
-    return done
-
-
-def _why_goals(found: dict, chance, zero) -> list[str]:
-    """The main run's breakdown in one statement under its goals (nothing without it)."""
-    b = found.get("cls")
-    if not b or not chance or not zero:
-        return []
-    own, known = b["rows"][1]["mae"], b["rows"][-1]["mae"]
-    a = b["free_auroc"]
-    return [f"- Why (`crjax breakdown`, {b['frames']} test frames on a {b['grid']} x "
-            f"{b['grid']} grid): the run's DF MAE there is {own:.3f} m; with the "
-            f"occupancy known its own distributions decode to {known:.3f} m "
-            f"({known / chance:.2f} x chance, {known / zero:.2f} x predicting 0). The "
-            "gap is the occupied points, which collision replay never labels: the run "
-            f"tells free from occupied points with AUROC {a['the run']:.3f}, against "
-            f"{a['visible in the frame']:.3f} for visibility alone."]
-
-
-def _report_breakdown(extra: dict) -> list[str]:
-    from .evaluate.breakdown import format_breakdown
-
-    found = extra.get("breakdown") or {}
-    if not found:
-        return []
-    lines = ["## Where the error comes from (`crjax breakdown`)", "",
-             "The DF MAE split into the parts of occupied, visible free and occluded free "
-             "points, beside the same run's DF with the occupancy known (0 at every truly "
-             "occupied point; epsilon chosen again on val). Collision replay labels only "
-             "points the agent stood on, so a model must infer occupied points from the "
-             "image alone; the AUROC line says how well it tells them from free ones, "
-             "against what visibility alone tells.", ""]
-    for name, b in found.items():
-        lines += [f"**{name}**: " + format_breakdown(b), ""]
-    return lines
 
 
 def current_eval(res: dict) -> bool:
@@ -578,14 +518,8 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
     save = lambda: atomic_write_bytes(timing_file, _json_bytes(timing))  # noqa: E731
     cls_cfg = load_config(RUNS[0], scale)
     if report_only:
-        res = collect(out)
-        data = {k: out / "data" / k for k in ("noise", "nonoise", "ego")}
-        budget_res = paper_budget.collect(out, cls_cfg.steps, budgets)
-        lr_res = paper_budget.lr_result(out)
-        have = all((d / "manifest.json").is_file() for d in data.values())
-        stats_res = stage_stats(out, data, frames, progress) if have else None
-        breakdown = {n: json.loads(f.read_text()) for n in BREAKDOWN_RUNS
-                     if (f := out / "runs" / n / "eval" / "breakdown_test.json").is_file()}
+        res, data, budget_res, lr_res, stats_res, breakdown = _existing(
+            out, cls_cfg.steps, budgets, frames, progress)
     else:
         data = timed("data", lambda: stage_data(out, scale, progress, homes))
         stats_res = timed("stats", lambda: stage_stats(out, data, frames, progress))
@@ -596,8 +530,8 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
             out, cls_cfg, data["noise"], budgets, frames, grid, progress, _say))
         lr_res = (timed("learning-rate experiment", lambda: paper_budget.stage_lr(
             out, cls_cfg, data["noise"], frames, grid, progress, _say)) if budgets else None)
-        breakdown = timed("error breakdown", lambda: stage_breakdown(out, res, data, frames,
-                                                                     grid))
+        breakdown = timed("error breakdown", lambda: paper_breakdown.stage(
+            out, res, data["noise"], frames, grid, _say))
     md1, csv1, rows1 = table1(res)
     md2, csv2, rows2 = ego_table(res)
     atomic_write_bytes(rep / "table1.md", (md1 + "\n").encode())
@@ -626,6 +560,18 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
     total = sum(v for v in timing.values() if isinstance(v, (int, float)))
     _say(f"report: {rep / 'README.md'} (stages took {total / 3600:.2f} h in all)")
     return rep
+
+
+def _existing(out: Path, main_steps: int, budgets, frames: int, progress: bool):
+    """(results, data dirs, budget study, LR experiment, stats, breakdowns) that exist in
+    `out`, for a report of a partial run (only the stats are computed, if missing)."""
+    from . import paper_budget
+
+    data = {k: out / "data" / k for k in ("noise", "nonoise", "ego")}
+    have = all((d / "manifest.json").is_file() for d in data.values())
+    return (collect(out), data, paper_budget.collect(out, main_steps, budgets),
+            paper_budget.lr_result(out), stage_stats(out, data, frames, progress) if have
+            else None, paper_breakdown.existing(out))
 
 
 def curves_figure(out: Path, path: Path) -> str | None:
@@ -723,10 +669,10 @@ def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, mis
              "", "## Egocentric prediction (32 x 32 RGB)", "", md2, "",
              "## The main method against the trivial baselines", ""]
     lines += [f"- {s}" for s in goals(res)]
-    lines += _why_goals(extra.get("breakdown") or {}, chance, zero)
+    lines += paper_breakdown.why_goals(extra.get("breakdown") or {}, chance, zero)
     lines += ["", "## Trends (checked on our numbers)", ""]
     lines += [f"- {s}" for s in statements]
-    lines += [""] + _report_breakdown(extra)
+    lines += [""] + paper_breakdown.report_lines(extra.get("breakdown") or {})
     if topo:
         lines += ["", "## Topography (AUROC of 'same location type', JS divergence "
                   "minimised over rotation)", "", "```", json.dumps(
