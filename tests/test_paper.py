@@ -152,3 +152,18 @@ def test_compare_states_the_verdict_and_its_interval():
     assert "within the noise" in paper.compare(r, "good", "noisy", "<")
     assert "no per-frame errors" in paper.compare(r, "good", "old", "<")
     assert paper.compare(r, "good", "missing") == "not measured"
+
+
+def test_current_eval_checks_rules_frames_and_grid():
+    from crjax.evaluate.run import CALIBRATION_VERSION
+
+    good = {"calibration": {"settings": {"version": CALIBRATION_VERSION}},
+            "per_frame": {"zero_abs_err": [0.1]}, "frames": 256, "grid": 64}
+    assert paper.current_eval(good) and paper.current_eval(good, 256, 64)
+    # e.g. `crjax breakdown` calibrating an unevaluated run on its own grid
+    assert not paper.current_eval({**good, "grid": 32}, 256, 64)
+    assert not paper.current_eval({**good, "frames": 48}, 256, 64)
+    ego = {k: v for k, v in good.items() if k != "grid"}  # egocentric: no grid
+    assert paper.current_eval(ego, 256, 64)
+    assert not paper.current_eval({**good, "calibration": {"settings": {"version": 1}}})
+    assert not paper.current_eval({**good, "per_frame": {}})

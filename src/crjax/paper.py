@@ -226,10 +226,12 @@ def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
         f = wd / "eval" / "test_metrics.json"
         if f.is_file():
             old = json.loads(f.read_text())
-            if current_eval(old):
+            if current_eval(old, _test_frames(data["ego"] if r.data == "ego" else
+                                              data["noise"], frames), grid):
                 res[r.name] = old
                 continue
-            _say(f"{r.name}: its evaluation predates the current calibration rules; redoing it")
+            _say(f"{r.name}: its evaluation predates the current calibration rules or was "
+                 "made on other frames or another grid; redoing it")
         _say(f"evaluate {r.name}")
         t0 = time.perf_counter()
         test_data = data["ego"] if r.data == "ego" else data["noise"]
@@ -239,14 +241,20 @@ def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
     return res
 
 
-def current_eval(res: dict) -> bool:
-    """True if an evaluation result was made under the current calibration rules and
-    carries the per-frame errors the trend statements' intervals need."""
-    from .evaluate.run import CALIBRATION_VERSION
+def _test_frames(data_dir: Path, frames: int) -> int:
+    """The number of test frames `evaluate_run(frames=frames)` scores on this dataset."""
+    from .dataset import load_manifest
 
-    settings = (res.get("calibration") or {}).get("settings") or {}
-    return (settings.get("version") == CALIBRATION_VERSION
-            and "zero_abs_err" in (res.get("per_frame") or {}))
+    m = load_manifest(data_dir)
+    total = m["splits"]["test"]["num_scenes"] * m["walks_per_scene"] * m["steps"]
+    return min(int(frames), int(total))
+
+
+def current_eval(res: dict, frames: int | None = None, grid: int | None = None) -> bool:
+    """`crjax.evaluate.run.current_result`: whether the suite can keep an evaluation."""
+    from .evaluate.run import current_result
+
+    return current_result(res, frames, grid)
 
 
 def collect(out: Path) -> dict:
@@ -526,10 +534,11 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
         res = stage_runs(out, scale, data, chosen, frames, grid, progress, timing, save)
         res["depthmap"] = timed("depthmap", lambda: stage_depthmap(out, scale, data, frames,
                                                                    grid, progress))
+        nf = _test_frames(data["noise"], frames)  # what the evaluations are checked for
         budget_res = timed("budget study", lambda: paper_budget.stage_budget(
-            out, cls_cfg, data["noise"], budgets, frames, grid, progress, _say))
+            out, cls_cfg, data["noise"], budgets, nf, grid, progress, _say))
         lr_res = (timed("learning-rate experiment", lambda: paper_budget.stage_lr(
-            out, cls_cfg, data["noise"], frames, grid, progress, _say)) if budgets else None)
+            out, cls_cfg, data["noise"], nf, grid, progress, _say)) if budgets else None)
         breakdown = timed("error breakdown", lambda: paper_breakdown.stage(
             out, res, data["noise"], frames, grid, _say))
     md1, csv1, rows1 = table1(res)

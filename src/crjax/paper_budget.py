@@ -41,7 +41,7 @@ def budget_dirs(out: Path, main_steps: int, budgets) -> dict[int, Path]:
 def stage_budget(out: Path, cls_config, data_dir: Path, budgets, frames: int, grid: int,
                  progress: bool, say) -> dict:
     """Train (or resume) and evaluate every budget; returns {budget: test result}."""
-    from .evaluate.run import evaluate_run, val_probe
+    from .evaluate.run import current_result, evaluate_run, val_probe
     from .train import train_and_evaluate
 
     res = {}
@@ -52,7 +52,8 @@ def stage_budget(out: Path, cls_config, data_dir: Path, budgets, frames: int, gr
             train_and_evaluate(cfg, data_dir, wd, progress=progress,
                                probe=val_probe(cfg, data_dir))
         f = wd / "eval" / "test_metrics.json"
-        res[n] = (json.loads(f.read_text()) if f.is_file() else
+        old = json.loads(f.read_text()) if f.is_file() else None
+        res[n] = (old if old and current_result(old, frames, grid) else
                   evaluate_run(wd, data_dir, frames=frames, grid=grid, progress=progress))
     return res
 
@@ -65,7 +66,7 @@ def lr_config(cls_config):
 def stage_lr(out: Path, cls_config, data_dir: Path, frames: int, grid: int, progress: bool,
              say) -> dict:
     """Train (or resume) and evaluate the learning-rate experiment; its test result."""
-    from .evaluate.run import evaluate_run, val_probe
+    from .evaluate.run import current_result, evaluate_run, val_probe
     from .train import train_and_evaluate
 
     wd = out / "runs" / LR_RUN
@@ -74,8 +75,10 @@ def stage_lr(out: Path, cls_config, data_dir: Path, frames: int, grid: int, prog
         say(f"learning-rate experiment: train {LR_RUN} (peak {cfg.lr_peak:g})")
         train_and_evaluate(cfg, data_dir, wd, progress=progress,
                            probe=val_probe(cfg, data_dir))
-    return lr_result(out) or evaluate_run(wd, data_dir, frames=frames, grid=grid,
-                                          progress=progress)
+    old = lr_result(out)
+    if old and current_result(old, frames, grid):
+        return old
+    return evaluate_run(wd, data_dir, frames=frames, grid=grid, progress=progress)
 
 
 def lr_result(out: Path) -> dict | None:

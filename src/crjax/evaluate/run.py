@@ -1079,6 +1079,21 @@ def evaluate_depthmap(data_dir, *, camera, replay=None, split: str = "test",
     return res
 
 
+def current_result(res: dict, frames: int | None = None, grid: int | None = None) -> bool:
+    """True if an `evaluate_run` result was made under the current calibration rules, carries
+    the per-frame errors the trend statements' intervals need and, where given, was made
+    on `frames` test frames and (for grid models) the `grid` the suite scores on (an
+    evaluation made elsewhere, e.g. by `crjax breakdown` calibrating a run on its own
+    grid, is redone rather than mixed into the tables)."""
+    settings = (res.get("calibration") or {}).get("settings") or {}
+    if frames is not None and res.get("frames") != frames:
+        return False
+    if grid is not None and "grid" in res and res["grid"] != grid:
+        return False
+    return (settings.get("version") == CALIBRATION_VERSION
+            and "zero_abs_err" in (res.get("per_frame") or {}))
+
+
 # ------------------------------------------------------------------ tables
 def _fmt(x, digits=3) -> str:
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
