@@ -200,9 +200,10 @@ def demo_config(steps: int = 900) -> TrainConfig:
     """The short remote classification run of `crjax demo` (under 5 minutes on 2 cores
     in all): the CPU-scale model of experiments/configs/cpu/remote_classification.json
     with fewer steps and a 7.5x higher peak learning rate (1.5e-3: after 1000 steps on
-    the demo's gibson homes its test DF MAE was 0.216 m, 0.785 x predicting 0, against
-    0.234 m at the paper's 2e-4; 900 steps gave 0.220 m, 0.83 x, and keep the demo
-    within 5 minutes)."""
+    360 gibson homes its test DF MAE was 0.216 m, 0.785 x predicting 0, against 0.234 m
+    at the paper's 2e-4). On the demo's own dataset (200 training homes, 128 test
+    frames) 1000 steps gave 0.216 m (0.82 x predicting 0) and 900 steps 0.220 m (0.83 x),
+    the whole demo then taking 284 s instead of 309-313 s."""
     return TrainConfig(model={"kind": "remote", "base_width": 16, "fpn_dim": 64,
                               "mlp": [128, 128, 64]},
                        steps=steps, batch_frames=32, points_per_frame=64,
