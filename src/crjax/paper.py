@@ -224,17 +224,16 @@ def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
             timing[f"train {r.name}"] = timing.get(f"train {r.name}", 0.0) + time.perf_counter() - t0
             save_timing()
         f = wd / "eval" / "test_metrics.json"
+        test_data = data["ego"] if r.data == "ego" else data["noise"]
         if f.is_file():
             old = json.loads(f.read_text())
-            if current_eval(old, _test_frames(data["ego"] if r.data == "ego" else
-                                              data["noise"], frames), grid):
+            if current_eval(old, _test_frames(test_data, frames), grid):
                 res[r.name] = old
                 continue
             _say(f"{r.name}: its evaluation predates the current calibration rules or was "
                  "made on other frames or another grid; redoing it")
         _say(f"evaluate {r.name}")
         t0 = time.perf_counter()
-        test_data = data["ego"] if r.data == "ego" else data["noise"]
         res[r.name] = evaluate_run(wd, test_data, frames=frames, grid=grid, progress=progress)
         timing[f"eval {r.name}"] = time.perf_counter() - t0
         save_timing()
