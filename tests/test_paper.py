@@ -41,6 +41,7 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     goals = md.split("## The main method against the trivial baselines")[1].split("##")[0]
     assert goals.count("hold") == 3 and "interval" in goals
     assert "Why (`crjax breakdown`" in goals and "with the occupancy known" in goals
+    assert "Encoder or labels (`cls_occupied`" in goals
     assert "Predicted depthmap" in md and "gibson" in md
     partial = md.split("**Partial run**")[1].splitlines()[0]
     assert all(n in partial for n in ("cls_noangle", "l2", "supervised", "depth_pred", "ego_l1"))
@@ -48,9 +49,9 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     for f in ("budget.png", "learning_curves.png", "df_hist.png"):
         assert (rep / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", f
     # the error breakdown of cls and l1, on the suite's frames, in the report
-    for name in ("cls", "l1"):
+    for name in ("cls", "l1", "cls_occupied"):
         b = json.loads((out / "runs" / name / "eval" / "breakdown_test.json").read_text())
-        assert b["frames"] == 4 and b["grid"] == 16 and f"**{name}**:" in md
+        assert b["frames"] == 4 and b["grid"] == 16 and f"**{name}**" in md
         assert [r["name"] for r in b["rows"]][-1] == "the run, occupancy known"
     stats = json.loads((rep / "stats.json").read_text())
     assert {"noise train", "noise test", "nonoise test", "ego test"} <= set(stats)
@@ -59,7 +60,10 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
 
     stamps = {p: p.stat().st_mtime_ns for p in out.glob("runs/*/final.json")}
     # the chosen runs and the learning-rate experiment (no extra budget run)
-    assert sorted(p.parent.name for p in stamps) == sorted(TINY_RUNS + ("cls_lr5",))
+    assert sorted(p.parent.name for p in stamps) == sorted(TINY_RUNS + ("cls_lr5",
+                                                                        "cls_occupied"))
+    rec = json.loads((out / "runs" / "cls_occupied" / "config.json").read_text())
+    assert rec["config"]["occupied_points"] == 32
     assert "Learning rate: the main run with 5x" in md
     assert "Only 1 budget evaluated so far" in md  # no verdict on a curve of one point
     shutil.rmtree(out / "runs" / "ego_cls" / "eval")
@@ -167,3 +171,25 @@ def test_current_eval_checks_rules_frames_and_grid():
     assert paper.current_eval(ego, 256, 64)
     assert not paper.current_eval({**good, "calibration": {"settings": {"version": 1}}})
     assert not paper.current_eval({**good, "per_frame": {}})
+
+
+def test_occupancy_experiment_verdict_follows_the_goal():
+    from crjax import paper_breakdown as pb
+
+    def bd(mae, occl, auroc):
+        parts = {"occupied": 0.01, "visible free": 0.07, "occluded free": occl}
+        return {"frames": 8, "grid": 16,
+                "free_auroc": {"the run": auroc, "visible in the frame": 0.7},
+                "rows": [{"mae": 0.25, "parts": {"occupied": 0.0, "visible free": 0.14,
+                                                 "occluded free": 0.10}},
+                         {"mae": mae, "parts": parts}, {"mae": 0.13, "parts": parts}]}
+
+    main = bd(0.21, 0.10, 0.66)
+    short = pb.why_goals({"cls": main, "cls_occupied": bd(0.18, 0.095, 0.76)}, 0.32, 0.25)
+    assert "explain only part of the gap" in short[1] and "within 10 %" in short[1]
+    assert "goal 0.160" in short[1] and "0.180 m against 0.210 m" in short[1]
+    partial = pb.why_goals({"cls": main, "cls_occupied": bd(0.18, 0.05, 0.76)}, 0.32, 0.25)
+    assert "only part" in partial[1] and "within 10 %" not in partial[1]
+    enough = pb.why_goals({"cls": main, "cls_occupied": bd(0.15, 0.05, 0.80)}, 0.32, 0.25)
+    assert "what limits the method" in enough[1]
+    assert len(pb.why_goals({"cls": main}, 0.32, 0.25)) == 1  # no experiment, no line

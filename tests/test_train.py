@@ -119,6 +119,51 @@ def test_flip_mirrors_pixels_headings_and_image(walks):
     assert flipped >= 1  # 4 fair coins: P(no flip) = 1/16 for this fixed key; it flips
 
 
+def test_occupied_points_label_only_truly_occupied_points(walks, data_dir):
+    """The privileged-occupancy diagnostic appends points after the method's own (which
+    stay bit-identical), and labels 0 only points that scipy's distance transform of the
+    stored heightfield, reached by back-projecting the pixel by hand, calls occupied."""
+    from scipy import ndimage
+
+    M = 48
+    base = make_batch_fn(tiny(), train=False)(walks, step_key(2, 0))
+    occ = make_batch_fn(tiny(occupied_points=M), train=False)(walks, step_key(2, 0))
+    P = tiny().points_per_frame
+    for k in ("pixel", "heading", "depth", "label", "mask"):
+        assert occ[k].shape[1] == P + M
+        np.testing.assert_array_equal(np.asarray(occ[k][:, :P]), np.asarray(base[k]))
+    np.testing.assert_array_equal(np.asarray(occ["image"]), np.asarray(base["image"]))
+    arrays = dataset.load_split(data_dir, "train")
+    cam, radius, tol = tiny().camera, 0.18, 0.08  # tol: cell-centre EDT vs the exact lattice
+    f = (cam.width / 2) / np.tan(np.radians(cam.hfov_deg) / 2)
+    labelled = free = 0
+    for b, (s, n, i) in enumerate(np.asarray(occ["frame"])):
+        scene = dataset.scene_from_arrays(arrays, int(s))
+        x0, y0 = np.asarray(scene.origin, np.float64)
+        c = float(scene.cell)
+        obstacle = np.asarray(scene.height) > float(scene.floor_clearance)
+        clear = ndimage.distance_transform_edt(~obstacle) * c - c / 2
+        px, d = np.asarray(occ["pixel"][b, P:], np.float64), np.asarray(occ["depth"][b, P:])
+        left = -(px[:, 0] - cam.width / 2) / f * d
+        X, Y, yaw = np.asarray(arrays["pose"][s, n, i], np.float64)
+        wx = X + np.cos(yaw) * d - np.sin(yaw) * left
+        wy = Y + np.sin(yaw) * d + np.cos(yaw) * left
+        iy = np.clip(((wy - y0) / c).astype(int), 0, obstacle.shape[0] - 1)
+        ix = np.clip(((wx - x0) / c).astype(int), 0, obstacle.shape[1] - 1)
+        ref = clear[iy, ix]
+        m = np.asarray(occ["mask"][b, P:])
+        inside = (px[:, 0] >= 0) & (px[:, 0] < cam.width) & (px[:, 1] < cam.height)
+        assert (np.asarray(occ["label"][b, P:])[m] == 0).all()
+        assert (ref[m] < radius + tol).all()  # labelled: occupied
+        assert (ref[~m & inside] > radius - tol).all()  # in view, not labelled: free
+        labelled += int(m.sum())
+        free += int((~m & inside).sum())
+    assert labelled >= 10 and free >= 10
+    with pytest.raises(ConfigError, match="occupied_points"):
+        tiny(occupied_points=4, loss="regression_l1")
+    assert "occupied_points" not in tiny().to_dict()  # old run records stay valid
+
+
 # ------------------------------------------------------------------ steps
 @pytest.mark.parametrize("loss", ["classification", "regression_l1", "regression_l2",
                                   "free_space"])

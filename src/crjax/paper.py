@@ -539,7 +539,8 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
         lr_res = (timed("learning-rate experiment", lambda: paper_budget.stage_lr(
             out, cls_cfg, data["noise"], nf, grid, progress, _say)) if budgets else None)
         breakdown = timed("error breakdown", lambda: paper_breakdown.stage(
-            out, res, data["noise"], frames, grid, _say))
+            out, res, data["noise"], nf, grid, _say, cls_cfg if budgets else None,
+            progress))
     md1, csv1, rows1 = table1(res)
     md2, csv2, rows2 = ego_table(res)
     atomic_write_bytes(rep / "table1.md", (md1 + "\n").encode())

@@ -2,11 +2,18 @@
 main runs comes from (`crjax.evaluate.breakdown`), kept beside their evaluations and
 written into the report, with one "why" statement under the main method's goals.
 
-    found = stage(out, results, data_dir, frames, grid, say)   # resumable
+The targeted experiment behind that statement, run `cls_occupied`: the main config with
+`occupied_points` (privileged labels of 0 steps at truly occupied points, which collision
+replay never has; `crjax.train.TrainConfig`), the same budget. If it tells occupied from
+free points far better than the main run, the image encoder can learn occupancy at this
+budget and the missing labels are what limits the method; if not, the encoder is.
+
+    found = stage(out, results, data_dir, frames, grid, say, cls_config)   # resumable
     lines = report_lines(found) + why_goals(found, chance_mae, zero_mae)
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 from typing import Callable
@@ -14,6 +21,8 @@ from typing import Callable
 from .atomic import atomic_write_bytes
 
 RUNS = ("cls", "l1")  # the main method and its regression counterpart
+OCC_RUN = "cls_occupied"  # the targeted experiment (module docstring)
+OCC_POINTS = 32  # its privileged points per frame, beside the method's own
 FILE = "breakdown_test.json"  # in runs/<name>/eval/
 MAX_GRID = 32  # the per-heading distributions of every frame stay in memory
 
@@ -22,16 +31,44 @@ def _file(out: Path, name: str) -> Path:
     return Path(out) / "runs" / name / "eval" / FILE
 
 
+def occupied_config(cls_config):
+    return dataclasses.replace(cls_config, occupied_points=OCC_POINTS)
+
+
+def train_occupied(out: Path, cls_config, data_dir: Path, frames: int, grid: int,
+                   progress: bool, say) -> dict:
+    """Train (or resume) and evaluate the OCC_RUN experiment; its test result."""
+    from .evaluate.run import current_result, evaluate_run, val_probe
+    from .train import train_and_evaluate
+
+    wd = Path(out) / "runs" / OCC_RUN
+    cfg = occupied_config(cls_config)
+    if not (wd / "final.json").is_file():
+        say(f"occupancy experiment: train {OCC_RUN} ({OCC_POINTS} privileged points a frame)")
+        train_and_evaluate(cfg, data_dir, wd, progress=progress,
+                           probe=val_probe(cfg, data_dir))
+    f = wd / "eval" / "test_metrics.json"
+    old = json.loads(f.read_text()) if f.is_file() else None
+    if old and current_result(old, frames, grid):
+        return old
+    return evaluate_run(wd, data_dir, frames=frames, grid=grid, progress=progress)
+
+
 def stage(out: Path, res: dict, data_dir: Path, frames: int, grid: int,
-          say: Callable[[str], None]) -> dict:
+          say: Callable[[str], None], cls_config=None, progress: bool = False) -> dict:
     """{run: breakdown} of the RUNS evaluated in `res` (their `evaluate_run` results) on
     the suite's test frames of `data_dir`, on a grid of at most MAX_GRID; kept in
-    runs/<name>/eval/FILE and redone only for another checkpoint, frame count or grid."""
+    runs/<name>/eval/FILE and redone only for another checkpoint, frame count or grid.
+    With `cls_config` (and cls evaluated), the OCC_RUN experiment is trained and broken
+    down too."""
     from .evaluate.breakdown import error_breakdown
 
     n = min(int(grid), MAX_GRID)
+    res = dict(res)
+    if cls_config is not None and "cls" in res:
+        res[OCC_RUN] = train_occupied(out, cls_config, data_dir, frames, grid, progress, say)
     done = {}
-    for name in RUNS:
+    for name in RUNS + (OCC_RUN,):
         if name not in res:
             continue
         f = _file(out, name)
@@ -48,7 +85,8 @@ def stage(out: Path, res: dict, data_dir: Path, frames: int, grid: int,
 
 def existing(out: Path) -> dict:
     """{run: breakdown} of the RUNS whose breakdown file exists (a partial run's report)."""
-    return {n: json.loads(_file(out, n).read_text()) for n in RUNS if _file(out, n).is_file()}
+    return {n: json.loads(_file(out, n).read_text()) for n in RUNS + (OCC_RUN,)
+            if _file(out, n).is_file()}
 
 
 def why_goals(found: dict, chance, zero) -> list[str]:
@@ -64,7 +102,37 @@ def why_goals(found: dict, chance, zero) -> list[str]:
             f"({known / chance:.2f} x chance, {known / zero:.2f} x predicting 0). The "
             "gap is the occupied points, which collision replay never labels: the run "
             f"tells free from occupied points with AUROC {a['the run']:.3f}, against "
-            f"{a['visible in the frame']:.3f} for visibility alone."]
+            f"{a['visible in the frame']:.3f} for visibility alone."] + _occupied_lines(found, b, chance)
+
+
+def _occupied_lines(found: dict, b: dict, chance: float) -> list[str]:
+    """The targeted experiment's statement: are the missing labels enough to explain the
+    main run's shortfall (its DF MAE against the goal, 0.5 x chance)? None without it."""
+    o = found.get(OCC_RUN)
+    if not o:
+        return []
+    a, a0 = o["free_auroc"]["the run"], b["free_auroc"]["the run"]
+    run, run0, zero = o["rows"][1], b["rows"][1], o["rows"][0]
+    part = lambda r, c: r["parts"][c]  # noqa: E731
+    goal = 0.5 * chance
+    if run["mae"] <= goal:
+        verdict = ("so the labels collision replay lacks are what limits the method "
+                   "at this budget, not the encoder")
+    else:
+        verdict = "so the missing labels explain only part of the gap"
+        if part(run, "occluded free") >= 0.9 * part(zero, "occluded free"):
+            verdict += (": even with them the model does not tell occluded free points "
+                        "from occupied ones at this budget (their part stays within 10 % "
+                        "of that of predicting 0)")
+    return [f"- Encoder or labels (`{OCC_RUN}`: the same model and budget, with "
+            f"{OCC_POINTS} privileged labels a frame of 0 steps at truly occupied points): "
+            f"DF MAE {run['mae']:.3f} m against {run0['mae']:.3f} m for the main run (goal "
+            f"{goal:.3f}), AUROC of free {a:.3f} against {a0:.3f}. Its parts: occupied "
+            f"{part(run, 'occupied'):.3f} (main run {part(run0, 'occupied'):.3f}), visible "
+            f"free {part(run, 'visible free'):.3f} ({part(run0, 'visible free'):.3f}), "
+            f"occluded free {part(run, 'occluded free'):.3f} "
+            f"({part(run0, 'occluded free'):.3f}; predicting 0 "
+            f"{part(zero, 'occluded free'):.3f}), {verdict}."]
 
 
 def report_lines(found: dict) -> list[str]:
@@ -81,5 +149,7 @@ def report_lines(found: dict) -> list[str]:
              "image alone; the AUROC line says how well it tells them from free ones, "
              "against what visibility alone tells.", ""]
     for name, b in found.items():
-        lines += [f"**{name}**: " + format_breakdown(b), ""]
+        what = " (the diagnostic: privileged occupancy labels, not the method)" * (
+            name == OCC_RUN)
+        lines += [f"**{name}**{what}: " + format_breakdown(b), ""]
     return lines

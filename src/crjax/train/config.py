@@ -81,6 +81,12 @@ class TrainConfig:
     checkpoint_every / keep_checkpoints / log_every / eval_every: in steps.
     val_frames: frames of the fixed validation set (val split). seed: data order,
     augmentation and initialisation all derive from it.
+    occupied_points: a diagnostic, not the method (remote task only; 0 = off). Each
+    remote frame gets this many extra points drawn uniformly on the square; those that
+    are truly occupied (privileged ground truth, which collision replay never has) and
+    in view are labelled 0 steps at a random heading, the rest are masked out. It tells
+    whether the encoder could learn occupancy from the image if it were labelled. Saved
+    in `to_dict` only when set, so runs made before the field existed keep their record.
     """
 
     task: str = "remote"
@@ -105,6 +111,7 @@ class TrainConfig:
     log_every: int = 10
     eval_every: int = 500
     val_frames: int = 256
+    occupied_points: int = 0
 
     def __post_init__(self):
         _check(self.task in TASKS, "task", f"unknown task; choose one of {TASKS}", self.task)
@@ -123,6 +130,13 @@ class TrainConfig:
             _pos_int(f, getattr(self, f))
         _check(isinstance(self.seed, int) and not isinstance(self.seed, bool), "seed",
                "must be an integer", self.seed)
+        _check(isinstance(self.occupied_points, int) and not isinstance(
+            self.occupied_points, bool) and self.occupied_points >= 0, "occupied_points",
+            "must be a non-negative integer", self.occupied_points)
+        _check(self.occupied_points == 0 or (self.task == "remote" and self.loss
+               == "classification"), "occupied_points",
+               "is a diagnostic of remote classification only (its label 0 is a class)",
+               self.occupied_points)
         for f in ("lr_init", "lr_peak", "lr_end", "grad_clip", "shift_frac", "jitter_m"):
             _nonneg(f, getattr(self, f))
         _check(self.lr_peak > 0, "lr_peak", "must be positive", self.lr_peak)
@@ -167,6 +181,8 @@ class TrainConfig:
         d = dataclasses.asdict(self)
         d["model"] = self.model_config().to_dict()
         d["replay"] = dataclasses.asdict(self.replay_config())
+        if not d["occupied_points"]:
+            del d["occupied_points"]  # the method itself: records as before the field
         return d
 
     @staticmethod

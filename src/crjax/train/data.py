@@ -172,11 +172,25 @@ def _sample(key, cand, n: int):
     return jax.tree.map(pad, smp)
 
 
+def _occupied_samples(key, scene: Scene, pose: jax.Array, config: TrainConfig):
+    """The `occupied_points` diagnostic (`TrainConfig`): points uniform on the square,
+    labelled 0 steps at a random heading where truly occupied and in view (privileged
+    ground truth), masked out elsewhere. (ground (M,2), heading (M,), label (M,), mask (M,))."""
+    rc, M = config.replay_config(), config.occupied_points
+    k_g, k_h = jax.random.split(key)
+    lo = jnp.array([rc.square_near, -rc.square_size / 2], jnp.float32)
+    ground = lo + rc.square_size * jax.random.uniform(k_g, (M, 2))
+    tg = frame_targets(scene, pose, config.camera, ground)
+    heading = jax.random.uniform(k_h, (M,), minval=-jnp.pi, maxval=jnp.pi)
+    return ground, heading, jnp.zeros((M,), jnp.int32), tg["covered"] & ~tg["gt_free"]
+
+
 def _remote_frame(key, data: WalkData, config: TrainConfig, render_fn, train: bool):
     cam, rc = config.camera, config.replay_config()
     k_f, k_pts, k_aug, k_jit = jax.random.split(key, 4)
     s, n, i, cand = pick_remote_frame(k_f, data, config)
-    out = render_fn(index_scene(data.scenes, s), data.pose[s, n, i])
+    scene = index_scene(data.scenes, s)
+    out = render_fn(scene, data.pose[s, n, i])
     smp = _sample(k_pts, cand, config.points_per_frame)
     ground = smp.ground
     if train and config.jitter_m > 0:
@@ -184,8 +198,16 @@ def _remote_frame(key, data: WalkData, config: TrainConfig, render_fn, train: bo
     pixel, depth, in_img = replay.floor_projection(jnp.zeros(3, jnp.float32), ground, cam)
     inside = replay.in_square(ground[..., 0], ground[..., 1], rc)
     mask = smp.mask & in_img & inside
+    heading, label, collided = smp.heading, smp.label, smp.collided
+    if config.occupied_points:
+        k_occ = jax.random.fold_in(key, 1)  # the method's own keys stay as they were
+        g_o, h_o, l_o, m_o = _occupied_samples(k_occ, scene, data.pose[s, n, i], config)
+        p_o, d_o, _ = replay.floor_projection(jnp.zeros(3, jnp.float32), g_o, cam)
+        pixel, depth = jnp.concatenate([pixel, p_o]), jnp.concatenate([depth, d_o])
+        heading, label = jnp.concatenate([heading, h_o]), jnp.concatenate([label, l_o])
+        collided = jnp.concatenate([collided, jnp.zeros_like(m_o)])
+        mask = jnp.concatenate([mask, m_o])
     visible = replay.visible(out.depth, pixel, depth, camera=cam)
-    heading = smp.heading
     flip, dx = _flip_shift(k_aug, config, train)
     W = cam.width
     px = jnp.where(flip, W - pixel[..., 0], pixel[..., 0]) + dx.astype(jnp.float32)
@@ -193,8 +215,8 @@ def _remote_frame(key, data: WalkData, config: TrainConfig, render_fn, train: bo
     mask = mask & (px >= 0) & (px < W)
     image = _augment_image(out.rgb, flip, dx)
     return {"image": image, "pixel": jnp.stack([px, pixel[..., 1]], -1),
-            "heading": heading, "depth": depth, "label": smp.label,
-            "collided": smp.collided, "mask": mask, "free_mask": mask, "visible": visible,
+            "heading": heading, "depth": depth, "label": label,
+            "collided": collided, "mask": mask, "free_mask": mask, "visible": visible,
             "frame": jnp.stack([s, n, i]).astype(jnp.int32)}
 
 
