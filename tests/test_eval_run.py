@@ -294,3 +294,33 @@ def test_cli_eval_prints_a_table_and_errors_in_one_line(remote_run, data_dir, tm
     assert rc == 2
     errs = err.strip().splitlines()
     assert len(errs) == 1 and errs[0].startswith("error: ") and "no crjax training run" in err
+
+
+def test_heading_information_compares_true_and_random_headings(shared_run, data_dir,
+                                                               monkeypatch):
+    from crjax.evaluate.heading import _random_headings, heading_information
+    from crjax.train.data import make_batch_fn, step_key
+
+    r = heading_information(shared_run, data_dir)
+    final = json.loads((shared_run / "final.json").read_text())["val"]
+    # the true-heading NLL is training's own validation NLL, on the same samples
+    assert r["nll_true"] == pytest.approx(final["nll"], rel=1e-6)
+    assert r["samples"] == final["samples"] > 0
+    assert r["use_angle"] and r["step"] == 6
+    assert r["gain"] == pytest.approx(r["nll_random"] - r["nll_true"]) and r["gain"] != 0
+    # only the headings change, to uniform ones
+    cfg, _, _ = load_run(shared_run)
+    val = load_walk_data(data_dir, "val", cfg)
+    fn = make_batch_fn(cfg, train=False)
+    a, b = fn(val, step_key(0, 0)), _random_headings(fn)(val, step_key(0, 0))
+    for k in a:
+        if k != "heading":
+            np.testing.assert_array_equal(np.asarray(a[k]), np.asarray(b[k]))
+    h = np.asarray(b["heading"])
+    assert (h >= -np.pi).all() and (h < np.pi).all()
+    assert not np.allclose(h, np.asarray(a["heading"]))
+    real = run_mod.load_run
+    monkeypatch.setattr(run_mod, "load_run", lambda wd: (
+        dataclasses.replace(real(wd)[0], loss="regression_l1"),) + real(wd)[1:])
+    with pytest.raises(EvalError, match="remote classification"):
+        heading_information(shared_run, data_dir)

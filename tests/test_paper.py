@@ -53,6 +53,8 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
         b = json.loads((out / "runs" / name / "eval" / "breakdown_test.json").read_text())
         assert b["frames"] == 4 and b["grid"] == 16 and f"**{name}**" in md
         assert [r["name"] for r in b["rows"]][-1] == "the run, occupancy known"
+    heads = json.loads((out / "runs" / "cls" / "eval" / "heading_val.json").read_text())
+    assert heads["use_angle"] and heads["samples"] > 0
     stats = json.loads((rep / "stats.json").read_text())
     assert {"noise train", "noise test", "nonoise test", "ego test"} <= set(stats)
     # a partial run's report names what is missing (report_only: nothing is run)
@@ -193,3 +195,27 @@ def test_occupancy_experiment_verdict_follows_the_goal():
     enough = pb.why_goals({"cls": main, "cls_occupied": bd(0.15, 0.05, 0.80)}, 0.32, 0.25)
     assert "what limits the method" in enough[1]
     assert len(pb.why_goals({"cls": main}, 0.32, 0.25)) == 1  # no experiment, no line
+
+
+def test_why_trends_explain_only_the_failing_ones():
+    from crjax import paper_breakdown as pb
+
+    def bd(mae, vis):
+        return {"rows": [{}, {"mae": mae, "parts": {"visible free": vis}}]}
+
+    heads = {"cls": {"nll_true": 1.88, "nll_random": 2.09},
+             "cls_noangle": {"nll_true": 1.98, "nll_random": 1.98}}
+    res = {"cls": {"metrics": {"mae": 0.206}}, "cls_noangle": {"metrics": {"mae": 0.199}},
+           "supervised": {"metrics": {"mae": 0.253, "iou": 0.475, "recall": 0.94,
+                                      "precision": 0.5}}}
+    found = {"cls": bd(0.206, 0.092), "cls_noangle": bd(0.199, 0.083)}
+    angle, sup = pb.why_trends(found, heads, res, 0.463)
+    assert "1.880 with the true headings and 2.090 with random ones" in angle
+    assert "1.980 for the no-angle model" in angle
+    assert "0.092 with angle, 0.083 without" in angle and "0.114 and 0.116" in angle
+    assert "IoU 0.475 against 0.463" in sup and "recall 0.94" in sup
+    # where the trends hold, nothing to explain
+    res["cls"]["metrics"]["mae"] = 0.150
+    res["supervised"]["metrics"]["mae"] = 0.100
+    assert pb.why_trends(found, heads, res, 0.463) == []
+    assert pb.why_trends({}, {}, {}, None) == []

@@ -527,6 +527,7 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
     if report_only:
         res, data, budget_res, lr_res, stats_res, breakdown = _existing(
             out, cls_cfg.steps, budgets, frames, progress)
+        heads = paper_breakdown.existing_headings(out)
     else:
         data = timed("data", lambda: stage_data(out, scale, progress, homes))
         stats_res = timed("stats", lambda: stage_stats(out, data, frames, progress))
@@ -541,6 +542,8 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
         breakdown = timed("error breakdown", lambda: paper_breakdown.stage(
             out, res, data["noise"], nf, grid, _say, cls_cfg if budgets else None,
             progress))
+        heads = timed("heading information", lambda: paper_breakdown.headings(
+            out, res, data["noise"], _say))
     md1, csv1, rows1 = table1(res)
     md2, csv2, rows2 = ego_table(res)
     atomic_write_bytes(rep / "table1.md", (md1 + "\n").encode())
@@ -557,7 +560,7 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
         figs = timed("figures", lambda: paper_figures.figures_stage(out, data, res, progress))
     missing = [r.name for r in RUNS + EGO_RUNS if r.name not in res]
     extra = {"homes": homes, "stats": stats_res, "budget": budget_res, "budgets": budgets,
-             "breakdown": breakdown,
+             "breakdown": breakdown, "headings": heads,
              "main_steps": cls_cfg.steps,
              "lr_lines": paper_budget.lr_lines(out, res.get("cls"), lr_res)}
     if figures:
@@ -681,6 +684,8 @@ def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, mis
     lines += paper_breakdown.why_goals(extra.get("breakdown") or {}, chance, zero)
     lines += ["", "## Trends (checked on our numbers)", ""]
     lines += [f"- {s}" for s in statements]
+    lines += [f"- {s}" for s in paper_breakdown.why_trends(
+        extra.get("breakdown") or {}, extra.get("headings") or {}, res, all_free)]
     lines += [""] + paper_breakdown.report_lines(extra.get("breakdown") or {})
     if topo:
         lines += ["", "## Topography (AUROC of 'same location type', JS divergence "

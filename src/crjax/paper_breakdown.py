@@ -10,6 +10,12 @@ budget and the missing labels are what limits the method; if not, the encoder is
 
     found = stage(out, results, data_dir, frames, grid, say, cls_config)   # resumable
     lines = report_lines(found) + why_goals(found, chance_mae, zero_mae)
+    heads = headings(out, results, data_dir, say)                      # resumable
+    lines = why_trends(found, heads, results, all_free_iou)
+
+`why_trends` explains the two trends that fail on the CPU-scale suite: angle conditioning
+(from the heading information of the angle and no-angle runs and their breakdowns) and
+the supervised upper bound (from its own floorplan against calling every point free).
 """
 from __future__ import annotations
 
@@ -20,7 +26,9 @@ from typing import Callable
 
 from .atomic import atomic_write_bytes
 
-RUNS = ("cls", "l1")  # the main method and its regression counterpart
+RUNS = ("cls", "l1", "cls_noangle")  # the main method, regression, the angle ablation
+HEADING_RUNS = ("cls", "cls_noangle")  # `evaluate.heading` behind the angle trend
+HEADING_FILE = "heading_val.json"  # in runs/<name>/eval/
 OCC_RUN = "cls_occupied"  # the targeted experiment (module docstring)
 OCC_POINTS = 32  # its privileged points per frame, beside the method's own
 FILE = "breakdown_test.json"  # in runs/<name>/eval/
@@ -133,6 +141,64 @@ def _occupied_lines(found: dict, b: dict, chance: float) -> list[str]:
             f"occluded free {part(run, 'occluded free'):.3f} "
             f"({part(run0, 'occluded free'):.3f}; predicting 0 "
             f"{part(zero, 'occluded free'):.3f}), {verdict}."]
+
+
+def headings(out: Path, res: dict, data_dir: Path, say: Callable[[str], None]) -> dict:
+    """{run: `evaluate.heading.heading_information`} of the HEADING_RUNS evaluated in
+    `res`, kept in runs/<name>/eval/HEADING_FILE and redone only for another checkpoint."""
+    from .evaluate.heading import heading_information
+
+    done = {}
+    for name in HEADING_RUNS:
+        if name not in res:
+            continue
+        f = Path(out) / "runs" / name / "eval" / HEADING_FILE
+        old = json.loads(f.read_text()) if f.is_file() else None
+        if old and old.get("step") == res[name].get("step"):
+            done[name] = old
+            continue
+        say(f"heading information of {name}")
+        done[name] = heading_information(Path(out) / "runs" / name, data_dir)
+        atomic_write_bytes(f, (json.dumps(done[name], indent=1) + "\n").encode())
+    return done
+
+
+def existing_headings(out: Path) -> dict:
+    files = {n: Path(out) / "runs" / n / "eval" / HEADING_FILE for n in HEADING_RUNS}
+    return {n: json.loads(f.read_text()) for n, f in files.items() if f.is_file()}
+
+
+def why_trends(found: dict, heads: dict, res: dict, all_free_iou) -> list[str]:
+    """Why the angle and supervised trends fail where they do (none where they hold or
+    where what explains them is missing)."""
+    out = []
+    a, n = heads.get("cls"), heads.get("cls_noangle")
+    mae = {k: (res.get(k) or {}).get("metrics", {}).get("mae") for k in ("cls", "cls_noangle")}
+    if a and n and None not in mae.values() and mae["cls"] >= mae["cls_noangle"]:
+        line = (f"Why angle does not help (`crjax.evaluate.heading`, the val samples): the "
+                f"angle model uses the heading, its NLL is {a['nll_true']:.3f} with the true "
+                f"headings and {a['nll_random']:.3f} with random ones, against "
+                f"{n['nll_true']:.3f} for the no-angle model, so the gain is lost when the "
+                "distributions are decoded into a DF")
+        b, c = found.get("cls"), found.get("cls_noangle")
+        if b and c:
+            pv = lambda x: x["rows"][1]["parts"]["visible free"]  # noqa: E731
+            rest = lambda x: x["rows"][1]["mae"] - pv(x)  # noqa: E731
+            line += (f" (the visible free part of the DF MAE: {pv(b):.3f} with angle, "
+                     f"{pv(c):.3f} without; the occupied and occluded free parts together: "
+                     f"{rest(b):.3f} and {rest(c):.3f})")
+        out.append(line + ".")
+    sup = (res.get("supervised") or {}).get("metrics", {})
+    best = min((v for v in mae.values() if v is not None), default=None)
+    if sup.get("iou") is not None and all_free_iou and best is not None \
+            and sup.get("mae", 0) > best:
+        out.append(f"Why supervised is no upper bound: its floorplan has IoU "
+                   f"{sup['iou']:.3f} against {all_free_iou:.3f} for calling every point "
+                   f"free (recall {sup.get('recall', float('nan')):.2f}, precision "
+                   f"{sup.get('precision', float('nan')):.2f}): with dense labels at every "
+                   "point, the encoder-decoder has learned little occupancy at this "
+                   "budget.")
+    return out
 
 
 def report_lines(found: dict) -> list[str]:
