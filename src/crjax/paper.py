@@ -544,12 +544,7 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
             progress))
         heads = timed("heading information", lambda: paper_breakdown.headings(
             out, res, data["noise"], _say))
-    md1, csv1, rows1 = table1(res)
-    md2, csv2, rows2 = ego_table(res)
-    atomic_write_bytes(rep / "table1.md", (md1 + "\n").encode())
-    atomic_write_bytes(rep / "table1.csv", csv1.encode())
-    atomic_write_bytes(rep / "egocentric.md", (md2 + "\n").encode())
-    atomic_write_bytes(rep / "egocentric.csv", csv2.encode())
+    md1, md2 = _write_tables(rep, res)
     statements = trends(res)
     topo = None
     figs: list[str] = []
@@ -572,6 +567,17 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
     total = sum(v for v in timing.values() if isinstance(v, (int, float)))
     _say(f"report: {rep / 'README.md'} (stages took {total / 3600:.2f} h in all)")
     return rep
+
+
+def _write_tables(rep: Path, res: dict) -> tuple[str, str]:
+    """Table 1 and the egocentric table as Markdown and CSV in `rep`; their Markdown."""
+    md1, csv1, _ = table1(res)
+    md2, csv2, _ = ego_table(res)
+    atomic_write_bytes(rep / "table1.md", (md1 + "\n").encode())
+    atomic_write_bytes(rep / "table1.csv", csv1.encode())
+    atomic_write_bytes(rep / "egocentric.md", (md2 + "\n").encode())
+    atomic_write_bytes(rep / "egocentric.csv", csv2.encode())
+    return md1, md2
 
 
 def _existing(out: Path, main_steps: int, budgets, frames: int, progress: bool):

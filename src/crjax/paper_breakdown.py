@@ -46,20 +46,11 @@ def occupied_config(cls_config):
 def train_occupied(out: Path, cls_config, data_dir: Path, frames: int, grid: int,
                    progress: bool, say) -> dict:
     """Train (or resume) and evaluate the OCC_RUN experiment; its test result."""
-    from .evaluate.run import current_result, evaluate_run, val_probe
-    from .train import train_and_evaluate
+    from .paper_budget import trained_result
 
-    wd = Path(out) / "runs" / OCC_RUN
-    cfg = occupied_config(cls_config)
-    if not (wd / "final.json").is_file():
-        say(f"occupancy experiment: train {OCC_RUN} ({OCC_POINTS} privileged points a frame)")
-        train_and_evaluate(cfg, data_dir, wd, progress=progress,
-                           probe=val_probe(cfg, data_dir))
-    f = wd / "eval" / "test_metrics.json"
-    old = json.loads(f.read_text()) if f.is_file() else None
-    if old and current_result(old, frames, grid):
-        return old
-    return evaluate_run(wd, data_dir, frames=frames, grid=grid, progress=progress)
+    return trained_result(Path(out) / "runs" / OCC_RUN, occupied_config(cls_config), data_dir,
+                          frames, grid, progress, say, f"occupancy experiment: train "
+                          f"{OCC_RUN} ({OCC_POINTS} privileged points a frame)")
 
 
 def stage(out: Path, res: dict, data_dir: Path, frames: int, grid: int,

@@ -38,24 +38,33 @@ def budget_dirs(out: Path, main_steps: int, budgets) -> dict[int, Path]:
     return {n: out / "runs" / ("cls" if n == main_steps else f"budget_{n}") for n in budgets}
 
 
-def stage_budget(out: Path, cls_config, data_dir: Path, budgets, frames: int, grid: int,
-                 progress: bool, say) -> dict:
-    """Train (or resume) and evaluate every budget; returns {budget: test result}."""
+def trained_result(wd: Path, cfg, data_dir: Path, frames: int, grid: int, progress: bool,
+                   say, what: str) -> dict:
+    """Train (or resume, with the learning-curve probe) the run `cfg` in `wd` unless it
+    is finished, then its test result: the kept evaluation if it was made under the
+    current rules on these frames and grid, else a new one. `what` is said before
+    training."""
     from .evaluate.run import current_result, evaluate_run, val_probe
     from .train import train_and_evaluate
 
-    res = {}
-    for n, wd in budget_dirs(out, cls_config.steps, budgets).items():
-        cfg = dataclasses.replace(cls_config, steps=int(n))
-        if not (wd / "final.json").is_file():
-            say(f"budget study: train {n} steps ({wd.name})")
-            train_and_evaluate(cfg, data_dir, wd, progress=progress,
-                               probe=val_probe(cfg, data_dir))
-        f = wd / "eval" / "test_metrics.json"
-        old = json.loads(f.read_text()) if f.is_file() else None
-        res[n] = (old if old and current_result(old, frames, grid) else
-                  evaluate_run(wd, data_dir, frames=frames, grid=grid, progress=progress))
-    return res
+    if not (wd / "final.json").is_file():
+        say(what)
+        train_and_evaluate(cfg, data_dir, wd, progress=progress,
+                           probe=val_probe(cfg, data_dir))
+    f = wd / "eval" / "test_metrics.json"
+    old = json.loads(f.read_text()) if f.is_file() else None
+    if old and current_result(old, frames, grid):
+        return old
+    return evaluate_run(wd, data_dir, frames=frames, grid=grid, progress=progress)
+
+
+def stage_budget(out: Path, cls_config, data_dir: Path, budgets, frames: int, grid: int,
+                 progress: bool, say) -> dict:
+    """Train (or resume) and evaluate every budget; returns {budget: test result}."""
+    return {n: trained_result(wd, dataclasses.replace(cls_config, steps=int(n)), data_dir,
+                              frames, grid, progress, say,
+                              f"budget study: train {n} steps ({wd.name})")
+            for n, wd in budget_dirs(out, cls_config.steps, budgets).items()}
 
 
 def lr_config(cls_config):
@@ -66,19 +75,9 @@ def lr_config(cls_config):
 def stage_lr(out: Path, cls_config, data_dir: Path, frames: int, grid: int, progress: bool,
              say) -> dict:
     """Train (or resume) and evaluate the learning-rate experiment; its test result."""
-    from .evaluate.run import current_result, evaluate_run, val_probe
-    from .train import train_and_evaluate
-
-    wd = out / "runs" / LR_RUN
     cfg = lr_config(cls_config)
-    if not (wd / "final.json").is_file():
-        say(f"learning-rate experiment: train {LR_RUN} (peak {cfg.lr_peak:g})")
-        train_and_evaluate(cfg, data_dir, wd, progress=progress,
-                           probe=val_probe(cfg, data_dir))
-    old = lr_result(out)
-    if old and current_result(old, frames, grid):
-        return old
-    return evaluate_run(wd, data_dir, frames=frames, grid=grid, progress=progress)
+    return trained_result(out / "runs" / LR_RUN, cfg, data_dir, frames, grid, progress, say,
+                          f"learning-rate experiment: train {LR_RUN} (peak {cfg.lr_peak:g})")
 
 
 def lr_result(out: Path) -> dict | None:
