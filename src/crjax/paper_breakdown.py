@@ -4,9 +4,9 @@ written into the report, with one "why" statement under the main method's goals.
 
 The targeted experiment behind that statement, run `cls_occupied`: the main config with
 `occupied_points` (privileged labels of 0 steps at truly occupied points, which collision
-replay never has; `crjax.train.TrainConfig`), the same budget. If it tells occupied from
-free points far better than the main run, the image encoder can learn occupancy at this
-budget and the missing labels are what limits the method; if not, the encoder is.
+replay never has; `crjax.train.TrainConfig`), the same budget. If it meets the main
+goal (DF MAE at most 0.5 x chance), the missing labels are what limits the method at
+this budget; if not, its breakdown says which points even those labels leave wrong.
 
     found = stage(out, results, data_dir, frames, grid, say, cls_config)   # resumable
     lines = report_lines(found) + why_goals(found, chance_mae, zero_mae)
@@ -101,7 +101,8 @@ def why_goals(found: dict, chance, zero) -> list[str]:
             f"({known / chance:.2f} x chance, {known / zero:.2f} x predicting 0). The "
             "gap is the occupied points, which collision replay never labels: the run "
             f"tells free from occupied points with AUROC {a['the run']:.3f}, against "
-            f"{a['visible in the frame']:.3f} for visibility alone."] + _occupied_lines(found, b, chance)
+            f"{a['visible in the frame']:.3f} for visibility alone."
+            ] + _occupied_lines(found, b, chance)
 
 
 def _occupied_lines(found: dict, b: dict, chance: float) -> list[str]:
