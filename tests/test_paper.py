@@ -128,6 +128,13 @@ def test_budget_summary_gain_and_flattening():
     # 3000 -> 6000 gains 2.5 % < 3 %: the curve flattens after 3000 steps
     assert PB.flattens_at(rows) == 3000
     assert PB.flattens_at(PB.summary({1: res(0.4), 2: res(0.3), 4: res(0.2)})) is None
+    # a small gain followed by larger ones (the gibson CPU suite: +0.3 %, +3.6 %, +5.2 %)
+    # is not flat
+    late = PB.summary({1500: res(0.207), 3000: res(0.2064), 6000: res(0.199),
+                       12000: res(0.1886)})
+    assert PB.flattens_at(late) is None
+    assert PB.flattens_at(PB.summary({1: res(0.3), 2: res(0.2), 4: res(0.199),
+                                      8: res(0.1985)})) == 2
     t = PB.table(rows, 0.25, 0.32)
     assert "| 3000 | 0.200 | +4.8 % | 0.500 | 0.80 | 0.62 |" in t
 

@@ -642,17 +642,23 @@ def _report_budget(extra: dict) -> list[str]:
              "Each budget is a run of its own with the paper's schedule stretched to it; "
              "test DF MAE on the suite's test frames.", "",
              paper_budget.table(rows, zero, chance), ""]
+    pct = f"{100 * paper_budget.FLAT_GAIN:.0f} %"
     if flat is not None:
-        lines.append(f"The curve flattens after {flat} steps: doubling the budget beyond "
-                     f"it gains less than {100 * paper_budget.FLAT_GAIN:.0f} % of MAE.")
+        lines.append(f"The curve flattens after {flat} steps: every doubling of the budget "
+                     f"beyond it gains less than {pct} of MAE.")
     elif len(rows) < 2:
         lines.append(f"Only {len(rows)} budget evaluated so far: the curve needs at least "
                      "two (re-run the command to continue).")
     else:
-        lines.append("The curve has not flattened within the budgets tried: every doubling "
-                     f"gained at least {100 * paper_budget.FLAT_GAIN:.0f} % of MAE.")
-    lines += [f"The suite's runs train {extra['main_steps']} steps (the main config's budget).",
-              ""] + extra.get("lr_lines", []) + ["![budget study](budget.png)", ""]
+        lines.append(f"The curve has not flattened within the budgets tried: the doubling "
+                     f"to {rows[-1]['steps']} steps still gained "
+                     f"{100 * rows[-1]['gain_over_previous']:.1f} % of MAE (flat: under "
+                     f"{pct} at every further doubling).")
+    main = extra["main_steps"]
+    lines.append(f"The suite's runs train {main} steps (the main config's budget)" + (
+        "; a longer budget still pays here, at a cost in time proportional to it for every "
+        "run of the suite." if flat is None or flat > main else "."))
+    lines += [""] + extra.get("lr_lines", []) + ["![budget study](budget.png)", ""]
     return lines
 
 

@@ -21,7 +21,8 @@ LR_FACTOR = 5.0
 rates this many times higher, at the same budget (run `cls_lr5`)."""
 LR_RUN = "cls_lr5"
 FLAT_GAIN = 0.03
-"""A budget 'flattens' the curve when doubling it gains less than this share of MAE."""
+"""The curve is flat from a budget on when every further doubling gains less than this
+share of MAE."""
 
 
 def read_curve(workdir: Path) -> list[dict]:
@@ -130,11 +131,14 @@ def summary(res: dict) -> list[dict]:
 
 
 def flattens_at(rows: list[dict]) -> int | None:
-    """The smallest budget after which doubling gains less than FLAT_GAIN of MAE."""
+    """The smallest budget from which every further doubling gains less than FLAT_GAIN
+    of MAE (a small gain followed by a larger one is not flat); None if the last
+    doubling still gains FLAT_GAIN or more, or with fewer than two budgets."""
+    flat = None
     for a, b in zip(rows, rows[1:]):
-        if b["gain_over_previous"] is not None and b["gain_over_previous"] < FLAT_GAIN:
-            return a["steps"]
-    return None
+        small = b["gain_over_previous"] is not None and b["gain_over_previous"] < FLAT_GAIN
+        flat = (a["steps"] if flat is None else flat) if small else None
+    return flat
 
 
 def table(rows: list[dict], zero: float | None, chance: float | None) -> str:
