@@ -324,3 +324,38 @@ def test_heading_information_compares_true_and_random_headings(shared_run, data_
         dataclasses.replace(real(wd)[0], loss="regression_l1"),) + real(wd)[1:])
     with pytest.raises(EvalError, match="remote classification"):
         heading_information(shared_run, data_dir)
+
+
+def _np_df(probs, eps):
+    """The paper's decoding, written out in NumPy: DF = 0.25 m x the first t at which the
+    max over headings of the cumulative P reaches eps (the last class if none does)."""
+    reach = np.cumsum(probs, -1).max(-2) >= eps
+    t = np.where(reach.any(-1), reach.argmax(-1), probs.shape[-1] - 1)
+    return 0.25 * t
+
+
+def test_decode_rules_match_a_numpy_decoding(remote_run, data_dir):
+    from crjax.evaluate.heading import EPSILONS, decode_rules
+    from crjax.evaluate.predict import predict_remote
+
+    d = decode_rules(remote_run, data_dir, frames=8, grid=16, headings=8)
+    assert d["headings"] == 8 and d["frames"] == 8 and d["step"] == 6
+    preds = {s: predict_remote(remote_run, data_dir, eval_frames(
+        run_mod.load_split_data(data_dir, s).shape, 8, 0, s), split=s, grid=16, headings=8)
+        for s in ("val", "test")}
+
+    def mae(p, eps, pred):
+        return np.abs(_np_df(p, eps) - pred["gt"])[:, pred["covered"]].mean()
+
+    for name, reduce in (("paper", lambda p: p),
+                         ("mean over headings", lambda p: p.mean(-2, keepdims=True))):
+        r = d["rules"][name]
+        val = [mae(reduce(preds["val"]["probs"]), e, preds["val"]) for e in EPSILONS]
+        assert r["val_mae"] == pytest.approx(min(val), abs=1e-6)
+        assert mae(reduce(preds["val"]["probs"]), r["epsilon"], preds["val"]) == \
+            pytest.approx(min(val), abs=1e-6)
+        test = preds["test"]
+        assert r["mae"] == pytest.approx(mae(reduce(test["probs"]), r["epsilon"], test),
+                                         abs=1e-6)
+    t = preds["test"]
+    assert d["zero_mae"] == pytest.approx(float(t["gt"][:, t["covered"]].mean()))

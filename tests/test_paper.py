@@ -54,7 +54,7 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
         assert b["frames"] == 4 and b["grid"] == 16 and f"**{name}**" in md
         assert [r["name"] for r in b["rows"]][-1] == "the run, occupancy known"
     heads = json.loads((out / "runs" / "cls" / "eval" / "heading_val.json").read_text())
-    assert heads["use_angle"] and heads["samples"] > 0
+    assert heads["use_angle"] and heads["samples"] > 0 and heads["decode"]["frames"] == 4
     stats = json.loads((rep / "stats.json").read_text())
     assert {"noise train", "noise test", "nonoise test", "ego test"} <= set(stats)
     # a partial run's report names what is missing (report_only: nothing is run)
@@ -221,6 +221,12 @@ def test_why_trends_explain_only_the_failing_ones():
     assert "1.980 for the no-angle model" in angle
     assert "0.092 with angle, 0.083 without" in angle and "0.114 and 0.116" in angle
     assert "IoU 0.475 against 0.463" in sup and "recall 0.94" in sup
+    assert "averaged first" not in angle  # no decoding comparison given
+    heads["cls"]["decode"] = {"frames": 8, "grid": 16, "rules": {
+        "paper": {"mae": 0.206}, "mean over headings": {"mae": 0.198}}}
+    angle = pb.why_trends(found, heads, res, 0.463)[0]
+    assert "0.198 m instead of 0.206 m by the paper's rule" in angle
+    assert "against 0.199 m for the no-angle model" in angle
     # where the trends hold, nothing to explain
     res["cls"]["metrics"]["mae"] = 0.150
     res["supervised"]["metrics"]["mae"] = 0.100

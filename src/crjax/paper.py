@@ -543,7 +543,7 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
             out, res, data["noise"], nf, grid, _say, cls_cfg if budgets else None,
             progress))
         heads = timed("heading information", lambda: paper_breakdown.headings(
-            out, res, data["noise"], _say))
+            out, res, data["noise"], _say, nf, grid))
     md1, md2 = _write_tables(rep, res)
     statements = trends(res)
     topo = None

@@ -135,10 +135,13 @@ def _occupied_lines(found: dict, b: dict, chance: float) -> list[str]:
             f"{part(zero, 'occluded free'):.3f}), {verdict}."]
 
 
-def headings(out: Path, res: dict, data_dir: Path, say: Callable[[str], None]) -> dict:
-    """{run: `evaluate.heading.heading_information`} of the HEADING_RUNS evaluated in
-    `res`, kept in runs/<name>/eval/HEADING_FILE and redone only for another checkpoint."""
-    from .evaluate.heading import heading_information
+def headings(out: Path, res: dict, data_dir: Path, say: Callable[[str], None],
+             frames: int = 256, grid: int = MAX_GRID) -> dict:
+    """{run: `evaluate.heading.heading_information`, with the angle run's
+    `decode_rules` on the suite's `frames` test frames under "decode"} of the
+    HEADING_RUNS evaluated in `res`, kept in runs/<name>/eval/HEADING_FILE and redone
+    only for another checkpoint or frame count."""
+    from .evaluate.heading import decode_rules, heading_information
 
     done = {}
     for name in HEADING_RUNS:
@@ -146,11 +149,17 @@ def headings(out: Path, res: dict, data_dir: Path, say: Callable[[str], None]) -
             continue
         f = Path(out) / "runs" / name / "eval" / HEADING_FILE
         old = json.loads(f.read_text()) if f.is_file() else None
-        if old and old.get("step") == res[name].get("step"):
+        angle = name == "cls"
+        if old and old.get("step") == res[name].get("step") and (
+                not angle or (old.get("decode") or {}).get("frames") == res[name].get("frames")):
             done[name] = old
             continue
         say(f"heading information of {name}")
-        done[name] = heading_information(Path(out) / "runs" / name, data_dir)
+        wd = Path(out) / "runs" / name
+        done[name] = heading_information(wd, data_dir)
+        if angle:
+            done[name]["decode"] = decode_rules(wd, data_dir, frames=frames,
+                                                grid=min(int(grid), MAX_GRID))
         atomic_write_bytes(f, (json.dumps(done[name], indent=1) + "\n").encode())
     return done
 
@@ -179,6 +188,15 @@ def why_trends(found: dict, heads: dict, res: dict, all_free_iou) -> list[str]:
             line += (f" (the visible free part of the DF MAE: {pv(b):.3f} with angle, "
                      f"{pv(c):.3f} without; the occupied and occluded free parts together: "
                      f"{rest(b):.3f} and {rest(c):.3f})")
+        d = a.get("decode") or {}
+        if d.get("rules"):
+            mean, paper = d["rules"]["mean over headings"]["mae"], d["rules"]["paper"]["mae"]
+            line += (f". Decoded with the headings' distributions averaged first (epsilon "
+                     f"chosen again on val), its test DF MAE is {mean:.3f} m instead of "
+                     f"{paper:.3f} m by the paper's rule ({d['frames']} frames, {d['grid']} x "
+                     f"{d['grid']} grid), against {mae['cls_noangle']:.3f} m for the no-angle "
+                     "model: the max over headings of the paper's rule is what puts the "
+                     "angle model behind")
         out.append(line + ".")
     sup = (res.get("supervised") or {}).get("metrics", {})
     best = min((v for v in mae.values() if v is not None), default=None)

@@ -1,7 +1,10 @@
-"""How much a remote classification run takes from the heading it is conditioned on.
+"""How much a remote classification run takes from the heading it is conditioned on, and
+how much of it the paper's decoding keeps.
 
     r = heading_information(workdir, data_dir)
     r["nll_true"], r["nll_random"], r["gain"], r["samples"]
+    d = decode_rules(workdir, data_dir, frames=256)
+    d["rules"]["paper"]["mae"], d["rules"]["mean over headings"]["mae"], d["zero_mae"]
 
 The run's validation NLL (its fixed validation frames and points, exactly as training
 evaluates them) once with the true headings of the collision-replay samples and once
@@ -9,6 +12,13 @@ with headings drawn uniformly at random for the same points. The difference (nat
 sample) is what the model has learned from the heading: 0 for a model that ignores it,
 and the larger, the more the angle can change its decoded distance function. It is the
 measurement behind the paper suite's "angle helps" statement (`crjax.paper_breakdown`).
+
+`decode_rules` decodes the run's per-heading distributions on `frames` val and test
+frames two ways, each with its own epsilon chosen on val (EPSILONS): "paper", the DF is
+the first t at which the max over headings of the cumulative P reaches epsilon
+(`decode.df_from_distribution`, what `crjax eval` reports), and "mean over headings",
+the headings' distributions averaged first and then the same rule (what a model
+without the angle input is decoded from). Test DF MAE over covered points.
 """
 from __future__ import annotations
 
@@ -16,8 +26,11 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 HEADING_KEY = 0x4EAD  # folds the batch key into the random headings' key
+EPSILONS = np.round(np.arange(0.01, 1.0, 0.01), 2)
+RULES = {"paper": lambda p: p, "mean over headings": lambda p: p.mean(-2, keepdims=True)}
 
 
 def _random_headings(batch_fn):
@@ -53,3 +66,42 @@ def heading_information(workdir: str | Path, data_dir: str | Path) -> dict:
     return {"nll_true": true["nll"], "nll_random": rand["nll"],
             "gain": rand["nll"] - true["nll"], "samples": true["samples"],
             "use_angle": bool(config.model_config().use_angle), "step": int(state.step)}
+
+
+def _split_probs(workdir, data_dir, split, frames, grid, headings, seed) -> dict:
+    from .predict import predict_remote
+    from .run import eval_frames, load_split_data
+
+    f = eval_frames(load_split_data(data_dir, split).shape, frames, seed, split)
+    return predict_remote(workdir, data_dir, f, split=split, grid=grid, headings=headings,
+                          calibrate=True)
+
+
+def _mae(probs, eps, pred: dict) -> float:
+    from .decode import df_from_distribution
+
+    df = np.asarray(df_from_distribution(probs, float(eps)))
+    return float(np.abs(df - pred["gt"])[:, pred["covered"]].mean())
+
+
+def decode_rules(workdir: str | Path, data_dir: str | Path, *, frames: int = 256,
+                 grid: int = 32, headings: int = 8, seed: int = 0) -> dict:
+    """{"rules": {rule: {"epsilon", "val_mae", "mae"}}, "zero_mae", "frames", "grid",
+    "headings" (used), "step"} of the remote classification run in `workdir` (module
+    docstring); `EvalError` for other runs."""
+    from .run import EvalError
+
+    val = _split_probs(workdir, data_dir, "val", frames, grid, headings, seed)
+    test = _split_probs(workdir, data_dir, "test", frames, grid, headings, seed)
+    if val["probs"] is None:
+        raise EvalError(f"{workdir}: decoding rules need a classification run")
+    rules = {}
+    for name, reduce in RULES.items():
+        pv, pt = reduce(val["probs"]), reduce(test["probs"])
+        scores = [_mae(pv, e, val) for e in EPSILONS]
+        k = int(np.argmin(scores))
+        rules[name] = {"epsilon": float(EPSILONS[k]), "val_mae": scores[k],
+                       "mae": _mae(pt, EPSILONS[k], test)}
+    return {"rules": rules, "zero_mae": float(test["gt"][:, test["covered"]].mean()),
+            "frames": int(len(test["frames"])), "grid": int(grid),
+            "headings": int(test["probs"].shape[-2]), "step": int(test["step"])}
