@@ -335,7 +335,7 @@ def _np_df(probs, eps):
 
 
 def test_decode_rules_match_a_numpy_decoding(remote_run, data_dir):
-    from crjax.evaluate.heading import EPSILONS, decode_rules
+    from crjax.evaluate.heading import decode_rules
     from crjax.evaluate.predict import predict_remote
 
     d = decode_rules(remote_run, data_dir, frames=8, grid=16, headings=8)
@@ -350,7 +350,8 @@ def test_decode_rules_match_a_numpy_decoding(remote_run, data_dir):
     for name, reduce in (("paper", lambda p: p),
                          ("mean over headings", lambda p: p.mean(-2, keepdims=True))):
         r = d["rules"][name]
-        val = [mae(reduce(preds["val"]["probs"]), e, preds["val"]) for e in EPSILONS]
+        val = [mae(reduce(preds["val"]["probs"]), e, preds["val"])
+               for e in run_mod.EPS_CANDIDATES]
         assert r["val_mae"] == pytest.approx(min(val), abs=1e-6)
         assert mae(reduce(preds["val"]["probs"]), r["epsilon"], preds["val"]) == \
             pytest.approx(min(val), abs=1e-6)

@@ -14,7 +14,8 @@ and the larger, the more the angle can change its decoded distance function. It 
 measurement behind the paper suite's "angle helps" statement (`crjax.paper_breakdown`).
 
 `decode_rules` decodes the run's per-heading distributions on `frames` val and test
-frames two ways, each with its own epsilon chosen on val (EPSILONS): "paper", the DF is
+frames two ways, each with its own epsilon chosen on val (`decode.choose_epsilon` over
+`run.EPS_CANDIDATES`, as calibration chooses it): "paper", the DF is
 the first t at which the max over headings of the cumulative P reaches epsilon
 (`decode.df_from_distribution`, what `crjax eval` reports), and "mean over headings",
 the headings' distributions averaged first and then the same rule (what a model
@@ -29,7 +30,6 @@ import jax.numpy as jnp
 import numpy as np
 
 HEADING_KEY = 0x4EAD  # folds the batch key into the random headings' key
-EPSILONS = np.round(np.arange(0.01, 1.0, 0.01), 2)
 RULES = {"paper": lambda p: p, "mean over headings": lambda p: p.mean(-2, keepdims=True)}
 
 
@@ -89,19 +89,20 @@ def decode_rules(workdir: str | Path, data_dir: str | Path, *, frames: int = 256
     """{"rules": {rule: {"epsilon", "val_mae", "mae"}}, "zero_mae", "frames", "grid",
     "headings" (used), "step"} of the remote classification run in `workdir` (module
     docstring); `EvalError` for other runs."""
-    from .run import EvalError
+    from .decode import choose_epsilon
+    from .run import EPS_CANDIDATES, EvalError
 
     val = _split_probs(workdir, data_dir, "val", frames, grid, headings, seed)
     test = _split_probs(workdir, data_dir, "test", frames, grid, headings, seed)
     if val["probs"] is None:
         raise EvalError(f"{workdir}: decoding rules need a classification run")
+    mask = np.broadcast_to(val["covered"], val["gt"].shape)
     rules = {}
     for name, reduce in RULES.items():
-        pv, pt = reduce(val["probs"]), reduce(test["probs"])
-        scores = [_mae(pv, e, val) for e in EPSILONS]
-        k = int(np.argmin(scores))
-        rules[name] = {"epsilon": float(EPSILONS[k]), "val_mae": scores[k],
-                       "mae": _mae(pt, EPSILONS[k], test)}
+        eps, maes = choose_epsilon(reduce(val["probs"]), val["gt"], mask, EPS_CANDIDATES)
+        eps = round(float(eps), 2)  # the candidate itself, not its float32 image
+        rules[name] = {"epsilon": eps, "val_mae": float(np.min(maes)),
+                       "mae": _mae(reduce(test["probs"]), eps, test)}
     return {"rules": rules, "zero_mae": float(test["gt"][:, test["covered"]].mean()),
             "frames": int(len(test["frames"])), "grid": int(grid),
             "headings": int(test["probs"].shape[-2]), "step": int(test["step"])}
