@@ -5,6 +5,7 @@ import json
 import pytest
 
 from crjax import paper
+from crjax.evaluate.run import current_result
 
 
 # the main run, a regression and an egocentric model: the other rows are these configs
@@ -84,7 +85,7 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     rep = paper.run_paper(out, **kw, figures=False)
     assert stamps == {p: p.stat().st_mtime_ns for p in out.glob("runs/*/final.json")}
     assert (out / "runs" / "ego_cls" / "eval" / "test_metrics.json").is_file()
-    assert paper.current_eval(json.loads(f.read_text()))
+    assert current_result(json.loads(f.read_text()))
     assert untouched.stat().st_mtime_ns == t_cls
     assert "ego_cls" not in (rep / "README.md").read_text().split("Partial run")[1].splitlines()[0]
     timing = json.loads((rep / "timing.json").read_text())
@@ -167,19 +168,19 @@ def test_compare_states_the_verdict_and_its_interval():
     assert paper.compare(r, "good", "missing") == "not measured"
 
 
-def test_current_eval_checks_rules_frames_and_grid():
+def test_current_result_checks_rules_frames_and_grid():
     from crjax.evaluate.run import CALIBRATION_VERSION
 
     good = {"calibration": {"settings": {"version": CALIBRATION_VERSION}},
             "per_frame": {"zero_abs_err": [0.1]}, "frames": 256, "grid": 64}
-    assert paper.current_eval(good) and paper.current_eval(good, 256, 64)
+    assert current_result(good) and current_result(good, 256, 64)
     # e.g. `crjax breakdown` calibrating an unevaluated run on its own grid
-    assert not paper.current_eval({**good, "grid": 32}, 256, 64)
-    assert not paper.current_eval({**good, "frames": 48}, 256, 64)
+    assert not current_result({**good, "grid": 32}, 256, 64)
+    assert not current_result({**good, "frames": 48}, 256, 64)
     ego = {k: v for k, v in good.items() if k != "grid"}  # egocentric: no grid
-    assert paper.current_eval(ego, 256, 64)
-    assert not paper.current_eval({**good, "calibration": {"settings": {"version": 1}}})
-    assert not paper.current_eval({**good, "per_frame": {}})
+    assert current_result(ego, 256, 64)
+    assert not current_result({**good, "calibration": {"settings": {"version": 1}}})
+    assert not current_result({**good, "per_frame": {}})
 
 
 def test_occupancy_experiment_verdict_follows_the_goal():

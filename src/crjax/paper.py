@@ -209,7 +209,7 @@ def stage_stats(out: Path, data: dict, frames: int, progress: bool) -> dict:
 def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
                progress: bool, timing: dict, save_timing) -> dict:
     """Train (or resume) and evaluate each run in turn, so partial results accumulate."""
-    from .evaluate.run import evaluate_run, val_probe
+    from .evaluate.run import current_result, evaluate_run, val_probe
     from .train import train_and_evaluate
 
     res = {}
@@ -227,7 +227,7 @@ def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
         test_data = data["ego"] if r.data == "ego" else data["noise"]
         if f.is_file():
             old = json.loads(f.read_text())
-            if current_eval(old, _test_frames(test_data, frames), grid):
+            if current_result(old, _test_frames(test_data, frames), grid):
                 res[r.name] = old
                 continue
             _say(f"{r.name}: its evaluation predates the current calibration rules or was "
@@ -247,13 +247,6 @@ def _test_frames(data_dir: Path, frames: int) -> int:
     m = load_manifest(data_dir)
     total = m["splits"]["test"]["num_scenes"] * m["walks_per_scene"] * m["steps"]
     return min(int(frames), int(total))
-
-
-def current_eval(res: dict, frames: int | None = None, grid: int | None = None) -> bool:
-    """`crjax.evaluate.run.current_result`: whether the suite can keep an evaluation."""
-    from .evaluate.run import current_result
-
-    return current_result(res, frames, grid)
 
 
 def collect(out: Path) -> dict:
