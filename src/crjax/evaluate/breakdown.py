@@ -35,7 +35,7 @@ import numpy as np
 
 from ..topography import auroc
 from . import run as _run
-from .decode import df_from_distribution
+from .decode import choose_epsilon, df_from_distribution
 from .predict import predict_remote
 
 __all__ = ["CLASSES", "point_classes", "class_parts", "error_breakdown", "format_breakdown"]
@@ -64,15 +64,13 @@ def class_parts(pred, gt, classes: dict) -> dict:
 
 
 def _oracle_epsilon(val: dict) -> float:
-    """The epsilon of the best val MAE of the occupancy-known decoding."""
-    classes = point_classes(val["gt_free"], val["occluded"], val["covered"])
-    best = None
-    for eps in _run.EPS_CANDIDATES:
-        df = np.asarray(df_from_distribution(val["probs"], eps))
-        mae = class_parts(np.where(val["gt_free"], df, 0.0), val["gt"], classes)["mae"]
-        if best is None or mae < best[0]:
-            best = (mae, eps)
-    return float(best[1])
+    """The epsilon of the best val MAE of the occupancy-known decoding. Its DF is exact
+    (0) at occupied points, so its MAE is the decoded error summed over the free points
+    over a fixed count: the same argmin as the MAE over the free points alone."""
+    cov = np.broadcast_to(np.asarray(val["covered"], bool), np.shape(val["gt_free"]))
+    eps, _ = choose_epsilon(val["probs"], val["gt"], cov & val["gt_free"],
+                            _run.EPS_CANDIDATES)
+    return round(float(eps), 2)  # the candidate itself, not its float32 image
 
 
 def _predict(workdir, data_dir, split, frames, grid, headings, seed) -> dict:
