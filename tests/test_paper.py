@@ -67,7 +67,7 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
                                                                         "cls_occupied"))
     rec = json.loads((out / "runs" / "cls_occupied" / "config.json").read_text())
     assert rec["config"]["occupied_points"] == 32
-    assert "Learning rate: the main run with 5x" in md
+    assert "Learning rate: the cls run with 5x" in md
     assert "Only 1 budget evaluated so far" in md  # no verdict on a curve of one point
     shutil.rmtree(out / "runs" / "ego_cls" / "eval")
     rep = paper.run_paper(out, **kw, report_only=True, figures=False)
@@ -222,7 +222,18 @@ def test_why_trends_explain_only_the_failing_ones():
     assert "1.980 for the no-angle model" in angle
     assert "0.092 with angle, 0.083 without" in angle and "0.114 and 0.116" in angle
     assert "IoU 0.475 against 0.463" in sup and "recall 0.94" in sup
-    assert "averaged first" not in angle  # no decoding comparison given
+    assert "averaged first" not in angle and "supervised_lr5" not in sup
+    # with its learning-rate experiment: better on both counts, still behind the best
+    fast = {"supervised": {"metrics": {"mae": 0.229, "iou": 0.497}}}
+    sup = pb.why_trends(found, heads, res, 0.463, fast)[1]
+    assert "MAE 0.229 m instead of 0.253 and IoU 0.497" in sup
+    assert "under-trained" in sup and "still behind the best collision-replay model " \
+        "(0.199 m)" in sup
+    fast["supervised"]["metrics"]["mae"] = 0.190
+    assert "now level with or ahead of" in pb.why_trends(found, heads, res, 0.463, fast)[1]
+    fast["supervised"]["metrics"]["iou"] = 0.470  # a worse floorplan: no gain claimed
+    sup = pb.why_trends(found, heads, res, 0.463, fast)[1]
+    assert "does not help" in sup and "under-trained" not in sup
     heads["cls"]["decode"] = {"frames": 8, "grid": 16, "rules": {
         "paper": {"mae": 0.206}, "mean over headings": {"mae": 0.198}}}
     angle = pb.why_trends(found, heads, res, 0.463)[0]
@@ -233,3 +244,29 @@ def test_why_trends_explain_only_the_failing_ones():
     res["supervised"]["metrics"]["mae"] = 0.100
     assert pb.why_trends(found, heads, res, 0.463) == []
     assert pb.why_trends({}, {}, {}, None) == []
+
+
+def test_learning_rate_lines_pair_each_run_with_its_experiment(tmp_path):
+    from crjax import paper_budget as pbud
+
+    def result(errs, iou):
+        return {"metrics": {"mae": sum(errs) / len(errs), "iou": iou},
+                "per_frame": {"abs_err": errs, "count": [1.0] * len(errs)}}
+
+    vals = {"cls": {"nll": 1.9}, "cls_lr5": {"nll": 1.8}, "supervised": {"loss": 0.57},
+            "supervised_lr5": {"loss": 0.55}}
+    for name, val in vals.items():
+        (tmp_path / "runs" / name).mkdir(parents=True)
+        (tmp_path / "runs" / name / "final.json").write_text(json.dumps({"val": val}))
+    res = {"cls": result([0.3, 0.2, 0.1, 0.2], 0.47),
+           "supervised": result([0.4, 0.3, 0.2, 0.3], 0.475)}
+    fast = {"cls": result([0.2, 0.1, 0.1, 0.2], 0.48)}
+    lines = [x for x in pbud.lr_lines(tmp_path, res, fast) if x]
+    assert len(lines) == 1 and "(cls_lr5)" in lines[0]  # no supervised experiment yet
+    assert "val NLL 1.800 against 1.900" in lines[0]
+    assert "test DF MAE 0.150 against 0.200 m (difference -0.050" in lines[0]
+    fast["supervised"] = result([0.3, 0.3, 0.2, 0.2], 0.497)
+    sup = [x for x in pbud.lr_lines(tmp_path, res, fast) if x][1]
+    assert "(supervised_lr5)" in sup and "val loss 0.550 against 0.570" in sup
+    assert "floor IoU 0.497 against 0.475" in sup
+    assert pbud.lr_lines(tmp_path, res, None) == []

@@ -229,7 +229,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="evaluation grid n x n (default the scale's: 64, tiny 16)")
     p.add_argument("--budgets", default=None, metavar="N,N,...",
                    help="step budgets of the budget study (default the scale's: cpu "
-                        "1500,3000,6000,12000; 'none' skips it)")
+                        "1500,3000,6000; 'none' skips it)")
     p.add_argument("--runs", default=None, metavar="NAME,NAME,...",
                    help="train and evaluate only these runs (must include cls; default "
                         "all: cls, l1, cls_noangle, cls_nonoise, free_space, supervised, "

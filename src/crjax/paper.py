@@ -530,8 +530,10 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
         nf = _test_frames(data["noise"], frames)  # what the evaluations are checked for
         budget_res = timed("budget study", lambda: paper_budget.stage_budget(
             out, cls_cfg, data["noise"], budgets, nf, grid, progress, _say))
+        bases = {r.name: (load_config(r, scale), data[r.data]) for r in chosen
+                 if r.name in paper_budget.LR_RUNS}
         lr_res = (timed("learning-rate experiment", lambda: paper_budget.stage_lr(
-            out, cls_cfg, data["noise"], nf, grid, progress, _say)) if budgets else None)
+            out, bases, data["noise"], nf, grid, progress, _say)) if budgets else None)
         breakdown = timed("error breakdown", lambda: paper_breakdown.stage(
             out, res, data["noise"], nf, grid, _say, cls_cfg if budgets else None,
             progress))
@@ -550,7 +552,7 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
     extra = {"homes": homes, "stats": stats_res, "budget": budget_res, "budgets": budgets,
              "breakdown": breakdown, "headings": heads,
              "main_steps": cls_cfg.steps,
-             "lr_lines": paper_budget.lr_lines(out, res.get("cls"), lr_res)}
+             "lr": lr_res or {}, "lr_lines": paper_budget.lr_lines(out, res, lr_res)}
     if figures:
         extra["curves"] = curves_figure(out, rep / "learning_curves.png")
         if budget_res:
@@ -690,7 +692,8 @@ def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, mis
     lines += ["", "## Trends (checked on our numbers)", ""]
     lines += [f"- {s}" for s in statements]
     lines += [f"- {s}" for s in paper_breakdown.why_trends(
-        extra.get("breakdown") or {}, extra.get("headings") or {}, res, all_free)]
+        extra.get("breakdown") or {}, extra.get("headings") or {}, res, all_free,
+        extra.get("lr") or {})]
     lines += [""] + paper_breakdown.report_lines(extra.get("breakdown") or {})
     if topo:
         lines += ["", "## Topography (AUROC of 'same location type', JS divergence "

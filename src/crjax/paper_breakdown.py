@@ -169,9 +169,11 @@ def existing_headings(out: Path) -> dict:
     return {n: json.loads(f.read_text()) for n, f in files.items() if f.is_file()}
 
 
-def why_trends(found: dict, heads: dict, res: dict, all_free_iou) -> list[str]:
+def why_trends(found: dict, heads: dict, res: dict, all_free_iou,
+               lr: dict | None = None) -> list[str]:
     """Why the angle and supervised trends fail where they do (none where they hold or
-    where what explains them is missing)."""
+    where what explains them is missing). lr: {suite run: result of its learning-rate
+    experiment} (`paper_budget.stage_lr`)."""
     out = []
     a, n = heads.get("cls"), heads.get("cls_noangle")
     mae = {k: (res.get(k) or {}).get("metrics", {}).get("mae") for k in ("cls", "cls_noangle")}
@@ -202,13 +204,29 @@ def why_trends(found: dict, heads: dict, res: dict, all_free_iou) -> list[str]:
     best = min((v for v in mae.values() if v is not None), default=None)
     if sup.get("iou") is not None and all_free_iou and best is not None \
             and sup.get("mae", 0) > best:
-        out.append(f"Why supervised is no upper bound: its floorplan has IoU "
-                   f"{sup['iou']:.3f} against {all_free_iou:.3f} for calling every point "
-                   f"free (recall {sup.get('recall', float('nan')):.2f}, precision "
-                   f"{sup.get('precision', float('nan')):.2f}): with dense labels at every "
-                   "point, the encoder-decoder has learned little occupancy at this "
-                   "budget.")
+        out.append(_why_supervised(sup, all_free_iou, best, (lr or {}).get("supervised")))
     return out
+
+
+def _why_supervised(sup: dict, all_free_iou: float, best: float, fast: dict | None) -> str:
+    """The supervised line of `why_trends`: its floorplan against calling everything
+    free and, with its learning-rate experiment, what 5x the learning rates gained."""
+    line = (f"Why supervised is no upper bound: its floorplan has IoU {sup['iou']:.3f} "
+            f"against {all_free_iou:.3f} for calling every point free (recall "
+            f"{sup.get('recall', float('nan')):.2f}, precision "
+            f"{sup.get('precision', float('nan')):.2f}): with dense labels at every point, "
+            "the encoder-decoder has learned little occupancy at this budget")
+    if not fast:
+        return line + "."
+    m = fast["metrics"]
+    gained = m["mae"] < sup["mae"] and m.get("iou", 0.0) > sup["iou"]
+    line += (f". With 5x its learning rates, the same budget (`supervised_lr5`), test DF "
+             f"MAE {m['mae']:.3f} m instead of {sup['mae']:.3f} and IoU {m['iou']:.3f}")
+    if gained:
+        verdict = ("still behind" if m["mae"] > best else "now level with or ahead of")
+        return line + (f": it is under-trained, not at its limit, and {verdict} the best "
+                       f"collision-replay model ({best:.3f} m).")
+    return line + ": faster training does not help it, so the budget alone does not explain it."
 
 
 def report_lines(found: dict) -> list[str]:

@@ -15,11 +15,16 @@ import dataclasses
 import json
 from pathlib import Path
 
-BUDGETS = {"cpu": (1500, 3000, 6000, 12000), "paper": (), "tiny": (2, 3)}
+BUDGETS = {"cpu": (1500, 3000, 6000), "paper": (), "tiny": (2, 3)}
+"""The default budgets per scale. At CPU scale a fourth, 12000 steps (`--budgets
+1500,3000,6000,12000`), adds about 40 minutes to the suite, which the 4-hour aim of
+`make paper` does not leave room for; the README gives what it measured."""
 LR_FACTOR = 5.0
-"""The learning-rate experiment: the main config with its initial and peak learning
-rates this many times higher, at the same budget (run `cls_lr5`)."""
-LR_RUN = "cls_lr5"
+"""The learning-rate experiment: a run's config with its initial and peak learning
+rates this many times higher, at the same budget."""
+LR_RUNS = {"cls": "cls_lr5", "supervised": "supervised_lr5"}
+"""{suite run: its learning-rate experiment}: the main method, and the supervised
+baseline (whether an upper bound that ties predicting 0 is only under-trained)."""
 FLAT_GAIN = 0.03
 """The curve is flat from a budget on when every further doubling gains less than this
 share of MAE."""
@@ -40,11 +45,11 @@ def budget_dirs(out: Path, main_steps: int, budgets) -> dict[int, Path]:
 
 
 def trained_result(wd: Path, cfg, data_dir: Path, frames: int, grid: int, progress: bool,
-                   say, what: str) -> dict:
-    """Train (or resume, with the learning-curve probe) the run `cfg` in `wd` unless it
-    is finished, then its test result: the kept evaluation if it was made under the
-    current rules on these frames and grid, else a new one. `what` is said before
-    training."""
+                   say, what: str, test_dir: Path | None = None) -> dict:
+    """Train (or resume, with the learning-curve probe) the run `cfg` on `data_dir` in
+    `wd` unless it is finished, then its result on the test split of `test_dir`
+    (default `data_dir`): the kept evaluation if it was made under the current rules on
+    these frames and grid, else a new one. `what` is said before training."""
     from .evaluate.run import current_result, evaluate_run, val_probe
     from .train import train_and_evaluate
 
@@ -56,7 +61,8 @@ def trained_result(wd: Path, cfg, data_dir: Path, frames: int, grid: int, progre
     old = json.loads(f.read_text()) if f.is_file() else None
     if old and current_result(old, frames, grid):
         return old
-    return evaluate_run(wd, data_dir, frames=frames, grid=grid, progress=progress)
+    return evaluate_run(wd, test_dir or data_dir, frames=frames, grid=grid,
+                        progress=progress)
 
 
 def stage_budget(out: Path, cls_config, data_dir: Path, budgets, frames: int, grid: int,
@@ -68,44 +74,62 @@ def stage_budget(out: Path, cls_config, data_dir: Path, budgets, frames: int, gr
             for n, wd in budget_dirs(out, cls_config.steps, budgets).items()}
 
 
-def lr_config(cls_config):
-    return dataclasses.replace(cls_config, lr_init=cls_config.lr_init * LR_FACTOR,
-                               lr_peak=cls_config.lr_peak * LR_FACTOR)
+def lr_config(config):
+    return dataclasses.replace(config, lr_init=config.lr_init * LR_FACTOR,
+                               lr_peak=config.lr_peak * LR_FACTOR)
 
 
-def stage_lr(out: Path, cls_config, data_dir: Path, frames: int, grid: int, progress: bool,
-             say) -> dict:
-    """Train (or resume) and evaluate the learning-rate experiment; its test result."""
-    cfg = lr_config(cls_config)
-    return trained_result(out / "runs" / LR_RUN, cfg, data_dir, frames, grid, progress, say,
-                          f"learning-rate experiment: train {LR_RUN} (peak {cfg.lr_peak:g})")
+def stage_lr(out: Path, bases: dict, test_dir: Path, frames: int, grid: int,
+             progress: bool, say) -> dict:
+    """Train (or resume) and evaluate the learning-rate experiment of each suite run in
+    `bases` ({name of LR_RUNS: (its config, its training data)}) on the test split of
+    `test_dir`; returns {name: test result}."""
+    res = {}
+    for name, (config, data_dir) in bases.items():
+        cfg, run = lr_config(config), LR_RUNS[name]
+        res[name] = trained_result(out / "runs" / run, cfg, data_dir, frames, grid,
+                                   progress, say, f"learning-rate experiment: train {run} "
+                                   f"(peak {cfg.lr_peak:g})", test_dir=test_dir)
+    return res
 
 
-def lr_result(out: Path) -> dict | None:
-    """The learning-rate experiment's test result, if it has been evaluated."""
-    f = out / "runs" / LR_RUN / "eval" / "test_metrics.json"
-    return json.loads(f.read_text()) if f.is_file() else None
+def lr_result(out: Path) -> dict:
+    """{suite run: the test result of its learning-rate experiment} of those evaluated."""
+    files = {n: out / "runs" / r / "eval" / "test_metrics.json" for n, r in LR_RUNS.items()}
+    return {n: json.loads(f.read_text()) for n, f in files.items() if f.is_file()}
 
 
-def lr_lines(out: Path, base: dict | None, fast: dict | None) -> list[str]:
-    """The learning-rate experiment's statement: final val NLL and DF MAE of both runs
-    and the paired interval of their test DF MAE difference."""
+def _final_val(wd: Path) -> tuple[str, float | None]:
+    """("NLL" or "loss", its value) of a finished run's last validation."""
+    f = wd / "final.json"
+    val = json.loads(f.read_text()).get("val", {}) if f.is_file() else {}
+    return ("NLL", val["nll"]) if "nll" in val else ("loss", val.get("loss"))
+
+
+def lr_lines(out: Path, res: dict, fast: dict | None) -> list[str]:
+    """The learning-rate experiments' statements: final validation NLL (loss where a
+    run has no NLL), test DF MAE and floor IoU of each pair of runs, and the paired
+    interval of their test DF MAE difference."""
     from .evaluate.metrics import paired_bootstrap_mae
 
-    if not base or not fast:
-        return []
-    nll = []
-    for name in ("cls", LR_RUN):
-        f = out / "runs" / name / "final.json"
-        nll.append(json.loads(f.read_text()).get("val", {}).get("nll") if f.is_file() else None)
-    pa, pb = fast["per_frame"], base["per_frame"]
-    ci = paired_bootstrap_mae(pa["abs_err"], pa["count"], pb["abs_err"], pb["count"])
     fmt = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
-    return [f"Learning rate: the main run with {LR_FACTOR:g}x its initial and peak learning "
-            f"rates ({LR_RUN}), the same budget: final val NLL {fmt(nll[1])} against "
-            f"{fmt(nll[0])}; test DF MAE {fast['metrics']['mae']:.3f} against "
-            f"{base['metrics']['mae']:.3f} m (difference {ci['diff']:+.3f}, 95 % interval "
-            f"[{ci['lo']:+.3f}, {ci['hi']:+.3f}] over {ci['frames']} frames).", ""]
+    lines = []
+    for name, run in LR_RUNS.items():
+        base, lr = res.get(name), (fast or {}).get(name)
+        if not base or not lr:
+            continue
+        (what, v_lr), (_, v_base) = _final_val(out / "runs" / run), _final_val(
+            out / "runs" / name)
+        pa, pb = lr["per_frame"], base["per_frame"]
+        ci = paired_bootstrap_mae(pa["abs_err"], pa["count"], pb["abs_err"], pb["count"])
+        a, b = lr["metrics"], base["metrics"]
+        lines += [f"Learning rate: the {name} run with {LR_FACTOR:g}x its initial and peak "
+                  f"learning rates ({run}), the same budget: final val {what} {fmt(v_lr)} against "
+                  f"{fmt(v_base)}; test DF MAE {a['mae']:.3f} against {b['mae']:.3f} m "
+                  f"(difference {ci['diff']:+.3f}, 95 % interval [{ci['lo']:+.3f}, "
+                  f"{ci['hi']:+.3f}] over {ci['frames']} frames); floor IoU "
+                  f"{fmt(a.get('iou'))} against {fmt(b.get('iou'))}.", ""]
+    return lines
 
 
 def collect(out: Path, main_steps: int, budgets) -> dict:
