@@ -78,11 +78,51 @@ def once(root, name, make):
 
 
 def make_eval_dataset(out):
-    """The tiny dataset the evaluation tests share: 3/1/1 scenes of 96 x 96 cells, 2 walks
-    of 120 steps."""
+    """The tiny dataset the evaluation tests share: 3/1/2 scenes of 96 x 96 cells (two test
+    scenes, so nearest neighbours can come from another scene), 2 walks of 120 steps."""
     from crjax import dataset
     from crjax.config import WalkConfig
 
-    dataset.generate(out, splits={"train": 3, "val": 1, "test": 1}, grid=(96, 96),
+    dataset.generate(out, splits={"train": 3, "val": 1, "test": 2}, grid=(96, 96),
                      config=WalkConfig(steps=120, walks_per_scene=2), progress=False,
                      force=True)
+
+
+TINY_MODEL = {"base_width": 4, "stage_sizes": [1, 1, 1, 1], "fpn_dim": 8, "mlp": [16, 16]}
+TINY_EGO = {"kind": "egocentric", "base_width": 4, "stage_sizes": [1, 1]}
+
+
+def tiny(**kw):
+    """The tiny run config of the training and evaluation tests (one set of shapes and one
+    schedule: the compilation cache serves them all)."""
+    from crjax.train import TrainConfig
+
+    base = dict(model=TINY_MODEL, steps=6, batch_frames=4, points_per_frame=8,
+                checkpoint_every=6, eval_every=100, log_every=1, val_frames=4)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def eval_data(tmp_path_factory):
+    """The shared evaluation dataset (`make_eval_dataset`), made once per session."""
+    return once(shared_root(tmp_path_factory, "eval_run_shared"), "ds", make_eval_dataset)
+
+
+def _trained(tmp_path_factory, name, config):
+    from crjax.train import train_and_evaluate
+
+    data = eval_data(tmp_path_factory)
+    return once(shared_root(tmp_path_factory, "eval_run_shared"), name,
+                lambda wd: train_and_evaluate(config, data, wd, progress=False,
+                                              tensorboard=False, force=True))
+
+
+def shared_remote_run(tmp_path_factory):
+    """The tiny remote classification run on the shared dataset, trained once, not
+    evaluated (read only: copy it to modify it)."""
+    return _trained(tmp_path_factory, "remote", tiny())
+
+
+def shared_ego_run(tmp_path_factory):
+    """The tiny egocentric classification run on the shared dataset (read only)."""
+    return _trained(tmp_path_factory, "ego", tiny(task="egocentric", model=TINY_EGO))

@@ -6,8 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from crjax import dataset
-from crjax.config import CameraConfig, WalkConfig
+from crjax.config import CameraConfig
 from crjax.evaluate.baselines import (depthmap_free, floorplan_df, supervised_df,
                                       supervised_free, supervised_prob_free)
 from crjax.evaluate.decode import df_from_floorplan
@@ -16,7 +15,7 @@ from crjax.models.config import ModelConfig
 from crjax.render import render
 from crjax.replay import ReplayConfig
 from crjax.scene.core import make_scene, stack_scenes
-from crjax.train import TrainConfig, train_and_evaluate
+from crjax.train import TrainConfig
 from crjax.train.config import REMOTE_REPLAY
 from crjax.train.data import WalkData, label_prior, make_batch_fn, step_key, supervised_grid
 from crjax.train.step import init_state, make_eval_step, make_train_step
@@ -221,17 +220,3 @@ def test_tiny_supervised_batch_overfits(room_walks):
     assert losses[0] == pytest.approx(np.log(2.0), rel=1e-4)
     # far below what any image-blind prediction can reach: the model fits these four images
     assert losses[-1] < 0.5 * prior, (prior, losses[-1])
-
-
-def test_supervised_train_and_evaluate_end_to_end(tmp_path):
-    data_dir = dataset.generate(tmp_path / "ds", splits={"train": 1, "val": 1},
-                                grid=(96, 96),
-                                config=WalkConfig(steps=40, walks_per_scene=1),
-                                progress=False)
-    cfg = sup_config(steps=2, batch_frames=2, val_frames=2, checkpoint_every=2)
-    summary = train_and_evaluate(cfg, data_dir, tmp_path / "run", progress=False,
-                                 tensorboard=False)
-    assert summary["step"] == 2
-    v = summary["val"]
-    assert np.isfinite(v["loss"]) and v["samples"] == 2 * 16 * 16 and "nll" not in v
-    assert "beats_prior" not in summary

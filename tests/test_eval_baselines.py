@@ -64,6 +64,16 @@ def _finite(x):
 
 
 # ------------------------------------------------------------------ supervised
+def test_supervised_run_trains_end_to_end(shared_sup):
+    """`train_and_evaluate` of a supervised config: its summary has the BCE on every cell
+    of the validation frames' floorplans and no collision-label NLL."""
+    final = json.loads((shared_sup / "final.json").read_text())
+    assert final["step"] == 2
+    v = final["val"]
+    assert math.isfinite(v["loss"]) and v["samples"] == 4 * 16 * 16 and "nll" not in v
+    assert "beats_prior" not in final
+
+
 def test_supervised_run_metrics_calibration_and_reuse(sup_run, data_dir):
     res = evaluate_run(sup_run, data_dir, recalibrate=True, **EVAL)
     assert res["task"] == "supervised" and res["loss"] == "floorplan"

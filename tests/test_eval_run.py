@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import make_eval_dataset, once, shared_root
+from helpers import eval_data, shared_ego_run, shared_remote_run, tiny
 
 from crjax import cli
 from crjax.evaluate import grid as G
@@ -17,39 +17,20 @@ from crjax.evaluate import run as run_mod
 from crjax.evaluate.run import (CALIBRATION_FILE, EVAL_DIR, EvalError, eval_frames,
                                 evaluate_run, format_table, load_run)
 from crjax.scene.core import DEFAULT_AGENT_RADIUS, distance_at, index_scene
-from crjax.train import TrainConfig, train_and_evaluate
 from crjax.train.data import load_walk_data
 
-TINY_MODEL = {"base_width": 4, "stage_sizes": [1, 1, 1, 1], "fpn_dim": 8, "mlp": [16, 16]}
-TINY_EGO = {"kind": "egocentric", "base_width": 4, "stage_sizes": [1, 1]}
 EVAL = dict(frames=8, grid=16, headings=8, progress=False)  # one batch of 8 frames
 
 
-def tiny(**kw) -> TrainConfig:
-    # the shapes and schedule of test_train's tiny(): the compilation cache serves both
-    base = dict(model=TINY_MODEL, steps=6, batch_frames=4, points_per_frame=8,
-                checkpoint_every=6, eval_every=100, log_every=1, val_frames=4)
-    base.update(kw)
-    return TrainConfig(**base)
+@pytest.fixture(scope="session")
+def data_dir(tmp_path_factory):
+    return eval_data(tmp_path_factory)
 
 
 @pytest.fixture(scope="session")
-def shared_dir(tmp_path_factory):
-    """A directory all pytest-xdist workers of this session share (the dataset and the
-    trained run are built once, by whichever worker comes first)."""
-    return shared_root(tmp_path_factory, "eval_run_shared")
-
-
-@pytest.fixture(scope="session")
-def data_dir(shared_dir):
-    return once(shared_dir, "ds", make_eval_dataset)
-
-
-@pytest.fixture(scope="session")
-def shared_run(data_dir, shared_dir):
+def shared_run(tmp_path_factory):
     """The tiny trained remote classification run (read only: copy it to modify it)."""
-    return once(shared_dir, "remote", lambda wd: train_and_evaluate(
-        tiny(), data_dir, wd, progress=False, tensorboard=False, force=True))
+    return shared_remote_run(tmp_path_factory)
 
 
 @pytest.fixture
@@ -232,10 +213,9 @@ def test_calibration_scores_match_the_evaluation_and_are_optimal(remote_run, dat
 
 
 # ------------------------------------------------------------------ egocentric
-def test_egocentric_run(data_dir, tmp_path, monkeypatch):
+def test_egocentric_run(data_dir, tmp_path, tmp_path_factory, monkeypatch):
     wd = tmp_path / "ego"
-    cfg = tiny(task="egocentric", model=TINY_EGO)
-    train_and_evaluate(cfg, data_dir, wd, progress=False, tensorboard=False)
+    shutil.copytree(shared_ego_run(tmp_path_factory), wd)
     res = evaluate_run(wd, data_dir, **EVAL)
     assert res["task"] == "egocentric" and res["frames"] == 8 and res["points"] == 8
     m = res["metrics"]

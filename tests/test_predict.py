@@ -7,11 +7,9 @@ import shutil
 
 import numpy as np
 import pytest
-from helpers import once, shared_root
+from helpers import eval_data, once, shared_ego_run, shared_remote_run, shared_root
 
-from crjax import dataset
 from crjax import topography as topo
-from crjax.config import WalkConfig
 from crjax.evaluate import decode as dec
 from crjax.evaluate import grid as G
 from crjax.evaluate import run as run_mod
@@ -19,49 +17,28 @@ from crjax.evaluate.predict import predict_egocentric, predict_remote
 from crjax.evaluate.run import CALIBRATION_FILE, EVAL_DIR, EvalError, eval_frames, evaluate_run
 from crjax.evaluate.topo_eval import scene_types, topography
 from crjax.scene.core import distance_at, index_scene, make_scene, navigable
-from crjax.train import TrainConfig, train_and_evaluate
 
-TINY_MODEL = {"base_width": 4, "stage_sizes": [1, 1, 1, 1], "fpn_dim": 8, "mlp": [16, 16]}
-TINY_EGO = {"kind": "egocentric", "base_width": 4, "stage_sizes": [1, 1]}
 EVAL = dict(frames=8, grid=16, headings=8, progress=False)
 CHANCE_FRAMES = 8  # the chance baseline's train frames (256 by default): speed only
 N, A = 16, 8
 
 
-def tiny(**kw) -> TrainConfig:
-    # the train step of test_train's tiny() (the compilation cache serves both)
-    base = dict(model=TINY_MODEL, steps=6, batch_frames=4, points_per_frame=8,
-                checkpoint_every=6, eval_every=100, log_every=1, val_frames=4)
-    base.update(kw)
-    return TrainConfig(**base)
+@pytest.fixture(scope="session")
+def data_dir(tmp_path_factory):
+    # the evaluation tests' dataset: two test scenes, so nearest neighbours can come
+    # from another scene
+    return eval_data(tmp_path_factory)
 
 
 @pytest.fixture(scope="session")
-def shared_dir(tmp_path_factory):
-    return shared_root(tmp_path_factory, "predict_shared")
-
-
-_once = once
-
-
-@pytest.fixture(scope="session")
-def data_dir(shared_dir):
-    # two test scenes, so nearest neighbours can come from another scene
-    return _once(shared_dir, "ds", lambda out: dataset.generate(
-        out, splits={"train": 2, "val": 1, "test": 2}, grid=(96, 96),
-        config=WalkConfig(steps=120, walks_per_scene=2), progress=False, force=True))
-
-
-@pytest.fixture(scope="session")
-def shared_run(data_dir, shared_dir):
+def shared_run(tmp_path_factory, data_dir):
     """The tiny trained remote classification run, calibrated (read only)."""
     def make(wd):
-        train_and_evaluate(tiny(), data_dir, wd, progress=False, tensorboard=False,
-                           force=True)
+        shutil.copytree(shared_remote_run(tmp_path_factory), wd)
         with pytest.MonkeyPatch.context() as mp:
             mp.setattr(run_mod, "CHANCE_FRAMES", CHANCE_FRAMES)
             evaluate_run(wd, data_dir, **EVAL)
-    return _once(shared_dir, "remote", make)
+    return once(shared_root(tmp_path_factory, "predict_shared"), "remote", make)
 
 
 @pytest.fixture
@@ -218,11 +195,10 @@ def test_predict_remote_free_space_decodes_as_calibrated(remote_run, data_dir, m
 
 
 # ------------------------------------------------------------------ egocentric
-def test_predict_egocentric(data_dir, tmp_path, monkeypatch):
+def test_predict_egocentric(data_dir, tmp_path, tmp_path_factory, monkeypatch):
     monkeypatch.setattr(run_mod, "CHANCE_FRAMES", CHANCE_FRAMES)
     wd = tmp_path / "ego"
-    train_and_evaluate(tiny(task="egocentric", model=TINY_EGO), data_dir, wd, progress=False,
-                       tensorboard=False)
+    shutil.copytree(shared_ego_run(tmp_path_factory), wd)
     frames = _frames(data_dir, 3)
     with pytest.raises(EvalError, match="calibration"):
         predict_egocentric(wd, data_dir, frames)

@@ -1,16 +1,13 @@
 """Training: schedule, one step per head, overfitting, checkpoints, resume, bad input."""
-import dataclasses
 import json
-import shutil
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import eval_data
 
 from crjax import dataset
-from crjax.config import ConfigError, WalkConfig
-from crjax.models import losses as L
+from crjax.config import ConfigError
 from crjax.train import TrainConfig, TrainError, train_and_evaluate
 from crjax.train.data import load_walk_data, make_batch_fn, step_key
 from crjax.train.loop import CKPT_DIR, METRICS_FILE
@@ -29,9 +26,7 @@ def tiny(**kw) -> TrainConfig:
 
 @pytest.fixture(scope="module")
 def data_dir(tmp_path_factory):
-    return dataset.generate(tmp_path_factory.mktemp("train") / "ds",
-                            splits={"train": 3, "val": 1, "test": 1}, grid=(96, 96),
-                            config=WalkConfig(steps=120, walks_per_scene=2), progress=False)
+    return eval_data(tmp_path_factory)  # read only: the evaluation tests share it
 
 
 @pytest.fixture(scope="module")
