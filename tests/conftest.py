@@ -24,3 +24,12 @@ import jax  # noqa: E402
 _CACHE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".cache", "jax")
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+_FIRST = ("tests/test_paper.py::test_tiny_paper_suite_runs_end_to_end_and_resumes",)
+"""The longest test (about a third of a cold run's wall time on one worker): started
+first, so that the other pytest-xdist worker runs the rest of the suite beside it instead
+of idling while it finishes last."""
+
+
+def pytest_collection_modifyitems(config, items):
+    items.sort(key=lambda item: item.nodeid not in _FIRST)  # stable: the rest keep their order
