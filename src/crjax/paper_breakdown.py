@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Callable
 
 from .atomic import atomic_write_bytes
+from .paper_budget import LR_FACTOR, LR_RUNS
 
 RUNS = ("cls", "l1", "cls_noangle")  # the main method, regression, the angle ablation
 HEADING_RUNS = ("cls", "cls_noangle")  # `evaluate.heading` behind the angle trend
@@ -210,7 +211,7 @@ def why_trends(found: dict, heads: dict, res: dict, all_free_iou,
 
 def _why_supervised(sup: dict, all_free_iou: float, best: float, fast: dict | None) -> str:
     """The supervised line of `why_trends`: its floorplan against calling everything
-    free and, with its learning-rate experiment, what 5x the learning rates gained."""
+    free and, with its learning-rate experiment, what the higher learning rates gained."""
     line = (f"Why supervised is no upper bound: its floorplan has IoU {sup['iou']:.3f} "
             f"against {all_free_iou:.3f} for calling every point free (recall "
             f"{sup.get('recall', float('nan')):.2f}, precision "
@@ -220,8 +221,9 @@ def _why_supervised(sup: dict, all_free_iou: float, best: float, fast: dict | No
         return line + "."
     m = fast["metrics"]
     gained = m["mae"] < sup["mae"] and m.get("iou", 0.0) > sup["iou"]
-    line += (f". With 5x its learning rates, the same budget (`supervised_lr5`), test DF "
-             f"MAE {m['mae']:.3f} m instead of {sup['mae']:.3f} and IoU {m['iou']:.3f}")
+    line += (f". With {LR_FACTOR:g}x its learning rates, the same budget "
+             f"(`{LR_RUNS['supervised']}`), test DF MAE {m['mae']:.3f} m instead of "
+             f"{sup['mae']:.3f} and IoU {m['iou']:.3f}")
     if gained:
         verdict = ("still behind" if m["mae"] > best else "now level with or ahead of")
         return line + (f": it is under-trained, not at its limit, and {verdict} the best "
