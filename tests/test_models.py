@@ -13,7 +13,7 @@ from crjax.config import ConfigError
 from crjax.models import (EgocentricModel, ModelConfig, RemoteModel, SupervisedModel,
                           init_params, losses, make_model)
 from crjax.models.initialize import variables_like
-from crjax.models.pifu import encode_depth, encode_heading
+from crjax.models.pifu import decode_at_headings, encode_depth, encode_heading
 from crjax.models.resnet import ResNet, normalize_images, num_groups
 from crjax.models.sampling import bilinear_sample, pixel_to_feature_coords, sample_at_pixels
 
@@ -244,6 +244,28 @@ def test_switching_off_a_condition_removes_the_dependence(remote, switch):
         b = decode(variables, feats, pixel, *other[name])
         diff = max(float(jnp.abs(a[k] - b[k]).max()) for k in a)
         assert (diff > 1e-4) if on else (diff == 0.0), (name, on, diff)
+
+
+@pytest.mark.parametrize("kw", [{}, {"angle_harmonics": 2, "mlp": (24, 16, 8)},
+                                {"use_angle": False, "use_depth": False}])
+def test_decoding_many_headings_at_once_equals_decoding_each(kw):
+    """`decode_at_headings` (heading-independent terms once per point) gives what
+    `RemoteModel.decode` gives on the points repeated against the tiled headings."""
+    cfg = ModelConfig(**{**TINY_REMOTE, **kw})
+    model = make_model(cfg)
+    variables = _randomise_heads(init_params(cfg, jax.random.key(1), (64, 64)), 4)
+    feats = _normal(3, (2, 16, 16, cfg.fpn_dim))
+    pixel, _, depth = _points(5, 2, 7, (64, 64))
+    headings = jnp.asarray(np.linspace(-math.pi, math.pi, 5, endpoint=False), jnp.float32)
+    rep = lambda x: jnp.repeat(x, 5, axis=1)  # noqa: E731
+    want = _decode(model)(variables, feats, rep(pixel), jnp.tile(headings, (2, 7)),
+                          rep(depth))
+    got = jax.jit(lambda v, f, p, h, d: decode_at_headings(v, cfg, f, p, h, d, (64, 64)))(
+        variables, feats, pixel, headings, depth)
+    for k in want:
+        assert got[k].shape == want[k].shape, k
+        np.testing.assert_allclose(got[k], want[k], rtol=1e-5, atol=1e-5)
+    assert float(jnp.abs(want["logits"]).max()) > 0.1  # the heads are not all zero
 
 
 def test_decoder_output_depends_only_on_the_pixel_neighbourhood(remote):

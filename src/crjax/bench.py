@@ -1,6 +1,7 @@
 """`make bench`: agent steps/s and RGB-D frames/s, each beside a reference measured in the
 same run (a NumPy loop doing the same walk; trimesh + embree ray casting of the same mesh),
-and training throughput per model with the share of time spent waiting for input.
+training throughput per model with the share of time spent waiting for input, and the
+evaluation's point decoding in its factored form against the plain one.
 
     python -m crjax.bench [--out out/bench.json] [--quick]
 
@@ -15,17 +16,7 @@ import os
 import platform
 import sys
 
-
-def _table(rows: list[dict], cols: list[str]) -> str:
-    def fmt(v):
-        if isinstance(v, float):
-            return f"{v:,.3g}" if abs(v) < 1000 else f"{v:,.0f}"
-        return str(v)
-
-    cells = [[fmt(r.get(c, "")) for c in cols] for r in rows]
-    w = [max(len(c), *(len(x[i]) for x in cells)) for i, c in enumerate(cols)]
-    line = lambda xs: "  ".join(x.rjust(n) for x, n in zip(xs, w))  # noqa: E731
-    return "\n".join([line(cols), line(["-" * n for n in w])] + [line(x) for x in cells])
+from .benchutil import table
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -50,17 +41,23 @@ def main(argv: list[str] | None = None) -> int:
     walks = (1, 1024) if args.quick else (1, 1024, 16384)
     print("agent steps per second without rendering (median of repeats)", flush=True)
     result["walk"] = bench_walk(walks=walks)
-    print(_table(result["walk"], list(result["walk"][0].keys())), flush=True)
+    print(table(result["walk"], list(result["walk"][0].keys())), flush=True)
     print("\nRGB-D frames per second", flush=True)
     result["render"] = bench_render()
-    print(_table(result["render"], list(result["render"][0].keys())), flush=True)
+    print(table(result["render"], list(result["render"][0].keys())), flush=True)
     print("\ntraining throughput (CPU-scale configs; input wait = share of loop time the "
           "step waits for its batch)", flush=True)
     from .bench_train import bench_train
 
     result["train"] = bench_train(steps=6 if args.quick else 12, repeats=3 if args.quick else 5)
     cols = list(dict.fromkeys(k for r in result["train"] for k in r))
-    print(_table(result["train"], cols), flush=True)
+    print(table(result["train"], cols), flush=True)
+    print("\nevaluation decoding, queries (point x heading) per second: every hidden layer "
+          "per query against the heading-independent terms once per point", flush=True)
+    from .bench_eval import bench_eval
+
+    result["eval_decode"] = bench_eval(repeats=3 if args.quick else 5)
+    print(table(result["eval_decode"], list(result["eval_decode"][0].keys())), flush=True)
     from .atomic import atomic_write_bytes
 
     atomic_write_bytes(args.out, json.dumps(result, indent=1).encode())

@@ -23,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from .benchutil import median_time
+from .benchutil import median_time, table
 
 CONFIGS = ("cpu/remote_classification.json", "cpu/egocentric_classification.json",
            "cpu/remote_classification.json@paper_width")
@@ -142,10 +142,9 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=12)
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args(argv)
-    from .bench import _table
 
     rows = bench_train(steps=args.steps, repeats=args.repeats)
-    print(_table(rows, list(rows[0].keys())))
+    print(table(rows, list(rows[0].keys())))
     return 0
 
 

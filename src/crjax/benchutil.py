@@ -1,4 +1,5 @@
-"""Shared benchmark helpers: median wall time of repeats, steady allocator settings."""
+"""Shared benchmark helpers: median wall time of repeats, steady allocator settings,
+the printed table."""
 from __future__ import annotations
 
 import time
@@ -27,3 +28,16 @@ def steady_malloc() -> bool:
         return bool(libc.mallopt(-3, 1 << 30)) and bool(libc.mallopt(-1, 1 << 31))
     except (OSError, AttributeError):
         return False
+
+
+def table(rows: list[dict], cols: list[str]) -> str:
+    """rows as a right-aligned text table of the columns `cols`."""
+    def fmt(v):
+        if isinstance(v, float):
+            return f"{v:,.3g}" if abs(v) < 1000 else f"{v:,.0f}"
+        return str(v)
+
+    cells = [[fmt(r.get(c, "")) for c in cols] for r in rows]
+    w = [max(len(c), *(len(x[i]) for x in cells)) for i, c in enumerate(cols)]
+    line = lambda xs: "  ".join(x.rjust(n) for x, n in zip(xs, w))  # noqa: E731
+    return "\n".join([line(cols), line(["-" * n for n in w])] + [line(x) for x in cells])

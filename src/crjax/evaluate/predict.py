@@ -95,7 +95,7 @@ def _build_remote_full(config, n: int, A: int, B: int):
     out (B, n*n, A, K) probabilities / (B, n*n, A) steps / (B, n*n) P(occupied),
     gt_distance, gt_free, occluded (B, n*n), world_xy (B, n*n, 2))."""
     su = _run.RemoteSetup(config, n, A, B)
-    Q, hd, pc, nc = su.Q, su.headings, su.pc, su.nc
+    Q, pc, nc = su.Q, su.pc, su.nc
     g_pix, g_depth = su.pixel, su.depth
 
     def per_query(out):
@@ -115,10 +115,8 @@ def _build_remote_full(config, n: int, A: int, B: int):
         def chunk(c):
             px, dp = c                                          # (pc, 2), (pc,)
             # (B, pc) points x A headings -> (B, pc * A) queries, heading fastest
-            pixel = jnp.broadcast_to(jnp.repeat(px, A, 0), (B, pc * A, 2))
-            depth = jnp.broadcast_to(jnp.repeat(dp, A, 0), (B, pc * A))
-            heading = jnp.tile(hd, (B, pc))
-            out = su.decode(variables, feats, pixel, heading, depth)
+            out = su.decode_headings(variables, feats, jnp.broadcast_to(px, (B, pc, 2)),
+                                     jnp.broadcast_to(dp, (B, pc)))
             v = per_query(out)
             return v.reshape((B, pc, A) + v.shape[2:])
 

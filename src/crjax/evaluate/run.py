@@ -332,7 +332,8 @@ class RemoteSetup:
         from ..render import cached_renderer
 
         cam = config.camera
-        self.model = make_model(config.model_config())
+        self.model_config = config.model_config()
+        self.model = make_model(self.model_config)
         self.render = cached_renderer(cam)
         self.camera = cam
         self.grid = eval_grid(n, config.replay_config()).reshape(-1, 2)
@@ -354,6 +355,14 @@ class RemoteSetup:
 
         return self.model.apply(variables, feats, pixel, heading, depth, self.size,
                                 method=RemoteModel.decode)
+
+    def decode_headings(self, variables, feats, pixel, depth):
+        """`decode` of points (B, P) at every one of `headings`: (B, P * A, ...) queries,
+        heading fastest (`models.pifu.decode_at_headings`)."""
+        from ..models.pifu import decode_at_headings
+
+        return decode_at_headings(variables, self.model_config, feats, pixel,
+                                  self.headings, depth, self.size)
 
 
 def _build_remote(config, n: int, A: int, B: int, outputs_fn):
@@ -381,10 +390,13 @@ def _build_remote(config, n: int, A: int, B: int, outputs_fn):
 
         def chunk(c):
             # (B, pc) points x A headings -> (B, pc * A) queries, heading fastest
-            rep = lambda x: jnp.repeat(x, A, axis=1)  # noqa: E731
-            query = {k: rep(v) for k, v in c.items()}
-            query["heading"] = jnp.tile(hd, (B, pc))
-            out = outputs_fn(decode, query)
+            if outputs_fn is model_outputs:
+                out = su.decode_headings(variables, feats, c["pixel"], c["depth"])
+            else:
+                rep = lambda x: jnp.repeat(x, A, axis=1)  # noqa: E731
+                query = {k: rep(v) for k, v in c.items()}
+                query["heading"] = jnp.tile(hd, (B, pc))
+                out = outputs_fn(decode, query)
             return _summary(config, out, (B, pc, A))
 
         s = jax.lax.map(chunk, q)                                  # (nc, B, pc, ...)

@@ -125,3 +125,40 @@ class RemoteModel(nn.Module):
     def __call__(self, images, pixel, heading, depth, train: bool = False) -> dict:
         feats = self.encode(images, train)
         return self.decode(feats, pixel, heading, depth, images.shape[1:3])
+
+
+def decode_at_headings(variables: dict, config: ModelConfig, features: jnp.ndarray,
+                       pixel: jnp.ndarray, headings: jnp.ndarray, depth: jnp.ndarray,
+                       image_size: tuple[int, int]) -> dict:
+    """`RemoteModel.decode` of every point (B, P) at every heading of `headings` (A,):
+    outputs (B, P * A, ...) with the heading fastest, the layout of decoding the points
+    repeated A times against the headings tiled P times, computed with fewer multiply-adds.
+
+    Each hidden layer's input concat(h, z) splits into h, the point's terms [phi, depth
+    code] and the heading code; a Dense layer is linear in it, so the point terms' product
+    (and the bias) is computed once per point and the heading code's once per heading,
+    and only h's product once per (point, heading). For the CPU-scale MLP (512, 256, 128)
+    on 256-D features that is 131k + 33k instead of 398k multiply-adds per query.
+    variables: the model's, as for `apply`. Equal to `decode` up to float rounding."""
+    p = variables["params"]["decoder"]
+    phi = sample_at_pixels(features, pixel, tuple(image_size)).astype(jnp.float32)
+    point = jnp.concatenate([phi, encode_depth(depth, config.use_depth)], -1)     # (B, P, F+2)
+    head = encode_heading(headings, config.angle_harmonics, config.use_angle)     # (A, 2h)
+    F, nh = phi.shape[-1], head.shape[-1]
+    h = None
+    for i in range(len(config.mlp)):
+        k, b = p[f"hidden{i}"]["kernel"], p[f"hidden{i}"]["bias"]
+        w = 0 if h is None else h.shape[-1]              # rows: [h (w), phi (F), head, depth]
+        k_point = jnp.concatenate([k[w:w + F], k[w + F + nh:]], 0)
+        pre = (point @ k_point + b)[:, :, None] + (head @ k[w + F:w + F + nh])[None, None]
+        if h is not None:
+            pre = pre + h @ k[:w]
+        h = nn.relu(pre)                                  # (B, P, A, width)
+    B, P, A = h.shape[:3]
+    h = h.reshape(B, P * A, h.shape[-1])
+
+    def lin(name):
+        return h @ p[name]["kernel"] + p[name]["bias"]
+
+    return {"logits": lin("head_classify"), "regression": lin("head_regress")[..., 0],
+            "free_logit": lin("head_free")[..., 0]}
