@@ -88,7 +88,9 @@ egocentric `outputs_fn(decode, query)` with decode() the model's outputs and que
 dict(image, gt_distance); supervised `outputs_fn(decode, query)` with decode() the
 model's outputs and query dict(image, frame (B, 3), gt_free, gt_distance, covered
 (B, n, n)). It returns the model's output dict (logits / regression / free_logit /
-floorplan_logits).
+floorplan_logits). Without a hook (`model_outputs`) the remote model is queried through
+`models.pifu.decode_at_headings`: the same outputs (to float rounding) in the same
+layout, with each point's heading-independent terms computed once for all its headings.
 
 Simulated depthmap (`evaluate_depthmap`, Table 1 "Simulated depthmap"): no model and no
 calibration. Per frame the ground-truth depth is rendered with the given camera at the
