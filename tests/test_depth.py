@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import make_eval_dataset, once, shared_root
+from helpers import eval_data
 
 from crjax.evaluate.run import (DEPTH_REL_TOLS, PREDICTED_DEPTH_METHOD, depth_decode,
                                 depthmap_frame, eval_frames, evaluate_run, load_split_data)
@@ -28,7 +28,7 @@ def _config(**kw):
 
 @pytest.fixture(scope="session")
 def data_dir(tmp_path_factory):
-    return once(shared_root(tmp_path_factory, "eval_run_shared"), "ds", make_eval_dataset)
+    return eval_data(tmp_path_factory)
 
 
 def test_depth_l1_hand_worked():

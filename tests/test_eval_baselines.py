@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import make_eval_dataset, once, shared_root
+from helpers import eval_data, once, shared_root
 
 from crjax.config import CameraConfig
 from crjax.evaluate import baselines as BL
@@ -40,8 +40,8 @@ def shared_dir(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def data_dir(shared_dir):
-    return once(shared_dir, "ds", make_eval_dataset)
+def data_dir(tmp_path_factory):
+    return eval_data(tmp_path_factory)
 
 
 @pytest.fixture(scope="session")

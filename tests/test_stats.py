@@ -129,10 +129,10 @@ def test_box_shadow_and_distance_match_geometry():
 # ------------------------------------------------------------- datasets
 @pytest.fixture(scope="session")
 def tiny_data(tmp_path_factory):
-    """The evaluation tests' shared tiny dataset (3/1/1 scenes of 96 x 96 cells)."""
-    from helpers import make_eval_dataset, once, shared_root
+    """The evaluation tests' shared tiny dataset (3/1/2 scenes of 96 x 96 cells)."""
+    from helpers import eval_data
 
-    return once(shared_root(tmp_path_factory, "eval_run_shared"), "ds", make_eval_dataset)
+    return eval_data(tmp_path_factory)
 
 
 def test_dataset_stats_agree_with_eval_baselines(tiny_data):
