@@ -11,11 +11,12 @@ this budget; if not, its breakdown says which points even those labels leave wro
     found = stage(out, results, data_dir, frames, grid, say, cls_config)   # resumable
     lines = report_lines(found) + why_goals(found, chance_mae, zero_mae)
     heads = headings(out, results, data_dir, say)                      # resumable
-    lines = why_trends(found, heads, results, all_free_iou)
+    lines = why_trends(found, heads, results, all_free_iou, lr_results)
 
 `why_trends` explains the two trends that fail on the CPU-scale suite: angle conditioning
 (from the heading information of the angle and no-angle runs and their breakdowns) and
-the supervised upper bound (from its own floorplan against calling every point free).
+the supervised upper bound (from its own floorplan against calling every point free, and
+its learning-rate experiment, `paper_budget.LR_RUNS`).
 """
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ from pathlib import Path
 from typing import Callable
 
 from .atomic import atomic_write_bytes
-from .paper_budget import LR_FACTOR, LR_RUNS
+from .paper_budget import LR_FACTOR, LR_RUNS, trained_result
 
 RUNS = ("cls", "l1", "cls_noangle")  # the main method, regression, the angle ablation
 HEADING_RUNS = ("cls", "cls_noangle")  # `evaluate.heading` behind the angle trend
@@ -47,8 +48,6 @@ def occupied_config(cls_config):
 def train_occupied(out: Path, cls_config, data_dir: Path, frames: int, grid: int,
                    progress: bool, say) -> dict:
     """Train (or resume) and evaluate the OCC_RUN experiment; its test result."""
-    from .paper_budget import trained_result
-
     return trained_result(Path(out) / "runs" / OCC_RUN, occupied_config(cls_config), data_dir,
                           frames, grid, progress, say, f"occupancy experiment: train "
                           f"{OCC_RUN} ({OCC_POINTS} privileged points a frame)")

@@ -68,9 +68,9 @@ def _oracle_epsilon(val: dict) -> float:
     (0) at occupied points, so its MAE is the decoded error summed over the free points
     over a fixed count: the same argmin as the MAE over the free points alone."""
     cov = np.broadcast_to(np.asarray(val["covered"], bool), np.shape(val["gt_free"]))
-    eps, _ = choose_epsilon(val["probs"], val["gt"], cov & val["gt_free"],
-                            _run.EPS_CANDIDATES)
-    return round(float(eps), 2)  # the candidate itself, not its float32 image
+    _, maes = choose_epsilon(val["probs"], val["gt"], cov & val["gt_free"],
+                             _run.EPS_CANDIDATES)
+    return _run.EPS_CANDIDATES[int(np.argmin(maes))]  # the candidate, not its float32 image
 
 
 def _predict(workdir, data_dir, split, frames, grid, headings, seed) -> dict:

@@ -99,8 +99,8 @@ def decode_rules(workdir: str | Path, data_dir: str | Path, *, frames: int = 256
     mask = np.broadcast_to(val["covered"], val["gt"].shape)
     rules = {}
     for name, reduce in RULES.items():
-        eps, maes = choose_epsilon(reduce(val["probs"]), val["gt"], mask, EPS_CANDIDATES)
-        eps = round(float(eps), 2)  # the candidate itself, not its float32 image
+        _, maes = choose_epsilon(reduce(val["probs"]), val["gt"], mask, EPS_CANDIDATES)
+        eps = EPS_CANDIDATES[int(np.argmin(maes))]  # the candidate, not its float32 image
         rules[name] = {"epsilon": eps, "val_mae": float(np.min(maes)),
                        "mae": _mae(reduce(test["probs"]), eps, test)}
     return {"rules": rules, "zero_mae": float(test["gt"][:, test["covered"]].mean()),
