@@ -205,6 +205,33 @@ def test_occupancy_experiment_verdict_follows_the_goal():
     assert len(pb.why_goals({"cls": main}, 0.32, 0.25)) == 1  # no experiment, no line
 
 
+def test_against_depthmap_pairs_the_run_with_the_visible_floor_as_the_paper_did():
+    from crjax import paper_breakdown as pb
+
+    n = 40
+    dm_err = [1.0 + 0.05 * i for i in range(n)]
+    dm_iou = [0.3 + 0.01 * i for i in range(n)]
+    dm_iou[3] = None  # nothing seen free and nothing free: undefined for the depthmap
+    depthmap = {"frames": n, "seed": 0, "per_frame": {
+        "abs_err": dm_err, "count": [10] * n, "iou": dm_iou,
+        "chance_abs_err": [2 * e for e in dm_err]}}
+    cls = {"frames": n, "seed": 0, "per_frame": {
+        "abs_err": [1.5 * e for e in dm_err], "count": [10] * n,
+        "iou": [0.05 + (v or 0.0) for v in dm_iou]}}
+    published = {"cls": {"mae": 0.12, "iou": 0.50}, "depthmap": {"mae": 0.10, "iou": 0.60}}
+    [line] = pb.against_depthmap({"cls": cls, "depthmap": depthmap}, published, 0.40)
+    # every frame in the same proportions, so the intervals collapse onto the ratios
+    assert "cls / depthmap = 1.50 (95 % interval [1.50, 1.50]) against the paper's " \
+        "0.12 / 0.10 = 1.20" in line
+    assert "39 frames where both are defined) = +0.050 (95 % interval [+0.050, " \
+        "+0.050]) against the paper's -0.10" in line
+    assert "0.50 (95 % interval [0.50, 0.50]) x chance here, against 0.25 x" in line
+    assert "would be at 0.60 x chance" in line and "asks for 1.00 x the depthmap" in line
+    other = {**depthmap, "seed": 1}
+    assert pb.against_depthmap({"cls": cls, "depthmap": other}, published, 0.40) == []
+    assert pb.against_depthmap({"cls": cls}, published, 0.40) == []
+
+
 def test_why_trends_explain_only_the_failing_ones():
     from crjax import paper_breakdown as pb
 

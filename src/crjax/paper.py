@@ -689,6 +689,7 @@ def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, mis
              "## The main method against the trivial baselines", ""]
     lines += [f"- {s}" for s in goals(res)]
     lines += paper_breakdown.why_goals(extra.get("breakdown") or {}, chance, zero)
+    lines += paper_breakdown.against_depthmap(res, PUBLISHED, PUBLISHED_CHANCE_MAE)
     lines += ["", "## Trends (checked on our numbers)", ""]
     lines += [f"- {s}" for s in statements]
     lines += [f"- {s}" for s in paper_breakdown.why_trends(

@@ -105,6 +105,42 @@ def why_goals(found: dict, chance, zero) -> list[str]:
             ] + _occupied_lines(found, b, chance)
 
 
+def against_depthmap(res: dict, published: dict, published_chance: float,
+                     name: str = "cls") -> list[str]:
+    """The main run against the simulated depthmap (the visible floor exactly, no
+    learning) on the same test frames, beside the same comparison in the paper: how far
+    the method is from what the view shows, and how much of the square's DF the view
+    shows in these homes. One statement (none without both per-frame results).
+
+    res: {run: `evaluate_run` result} with "depthmap"; published: the paper's Table 1
+    ({run: dict(mae, iou)}, with "depthmap"); published_chance: its chance MAE."""
+    from .evaluate.metrics import paired_bootstrap_mean_diff, paired_bootstrap_ratio
+
+    a, d = ((res.get(k) or {}).get("per_frame") or {} for k in (name, "depthmap"))
+    if ("chance_abs_err" not in d or "abs_err" not in a
+            or len(a["count"]) != len(d["count"])
+            or any(res[name].get(k) != res["depthmap"].get(k) for k in ("frames", "seed"))):
+        return []
+    ratio = paired_bootstrap_ratio(a["abs_err"], a["count"], d["abs_err"], d["count"])
+    iou = paired_bootstrap_mean_diff(a["iou"], d["iou"])
+    own = paired_bootstrap_ratio(d["abs_err"], d["count"], d["chance_abs_err"], d["count"])
+    p, pd = published[name], published["depthmap"]
+    p_ratio, p_own = p["mae"] / pd["mae"], pd["mae"] / published_chance
+    ci = lambda c, k, f: (f"{c[k]:{f}} (95 % interval [{c['lo']:{f}}, "  # noqa: E731
+                          f"{c['hi']:{f}}])")
+    return [f"- Against the simulated depthmap (the visible floor exactly, no learning; "
+            f"{ratio['frames']} shared test frames), as the paper measured both: DF MAE "
+            f"of {name} / depthmap = {ci(ratio, 'ratio', '.2f')} against the paper's "
+            f"{p['mae']:.2f} / {pd['mae']:.2f} = {p_ratio:.2f}; floor IoU of {name} minus "
+            f"the depthmap's (per frame, {iou['frames']} frames where both are defined) = "
+            f"{ci(iou, 'diff', '+.3f')} against the paper's {p['iou'] - pd['iou']:+.2f}. "
+            f"The depthmap itself is at {ci(own, 'ratio', '.2f')} x chance here, "
+            f"against {p_own:.2f} x in Gibson: the view shows less of the square's "
+            f"DF in these homes. A model as far from the depthmap as the paper's would be "
+            f"at {p_ratio * own['ratio']:.2f} x chance; the goal (0.5 x) asks for "
+            f"{0.5 / own['ratio']:.2f} x the depthmap's MAE."]
+
+
 def _occupied_lines(found: dict, b: dict, chance: float) -> list[str]:
     """The targeted experiment's statement: are the missing labels enough to explain the
     main run's shortfall (its DF MAE against the goal, 0.5 x chance)? None without it."""
