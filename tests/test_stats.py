@@ -27,6 +27,11 @@ def test_point_stats_hand_worked():
     assert s["occluded_free"] == 0.25 and s["visible_free"] == 0.5
     assert s["points"] == 4 and sum(s["hist"]) == 4
     assert s["hist"][0] == 2 and s["hist"][int(0.5 / s["hist_bin"])] == 1
+    assert "depthmap_mae" not in s
+    # a depthmap that sees the first free point and calls the occluded one blocked
+    s = stats.point_stats(d, free, occ, chance_mean=0.4, depthmap_df=[0.0, 0.0, 0.0, 1.0])
+    assert s["depthmap_mae"] == pytest.approx((0.5 + 0.5) / 4)
+    assert s["depthmap_chance"] == pytest.approx(0.25 / 0.5)
     with pytest.raises(ValueError, match="no covered points"):
         stats.point_stats([], [], [], 0.0)
 
@@ -60,8 +65,8 @@ def _scene(box: bool):
 
 def _stats(scene):
     data = SplitData(stack_scenes([scene]), jnp.asarray(np.array(POSE, np.float32)[None, None, None]))
-    d, f, o = stats.split_points(data, np.zeros((1, 3), np.int32), REMOTE_CAMERA,
-                                 ReplayConfig(**REMOTE_REPLAY))
+    d, f, o, _ = stats.split_points(data, np.zeros((1, 3), np.int32), REMOTE_CAMERA,
+                                    ReplayConfig(**REMOTE_REPLAY))
     return d, f, o
 
 
@@ -136,8 +141,8 @@ def tiny_data(tmp_path_factory):
 
 
 def test_dataset_stats_agree_with_eval_baselines(tiny_data):
-    """The test split's all-zero MAE, chance MAE and occluded-and-free share are the ones
-    `crjax eval` reports for the same frames (its depthmap evaluation: no model)."""
+    """The test split's all-zero MAE, chance MAE, occluded-and-free share and depthmap
+    MAE are the ones `crjax eval` reports for the same frames (its depthmap evaluation)."""
     from crjax.evaluate.run import evaluate_depthmap
 
     s = stats.dataset_stats(tiny_data, frames=24, progress=False)
@@ -150,6 +155,9 @@ def test_dataset_stats_agree_with_eval_baselines(tiny_data):
     assert t["chance_mean"] == pytest.approx(res["chance"]["train_mean"], rel=1e-4)
     assert t["occluded_free"] == pytest.approx(res["occluded_free"]["share"], rel=1e-4)
     assert t["points"] == res["metrics"]["count"]
+    assert t["depthmap_mae"] == pytest.approx(res["metrics"]["mae"], rel=1e-4)
+    assert t["depthmap_chance"] == pytest.approx(res["metrics"]["mae"] / res["chance"]["mae"],
+                                                 rel=1e-4)
     for v in s.values():
         assert 0 <= v["free"] <= 1 and v["free"] + v["df0"] == pytest.approx(1.0, abs=0.02)
 
@@ -162,6 +170,7 @@ def test_cli_stats_writes_refuses_and_names_bad_split(tiny_data, tmp_path, capsy
     assert cli.main(argv) == 0
     stdout = capsys.readouterr().out
     assert "chance MAE (m)" in stdout and "Gibson (paper)" in stdout
+    assert "| depthmap MAE / chance MAE |" in stdout and "| 0.28 |" in stdout
     js = json.loads((out / "stats.json").read_text())
     assert set(js) == {"train", "val", "test"} and js["test"]["frames"] == 8
     assert (out / "df_hist.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

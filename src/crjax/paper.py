@@ -191,12 +191,15 @@ def stage_data(out: Path, scale: str, progress: bool, homes: str = "gibson") -> 
 def stage_stats(out: Path, data: dict, frames: int, progress: bool) -> dict:
     """Evaluation-square statistics (`crjax.stats`) of every dataset of the suite: all
     splits of the noisy dataset (the one every method is scored on), the test split of
-    the others; report/stats.json, stats.md, df_hist.png. Kept once written."""
+    the others; report/stats.json, stats.md, df_hist.png. Kept once written, unless it
+    lacks a statistic of `stats.FIELDS` (written by an older crjax)."""
     from . import stats
 
     f = out / "report" / "stats.json"
     if f.is_file():
-        return json.loads(f.read_text())
+        old = json.loads(f.read_text())
+        if all(k in col for col in old.values() for k, _, _ in stats.FIELDS):
+            return old
     cols = {}
     for key, d in data.items():
         s = stats.dataset_stats(d, splits=None if key == "noise" else ["test"],

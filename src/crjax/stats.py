@@ -22,10 +22,16 @@ ahead). Over all covered points (projecting inside the image) of all frames:
 - occluded_free: share of points that are free and occluded in the rendered view (the
   paper's "occluded and free" subset, about 22 % on Gibson);
 - visible_free: share of the free points that are visible (not occluded);
+- depthmap_mae: DF MAE (m) of the simulated-depthmap baseline on these points (the
+  visible floor exactly, everything unseen blocked, DF by distance transform:
+  `evaluate.run.depthmap_frame`, as `crjax eval`'s depthmap evaluation), and
+  depthmap_chance = depthmap_mae / chance_mae: how much of the square's DF the view
+  shows (no learning involved);
 - hist: counts of the DF in bins of `HIST_BIN` m (the PNG plots them as shares).
 
-The paper's Gibson figures (`GIBSON`) are printed beside them: chance MAE 0.32 m and
-occluded-and-free about 22 %; it reports nothing else of these.
+The paper's Gibson figures (`GIBSON`) are printed beside them: chance MAE 0.32 m,
+occluded-and-free about 22 % and the simulated depthmap's DF MAE 0.09 m (so 0.28 x
+chance); it reports nothing else of these.
 """
 from __future__ import annotations
 
@@ -40,33 +46,35 @@ import numpy as np
 HIST_BIN = 0.125
 HIST_MAX = 4.0
 DEFAULT_FRAMES = 256
-GIBSON = {"chance_mae": 0.32, "occluded_free": 0.22}
-"""The paper's published figures for Gibson (final version): chance MAE, occluded-free share."""
+GIBSON = {"chance_mae": 0.32, "occluded_free": 0.22, "depthmap_mae": 0.09,
+          "depthmap_chance": 0.09 / 0.32}
+"""The paper's published figures for Gibson (final version): chance MAE, occluded-free
+share, the simulated depthmap's DF MAE (Table 1) and its ratio to chance."""
 FIELDS = (("free", "free share", "{:.3f}"), ("df0", "DF = 0 share", "{:.3f}"),
           ("mean_df", "mean DF (m)", "{:.3f}"), ("chance_mae", "chance MAE (m)", "{:.3f}"),
           ("zero_mae", "all-zero MAE (m)", "{:.3f}"),
           ("occluded_free", "occluded & free share", "{:.3f}"),
           ("visible_free", "visible share of free", "{:.3f}"),
+          ("depthmap_mae", "depthmap DF MAE (m)", "{:.3f}"),
+          ("depthmap_chance", "depthmap MAE / chance MAE", "{:.3f}"),
           ("frames", "frames", "{:d}"), ("points", "points", "{:d}"))
 
 
 @functools.lru_cache(maxsize=8)
 def _frame_fn(camera, replay, n: int):
     """jit fn(scenes, pose, frames (B, 3)) -> per-frame (covered, gt_distance, gt_free,
-    occluded), each (B, n, n)."""
-    from .evaluate.grid import eval_grid, frame_targets, project_grid
+    occluded, depthmap df), each (B, n, n); covered is pose independent, as `crjax eval`
+    scores."""
+    from .evaluate.run import depthmap_frame
     from .render import cached_renderer
     from .scene.core import index_scene
 
     render = cached_renderer(camera)
-    grid = eval_grid(n, replay)
-    covered = project_grid(grid, camera)[2]  # pose independent, as `crjax eval` scores
 
     def one(scenes, pose, f):
-        scene = index_scene(scenes, f[0])
-        p = pose[f[0], f[1], f[2]]
-        t = frame_targets(scene, p, camera, grid, render(scene, p).depth)
-        return covered, t["gt_distance"], t["gt_free"], t["occluded"] & covered
+        d = depthmap_frame(index_scene(scenes, f[0]), pose[f[0], f[1], f[2]], camera,
+                           replay, n, render)
+        return d["covered"], d["gt_distance"], d["gt_free"], d["occluded"], d["df"]
 
     return jax.jit(lambda s, p, fr: jax.vmap(lambda f: one(s, p, f))(fr))
 
@@ -74,24 +82,26 @@ def _frame_fn(camera, replay, n: int):
 def split_points(data, frames, camera, replay, n: int = 64, batch: int = 16):
     """The covered points of `frames` ((F, 3) (scene, walk, step)) of `data` (an
     `evaluate.run.SplitData`): (gt_distance (P,) m, gt_free (P,) bool, occluded (P,)
-    bool), rendered with `camera` on the n x n grid of `replay`'s square."""
+    bool, depthmap_df (P,) m), rendered with `camera` on the n x n grid of `replay`'s
+    square."""
     fn = _frame_fn(camera, replay, n)
-    out = [], [], []
+    out = [], [], [], []
     for k in range(0, len(frames), batch):
         f = frames[k:k + batch]
         m = len(f)
         if m < batch:  # pad to one compiled shape
             f = np.concatenate([f, np.repeat(f[:1], batch - m, 0)])
-        cov, d, free, occ = jax.device_get(fn(data.scenes, data.pose, jnp.asarray(f)))
+        cov, *rest = jax.device_get(fn(data.scenes, data.pose, jnp.asarray(f)))
         cov = cov[:m]
-        for lst, x in zip(out, (d[:m], free[:m], occ[:m])):
+        for lst, x in zip(out, (r[:m] for r in rest)):
             lst.append(np.asarray(x)[cov])
     return tuple(np.concatenate(x) if x else np.zeros(0) for x in out)
 
 
-def point_stats(dist, free, occluded, chance_mean: float) -> dict:
+def point_stats(dist, free, occluded, chance_mean: float, depthmap_df=None) -> dict:
     """The statistics of one split from its covered points (module docstring).
-    dist (P,) m, free (P,) bool, occluded (P,) bool; chance_mean: the chance constant (m)."""
+    dist (P,) m, free (P,) bool, occluded (P,) bool; chance_mean: the chance constant (m);
+    depthmap_df: optional (P,) m, the simulated depthmap's DF at the same points."""
     dist = np.asarray(dist, np.float64)
     free, occluded = np.asarray(free, bool), np.asarray(occluded, bool)
     if dist.size == 0:
@@ -99,9 +109,14 @@ def point_stats(dist, free, occluded, chance_mean: float) -> dict:
     bins = np.arange(0.0, HIST_MAX + HIST_BIN / 2, HIST_BIN)
     hist, _ = np.histogram(np.clip(dist, 0.0, HIST_MAX - 1e-9), bins=bins)
     n_free = int(free.sum())
-    return {"free": float(free.mean()), "df0": float(np.mean(dist <= 0.0)),
+    chance_mae = float(np.mean(np.abs(dist - chance_mean)))
+    dm = {} if depthmap_df is None else {
+        "depthmap_mae": float(np.mean(np.abs(np.asarray(depthmap_df, np.float64) - dist)))}
+    if dm and chance_mae > 0:
+        dm["depthmap_chance"] = dm["depthmap_mae"] / chance_mae
+    return {**dm, "free": float(free.mean()), "df0": float(np.mean(dist <= 0.0)),
             "mean_df": float(dist.mean()), "chance_mean": float(chance_mean),
-            "chance_mae": float(np.mean(np.abs(dist - chance_mean))),
+            "chance_mae": chance_mae,
             "zero_mae": float(dist.mean()),
             "occluded_free": float(np.mean(free & occluded)),
             "visible_free": float(np.sum(free & ~occluded) / n_free) if n_free else float("nan"),
@@ -135,11 +150,11 @@ def dataset_stats(data_dir, *, splits=None, frames: int = DEFAULT_FRAMES, seed: 
     if "train" in have:
         say("stats: train (chance constant)")
         data = load_split_data(data_dir, "train")
-        d, f, o = split_points(data, eval_frames(data.shape, CHANCE_FRAMES, seed, "train"),
-                          camera, replay, n)
-        chance = float(d.mean())
+        pts = split_points(data, eval_frames(data.shape, CHANCE_FRAMES, seed, "train"),
+                           camera, replay, n)
+        chance = float(pts[0].mean())
         if frames == CHANCE_FRAMES:
-            cache["train"] = (d, f, o)
+            cache["train"] = pts
     out = {}
     for s in splits:
         if s not in cache:
@@ -147,8 +162,8 @@ def dataset_stats(data_dir, *, splits=None, frames: int = DEFAULT_FRAMES, seed: 
             data = load_split_data(data_dir, s)
             fr = eval_frames(data.shape, frames, seed, s)
             cache[s] = split_points(data, fr, camera, replay, n)
-        d, f, o = cache[s]
-        out[s] = point_stats(d, f, o, chance if chance is not None else float(d.mean()))
+        d, f, o, dm = cache[s]
+        out[s] = point_stats(d, f, o, chance if chance is not None else float(d.mean()), dm)
         out[s]["frames"] = int(min(frames, int(np.prod(load_split_shape(m, s)))))
     return out
 
