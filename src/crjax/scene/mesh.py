@@ -6,14 +6,10 @@ GLTF, PLY, STL) or a `trimesh.Trimesh` into a `Scene` heightfield:
 1. **Up axis.** The mesh is rotated so that `up_axis` becomes +z (proper rotations
    only, so face winding is kept; Y-up maps (x, y, z) -> (x, -z, y) as Blender does
    for glTF).
-2. **Floor.** Faces whose normal lies within 8 degrees of +-z are binned by height
-   (2 cm bins, 3-bin windows) with their net upward area (upward minus downward faces,
-   so the undersides of furniture standing on the floor cancel only a little of it).
-   The floor is the lowest level holding a net upward area of at least 20 % of all
-   upward horizontal area, 5 % of the mesh's xy bounding-box area and 0.25 m^2 (so a
-   sphere, a wall or a thin box has none). If no upward level qualifies but a downward
-   one in the lowest quarter of the mesh does, the whole mesh's winding is taken to be
-   inverted and all normals are flipped. The mesh is shifted so the floor lies at z = 0.
+2. **Orientation and floor** (`crjax.scene.levels`). Closed components of negative
+   volume are inverted and flipped; the storeys' floors are the large upward horizontal
+   levels with a body height of room between them, lowest first, and `level` picks one
+   (default 0, the lowest). The mesh is shifted so that floor lies at z = 0.
 3. **Ceiling.** Unless given, the lowest horizontal level (either facing) above
    `body_height` holding at least half the floor's area; otherwise 2.6 m.
 4. **Rasterisation.** Every triangle is sampled deterministically: rows parallel to its
@@ -54,6 +50,7 @@ import numpy as np
 from . import materials as mat
 from .core import (DEFAULT_CEILING, DEFAULT_FLOOR_CLEARANCE, Scene, SceneError, fit_to_grid,
                    make_scene)
+from .levels import Level, find_ceiling, floor_levels, orient, turn_floor_up
 
 MESH_SUFFIXES = (".obj", ".glb", ".gltf", ".ply", ".stl")
 UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
@@ -68,12 +65,6 @@ _UP_ROTATIONS = {
     "-x": np.array([[0, 0, 1], [0, 1, 0], [-1, 0, 0]], float),
 }
 
-HORIZONTAL_COS = math.cos(math.radians(8.0))  # faces this close to +-z count as horizontal
-LEVEL_BIN = 0.02  # m, height bins for floor / ceiling detection
-FLOOR_SHARE = 0.2  # of the upward horizontal area
-FLOOR_FOOTPRINT_SHARE = 0.05  # of the xy bounding box area
-MIN_FLOOR_AREA = 0.25  # m^2
-CEILING_SHARE = 0.5  # of the floor level's area
 MAX_CELLS = 32_000_000  # refuse grids larger than this (mesh probably not in metres)
 _NONVERTICAL = 0.3  # |normal z| above this: a top (up) or a bottom (down) surface
 _CHUNK_POINTS = 2_000_000
@@ -198,82 +189,6 @@ def load_mesh(source: Any):
     if len(loaded.faces) == 0 or len(loaded.vertices) == 0:
         raise SceneError(f"empty mesh: no triangles in {name} (corrupt or empty file)")
     return loaded, name
-
-
-# -------------------------------------------------------------- floor / ceiling
-def _levels(z: np.ndarray, area: np.ndarray):
-    """Area per height bin and its sums over 3-bin windows: (bins, window, area, face bin)."""
-    b = np.floor(z / LEVEL_BIN).astype(np.int64)
-    bins, inv = np.unique(b, return_inverse=True)
-    a = np.bincount(inv, weights=area)
-    win = a.copy()
-    for d in (-1, 1):
-        j = np.searchsorted(bins, bins + d)
-        ok = (j < bins.size) & (bins[np.minimum(j, bins.size - 1)] == bins + d)
-        win[ok] += a[j[ok]]
-    return bins, win, a, b
-
-
-def _level_height(z, area, bins, a, b, k) -> float:
-    """Area-weighted mean height of the faces around the densest bin next to bin k."""
-    near = np.flatnonzero(np.abs(bins - bins[k]) <= 1)
-    peak = bins[near[np.argmax(a[near])]]
-    sel = np.abs(b - peak) <= 1
-    return float(np.average(z[sel], weights=np.maximum(area[sel], 1e-30)))
-
-
-def _find_level(z, area, need) -> float | None:
-    """Lowest level whose 3-bin window holds at least `need` m^2, or None."""
-    if z.size == 0:
-        return None
-    bins, win, a, b = _levels(z, area)
-    ok = np.flatnonzero(win >= need)
-    if ok.size == 0:
-        return None
-    return _level_height(z, area, bins, a, b, int(ok[0]))
-
-
-def find_floor(tris: np.ndarray, normals: np.ndarray, areas: np.ndarray
-               ) -> tuple[float | None, bool, float]:
-    """(floor z, winding flipped, floor level area) of triangles (T, 3, 3); z None if none.
-
-    Levels are scored by their net upward horizontal area (upward minus downward), so the
-    undersides of furniture standing on a floor do not hide it and an inverted mesh is
-    not mistaken for an upright one.
-    """
-    zc = tris[:, :, 2].mean(axis=1)
-    lo, hi = tris[:, :, :2].reshape(-1, 2).min(0), tris[:, :, :2].reshape(-1, 2).max(0)
-    bbox_area = float(np.prod(hi - lo))
-    horiz = np.abs(normals[:, 2]) >= HORIZONTAL_COS
-    if not horiz.any():
-        return None, False, 0.0
-    z, a = zc[horiz], areas[horiz] * np.sign(normals[horiz, 2])
-    bins, win, net, b = _levels(z, a)  # net area per bin and per 3-bin window
-    z0, z1 = tris[:, :, 2].min(), tris[:, :, 2].max()
-    for flipped in (False, True):
-        sign = -1.0 if flipped else 1.0
-        total = float(np.clip(sign * a, 0, None).sum())
-        need = max(FLOOR_SHARE * total, FLOOR_FOOTPRINT_SHARE * bbox_area, MIN_FLOOR_AREA)
-        ok = np.flatnonzero(sign * win >= need)
-        if ok.size == 0:
-            continue
-        k = int(ok[0])
-        near = np.flatnonzero(np.abs(bins - bins[k]) <= 1)
-        peak = bins[near[np.argmax(sign * net[near])]]
-        sel = (np.abs(b - peak) <= 1) & (sign * a > 0)
-        level = float(np.average(z[sel], weights=np.abs(a[sel])))
-        if flipped and level > z0 + 0.25 * (z1 - z0) + 1e-9:
-            continue  # a downward face high up is a ceiling, not an inverted floor
-        return level, flipped, float(np.abs(a[sel]).sum())
-    return None, False, 0.0
-
-
-def find_ceiling(tris: np.ndarray, normals: np.ndarray, areas: np.ndarray, floor_area: float,
-                 above: float) -> float | None:
-    """Lowest horizontal level (either facing) above `above` with half the floor's area."""
-    zc = tris[:, :, 2].mean(axis=1)
-    sel = (np.abs(normals[:, 2]) >= HORIZONTAL_COS) & (zc > above)
-    return _find_level(zc[sel], areas[sel], max(CEILING_SHARE * floor_area, MIN_FLOOR_AREA))
 
 
 # ---------------------------------------------------------------- rasterisation
@@ -412,27 +327,9 @@ def _classify(height, occupied, has_floor, body_height, ceiling, floor_material)
     return m
 
 
-def from_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z",
-              grid: tuple[int, int] | None = None,
-              floor_clearance: float = DEFAULT_FLOOR_CLEARANCE, body_height: float = 1.5,
-              ceiling: float | None = None, material: Any = None,
-              **make_scene_kwargs: Any) -> Scene:
-    """A `Scene` heightfield from a mesh file (OBJ/GLB/GLTF/PLY/STL) or a trimesh object.
-
-    cell: cell size (m). up_axis: the mesh's up direction, one of x, y, z, -x, -y, -z
-    (case-insensitive, "+" allowed; "y" for typical GLB/OBJ from Y-up tools: trimesh
-    does not convert glTF's Y-up). grid: optional fixed (H, W); the mesh is
-    centred in it with VOID around (SceneError if its footprint does not fit).
-    floor_clearance, body_height: the agent's height band (m above the floor); a cell is
-    an obstacle if geometry lies in (floor_clearance, body_height]. ceiling: m above the
-    floor; None detects it (see the module docstring) and falls back to 2.6.
-    material: None (VOID outside the floor, TABLE for obstacles up to body_height, SHELF
-    for taller ones, WALL_PLAIN at ceiling height, FLOOR_WOOD floor), an int id for the
-    open-floor cells (obstacles classified as for None) or an int array of the final grid
-    shape. Other keywords go to `make_scene` (agent_radius, max_dist, require_start).
-    World x, y of the scene equal the rotated mesh's x, y; z = 0 is the detected floor.
-    """
-    name = _describe(source)
+def _check_options(name, cell, up_axis, body_height, floor_clearance, ceiling, level,
+                   grid, make_scene_kwargs) -> tuple:
+    """Validated (cell, axis, body_height, fc, ceiling, level, grid) of `import_mesh`."""
     where = f" (mesh {name})"
     cell = _positive("cell", cell, where)
     axis = up_axis.strip().lower().removeprefix("+") if isinstance(up_axis, str) else None
@@ -451,44 +348,52 @@ def from_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z",
         ceiling = _positive("ceiling", ceiling, where)
         if ceiling <= fc:
             raise SceneError(f"ceiling {ceiling} m must be above floor_clearance {fc} m{where}")
+    if not (isinstance(level, (int, np.integer)) and not isinstance(level, bool) and level >= 0):
+        raise SceneError(f"level must be a storey index >= 0 (0: the lowest), got "
+                         f"{level!r}{where}")
     for k in ("cell", "origin", "ceiling"):
         if k in make_scene_kwargs:
             raise SceneError(f"from_mesh sets {k!r} itself; do not pass it{where}")
-    if grid is not None:
-        grid = _check_grid(grid)
+    return cell, axis, body_height, fc, ceiling, int(level), (
+        None if grid is None else _check_grid(grid))
 
-    mesh, name = load_mesh(source)
+
+def _triangles(mesh, name: str, axis: str):
+    """(tris (T, 3, 3) rotated so `axis` is +z, normals from the winding, areas)."""
     verts = np.asarray(mesh.vertices, np.float64)
     faces = np.asarray(mesh.faces, np.int64)
     if not np.all(np.isfinite(verts)):
         raise SceneError(f"mesh {name} has NaN or infinite vertex coordinates")
     if faces.min() < 0 or faces.max() >= len(verts):
         raise SceneError(f"mesh {name} has face indices outside its vertex list")
-    verts = verts @ _UP_ROTATIONS[axis].T
-    tris = verts[faces]
+    tris = (verts @ _UP_ROTATIONS[axis].T)[faces]
     cr = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     dbl = np.linalg.norm(cr, axis=1)
-    areas = 0.5 * dbl
-    normals = np.where(dbl[:, None] > 0, cr / np.maximum(dbl, 1e-300)[:, None], 0.0)
-    if not np.any(areas > 0):
+    if not np.any(dbl > 0):
         raise SceneError(f"empty mesh: all {len(faces)} triangles of {name} have zero area")
+    normals = np.where(dbl[:, None] > 0, cr / np.maximum(dbl, 1e-300)[:, None], 0.0)
+    return tris, normals, 0.5 * dbl
 
-    z_floor, flip, floor_area = find_floor(tris, normals, areas)
-    if z_floor is None:
+
+def _pick_floor(tris, orientation, areas, body_height, level: int, name: str,
+                up_axis) -> tuple[list[Level], Level]:
+    levels = floor_levels(tris, orientation, areas, body_height)
+    if not levels:
         raise SceneError(
-            f"no floor found in mesh {name}: no horizontal upward-facing surface holds "
-            f">= {FLOOR_SHARE:.0%} of the horizontal area and >= {MIN_FLOOR_AREA} m^2 "
+            f"no floor found in mesh {name}: no upward-facing horizontal surface holds "
+            f">= 50% of the largest one's area, >= 5% of the footprint and >= 0.25 m^2 "
             f"(is up_axis={up_axis!r} right?)")
-    tris = tris.copy()
-    tris[:, :, 2] -= z_floor
-    if flip:
-        normals = -normals
-    if ceiling is None:
-        ceiling = find_ceiling(tris, normals, areas, floor_area, body_height)
-        if ceiling is None:
-            ceiling = DEFAULT_CEILING
-    band_top = min(body_height, ceiling)
+    if level >= len(levels):
+        found = ", ".join(f"{i}: z = {lv.z:.3f} m" for i, lv in enumerate(levels))
+        raise SceneError(f"mesh {name} has {len(levels)} storey(s) ({found}); level "
+                         f"{level} does not exist")
+    return levels, levels[level]
 
+
+def _grid_frame(tris, cell: float, grid, name: str):
+    """(shape (H, W), origin (2,)) of the mesh's footprint: its xy bounds snapped
+    outwards to the cell lattice with one cell of border (unless a fixed grid leaves no
+    room for it)."""
     lo = tris[:, :, :2].reshape(-1, 2).min(0)
     hi = tris[:, :, :2].reshape(-1, 2).max(0)
     n0 = np.floor(lo / cell + 1e-3).astype(np.int64)
@@ -498,7 +403,6 @@ def from_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z",
         raise SceneError(f"mesh {name} footprint of {fh}x{fw} cells ({fh * cell:.2f} x "
                          f"{fw * cell:.2f} m) is larger than the grid {grid[0]}x{grid[1]}; use "
                          f"a larger grid or a coarser cell")
-    # one cell of border on each side, unless a fixed grid leaves no room for it
     by = 1 if grid is None or fh + 2 <= grid[0] else 0
     bx = 1 if grid is None or fw + 2 <= grid[1] else 0
     shape = (fh + 2 * by, fw + 2 * bx)
@@ -506,14 +410,13 @@ def from_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z",
         raise SceneError(f"mesh {name} spans {fw * cell:.1f} x {fh * cell:.1f} m = "
                          f"{shape[0]}x{shape[1]} cells at cell {cell} m, more than {MAX_CELLS}; "
                          f"is it in metres? use a coarser cell or scale it")
-    origin = (n0 - np.array([bx, by])) * cell
+    return shape, (n0 - np.array([bx, by])) * cell
 
-    occupied, height, has_floor = _rasterise(tris, normals, origin, cell, shape, fc,
-                                             band_top, ceiling)
-    height = np.where(occupied, height, 0.0)
-    void = ~occupied & ~has_floor
-    height[void] = ceiling
 
+def _materials(material, height, occupied, has_floor, body_height, ceiling, origin, cell,
+               grid, name):
+    """(height, material, origin) on the final grid (`from_mesh`'s `material`)."""
+    where = f" (mesh {name})"
     if material is None or isinstance(material, (int, np.integer)):
         fm = mat.FLOOR_WOOD if material is None else int(material)
         if not 0 <= fm < mat.NUM_MATERIALS:
@@ -521,16 +424,87 @@ def from_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z",
         m = _classify(height, occupied, has_floor, body_height, ceiling, fm)
         if grid is not None:
             height, m, origin = _pad(height, m, origin, cell, grid, ceiling, f"mesh {name}")
-    else:
-        if grid is not None:
-            height, _, origin = _pad(height, np.zeros(shape, np.int32), origin, cell, grid,
-                                     ceiling, f"mesh {name}")
-        m = np.asarray(material)
-        if m.shape != height.shape:
-            raise SceneError(f"material shape {m.shape} differs from the scene grid "
-                             f"{height.shape}{where}")
+        return height, m, origin
+    if grid is not None:
+        height, _, origin = _pad(height, np.zeros(height.shape, np.int32), origin, cell, grid,
+                                 ceiling, f"mesh {name}")
+    m = np.asarray(material)
+    if m.shape != height.shape:
+        raise SceneError(f"material shape {m.shape} differs from the scene grid "
+                         f"{height.shape}{where}")
+    return height, m, origin
+
+
+def import_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z", level: int = 0,
+                grid: tuple[int, int] | None = None,
+                floor_clearance: float = DEFAULT_FLOOR_CLEARANCE, body_height: float = 1.5,
+                ceiling: float | None = None, material: Any = None,
+                **make_scene_kwargs: Any) -> tuple[Scene, dict]:
+    """`(scene, info)`: `from_mesh`'s scene and what the import decided (JSON-ready):
+    source, up_axis, cell, level, levels (every storey's floor z in the rotated mesh's
+    frame and its area), floor_z (the chosen one), flipped (most of the closed surface
+    area was inverted) and the orientation counts, ceiling (m above the floor) and
+    whether it was detected, body_height, floor_clearance, grid, origin."""
+    name = _describe(source)
+    cell, axis, body_height, fc, ceiling, level, grid = _check_options(
+        name, cell, up_axis, body_height, floor_clearance, ceiling, level, grid,
+        make_scene_kwargs)
+    mesh, name = load_mesh(source)
+    tris, normals, areas = _triangles(mesh, name, axis)
+    orientation = orient(tris, normals, areas)
+    levels, floor = _pick_floor(tris, orientation, areas, body_height, level, name, up_axis)
+    normals = turn_floor_up(tris, orientation, floor.z)
+    tris = tris.copy()
+    tris[:, :, 2] -= floor.z
+    detected = ceiling is None
+    if detected:
+        ceiling = find_ceiling(tris, normals, areas, floor.area, body_height)
+        detected = ceiling is not None
+        ceiling = DEFAULT_CEILING if ceiling is None else ceiling
+    shape, origin = _grid_frame(tris, cell, grid, name)
+    occupied, height, has_floor = _rasterise(tris, normals, origin, cell, shape, fc,
+                                             min(body_height, ceiling), ceiling)
+    height = np.where(occupied, height, 0.0)
+    height[~occupied & ~has_floor] = ceiling  # VOID
+    height, m, origin = _materials(material, height, occupied, has_floor, body_height,
+                                   ceiling, origin, cell, grid, name)
     try:
-        return make_scene(height, m, cell=cell, origin=tuple(float(v) for v in origin),
-                          ceiling=ceiling, floor_clearance=fc, **make_scene_kwargs)
+        scene = make_scene(height, m, cell=cell, origin=tuple(float(v) for v in origin),
+                           ceiling=ceiling, floor_clearance=fc, **make_scene_kwargs)
     except SceneError as e:
-        raise SceneError(f"{e}{where}") from None
+        raise SceneError(f"{e} (mesh {name})") from None
+    info = {"source": name, "up_axis": axis, "cell": cell, "level": level,
+            "levels": [{"z": round(lv.z, 6), "area": round(lv.area, 4)} for lv in levels],
+            "floor_z": round(floor.z, 6), "flipped": orientation.inverted_share > 0.5,
+            **orientation.summary(), "ceiling": round(float(ceiling), 6),
+            "ceiling_detected": detected, "body_height": body_height,
+            "floor_clearance": fc, "grid": list(scene.grid_shape),
+            "origin": [round(float(v), 6) for v in origin]}
+    return scene, info
+
+
+def from_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z", level: int = 0,
+              grid: tuple[int, int] | None = None,
+              floor_clearance: float = DEFAULT_FLOOR_CLEARANCE, body_height: float = 1.5,
+              ceiling: float | None = None, material: Any = None,
+              **make_scene_kwargs: Any) -> Scene:
+    """A `Scene` heightfield from a mesh file (OBJ/GLB/GLTF/PLY/STL) or a trimesh object.
+
+    cell: cell size (m). up_axis: the mesh's up direction, one of x, y, z, -x, -y, -z
+    (case-insensitive, "+" allowed; "y" for typical GLB/OBJ from Y-up tools: trimesh
+    does not convert glTF's Y-up). level: which storey's floor (0, the lowest; see
+    `crjax.scene.levels`). grid: optional fixed (H, W); the mesh is
+    centred in it with VOID around (SceneError if its footprint does not fit).
+    floor_clearance, body_height: the agent's height band (m above the floor); a cell is
+    an obstacle if geometry lies in (floor_clearance, body_height]. ceiling: m above the
+    floor; None detects it (see the module docstring) and falls back to 2.6.
+    material: None (VOID outside the floor, TABLE for obstacles up to body_height, SHELF
+    for taller ones, WALL_PLAIN at ceiling height, FLOOR_WOOD floor), an int id for the
+    open-floor cells (obstacles classified as for None) or an int array of the final grid
+    shape. Other keywords go to `make_scene` (agent_radius, max_dist, require_start).
+    World x, y of the scene equal the rotated mesh's x, y; z = 0 is the detected floor.
+    `import_mesh` gives the same scene with what the import decided.
+    """
+    return import_mesh(source, cell=cell, up_axis=up_axis, level=level, grid=grid,
+                       floor_clearance=floor_clearance, body_height=body_height,
+                       ceiling=ceiling, material=material, **make_scene_kwargs)[0]
