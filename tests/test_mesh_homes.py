@@ -1,0 +1,52 @@
+"""The importer on home-like meshes built as exported homes are (`home_meshes`): the
+floor found within 5 mm of the height the home was built with, the winding flipped only
+where the mesh is truly inverted, the chosen storey, and the cells that must be floor or
+obstacle by construction."""
+import numpy as np
+import pytest
+
+from home_meshes import corpus
+from crjax.scene import SceneError
+from crjax.scene.mesh import import_mesh
+
+CELL = 0.05
+HOMES = corpus()
+
+
+def _cells(scene, rect):
+    """Mask of the cells whose centre lies inside rect (x0, y0, x1, y1)."""
+    h, w = scene.grid_shape
+    ox, oy = np.asarray(scene.origin, np.float64)
+    xc = ox + CELL * (np.arange(w) + 0.5)
+    yc = oy + CELL * (np.arange(h) + 0.5)
+    x0, y0, x1, y1 = rect
+    return ((yc > y0) & (yc < y1))[:, None] & ((xc > x0) & (xc < x1))[None, :]
+
+
+@pytest.mark.parametrize("name", sorted(HOMES))
+def test_home_imports_with_its_true_floor_and_winding(name):
+    home = HOMES[name]
+    scene, info = import_mesh(home.mesh, cell=CELL, up_axis=home.up_axis, level=home.level)
+    assert abs(info["floor_z"] - home.floor) <= 0.005, info
+    assert info["flipped"] == home.inverted, info
+    assert info["level"] == home.level and len(info["levels"]) > home.level
+    h = np.asarray(scene.height)
+    fc = float(scene.floor_clearance)
+    for rect in home.free:
+        m = _cells(scene, rect)
+        assert m.sum() > 0 and np.all(h[m] <= fc), (rect, h[m].max())
+    for rect in home.blocked:
+        m = _cells(scene, rect)
+        assert m.sum() > 0 and np.all(h[m] > fc), (rect, h[m].min())
+
+
+def test_two_storeys_are_found_and_a_missing_one_is_refused():
+    home = HOMES["storey_0"]
+    _, info = import_mesh(home.mesh, cell=0.1)
+    z = [lv["z"] for lv in info["levels"]]
+    assert z == pytest.approx([HOMES["storey_0"].floor, HOMES["storey_1"].floor], abs=0.005)
+    assert info["ceiling"] == pytest.approx(2.6, abs=0.005) and info["ceiling_detected"]
+    with pytest.raises(SceneError, match="2 storey.*level 2 does not exist"):
+        import_mesh(home.mesh, cell=0.1, level=2)
+    with pytest.raises(SceneError, match="level must be a storey index"):
+        import_mesh(home.mesh, cell=0.1, level=-1)
