@@ -50,3 +50,20 @@ def test_two_storeys_are_found_and_a_missing_one_is_refused():
         import_mesh(home.mesh, cell=0.1, level=2)
     with pytest.raises(SceneError, match="level must be a storey index"):
         import_mesh(home.mesh, cell=0.1, level=-1)
+
+
+def test_cli_import_explains_and_stores_its_decisions(tmp_path, capsys):
+    from crjax import cli
+    from crjax.dataset import load_scene, load_scene_info
+
+    mesh = tmp_path / "flat.glb"
+    HOMES["inverted"].mesh.export(mesh)
+    out = tmp_path / "flat.npz"
+    assert cli.main(["scene", "import", str(mesh), str(out), "--explain"]) == 0
+    text = capsys.readouterr().out
+    assert "floor: level 0, z = 0.3900 m" in text and "flipped" in text
+    info = load_scene_info(out)
+    assert info["flipped"] and info["floor_z"] == pytest.approx(0.39, abs=0.005)
+    assert info["source"] == str(mesh) and info["grid"] == list(load_scene(out).grid_shape)
+    assert cli.main(["scene", "import", str(mesh), str(tmp_path / "b.npz"), "--level", "1"]) == 2
+    assert "1 storey(s)" in capsys.readouterr().err

@@ -179,6 +179,10 @@ def build_parser() -> argparse.ArgumentParser:
                                                   "(default z; 'y' for most GLB/OBJ)")
     q.add_argument("--grid", type=_grid, default=None, metavar="N|HxW",
                    help="fixed grid (default: the mesh's footprint)")
+    q.add_argument("--level", type=int, default=0,
+                   help="which storey's floor, 0 the lowest (default 0)")
+    q.add_argument("--explain", action="store_true",
+                   help="print what the import decided (floor, storeys, winding, ceiling)")
     q.add_argument("--force", action="store_true", help="overwrite OUT.npz")
     q.set_defaults(func=cmd_scene_import)
 
@@ -468,16 +472,18 @@ def cmd_scene_import(args) -> int:
     import numpy as np
 
     from .dataset import save_scene
-    from .scene.mesh import from_mesh
+    from .scene.mesh import explain, import_mesh
 
     _refuse_existing(args.out, args.force)
     if not args.out.endswith(".npz"):
         raise CLIError(f"output must be a .npz file, got {args.out}")
-    kw = {"cell": args.cell, "up_axis": args.up_axis}
+    kw = {"cell": args.cell, "up_axis": args.up_axis, "level": args.level}
     if args.grid is not None:
         kw["grid"] = args.grid
-    scene = from_mesh(args.mesh, **kw)
-    save_scene(scene, args.out)
+    scene, info = import_mesh(args.mesh, **kw)
+    save_scene(scene, args.out, info=info)
+    if args.explain:
+        print(explain(info))
     h, w = scene.grid_shape
     reach = float(np.asarray(scene.reachable).mean())
     print(f"wrote {args.out}: {h}x{w} cells of {float(scene.cell):g} m from {args.mesh} "

@@ -220,12 +220,25 @@ def scenes_from_chunk(chunk: Mapping[str, Any]) -> Scene:
     return stack_scenes([scene_from_arrays(chunk, i) for i in range(s)])
 
 
-def save_scene(scene: Scene, path: str | os.PathLike, **extra: Any) -> None:
+INFO_KEY = "import_info"  # the .npz entry holding what `import_mesh` decided (JSON)
+
+
+def save_scene(scene: Scene, path: str | os.PathLike, info: Mapping | None = None,
+               **extra: Any) -> None:
     """Save one scene's heightfield (`scene_arrays`, plus `extra` arrays) as a
-    deterministic `.npz`, atomically."""
+    deterministic `.npz`, atomically; info: optional JSON-ready dict stored beside it
+    (`scene.mesh.import_mesh`'s decisions; `load_scene_info` reads it)."""
     arrays = scene_arrays(scene)
     arrays.update({k: np.asarray(v) for k, v in extra.items()})
+    if info is not None:
+        arrays[INFO_KEY] = np.frombuffer(json.dumps(info, sort_keys=True).encode(), np.uint8)
     write_npz(path, arrays)
+
+
+def load_scene_info(path: str | os.PathLike) -> dict | None:
+    """The info dict `save_scene` stored with a scene, or None."""
+    with np.load(path, allow_pickle=False) as z:
+        return json.loads(z[INFO_KEY].tobytes()) if INFO_KEY in z.files else None
 
 
 def load_scene(path: str | os.PathLike) -> Scene:

@@ -508,3 +508,21 @@ def from_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z", level: int
     return import_mesh(source, cell=cell, up_axis=up_axis, level=level, grid=grid,
                        floor_clearance=floor_clearance, body_height=body_height,
                        ceiling=ceiling, material=material, **make_scene_kwargs)[0]
+
+
+def explain(info: dict) -> str:
+    """`import_mesh`'s decisions as a few lines of text (`crjax scene import --explain`)."""
+    lv = ", ".join(f"{v['z']:.3f} m ({v['area']:.1f} m^2)" for v in info["levels"])
+    return "\n".join([
+        f"mesh {info['source']}, up axis {info['up_axis']}",
+        f"storeys (floor z in the mesh's frame, upward area): {lv}",
+        f"floor: level {info['level']}, z = {info['floor_z']:.4f} m in the mesh's frame "
+        "(z = 0 in the scene)",
+        f"winding: {info['components']} components, {info['closed_components']} closed, "
+        f"{info['inverted_components']} of them inverted ({100 * info['inverted_share']:.0f} "
+        f"% of their area): {'flipped' if info['flipped'] else 'kept'}",
+        f"ceiling: {info['ceiling']:.3f} m above the floor "
+        f"({'detected' if info['ceiling_detected'] else 'given or default'})",
+        f"agent band: {info['floor_clearance']:g}-{info['body_height']:g} m; grid "
+        f"{info['grid'][0]} x {info['grid'][1]} cells of {info['cell']:g} m, origin "
+        f"({info['origin'][0]:g}, {info['origin'][1]:g}) m"])
