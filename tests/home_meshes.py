@@ -35,6 +35,23 @@ class Home:
     inverted: bool = False
     free: list = dataclasses.field(default_factory=list)
     blocked: list = dataclasses.field(default_factory=list)
+    placed: tuple = (0.0, 0.0, 0.0)  # the plan was turned by this (rad) about z, then moved
+
+    def plan_xy(self, x, y):
+        """World (x, y) of the imported scene -> the plan's (x, y), where free and blocked
+        are given (the inverse of `placed`)."""
+        a, dx, dy = self.placed
+        x, y = np.asarray(x) - dx, np.asarray(y) - dy
+        return np.cos(a) * x + np.sin(a) * y, -np.sin(a) * x + np.cos(a) * y
+
+
+def placed(home: Home, angle: float, dx: float, dy: float) -> Home:
+    """The home turned by `angle` (rad) about z and moved by (dx, dy): its walls at
+    arbitrary positions and angles inside the cells."""
+    mesh = home.mesh.copy()
+    mesh.apply_transform(trimesh.transformations.rotation_matrix(angle, (0, 0, 1)))
+    mesh.apply_translation((dx, dy, 0.0))
+    return dataclasses.replace(home, mesh=mesh, placed=(angle, dx, dy))
 
 
 def _wall_x(x0, x1, y, z0, doors=(), lintel=True):
@@ -52,17 +69,15 @@ def _wall_x(x0, x1, y, z0, doors=(), lintel=True):
 
 
 def _swap():
-    """The reflection (x, y, z) -> (y, x, z): walls along x become walls along y (it
-    turns the winding inside out; `_flip_x_y` restores it)."""
+    """The reflection (x, y, z) -> (y, x, z): walls along x become walls along y
+    (trimesh re-winds the faces of a reflected mesh, so they stay outward)."""
     m = np.eye(4)
     m[:2, :2] = [[0, 1], [1, 0]]
     return m
 
 
 def _flip_x_y(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
-    mesh.apply_transform(_swap())
-    mesh.invert()  # the reflection turned the winding inside out; restore it
-    return mesh
+    return mesh.apply_transform(_swap())
 
 
 def apartment(z0: float = 0.0, slab: float = 0.02, furniture: str = "some",
@@ -160,6 +175,8 @@ def corpus() -> dict[str, Home]:
     yup = homes["thin_slab"].mesh.copy()
     yup.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, (1, 0, 0)))
     homes["y_up"] = dataclasses.replace(homes["thin_slab"], mesh=yup, up_axis="y")
+    homes["offset"] = placed(homes["thin_slab"], 0.0, 0.0137, 0.0311)
+    homes["turned"] = placed(homes["legs_rug_threshold"], np.radians(17.0), 0.41, -0.23)
     parts, f0, f1 = two_storeys()
     two = trimesh.util.concatenate(parts)
     homes["storey_0"] = Home(two, f0, free=base_free + door_free, blocked=wall_blocked)

@@ -13,14 +13,14 @@ CELL = 0.05
 HOMES = corpus()
 
 
-def _cells(scene, rect):
-    """Mask of the cells whose centre lies inside rect (x0, y0, x1, y1)."""
+def _cells(scene, home, rect):
+    """Mask of the cells whose centre lies inside rect (x0, y0, x1, y1) of the plan."""
     h, w = scene.grid_shape
     ox, oy = np.asarray(scene.origin, np.float64)
-    xc = ox + CELL * (np.arange(w) + 0.5)
-    yc = oy + CELL * (np.arange(h) + 0.5)
+    x, y = home.plan_xy(*np.meshgrid(ox + CELL * (np.arange(w) + 0.5),
+                                     oy + CELL * (np.arange(h) + 0.5)))
     x0, y0, x1, y1 = rect
-    return ((yc > y0) & (yc < y1))[:, None] & ((xc > x0) & (xc < x1))[None, :]
+    return (y > y0) & (y < y1) & (x > x0) & (x < x1)
 
 
 @pytest.mark.parametrize("name", sorted(HOMES))
@@ -33,10 +33,10 @@ def test_home_imports_with_its_true_floor_and_winding(name):
     h = np.asarray(scene.height)
     fc = float(scene.floor_clearance)
     for rect in home.free:
-        m = _cells(scene, rect)
+        m = _cells(scene, home, rect)
         assert m.sum() > 0 and np.all(h[m] <= fc), (rect, h[m].max())
     for rect in home.blocked:
-        m = _cells(scene, rect)
+        m = _cells(scene, home, rect)
         assert m.sum() > 0 and np.all(h[m] > fc), (rect, h[m].min())
 
 
