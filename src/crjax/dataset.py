@@ -108,6 +108,7 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 
 from .config import WalkConfig
+from .scene.collision import with_obstacle_dist
 from .scene.core import DEFAULT_MAX_DIST, Scene, make_scene, stack_scenes
 
 FORMAT_NAME = "crjax-dataset"
@@ -121,6 +122,8 @@ DEFAULT_CELL = 0.05
 DEPTH_DTYPE = "float16"
 DEFAULT_HOMES = "gibson"  # == crjax.scene.procedural.DEFAULT_HOMES
 LEGACY_HOMES = "compact"  # the homes of datasets whose manifest names no preset
+INFO_KEY = "import_info"  # the .npz entry holding what `import_mesh` decided (JSON)
+COLLISION_KEY = "obstacle_dist"  # a scene file's collision field, kept as it was made
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 
 SCENE_KEYS = ("scene_seed", "height", "material", "cell", "origin", "ceiling",
@@ -203,13 +206,16 @@ def scene_from_arrays(a: Mapping[str, Any], i: int | None = None) -> Scene:
         v = np.asarray(a[k])
         return v[i] if i is not None else v
 
-    return make_scene(get("height"), get("material").astype(np.int32),
-                      cell=float(get("cell")), origin=tuple(float(v) for v in get("origin")),
-                      ceiling=float(get("ceiling")),
-                      floor_clearance=float(get("floor_clearance")),
-                      agent_radius=float(get("agent_radius")),
-                      max_dist=float(get("max_dist", np.float32(DEFAULT_MAX_DIST))),
-                      require_start=False)
+    scene = make_scene(get("height"), get("material").astype(np.int32),
+                       cell=float(get("cell")), origin=tuple(float(v) for v in get("origin")),
+                       ceiling=float(get("ceiling")),
+                       floor_clearance=float(get("floor_clearance")),
+                       agent_radius=float(get("agent_radius")),
+                       max_dist=float(get("max_dist", np.float32(DEFAULT_MAX_DIST))),
+                       require_start=False)
+    if COLLISION_KEY in a:  # a collision field of its own (`scene.collision`)
+        scene = with_obstacle_dist(scene, get(COLLISION_KEY))
+    return scene
 
 
 def scenes_from_chunk(chunk: Mapping[str, Any]) -> Scene:
@@ -220,15 +226,16 @@ def scenes_from_chunk(chunk: Mapping[str, Any]) -> Scene:
     return stack_scenes([scene_from_arrays(chunk, i) for i in range(s)])
 
 
-INFO_KEY = "import_info"  # the .npz entry holding what `import_mesh` decided (JSON)
 
 
 def save_scene(scene: Scene, path: str | os.PathLike, info: Mapping | None = None,
                **extra: Any) -> None:
-    """Save one scene's heightfield (`scene_arrays`, plus `extra` arrays) as a
-    deterministic `.npz`, atomically; info: optional JSON-ready dict stored beside it
+    """Save one scene's heightfield (`scene_arrays`, plus `extra` arrays) and its collision
+    field (an imported mesh's comes from finer cells than its heightfield,
+    `scene.collision`) as a deterministic `.npz`, atomically; info: optional JSON-ready dict stored beside it
     (`scene.mesh.import_mesh`'s decisions; `load_scene_info` reads it)."""
     arrays = scene_arrays(scene)
+    arrays[COLLISION_KEY] = np.asarray(scene.obstacle_dist, np.float32)
     arrays.update({k: np.asarray(v) for k, v in extra.items()})
     if info is not None:
         arrays[INFO_KEY] = np.frombuffer(json.dumps(info, sort_keys=True).encode(), np.uint8)

@@ -48,8 +48,9 @@ from typing import Any, Sequence
 import numpy as np
 
 from . import materials as mat
-from .core import (DEFAULT_CEILING, DEFAULT_FLOOR_CLEARANCE, Scene, SceneError, fit_to_grid,
-                   make_scene)
+from .collision import fine_obstacle_dist, with_obstacle_dist
+from .core import (DEFAULT_CEILING, DEFAULT_FLOOR_CLEARANCE, DEFAULT_MAX_DIST, Scene,
+                   SceneError, fit_to_grid, make_scene)
 from .levels import Level, find_ceiling, floor_levels, orient, turn_floor_up
 
 MESH_SUFFIXES = (".obj", ".glb", ".gltf", ".ply", ".stl")
@@ -235,8 +236,46 @@ def _sample_points(start, end, count, sel):
     return start[seg] + u * (end[seg] - start[seg]), seg
 
 
-def _rasterise(tris, normals, origin, cell, shape, fc, band_top, ceiling):
-    """Per-cell (occupied, height, has_floor) of floor-shifted triangles on the grid.
+def _rasterise(tris, normals, origin, cell, shape, fc, band_top, ceiling, sub: int = 1):
+    """Per-cell (occupied, height, has_floor) of floor-shifted triangles on the grid,
+    each cell judged from sub x sub subcells (`_rasterise_cells` at cell / sub, where a
+    subcell is occupied when any face sample falls in it). The occupied subcells of thick
+    solids (those within sub - 1 subcells of a point at least sub subcells deep inside)
+    occupy a cell when they say the solid covers at least half of it (at least 1/2 +
+    1/(2 sub) of its subcells: a face marks the whole subcell it enters), so a thick
+    solid's face falls to the nearer cell boundary instead of the outer one; thinner
+    features occupy every cell where a face enters the band, and so does any connected
+    piece that would otherwise occupy none. A cell's height is the highest of its occupied subcells'; it
+    has floor if any subcell has. The fourth result is the subcells an obstacle or
+    without floor ((H sub, W sub) bool; None for sub 1), for the collision field
+    (`scene.collision`)."""
+    from scipy import ndimage
+
+    if sub == 1:
+        return (*_rasterise_cells(tris, normals, origin, cell, shape, fc, band_top,
+                                  ceiling)[:3], None)
+    h, w = shape
+    occ, hgt, flo, band = _rasterise_cells(tris, normals, origin, cell / sub,
+                                           (h * sub, w * sub), fc, band_top, ceiling)
+    blocks = lambda a: a.reshape(h, sub, w, sub).swapaxes(1, 2).reshape(h, w, sub * sub)  # noqa: E731
+    depth = ndimage.distance_transform_cdt(occ, metric="chessboard")
+    thick = occ & ndimage.binary_dilation(depth >= sub, iterations=sub - 1,
+                                          structure=np.ones((3, 3), bool))
+    major = blocks(thick).mean(axis=2) >= 0.5 + 0.5 / sub
+    occupied = major | blocks(band & ~thick).any(axis=2)
+    # a connected piece that occupies no cell by these rules occupies every cell it enters
+    lab, n = ndimage.label(occ, structure=np.ones((3, 3), bool))
+    kept = np.zeros(n + 1, bool)
+    kept[np.unique(lab[np.repeat(np.repeat(occupied, sub, 0), sub, 1) & occ])] = True
+    occupied |= blocks(band & ~kept[lab]).any(axis=2)
+    height = np.where(occupied, blocks(np.where(occ, hgt, 0.0)).max(axis=2), 0.0)
+    return occupied, height, blocks(flo).any(axis=2), occ | ~flo
+
+
+def _rasterise_cells(tris, normals, origin, cell, shape, fc, band_top, ceiling):
+    """Per-cell (occupied, height, has_floor, in_band) of floor-shifted triangles on the
+    grid: a cell is occupied when any sample of a face in the band falls in it (in_band)
+    or the band lies inside a solid there (module docstring).
 
     normals: (T, 3) unit outward normals (already flipped for inverted meshes)."""
     h, w = shape
@@ -283,7 +322,8 @@ def _rasterise(tris, normals, origin, cell, shape, fc, band_top, ceiling):
     height = np.zeros(ncell)
     occupied = np.zeros(ncell, bool)
     if n == 0:
-        return occupied.reshape(shape), height.reshape(shape), has_floor.reshape(shape)
+        return (occupied.reshape(shape), height.reshape(shape), has_floor.reshape(shape),
+                occupied.reshape(shape))
 
     seg_start = np.searchsorted(cid, np.arange(ncell), side="left")
     seg_end = np.searchsorted(cid, np.arange(ncell), side="right")
@@ -315,7 +355,8 @@ def _rasterise(tris, normals, origin, cell, shape, fc, band_top, ceiling):
     start_i = seg_start[cells] + n_band[cells] - np.where(band_cell[cells], 1, 0)
     start_i = np.minimum(start_i, seg_end[cells] - 1)
     height[cells] = np.minimum(z[run_end[start_i]], ceiling)
-    return occupied.reshape(shape), height.reshape(shape), has_floor.reshape(shape)
+    return (occupied.reshape(shape), height.reshape(shape), has_floor.reshape(shape),
+            band_cell.reshape(shape))
 
 
 def _classify(height, occupied, has_floor, body_height, ceiling, floor_material):
@@ -328,8 +369,9 @@ def _classify(height, occupied, has_floor, body_height, ceiling, floor_material)
 
 
 def _check_options(name, cell, up_axis, body_height, floor_clearance, ceiling, level,
-                   grid, make_scene_kwargs) -> tuple:
-    """Validated (cell, axis, body_height, fc, ceiling, level, grid) of `import_mesh`."""
+                   subcells, grid, make_scene_kwargs) -> tuple:
+    """Validated (cell, axis, body_height, fc, ceiling, level, subcells, grid) of
+    `import_mesh`."""
     where = f" (mesh {name})"
     cell = _positive("cell", cell, where)
     axis = up_axis.strip().lower().removeprefix("+") if isinstance(up_axis, str) else None
@@ -348,13 +390,16 @@ def _check_options(name, cell, up_axis, body_height, floor_clearance, ceiling, l
         ceiling = _positive("ceiling", ceiling, where)
         if ceiling <= fc:
             raise SceneError(f"ceiling {ceiling} m must be above floor_clearance {fc} m{where}")
+    if not (isinstance(subcells, (int, np.integer)) and not isinstance(subcells, bool)
+            and (subcells == 1 or (subcells >= 2 and subcells % 2 == 0))):
+        raise SceneError(f"subcells must be 1 or an even number >= 2, got {subcells!r}{where}")
     if not (isinstance(level, (int, np.integer)) and not isinstance(level, bool) and level >= 0):
         raise SceneError(f"level must be a storey index >= 0 (0: the lowest), got "
                          f"{level!r}{where}")
     for k in ("cell", "origin", "ceiling"):
         if k in make_scene_kwargs:
             raise SceneError(f"from_mesh sets {k!r} itself; do not pass it{where}")
-    return cell, axis, body_height, fc, ceiling, int(level), (
+    return cell, axis, body_height, fc, ceiling, int(level), int(subcells), (
         None if grid is None else _check_grid(grid))
 
 
@@ -435,8 +480,23 @@ def _materials(material, height, occupied, has_floor, body_height, ceiling, orig
     return height, m, origin
 
 
+def _fine_collisions(scene: Scene, fine: np.ndarray, shape, sub: int, kw: dict) -> Scene:
+    """`scene` with the collision field of its blocked subcells (`scene.collision`),
+    padded as the heightfield was (centred in a fixed grid, VOID around)."""
+    gh, gw = scene.grid_shape
+    top, left = (gh - shape[0]) // 2, (gw - shape[1]) // 2
+    pad = np.ones((gh * sub, gw * sub), bool)
+    pad[top * sub:(top + shape[0]) * sub, left * sub:(left + shape[1]) * sub] = fine
+    dist = fine_obstacle_dist(pad, sub, float(scene.cell), kw.get("max_dist", DEFAULT_MAX_DIST))
+    scene = with_obstacle_dist(scene, dist)
+    if kw.get("require_start", True) and not np.asarray(scene.reachable).any():
+        raise SceneError(f"no free start position: no cell is navigable for an agent of "
+                         f"radius {float(scene.agent_radius)} m")
+    return scene
+
+
 def import_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z", level: int = 0,
-                grid: tuple[int, int] | None = None,
+                subcells: int = 2, grid: tuple[int, int] | None = None,
                 floor_clearance: float = DEFAULT_FLOOR_CLEARANCE, body_height: float = 1.5,
                 ceiling: float | None = None, material: Any = None,
                 **make_scene_kwargs: Any) -> tuple[Scene, dict]:
@@ -446,8 +506,8 @@ def import_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z", level: i
     area was inverted) and the orientation counts, ceiling (m above the floor) and
     whether it was detected, body_height, floor_clearance, grid, origin."""
     name = _describe(source)
-    cell, axis, body_height, fc, ceiling, level, grid = _check_options(
-        name, cell, up_axis, body_height, floor_clearance, ceiling, level, grid,
+    cell, axis, body_height, fc, ceiling, level, subcells, grid = _check_options(
+        name, cell, up_axis, body_height, floor_clearance, ceiling, level, subcells, grid,
         make_scene_kwargs)
     mesh, name = load_mesh(source)
     tris, normals, areas = _triangles(mesh, name, axis)
@@ -462,8 +522,8 @@ def import_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z", level: i
         detected = ceiling is not None
         ceiling = DEFAULT_CEILING if ceiling is None else ceiling
     shape, origin = _grid_frame(tris, cell, grid, name)
-    occupied, height, has_floor = _rasterise(tris, normals, origin, cell, shape, fc,
-                                             min(body_height, ceiling), ceiling)
+    occupied, height, has_floor, fine = _rasterise(tris, normals, origin, cell, shape, fc,
+                                                   min(body_height, ceiling), ceiling, subcells)
     height = np.where(occupied, height, 0.0)
     height[~occupied & ~has_floor] = ceiling  # VOID
     height, m, origin = _materials(material, height, occupied, has_floor, body_height,
@@ -471,9 +531,12 @@ def import_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z", level: i
     try:
         scene = make_scene(height, m, cell=cell, origin=tuple(float(v) for v in origin),
                            ceiling=ceiling, floor_clearance=fc, **make_scene_kwargs)
+        if fine is not None:
+            scene = _fine_collisions(scene, fine, shape, subcells, make_scene_kwargs)
     except SceneError as e:
         raise SceneError(f"{e} (mesh {name})") from None
-    info = {"source": name, "up_axis": axis, "cell": cell, "level": level,
+    info = {"source": name, "up_axis": axis, "cell": cell, "subcells": subcells,
+            "level": level,
             "levels": [{"z": round(lv.z, 6), "area": round(lv.area, 4)} for lv in levels],
             "floor_z": round(floor.z, 6), "flipped": orientation.inverted_share > 0.5,
             **orientation.summary(), "ceiling": round(float(ceiling), 6),
@@ -484,7 +547,7 @@ def import_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z", level: i
 
 
 def from_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z", level: int = 0,
-              grid: tuple[int, int] | None = None,
+              subcells: int = 2, grid: tuple[int, int] | None = None,
               floor_clearance: float = DEFAULT_FLOOR_CLEARANCE, body_height: float = 1.5,
               ceiling: float | None = None, material: Any = None,
               **make_scene_kwargs: Any) -> Scene:
@@ -505,7 +568,8 @@ def from_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z", level: int
     World x, y of the scene equal the rotated mesh's x, y; z = 0 is the detected floor.
     `import_mesh` gives the same scene with what the import decided.
     """
-    return import_mesh(source, cell=cell, up_axis=up_axis, level=level, grid=grid,
+    return import_mesh(source, cell=cell, up_axis=up_axis, level=level, subcells=subcells,
+                       grid=grid,
                        floor_clearance=floor_clearance, body_height=body_height,
                        ceiling=ceiling, material=material, **make_scene_kwargs)[0]
 
