@@ -77,10 +77,9 @@ def _overhang(mesh, points, floor, band_top):
     return out
 
 
-@pytest.mark.parametrize("name", sorted(HOMES))
-def test_depth_matches_embree_of_the_original_mesh(imported, name):
-    home, scene = HOMES[name], imported[name]
-    poses = bench_poses(scene, 24, rng=np.random.default_rng(3), jitter=0.7)
+def depth_errors(home, scene, poses: int = 24) -> np.ndarray:
+    """crjax's depth minus embree's (m) at the pixels the heightfield stands for."""
+    poses = bench_poses(scene, poses, rng=np.random.default_rng(3), jitter=0.7)
     ours = np.asarray(jax.jit(jax.vmap(make_renderer(CAM), in_axes=(None, 0)))(
         scene, jnp.asarray(poses)).depth)
     mesh = _z_up(home)
@@ -92,8 +91,13 @@ def test_depth_matches_embree_of_the_original_mesh(imported, name):
     over = _overhang(mesh, np.nan_to_num(pts.reshape(-1, 3), nan=-1e9), home.floor,
                      BODY).reshape(ref.shape)
     hit = (ref <= CAM.max_depth) & (zhit >= home.floor - 0.01) & ~over
-    err = (ours - ref)[hit]
     assert hit.mean() > 0.5
+    return (ours - ref)[hit]
+
+
+@pytest.mark.parametrize("name", sorted(HOMES))
+def test_depth_matches_embree_of_the_original_mesh(imported, name):
+    err = depth_errors(HOMES[name], imported[name])
     assert np.median(np.abs(err)) <= 0.02, np.median(np.abs(err))
     assert abs(np.median(err)) <= 0.015, np.median(err)
     assert np.mean(np.abs(err) < 0.05) >= 0.90, np.mean(np.abs(err) < 0.05)
@@ -150,15 +154,44 @@ def _walk_poses(tmp_path, scenes: dict) -> np.ndarray:
     return np.load(tmp_path / "poses.npy")
 
 
-def test_noisy_walks_keep_the_agent_radius_from_the_original_geometry(imported, tmp_path):
-    names = sorted(HOMES)
-    pose = _walk_poses(tmp_path, {n: imported[n] for n in names})
+def clearances(names, scenes: dict, tmp_path) -> dict:
+    """{name: (10^5,) distance (m) of each walk pose to the original geometry's band}."""
+    pose = _walk_poses(tmp_path, {n: scenes[n] for n in names})
+    out = {}
     for i, name in enumerate(names):
-        scene = imported[name]
-        r, fc = float(scene.agent_radius), float(scene.floor_clearance)
-        tree = cKDTree(_band_points(HOMES[name], fc, BODY))
-        d, _ = tree.query(pose[i].reshape(-1, 3)[:, :2])
+        scene = scenes[name]
+        tree = cKDTree(_band_points(HOMES[name], float(scene.floor_clearance), BODY))
+        out[name] = tree.query(pose[i].reshape(-1, 3)[:, :2])[0]
+    return out
+
+
+def test_noisy_walks_keep_the_agent_radius_from_the_original_geometry(imported, tmp_path):
+    for name, d in clearances(sorted(HOMES), imported, tmp_path).items():
+        r = float(imported[name].agent_radius)
         assert d.size == 100_000
         # the sampled sections stand for the surface to within half a 5 mm step (and the
         # 1 mm rounding)
         assert d.min() >= r - 0.003, (name, d.min())
+
+
+if __name__ == "__main__":  # the per-mesh figures: python tests/test_mesh_fidelity.py [SUBCELLS]
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    sub = int(sys.argv[1]) if len(sys.argv) > 1 else 2
+    scenes, info = {}, {}
+    for name, h in HOMES.items():
+        scenes[name], info[name] = import_mesh(h.mesh, cell=CELL, up_axis=h.up_axis,
+                                               level=h.level, grid=GRID, subcells=sub)
+    with tempfile.TemporaryDirectory() as tmp:
+        clear = clearances(sorted(HOMES), scenes, Path(tmp)) if sub > 1 else {}
+    print(f"subcells {sub}: | mesh | floor error (mm) | flipped | depth median abs error (cm) "
+          "| median signed (cm) | within 5 cm | least clearance - radius (cm) |")
+    for name in sorted(HOMES):
+        e = depth_errors(HOMES[name], scenes[name])
+        c = clear.get(name)
+        print(f"| {name} | {1e3 * (info[name]['floor_z'] - HOMES[name].floor):+.2f} | "
+              f"{info[name]['flipped']} | {100 * np.median(np.abs(e)):.2f} | "
+              f"{100 * np.median(e):+.2f} | {np.mean(np.abs(e) < 0.05):.3f} | "
+              f"{'-' if c is None else f'{100 * (c.min() - 0.18):+.2f}'} |", flush=True)
