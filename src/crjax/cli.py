@@ -181,6 +181,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fixed grid (default: the mesh's footprint)")
     q.add_argument("--level", type=int, default=0,
                    help="which storey's floor, 0 the lowest (default 0)")
+    q.add_argument("--subcells", type=int, default=2,
+                   help="judge each cell from N x N subcells (1 or even; default 2)")
     q.add_argument("--explain", action="store_true",
                    help="print what the import decided (floor, storeys, winding, ceiling)")
     q.add_argument("--force", action="store_true", help="overwrite OUT.npz")
@@ -477,7 +479,8 @@ def cmd_scene_import(args) -> int:
     _refuse_existing(args.out, args.force)
     if not args.out.endswith(".npz"):
         raise CLIError(f"output must be a .npz file, got {args.out}")
-    kw = {"cell": args.cell, "up_axis": args.up_axis, "level": args.level}
+    kw = {"cell": args.cell, "up_axis": args.up_axis, "level": args.level,
+          "subcells": args.subcells}
     if args.grid is not None:
         kw["grid"] = args.grid
     scene, info = import_mesh(args.mesh, **kw)
