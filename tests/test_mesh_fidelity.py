@@ -148,7 +148,10 @@ def _walk_poses(tmp_path, scenes: dict) -> np.ndarray:
 
     for name, scene in scenes.items():
         save_scene(scene, tmp_path / f"{name}.npz")
-    env = dict(os.environ, XLA_FLAGS=os.environ.get("XLA_FLAGS", "").replace(_FAST_COMPILE, ""))
+    env = dict(os.environ)
+    flags = " ".join(env.pop("XLA_FLAGS", "").replace(_FAST_COMPILE, "").split())
+    if flags:
+        env["XLA_FLAGS"] = flags
     subprocess.run([sys.executable, "-c", _CHILD, str(tmp_path), *scenes], env=env, check=True,
                    timeout=600)
     return np.load(tmp_path / "poses.npy")
