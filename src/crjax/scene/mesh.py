@@ -344,19 +344,25 @@ def _rasterise_cells(tris, normals, origin, cell, shape, fc, band_top, ceiling):
     solid[cid[tie_idx]] = True
     occupied = band_cell | solid
 
-    # climb each occupied column through connected samples
+    cells = np.flatnonzero(occupied)
+    start_i = seg_start[cells] + n_band[cells] - np.where(band_cell[cells], 1, 0)
+    start_i = np.minimum(start_i, seg_end[cells] - 1)
+    height[cells] = np.minimum(_climb(cid, z, nz, gap_tol)[start_i], ceiling)
+    return (occupied.reshape(shape), height.reshape(shape), has_floor.reshape(shape),
+            band_cell.reshape(shape))
+
+
+def _climb(cid, z, nz, gap_tol):
+    """For each sample (sorted by cell, then z), the height reached by climbing its
+    column through connected samples: gaps up to gap_tol, or a gap under an upward face
+    or over a downward face (inside a solid)."""
+    n = cid.size
     link = np.zeros(n, bool)
     same = cid[1:] == cid[:-1]
     gap = z[1:] - z[:-1]
     link[:-1] = same & ((gap <= gap_tol) | (nz[1:] > _NONVERTICAL) | (nz[:-1] < -_NONVERTICAL))
     idx = np.where(link, n, np.arange(n))
-    run_end = np.minimum.accumulate(idx[::-1])[::-1]
-    cells = np.flatnonzero(occupied)
-    start_i = seg_start[cells] + n_band[cells] - np.where(band_cell[cells], 1, 0)
-    start_i = np.minimum(start_i, seg_end[cells] - 1)
-    height[cells] = np.minimum(z[run_end[start_i]], ceiling)
-    return (occupied.reshape(shape), height.reshape(shape), has_floor.reshape(shape),
-            band_cell.reshape(shape))
+    return z[np.minimum.accumulate(idx[::-1])[::-1]]
 
 
 def _classify(height, occupied, has_floor, body_height, ceiling, floor_material):
