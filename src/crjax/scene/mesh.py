@@ -32,6 +32,13 @@ GLTF, PLY, STL) or a `trimesh.Trimesh` into a `Scene` heightfield:
      0.75 even with a lamp hanging above it, a wall gives the ceiling height, and a box
      hanging entirely above the band is not an obstacle.
 
+   With `subcells` > 1 (default 2) this is done on subcells of cell / subcells, and a
+   cell takes the verdict of its subcells (`_rasterise`): thick solids by a
+   bias-corrected majority, so their faces fall to the nearest cell boundary rather than
+   the outer one, thinner features wherever they enter the band. Collisions, start cells
+   and the DF ground truth then use the exact distance to the blocked subcells
+   (`crjax.scene.collision`), so they stay conservative to within one subcell.
+
    Unoccupied cells without floor (outside the mesh's footprint, holes) become VOID at
    full height. The grid is the mesh's xy bounds snapped outwards to multiples of `cell`
    plus a one-cell border, with the origin chosen so world x, y equal the rotated,
@@ -245,8 +252,8 @@ def _rasterise(tris, normals, origin, cell, shape, fc, band_top, ceiling, sub: i
     1/(2 sub) of its subcells: a face marks the whole subcell it enters), so a thick
     solid's face falls to the nearer cell boundary instead of the outer one; thinner
     features occupy every cell where a face enters the band, and so does any connected
-    piece that would otherwise occupy none. A cell's height is the highest of its occupied subcells'; it
-    has floor if any subcell has. The fourth result is the subcells an obstacle or
+    piece that would otherwise occupy none. A cell's height is the highest of its
+    occupied subcells'; it has floor if any subcell has. The fourth result is the subcells an obstacle or
     without floor ((H sub, W sub) bool; None for sub 1), for the collision field
     (`scene.collision`)."""
     from scipy import ndimage
@@ -562,7 +569,9 @@ def from_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z", level: int
     cell: cell size (m). up_axis: the mesh's up direction, one of x, y, z, -x, -y, -z
     (case-insensitive, "+" allowed; "y" for typical GLB/OBJ from Y-up tools: trimesh
     does not convert glTF's Y-up). level: which storey's floor (0, the lowest; see
-    `crjax.scene.levels`). grid: optional fixed (H, W); the mesh is
+    `crjax.scene.levels`). subcells: each cell is judged from subcells x subcells
+    subcells (1 or even; default 2; module docstring, step 4). grid: optional fixed
+    (H, W); the mesh is
     centred in it with VOID around (SceneError if its footprint does not fit).
     floor_clearance, body_height: the agent's height band (m above the floor); a cell is
     an obstacle if geometry lies in (floor_clearance, body_height]. ceiling: m above the
