@@ -216,6 +216,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="frame selection seed (default 0)")
     p.add_argument("--recalibrate", action="store_true",
                    help="choose epsilon / thresholds on val again")
+    p.add_argument("--calibration-data", default=None, metavar="OWN",
+                   help="with DATA another dataset (cross-domain): the run's own training "
+                        "dataset, whose val and train splits make the decoding choices "
+                        "(results go to WORKDIR/eval/<split>_metrics@<DATA's name>.json)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_eval)
 
@@ -368,7 +372,8 @@ def cmd_eval(args) -> int:
 
     res = evaluate_run(args.workdir, args.data, split=args.split, frames=args.frames,
                        grid=args.grid, headings=args.headings, seed=args.seed,
-                       recalibrate=args.recalibrate, progress=not args.no_progress)
+                       recalibrate=args.recalibrate, progress=not args.no_progress,
+                       calibration_data=args.calibration_data)
     print(format_table(res))
     return 0
 

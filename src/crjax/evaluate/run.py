@@ -115,6 +115,7 @@ import numpy as np
 
 from ..atomic import atomic_write_bytes
 from ..scene.core import DEFAULT_AGENT_RADIUS, distance_at, index_scene
+from . import domain
 from .baselines import depthmap_free, floorplan_df, supervised_prob_free
 from .decode import (STEP, choose_epsilon, choose_threshold, df_from_distribution,
                      df_from_regression, floorplan_from_df)
@@ -868,9 +869,13 @@ class _Totals:
 def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256,
                  grid: int | None = None,
                  headings: int = 32, seed: int = 0, recalibrate: bool = False,
-                 progress: bool = True, outputs_fn: Callable | None = None) -> dict:
+                 progress: bool = True, outputs_fn: Callable | None = None,
+                 calibration_data=None) -> dict:
     """Evaluate the latest checkpoint of the run in `workdir` on `split` of the dataset at
-    `data_dir` (see the module docstring). Returns a dict:
+    `data_dir` (see the module docstring). calibration_data: the run's own training
+    dataset, whose val and train splits make the decoding choices and the chance constant
+    when `data_dir` is another one (`evaluate.domain`: cross-domain; default: data_dir's
+    own splits). Returns a dict:
       run, task, loss, step, split, frames, grid, headings (used), seed; method
         ("Supervised", supervised runs only);
       metrics: mae, rmse, within, overestimate, count (points) and, remote and
@@ -890,8 +895,10 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256,
       calibration: epsilon / threshold and their validation scores, reused (bool);
       covered_fraction (remote, supervised: covered / all grid points of the test
         frames), points;
-      dataset_fingerprint, trained_fingerprint.
-    Also written to workdir/eval/<split>_metrics.json."""
+      dataset_fingerprint, trained_fingerprint, calibration_data (the dataset the
+      choices were made on), foreign (data_dir is not the run's training dataset).
+    Also written to workdir/eval/<split>_metrics.json (<split>_metrics@<name>.json for
+    a foreign dataset, `domain.tag`)."""
     from ..dataset import load_manifest
 
     workdir = Path(workdir)
@@ -917,12 +924,23 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256,
             raise EvalError(f"the supervised model predicts a {out_size} x {out_size} "
                             f"floorplan; evaluate it with grid={out_size} (got grid={n})")
     manifest = load_manifest(data_dir)
+    foreign = domain.foreign(manifest, record)
+    own = None if calibration_data is None else load_manifest(calibration_data)
+    if own is not None and domain.foreign(own, record):
+        raise EvalError(f"{calibration_data} is not the dataset {workdir} was trained on "
+                        f"(its fingerprint differs); pass the run's own training data")
+    why = domain.incompatibility(manifest, own, config)
+    if why:
+        raise EvalError(f"cannot evaluate {workdir} on {data_dir}: {why}")
+    suffix = f"@{domain.tag(data_dir)}" if foreign else ""
+    cal_dir = data_dir if own is None else calibration_data
 
     # calibration: reuse when made for this checkpoint and these settings
-    cal_file = workdir / EVAL_DIR / CALIBRATION_FILE
+    cal_file = workdir / EVAL_DIR / (CALIBRATION_FILE if own is not None or not foreign
+                                     else f"calibration{suffix}.json")
     want = {"version": CALIBRATION_VERSION, "step": step, "grid": n, "headings": A,
             "frames": int(frames), "seed": int(seed), "task": config.task, "loss": config.loss,
-            "dataset_fingerprint": manifest.get("fingerprint")}
+            "dataset_fingerprint": (own or manifest).get("fingerprint")}
     cal = None
     if cal_file.is_file() and not recalibrate:
         try:
@@ -934,9 +952,9 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256,
     reused = cal is not None
     if cal is None:
         cal = {"settings": want}
-        cal.update(_calibrate(config, variables, load_split_data(data_dir, "val"), n, A,
+        cal.update(_calibrate(config, variables, load_split_data(cal_dir, "val"), n, A,
                               frames, seed, outputs_fn, progress))
-        cal["chance"] = _train_mean(config, data_dir, n, seed, progress)
+        cal["chance"] = _train_mean(config, cal_dir, n, seed, progress)
         _write_json(cal_file, cal)
     cp = _score_params(cal)
     chance = float(cal["chance"]["train_mean"])
@@ -964,6 +982,7 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256,
                            "reused": reused},
            "dataset_fingerprint": manifest.get("fingerprint"),
            "trained_fingerprint": record.get("dataset_fingerprint"),
+           "calibration_data": str(cal_dir), "foreign": foreign,
            "within_m": DEFAULT_WITHIN, "step_m": STEP}
     if config.task == "supervised":
         res["method"] = SUPERVISED_METHOD
@@ -973,7 +992,7 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256,
         res.update(grid=n, headings=A)
     else:
         res.update(points=int(len(tf)))
-    _write_json(workdir / EVAL_DIR / f"{split}_metrics.json", res)
+    _write_json(workdir / EVAL_DIR / f"{split}_metrics{suffix}.json", res)
     return res
 
 

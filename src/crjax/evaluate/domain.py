@@ -1,0 +1,55 @@
+"""Evaluating a run on a dataset it was not trained on (cross-domain: other homes, imported
+scenes): `crjax eval --workdir RUN --data OTHER [--calibration-data OWN]`.
+
+What may differ is the scenes. What may not is what the labels and the ground truth mean:
+the agent (its radius and step length: the distance function is the clearance for that
+radius, in steps of that length), the turns of egocentric data (its labels are per
+action), and, where OTHER stores rendered frames, the camera. `evaluate.run` refuses
+those with the message `incompatibility` gives, naming the field.
+
+The decoding choices (epsilon, thresholds) and the chance constant are made on the val
+and train splits of OWN, the dataset the run was trained on (checked by its
+fingerprint), so the other domain's labels are never seen; without OWN they are made on
+OTHER's, as an in-domain evaluation would. A result on another dataset is written beside
+the run's own as <split>_metrics@<OTHER's directory name>.json (its calibration, when made
+on OTHER, as calibration@<name>.json), so it never replaces the in-domain result.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+AGENT_FIELDS = ("radius", "forward_m")  # what the labels and the ground truth are in
+EGO_FIELDS = ("turn_deg",)  # egocentric labels are per action
+CAMERA_FIELDS = ("width", "height", "hfov_deg", "height_m", "pitch_deg")
+
+
+def foreign(manifest: dict, record: dict) -> bool:
+    """Whether the dataset of `manifest` is not the one the run (`record`) was trained on."""
+    return manifest.get("fingerprint") != record.get("dataset_fingerprint")
+
+
+def tag(data_dir) -> str:
+    """The name a foreign dataset's results are filed under: its directory's name."""
+    return Path(data_dir).resolve().name
+
+
+def incompatibility(other: dict, own: dict | None, config) -> str | None:
+    """Why `config`'s run cannot be evaluated on the dataset of manifest `other`, or None:
+    a field the labels depend on that differs from `own` (the manifest of the run's
+    training dataset; None: only what the run's config fixes is compared)."""
+    oc = other.get("config") or {}
+    ref = (own or {}).get("config") or {}
+    fields = AGENT_FIELDS + (EGO_FIELDS if config.task == "egocentric" else ())
+    for field in fields if own is not None else ():
+        a, b = (oc.get("agent") or {}).get(field), (ref.get("agent") or {}).get(field)
+        if a != b:
+            return (f"the dataset's agent {field} is {a}, the run's training data's {b}: "
+                    "its labels and ground truth mean something else")
+    if other.get("images"):
+        cam = oc.get("camera") or {}
+        for field in CAMERA_FIELDS:
+            want = getattr(config.camera, field)
+            if cam.get(field) != want:
+                return (f"the dataset's stored frames were rendered with camera {field} = "
+                        f"{cam.get(field)}, the run's camera has {want}")
+    return None

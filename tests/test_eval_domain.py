@@ -1,0 +1,59 @@
+"""Cross-domain evaluation (`evaluate.domain`): a run evaluated on homes it was not trained
+on, with its decoding choices made on its own data, filed beside its own result; and the
+datasets it must refuse."""
+import json
+import shutil
+
+import pytest
+
+from helpers import eval_data, shared_remote_run
+from crjax import dataset
+from crjax.config import AgentConfig, WalkConfig
+from crjax.evaluate.run import EvalError, evaluate_run
+
+EVAL = dict(frames=4, grid=8, headings=2, progress=False)
+
+
+@pytest.fixture(scope="module")
+def run_and_data(tmp_path_factory):
+    own = eval_data(tmp_path_factory)
+    run = tmp_path_factory.mktemp("domain") / "run"
+    shutil.copytree(shared_remote_run(tmp_path_factory), run)
+    other = tmp_path_factory.mktemp("domain") / "compact_homes"
+    dataset.generate(other, splits={"train": 1, "val": 1, "test": 1}, grid=(96, 96),
+                     config=WalkConfig(steps=120, walks_per_scene=2), homes="compact",
+                     progress=False)
+    return run, own, other
+
+
+def test_foreign_test_split_scored_with_the_runs_own_choices(run_and_data):
+    run, own, other = run_and_data
+    home = evaluate_run(run, own, **EVAL)
+    away = evaluate_run(run, other, calibration_data=own, **EVAL)
+    assert not home["foreign"] and away["foreign"]
+    # the choices and the chance constant come from the run's own data: the same as at home
+    assert away["calibration"]["reused"]
+    assert away["calibration"]["epsilon"] == home["calibration"]["epsilon"]
+    assert away["chance"]["train_mean"] == home["chance"]["train_mean"]
+    assert away["dataset_fingerprint"] != home["dataset_fingerprint"]
+    # filed beside the run's own result, which stays
+    kept = json.loads((run / "eval" / "test_metrics.json").read_text())
+    assert kept["dataset_fingerprint"] == home["dataset_fingerprint"]
+    saved = json.loads((run / "eval" / "test_metrics@compact_homes.json").read_text())
+    assert saved["metrics"]["mae"] == away["metrics"]["mae"]
+    # without the run's own data the choices are made on the other dataset's splits
+    alone = evaluate_run(run, other, **EVAL)
+    assert not alone["calibration"]["reused"] and alone["calibration_data"] == str(other)
+    assert (run / "eval" / "calibration@compact_homes.json").is_file()
+
+
+def test_refuses_another_agent_and_a_wrong_own_dataset(run_and_data, tmp_path):
+    run, own, other = run_and_data
+    wide = tmp_path / "wide_agent"
+    dataset.generate(wide, splits={"train": 1, "val": 1, "test": 1}, grid=(96, 96),
+                     config=WalkConfig(steps=120, walks_per_scene=2,
+                                       agent=AgentConfig(radius=0.25)), progress=False)
+    with pytest.raises(EvalError, match="agent radius is 0.25, the run's training data's 0.18"):
+        evaluate_run(run, wide, calibration_data=own, **EVAL)
+    with pytest.raises(EvalError, match="not the dataset .* was trained on"):
+        evaluate_run(run, wide, calibration_data=other, **EVAL)
