@@ -11,8 +11,10 @@ The decoding choices (epsilon, thresholds) and the chance constant are made on t
 and train splits of OWN, the dataset the run was trained on (checked by its
 fingerprint), so the other domain's labels are never seen; without OWN they are made on
 OTHER's, as an in-domain evaluation would. A result on another dataset is written beside
-the run's own as <split>_metrics@<OTHER's directory name>.json (its calibration, when made
-on OTHER, as calibration@<name>.json), so it never replaces the in-domain result.
+the run's own, as <split>_metrics@<OTHER's directory name>.json (its calibration as
+calibration@<name>.json), or with OWN's choices <split>_metrics@<name>_choices@<OWN's
+name>.json (the calibration is the run's own, calibration.json), so it never replaces
+the in-domain result.
 """
 from __future__ import annotations
 
@@ -31,6 +33,13 @@ def foreign(manifest: dict, record: dict) -> bool:
 def tag(data_dir) -> str:
     """The name a foreign dataset's results are filed under: its directory's name."""
     return Path(data_dir).resolve().name
+
+
+def suffix(data_dir, calibration_data=None) -> str:
+    """What a foreign dataset's result file names carry: @<its name>, and
+    _choices@<own name> when the choices were made on the run's own data."""
+    own = "" if calibration_data is None else f"_choices@{tag(calibration_data)}"
+    return f"@{tag(data_dir)}{own}"
 
 
 def incompatibility(other: dict, own: dict | None, config) -> str | None:

@@ -897,8 +897,8 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256,
         frames), points;
       dataset_fingerprint, trained_fingerprint, calibration_data (the dataset the
       choices were made on), foreign (data_dir is not the run's training dataset).
-    Also written to workdir/eval/<split>_metrics.json (<split>_metrics@<name>.json for
-    a foreign dataset, `domain.tag`)."""
+    Also written to workdir/eval/<split>_metrics.json (for a foreign dataset
+    <split>_metrics@<name>[_choices@<own name>].json, `domain.suffix`)."""
     from ..dataset import load_manifest
 
     workdir = Path(workdir)
@@ -932,7 +932,7 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256,
     why = domain.incompatibility(manifest, own, config)
     if why:
         raise EvalError(f"cannot evaluate {workdir} on {data_dir}: {why}")
-    suffix = f"@{domain.tag(data_dir)}" if foreign else ""
+    suffix = domain.suffix(data_dir, calibration_data) if foreign else ""
     cal_dir = data_dir if own is None else calibration_data
 
     # calibration: reuse when made for this checkpoint and these settings
