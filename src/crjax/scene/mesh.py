@@ -416,15 +416,16 @@ def _check_options(name, cell, up_axis, body_height, floor_clearance, ceiling, l
         None if grid is None else _check_grid(grid))
 
 
-def _triangles(mesh, name: str, axis: str):
-    """(tris (T, 3, 3) rotated so `axis` is +z, normals from the winding, areas)."""
+def _triangles(mesh, name: str, axis: str, scale: float = 1.0):
+    """(tris (T, 3, 3) scaled by `scale` (to metres) and rotated so `axis` is +z, normals
+    from the winding, areas)."""
     verts = np.asarray(mesh.vertices, np.float64)
     faces = np.asarray(mesh.faces, np.int64)
     if not np.all(np.isfinite(verts)):
         raise SceneError(f"mesh {name} has NaN or infinite vertex coordinates")
     if faces.min() < 0 or faces.max() >= len(verts):
         raise SceneError(f"mesh {name} has face indices outside its vertex list")
-    tris = (verts @ _UP_ROTATIONS[axis].T)[faces]
+    tris = (scale * verts @ _UP_ROTATIONS[axis].T)[faces]
     cr = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     dbl = np.linalg.norm(cr, axis=1)
     if not np.any(dbl > 0):
@@ -509,7 +510,7 @@ def _fine_collisions(scene: Scene, fine: np.ndarray, shape, sub: int, kw: dict) 
 
 
 def import_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z", level: int = 0,
-                subcells: int = 2, grid: tuple[int, int] | None = None,
+                subcells: int = 2, scale: float = 1.0, grid: tuple[int, int] | None = None,
                 floor_clearance: float = DEFAULT_FLOOR_CLEARANCE, body_height: float = 1.5,
                 ceiling: float | None = None, material: Any = None,
                 **make_scene_kwargs: Any) -> tuple[Scene, dict]:
@@ -522,8 +523,9 @@ def import_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z", level: i
     cell, axis, body_height, fc, ceiling, level, subcells, grid = _check_options(
         name, cell, up_axis, body_height, floor_clearance, ceiling, level, subcells, grid,
         make_scene_kwargs)
+    scale = _positive("scale", scale, f" (mesh {name})")
     mesh, name = load_mesh(source)
-    tris, normals, areas = _triangles(mesh, name, axis)
+    tris, normals, areas = _triangles(mesh, name, axis, scale)
     orientation = orient(tris, normals, areas)
     levels, floor = _pick_floor(tris, orientation, areas, body_height, level, name, up_axis)
     normals = turn_floor_up(tris, orientation, floor.z)
@@ -548,7 +550,8 @@ def import_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z", level: i
             scene = _fine_collisions(scene, fine, shape, subcells, make_scene_kwargs)
     except SceneError as e:
         raise SceneError(f"{e} (mesh {name})") from None
-    info = {"source": name, "up_axis": axis, "cell": cell, "subcells": subcells,
+    info = {"source": name, "up_axis": axis, "scale": scale, "cell": cell,
+            "subcells": subcells,
             "level": level,
             "levels": [{"z": round(lv.z, 6), "area": round(lv.area, 4)} for lv in levels],
             "floor_z": round(floor.z, 6), "flipped": orientation.inverted_share > 0.5,
@@ -581,7 +584,8 @@ def from_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z", level: int
     open-floor cells (obstacles classified as for None) or an int array of the final grid
     shape. Other keywords go to `make_scene` (agent_radius, max_dist, require_start).
     World x, y of the scene equal the rotated mesh's x, y; z = 0 is the detected floor.
-    `import_mesh` gives the same scene with what the import decided.
+    `import_mesh` gives the same scene with what the import decided, and takes `scale`
+    (the factor from the file's units to metres).
     """
     return import_mesh(source, cell=cell, up_axis=up_axis, level=level, subcells=subcells,
                        grid=grid,
