@@ -42,11 +42,12 @@ def test_foreign_test_split_scored_with_the_runs_own_choices(run_and_data):
     saved = json.loads((run / "eval" / f"test_metrics@compact_homes_choices@{own.name}.json")
                        .read_text())
     assert saved["metrics"]["mae"] == away["metrics"]["mae"]
-    # without the run's own data the choices are made on the other dataset's splits
+    # without the run's own data: the plain evaluation, choices made on the other
+    # dataset's splits, and the run's result (as the suite scores its noise-free runs)
     alone = evaluate_run(run, other, **EVAL)
     assert not alone["calibration"]["reused"] and alone["calibration_data"] == str(other)
-    assert (run / "eval" / "calibration@compact_homes.json").is_file()
-    assert (run / "eval" / "test_metrics@compact_homes.json").is_file()
+    kept = json.loads((run / "eval" / "test_metrics.json").read_text())
+    assert kept["dataset_fingerprint"] == alone["dataset_fingerprint"]
 
 
 def test_refuses_another_agent_and_a_wrong_own_dataset(run_and_data, tmp_path):

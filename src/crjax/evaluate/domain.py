@@ -9,12 +9,11 @@ those with the message `incompatibility` gives, naming the field.
 
 The decoding choices (epsilon, thresholds) and the chance constant are made on the val
 and train splits of OWN, the dataset the run was trained on (checked by its
-fingerprint), so the other domain's labels are never seen; without OWN they are made on
-OTHER's, as an in-domain evaluation would. A result on another dataset is written beside
-the run's own, as <split>_metrics@<OTHER's directory name>.json (its calibration as
-calibration@<name>.json), or with OWN's choices <split>_metrics@<name>_choices@<OWN's
-name>.json (the calibration is the run's own, calibration.json), so it never replaces
-the in-domain result.
+fingerprint), so the other domain's labels are never seen, and the result is written
+beside the run's own as <split>_metrics@<OTHER's directory name>_choices@<OWN's
+name>.json, so it never replaces the in-domain result. Without OWN the evaluation is the
+plain one: choices made on OTHER's splits, the result in <split>_metrics.json (the paper
+suite scores its noise-free runs that way on the noisy test frames).
 """
 from __future__ import annotations
 
@@ -35,11 +34,10 @@ def tag(data_dir) -> str:
     return Path(data_dir).resolve().name
 
 
-def suffix(data_dir, calibration_data=None) -> str:
-    """What a foreign dataset's result file names carry: @<its name>, and
-    _choices@<own name> when the choices were made on the run's own data."""
-    own = "" if calibration_data is None else f"_choices@{tag(calibration_data)}"
-    return f"@{tag(data_dir)}{own}"
+def suffix(data_dir, calibration_data) -> str:
+    """What a cross-domain result's file name carries: @<its dataset's name>_choices@<the
+    run's own dataset's name>."""
+    return f"@{tag(data_dir)}_choices@{tag(calibration_data)}"
 
 
 def incompatibility(other: dict, own: dict | None, config) -> str | None:

@@ -897,8 +897,8 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256,
         frames), points;
       dataset_fingerprint, trained_fingerprint, calibration_data (the dataset the
       choices were made on), foreign (data_dir is not the run's training dataset).
-    Also written to workdir/eval/<split>_metrics.json (for a foreign dataset
-    <split>_metrics@<name>[_choices@<own name>].json, `domain.suffix`)."""
+    Also written to workdir/eval/<split>_metrics.json (cross-domain, with
+    calibration_data: <split>_metrics@<name>_choices@<own name>.json, `domain.suffix`)."""
     from ..dataset import load_manifest
 
     workdir = Path(workdir)
@@ -932,12 +932,14 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256,
     why = domain.incompatibility(manifest, own, config)
     if why:
         raise EvalError(f"cannot evaluate {workdir} on {data_dir}: {why}")
-    suffix = domain.suffix(data_dir, calibration_data) if foreign else ""
+    # only a cross-domain result (choices from the run's own data) is filed apart; a
+    # plain evaluation on another dataset (the suite scores its noise-free runs on the
+    # noisy test frames) is the run's result, as before
+    suffix = domain.suffix(data_dir, calibration_data) if foreign and own is not None else ""
     cal_dir = data_dir if own is None else calibration_data
 
     # calibration: reuse when made for this checkpoint and these settings
-    cal_file = workdir / EVAL_DIR / (CALIBRATION_FILE if own is not None or not foreign
-                                     else f"calibration{suffix}.json")
+    cal_file = workdir / EVAL_DIR / CALIBRATION_FILE
     want = {"version": CALIBRATION_VERSION, "step": step, "grid": n, "headings": A,
             "frames": int(frames), "seed": int(seed), "task": config.task, "loss": config.loss,
             "dataset_fingerprint": (own or manifest).get("fingerprint")}
