@@ -101,3 +101,42 @@ def test_scale_turns_centimetres_into_metres():
     b, ib = import_mesh(cm, cell=0.05, scale=0.01)
     np.testing.assert_array_equal(np.asarray(a.height), np.asarray(b.height))
     assert ib["floor_z"] == pytest.approx(ia["floor_z"], abs=1e-6) and ib["scale"] == 0.01
+
+
+def test_fit_scene_keeps_the_world_and_the_collision_field(folder):
+    from crjax.scene.core import distance_at, make_scene
+    from crjax.dataset import load_scene_source
+    from crjax.scene.sources import fit_scene
+
+    specs = {s.name: s for s in read(folder)}
+    imported = load_scene_source(specs["flat_a"], agent_radius=0.18)
+    h, w = imported.grid_shape
+    fitted = fit_scene(imported, (h + 9, w + 4), "flat_a")
+    rng = np.random.default_rng(0)
+    xy = np.stack([rng.uniform(0.2, 7.8, 500), rng.uniform(0.2, 5.8, 500)], 1)
+    np.testing.assert_allclose(np.asarray(distance_at(fitted, xy, 0.0)),
+                               np.asarray(distance_at(imported, xy, 0.0)), atol=1e-6)
+    assert int(np.asarray(fitted.reachable).sum()) == int(np.asarray(imported.reachable).sum())
+    # a plain heightfield: the pasted field is the one make_scene computes on the padded grid
+    hf = np.zeros((40, 30))
+    hf[10:14, 5:25] = 1.0
+    small = make_scene(hf, cell=0.05, origin=(1.0, 2.0))
+    big = fit_scene(small, (47, 41), "box")
+    pad = np.full((47, 41), float(small.ceiling))
+    pad[3:43, 5:35] = np.asarray(small.height)
+    ref = make_scene(pad, cell=0.05, origin=(1.0 - 5 * 0.05, 2.0 - 3 * 0.05))
+    np.testing.assert_allclose(np.asarray(big.obstacle_dist), np.asarray(ref.obstacle_dist),
+                               atol=1e-5)
+    np.testing.assert_allclose(np.asarray(big.origin), np.asarray(ref.origin), atol=1e-6)
+    with pytest.raises(SceneError, match="scene box needs a grid of at least 40x30 cells"):
+        fit_scene(small, (39, 60), "box")
+
+
+def test_unloadable_scene_files_are_named(tmp_path):
+    from crjax.dataset import load_scene_source
+
+    bad = tmp_path / "broken.npz"
+    bad.write_bytes(b"not a zip")
+    [spec] = read(tmp_path)
+    with pytest.raises(SceneError, match="scene broken: cannot load"):
+        load_scene_source(spec, agent_radius=0.18)

@@ -254,6 +254,27 @@ def load_scene(path: str | os.PathLike) -> Scene:
         return scene_from_arrays({k: z[k] for k in z.files})
 
 
+def load_scene_source(spec, *, agent_radius: float) -> Scene:
+    """The scene of one `scene.sources.SceneSource` at its own footprint: a mesh imported
+    with its settings (`scene.mesh.import_mesh`), a scene .npz loaded (`load_scene`)."""
+    from .scene.core import SceneError
+    from .scene.mesh import import_mesh
+    from .scene.sources import SCENE_SUFFIX
+
+    if spec.path.suffix.lower() == SCENE_SUFFIX:
+        try:
+            return load_scene(spec.path)
+        except Exception as e:  # a damaged or foreign .npz
+            raise SceneError(f"scene {spec.name}: cannot load {spec.path}: {e}") from None
+    st = spec.settings
+    try:
+        return import_mesh(spec.path, cell=st["cell"], up_axis=st["up_axis"],
+                           level=st["level"], subcells=st["subcells"], scale=st["scale"],
+                           agent_radius=agent_radius)[0]
+    except SceneError as e:
+        raise SceneError(f"scene {spec.name}: {e}") from None
+
+
 # ------------------------------------------------------------------ rendering
 _RENDER_CACHE: dict = {}
 

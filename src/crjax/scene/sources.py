@@ -4,6 +4,9 @@ CSV) naming each scene with its import settings and, optionally, its split.
 
     specs = sources.read("my_homes/")                       # or "homes.json", "homes.csv"
     [(s.name, s.split, s.settings, s.sha256) for s in specs]
+    scenes = [dataset.load_scene_source(s, agent_radius=0.18) for s in specs]
+    grid = max(sc.grid_shape[0] for sc in scenes), max(sc.grid_shape[1] for sc in scenes)
+    scenes = [fit_scene(sc, grid, s.name) for sc, s in zip(scenes, specs)]  # one grid
 
 A list file's entries (a JSON list of objects, or {"scenes": [...]}; a CSV with a header
 row) name a `file` (relative to the list file) and may give `name` (default the file's
@@ -20,7 +23,7 @@ import hashlib
 import json
 from pathlib import Path
 
-from .core import SceneError
+from .core import Scene, SceneError
 from .mesh import MESH_SUFFIXES, UP_AXES
 
 SCENE_SUFFIX = ".npz"
@@ -167,3 +170,33 @@ def require_splits(specs, needed=("train",)) -> None:
             raise SceneError(f"no scene is in the {split} split ({len(specs)} scenes: "
                              f"{', '.join(sorted(have)) or 'none'}); assign some in a list "
                              "file or change --val-frac / --test-frac")
+
+
+def fit_scene(scene: Scene, grid: tuple[int, int], name: str) -> Scene:
+    """`scene` centred in a `grid` (H, W) of cells, VOID at full height around it, world
+    positions and its collision field kept. Refuses a scene larger than the grid, naming
+    it and the grid it needs."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    from .collision import with_obstacle_dist
+    from .core import fit_to_grid, make_scene
+
+    h, w = scene.grid_shape
+    gh, gw = grid
+    if h > gh or w > gw:
+        raise SceneError(f"scene {name} needs a grid of at least {h}x{w} cells, larger than "
+                         f"the dataset's {gh}x{gw}; use a larger --grid")
+    ceiling = float(scene.ceiling)
+    hp, mp = fit_to_grid(np.asarray(scene.height), np.asarray(scene.material), grid,
+                         ceiling=ceiling)
+    top, left = (gh - h) // 2, (gw - w) // 2
+    cell = float(scene.cell)
+    origin = np.asarray(scene.origin, np.float64) - cell * np.array([left, top])
+    out = make_scene(hp, mp, cell=cell, origin=tuple(float(v) for v in origin),
+                     ceiling=ceiling, floor_clearance=float(scene.floor_clearance),
+                     agent_radius=float(scene.agent_radius), require_start=False)
+    dist = np.zeros((2 * gh + 1, 2 * gw + 1), np.float32)
+    dist[2 * top:2 * (top + h) + 1, 2 * left:2 * (left + w) + 1] = np.asarray(
+        scene.obstacle_dist)
+    return with_obstacle_dist(out, jnp.asarray(dist))
