@@ -49,16 +49,9 @@ def _embree_depth(mesh, poses, z):
         multiple_hits=False)
     t = np.full(len(d), np.inf)
     t[ray] = np.einsum("ij,ij->i", loc - org[ray], d[ray]) / np.einsum("ij,ij->i", d[ray], d[ray])
-    zhit = np.full(len(d), np.nan)
-    zhit[ray] = loc[:, 2]
-    return t.reshape(dirs.shape[:3]), zhit.reshape(dirs.shape[:3]), _hits(loc, ray, len(d))
-
-
-def _hits(loc, ray, n):
-    """(n, 3) hit points, NaN where a ray hit nothing."""
-    out = np.full((n, 3), np.nan)
-    out[ray] = loc
-    return out
+    pts = np.full((len(d), 3), np.nan)  # hit points, NaN where a ray hit nothing
+    pts[ray] = loc
+    return t.reshape(dirs.shape[:3]), pts.reshape(dirs.shape[:3] + (3,))
 
 
 def _overhang(mesh, points, floor, band_top):
@@ -83,14 +76,14 @@ def depth_errors(home, scene, poses: int = 24) -> np.ndarray:
     ours = np.asarray(jax.jit(jax.vmap(make_renderer(CAM), in_axes=(None, 0)))(
         scene, jnp.asarray(poses)).depth)
     mesh = _z_up(home)
-    ref, zhit, pts = _embree_depth(mesh, poses, home.floor + CAM.height_m)
+    ref, pts = _embree_depth(mesh, poses, home.floor + CAM.height_m)
     # misses (no ceiling in most homes) say nothing, and neither do what lies below the
     # floor (the upper storey's stairwell: a heightfield holds no way down, so the
     # importer walls a hole off as VOID) and overhangs above the body band (a
     # heightfield cannot hold them; they are not obstacles)
     over = _overhang(mesh, np.nan_to_num(pts.reshape(-1, 3), nan=-1e9), home.floor,
                      BODY).reshape(ref.shape)
-    hit = (ref <= CAM.max_depth) & (zhit >= home.floor - 0.01) & ~over
+    hit = (ref <= CAM.max_depth) & (pts[..., 2] >= home.floor - 0.01) & ~over
     assert hit.mean() > 0.5
     return (ours - ref)[hit]
 

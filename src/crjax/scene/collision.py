@@ -21,6 +21,13 @@ from scipy import ndimage
 from .core import Scene, SceneError
 
 
+def valid_subcells(sub) -> bool:
+    """Whether `sub` subcells per cell side are allowed: 1 (no subcells) or an even number
+    (so the half-cell lattice lies on subcell corners)."""
+    return (isinstance(sub, (int, np.integer)) and not isinstance(sub, bool)
+            and (sub == 1 or (sub >= 2 and sub % 2 == 0)))
+
+
 def fine_obstacle_dist(fine: np.ndarray, sub: int, cell: float, max_dist: float) -> np.ndarray:
     """(2H+1, 2W+1) float32 m: from each half-cell lattice vertex of an H x W grid to the
     nearest True subcell of `fine` ((H sub, W sub) bool, sub even; the grid's outer ring
@@ -29,7 +36,7 @@ def fine_obstacle_dist(fine: np.ndarray, sub: int, cell: float, max_dist: float)
     The nearest point of a union of lattice squares to a lattice vertex is a lattice
     vertex, so the exact distance is the distance transform over the subcell corners."""
     fine = np.asarray(fine, bool)
-    if sub < 2 or sub % 2 or fine.shape[0] % sub or fine.shape[1] % sub:
+    if sub < 2 or not valid_subcells(sub) or fine.shape[0] % sub or fine.shape[1] % sub:
         raise SceneError(f"subcells must be an even number dividing the fine mask {fine.shape}, "
                          f"got {sub}")
     fine = fine.copy()

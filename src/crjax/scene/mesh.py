@@ -55,7 +55,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from . import materials as mat
-from .collision import fine_obstacle_dist, with_obstacle_dist
+from .collision import fine_obstacle_dist, valid_subcells, with_obstacle_dist
 from .core import (DEFAULT_CEILING, DEFAULT_FLOOR_CLEARANCE, DEFAULT_MAX_DIST, Scene,
                    SceneError, fit_to_grid, make_scene)
 from .levels import Level, find_ceiling, floor_levels, orient, turn_floor_up
@@ -403,8 +403,7 @@ def _check_options(name, cell, up_axis, body_height, floor_clearance, ceiling, l
         ceiling = _positive("ceiling", ceiling, where)
         if ceiling <= fc:
             raise SceneError(f"ceiling {ceiling} m must be above floor_clearance {fc} m{where}")
-    if not (isinstance(subcells, (int, np.integer)) and not isinstance(subcells, bool)
-            and (subcells == 1 or (subcells >= 2 and subcells % 2 == 0))):
+    if not valid_subcells(subcells):
         raise SceneError(f"subcells must be 1 or an even number >= 2, got {subcells!r}{where}")
     if not (isinstance(level, (int, np.integer)) and not isinstance(level, bool) and level >= 0):
         raise SceneError(f"level must be a storey index >= 0 (0: the lowest), got "

@@ -23,6 +23,7 @@ import hashlib
 import json
 from pathlib import Path
 
+from .collision import valid_subcells
 from .core import Scene, SceneError
 from .mesh import MESH_SUFFIXES, UP_AXES
 
@@ -83,8 +84,7 @@ def _settings(raw: dict, where: str, is_mesh: bool) -> dict:
     for k in ("cell", "scale"):
         if not out[k] > 0:
             raise SceneError(f"{where}: {k} must be a positive number, got {given[k]!r}")
-    if out["level"] < 0 or not (out["subcells"] == 1 or
-                                (out["subcells"] >= 2 and out["subcells"] % 2 == 0)):
+    if out["level"] < 0 or not valid_subcells(out["subcells"]):
         raise SceneError(f"{where}: level must be >= 0 and subcells 1 or even, got "
                          f"level {out['level']}, subcells {out['subcells']}")
     return out
@@ -176,7 +176,6 @@ def fit_scene(scene: Scene, grid: tuple[int, int], name: str) -> Scene:
     """`scene` centred in a `grid` (H, W) of cells, VOID at full height around it, world
     positions and its collision field kept. Refuses a scene larger than the grid, naming
     it and the grid it needs."""
-    import jax.numpy as jnp
     import numpy as np
 
     from .collision import with_obstacle_dist
@@ -199,4 +198,4 @@ def fit_scene(scene: Scene, grid: tuple[int, int], name: str) -> Scene:
     dist = np.zeros((2 * gh + 1, 2 * gw + 1), np.float32)
     dist[2 * top:2 * (top + h) + 1, 2 * left:2 * (left + w) + 1] = np.asarray(
         scene.obstacle_dist)
-    return with_obstacle_dist(out, jnp.asarray(dist))
+    return with_obstacle_dist(out, dist)
