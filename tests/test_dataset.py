@@ -209,11 +209,11 @@ def test_kill9_mid_write_leaves_no_partial_file_and_resumes(ref, tmp_path, monke
         import jax
         jax.config.update("jax_compilation_cache_dir", {str(cache)!r})
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-        from crjax import dataset
+        from crjax import atomic, dataset
         from crjax.config import WalkConfig
-        orig = dataset._atomic_write
+        orig = atomic.atomic_write
         n = [0]
-        def atomic(path, write):
+        def atomic_npz(path, write):  # write_npz's atomic write (crjax.atomic)
             if path.suffix != ".npz":
                 return orig(path, write)
             n[0] += 1
@@ -224,7 +224,7 @@ def test_kill9_mid_write_leaves_no_partial_file_and_resumes(ref, tmp_path, monke
                 f.flush()
                 os.kill(os.getpid(), signal.SIGKILL)
             return orig(path, half)
-        dataset._atomic_write = atomic
+        atomic.atomic_write = atomic_npz
         dataset.generate({str(out)!r}, splits={SPLITS!r}, grid={GRID!r},
                          config=WalkConfig(steps=30, walks_per_scene=3), progress=False,
                          scenes_per_chunk={SPC})

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from home_meshes import corpus
-from crjax.dataset import save_scene
+from crjax.scene.files import save_scene
 from crjax.scene import SceneError
 from crjax.scene.mesh import import_mesh
 from crjax.scene.sources import DEFAULTS, assign_split, read, require_splits
@@ -105,11 +105,11 @@ def test_scale_turns_centimetres_into_metres():
 
 def test_fit_scene_keeps_the_world_and_the_collision_field(folder):
     from crjax.scene.core import distance_at, make_scene
-    from crjax.dataset import load_scene_source
+    from crjax.dataset_scenes import own_scene
     from crjax.scene.sources import fit_scene
 
     specs = {s.name: s for s in read(folder)}
-    imported = load_scene_source(specs["flat_a"], agent_radius=0.18)
+    imported = own_scene(specs["flat_a"], cell=0.05, agent_radius=0.18)
     h, w = imported.grid_shape
     fitted = fit_scene(imported, (h + 9, w + 4), "flat_a")
     rng = np.random.default_rng(0)
@@ -133,10 +133,10 @@ def test_fit_scene_keeps_the_world_and_the_collision_field(folder):
 
 
 def test_unloadable_scene_files_are_named(tmp_path):
-    from crjax.dataset import load_scene_source
+    from crjax.dataset_scenes import own_scene
 
     bad = tmp_path / "broken.npz"
     bad.write_bytes(b"not a zip")
     [spec] = read(tmp_path)
     with pytest.raises(SceneError, match="scene broken: cannot load"):
-        load_scene_source(spec, agent_radius=0.18)
+        own_scene(spec, cell=0.05, agent_radius=0.18)

@@ -101,15 +101,17 @@ import zipfile
 import zlib
 from pathlib import Path
 
-from .atomic import TMP_PREFIX as _TMP_PREFIX
-from .atomic import atomic_write as _atomic_write
 from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from .atomic import TMP_PREFIX as _TMP_PREFIX
+from .atomic import atomic_write as _atomic_write
+from .atomic import write_npz
 from .config import WalkConfig
-from .scene.collision import with_obstacle_dist
-from .scene.core import DEFAULT_MAX_DIST, Scene, make_scene, stack_scenes
+from .scene.core import DEFAULT_MAX_DIST, Scene, stack_scenes
+from .scene.files import (COLLISION_KEY, INFO_KEY, load_scene, load_scene_info,  # noqa: F401
+                          save_scene, scene_arrays, scene_from_arrays)
 
 FORMAT_NAME = "crjax-dataset"
 FORMAT_VERSION = 1
@@ -122,9 +124,6 @@ DEFAULT_CELL = 0.05
 DEPTH_DTYPE = "float16"
 DEFAULT_HOMES = "gibson"  # == crjax.scene.procedural.DEFAULT_HOMES
 LEGACY_HOMES = "compact"  # the homes of datasets whose manifest names no preset
-INFO_KEY = "import_info"  # the .npz entry holding what `import_mesh` decided (JSON)
-COLLISION_KEY = "obstacle_dist"  # a scene file's collision field, kept as it was made
-_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 
 SCENE_KEYS = ("scene_seed", "height", "material", "cell", "origin", "ceiling",
               "floor_clearance", "agent_radius", "max_dist")
@@ -137,32 +136,8 @@ class DatasetError(ValueError):
 
 
 # ------------------------------------------------------------------ file writing
-# (atomic writes live in crjax.atomic, shared with plots, scene export and the bench)
-
-
-def write_npz(path: str | os.PathLike, arrays: Mapping[str, Any], *,
-              compress: bool = True) -> None:
-    """Write `arrays` as a `.npz` atomically, with fixed zip metadata so that the same
-    arrays (names, order, dtypes, values) always give the same bytes. `np.load` reads it."""
-    def write(f):
-        ctype = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
-        with zipfile.ZipFile(f, "w", compression=ctype, allowZip64=True) as zf:
-            for name, value in arrays.items():
-                arr = np.asarray(value)  # (np.ascontiguousarray would make 0-d arrays 1-d)
-                if not arr.flags.c_contiguous:
-                    arr = arr.copy(order="C")
-                if arr.dtype.hasobject:
-                    raise DatasetError(f"array {name!r} has dtype object; not storable")
-                info = zipfile.ZipInfo(name + ".npy", date_time=_ZIP_TIME)
-                info.compress_type = ctype
-                info.create_system = 3
-                info.external_attr = 0o100644 << 16
-                with zf.open(info, "w", force_zip64=arr.nbytes > (1 << 30)) as out:
-                    np.lib.format.write_array(out, arr, allow_pickle=False)
-
-    _atomic_write(Path(path), write)
-
-
+# (atomic writes and `write_npz` live in crjax.atomic, shared with scene files, plots,
+# scene export and the bench)
 def _write_text(path: Path, text: str) -> None:
     _atomic_write(path, lambda f: f.write(text.encode("utf-8")))
 
@@ -179,100 +154,14 @@ def sha256_file(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
-# ------------------------------------------------------------------ scenes <-> arrays
-def scene_arrays(scene: Scene, *, max_dist: float = DEFAULT_MAX_DIST) -> dict[str, np.ndarray]:
-    """The arrays that rebuild an unbatched `scene` exactly with `make_scene`."""
-    return {
-        "height": np.asarray(scene.height, np.float32),
-        "material": np.asarray(scene.material).astype(np.int8),
-        "cell": np.asarray(scene.cell, np.float32),
-        "origin": np.asarray(scene.origin, np.float32).reshape(2),
-        "ceiling": np.asarray(scene.ceiling, np.float32),
-        "floor_clearance": np.asarray(scene.floor_clearance, np.float32),
-        "agent_radius": np.asarray(scene.agent_radius, np.float32),
-        "max_dist": np.asarray(max_dist, np.float32),
-    }
-
-
-def scene_from_arrays(a: Mapping[str, Any], i: int | None = None) -> Scene:
-    """Rebuild one scene with `make_scene` from `scene_arrays`-style arrays (entry `i` of
-    stacked arrays when `i` is given). The distance field and start cells are
-    recomputed (deterministic, exact)."""
-    def get(k, default=None):
-        if k not in a:
-            if default is None:
-                raise DatasetError(f"scene arrays lack {k!r}")
-            return default
-        v = np.asarray(a[k])
-        return v[i] if i is not None else v
-
-    scene = make_scene(get("height"), get("material").astype(np.int32),
-                       cell=float(get("cell")), origin=tuple(float(v) for v in get("origin")),
-                       ceiling=float(get("ceiling")),
-                       floor_clearance=float(get("floor_clearance")),
-                       agent_radius=float(get("agent_radius")),
-                       max_dist=float(get("max_dist", np.float32(DEFAULT_MAX_DIST))),
-                       require_start=False)
-    if COLLISION_KEY in a:  # a collision field of its own (`scene.collision`)
-        scene = with_obstacle_dist(scene, get(COLLISION_KEY))
-    return scene
-
-
+# ------------------------------------------------------------------ scenes
+# (one scene's arrays and files live in crjax.scene.files; these names are kept here)
 def scenes_from_chunk(chunk: Mapping[str, Any]) -> Scene:
     """A stacked `Scene` (S, ...) from a chunk (or a `load_split` dict)."""
     s = np.asarray(chunk["height"]).shape[0]
     if s == 0:
         raise DatasetError("the chunk holds no scenes")
     return stack_scenes([scene_from_arrays(chunk, i) for i in range(s)])
-
-
-
-
-def save_scene(scene: Scene, path: str | os.PathLike, info: Mapping | None = None,
-               **extra: Any) -> None:
-    """Save one scene's heightfield (`scene_arrays`, plus `extra` arrays) and its collision
-    field (an imported mesh's comes from finer cells than its heightfield,
-    `scene.collision`) as a deterministic `.npz`, atomically; info: optional JSON-ready dict stored beside it
-    (`scene.mesh.import_mesh`'s decisions; `load_scene_info` reads it)."""
-    arrays = scene_arrays(scene)
-    arrays[COLLISION_KEY] = np.asarray(scene.obstacle_dist, np.float32)
-    arrays.update({k: np.asarray(v) for k, v in extra.items()})
-    if info is not None:
-        arrays[INFO_KEY] = np.frombuffer(json.dumps(info, sort_keys=True).encode(), np.uint8)
-    write_npz(path, arrays)
-
-
-def load_scene_info(path: str | os.PathLike) -> dict | None:
-    """The info dict `save_scene` stored with a scene, or None."""
-    with np.load(path, allow_pickle=False) as z:
-        return json.loads(z[INFO_KEY].tobytes()) if INFO_KEY in z.files else None
-
-
-def load_scene(path: str | os.PathLike) -> Scene:
-    """Load a scene written by `save_scene` (or `crjax scene import`)."""
-    with np.load(path, allow_pickle=False) as z:
-        return scene_from_arrays({k: z[k] for k in z.files})
-
-
-def load_scene_source(spec, *, agent_radius: float) -> Scene:
-    """The scene of one `scene.sources.SceneSource` at its own footprint: a mesh imported
-    with its settings (`scene.mesh.import_mesh`), a scene .npz loaded (`load_scene`)."""
-    from .scene.core import SceneError
-    from .scene.mesh import import_mesh
-    from .scene.sources import SCENE_SUFFIX
-
-    if spec.path.suffix.lower() == SCENE_SUFFIX:
-        try:
-            return load_scene(spec.path)
-        except Exception as e:  # a damaged or foreign .npz
-            raise SceneError(f"scene {spec.name}: cannot load {spec.path}: {e}") from None
-    st = spec.settings
-    try:
-        return import_mesh(spec.path, cell=st["cell"], up_axis=st["up_axis"],
-                           level=st["level"], subcells=st["subcells"], scale=st["scale"],
-                           agent_radius=agent_radius)[0]
-    except SceneError as e:
-        raise SceneError(f"scene {spec.name}: {e}") from None
 
 
 # ------------------------------------------------------------------ rendering
@@ -318,7 +207,7 @@ def _is_int(v: Any) -> bool:
     return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
 
 
-def _check_splits(splits: Any) -> dict[str, int]:
+def _check_splits(splits: Any, *, own_scenes: bool = False) -> dict[str, int]:
     if not isinstance(splits, Mapping):
         raise DatasetError(f"splits must be a mapping of split name to scene count, got "
                            f"{type(splits).__name__}")
@@ -331,13 +220,13 @@ def _check_splits(splits: Any) -> dict[str, int]:
         if n < 0:
             raise DatasetError(f"split {name!r}: scene count must be >= 0, got {n}")
         out[name] = int(n)
-    if sum(out.values()) == 0:
+    if sum(out.values()) == 0 and not own_scenes:
         raise DatasetError("the dataset would hold no scenes: give at least one split a "
                            "positive scene count")
     return {k: out[k] for k in SPLIT_NAMES if k in out}
 
 
-def _check_grid(grid: Any, cell: float) -> tuple[int, int]:
+def _check_grid(grid: Any, cell: float, procedural: bool = True) -> tuple[int, int]:
     if _is_int(grid):
         grid = (grid, grid)
     try:
@@ -347,9 +236,9 @@ def _check_grid(grid: Any, cell: float) -> tuple[int, int]:
     if len(g) != 2 or not all(_is_int(v) for v in g):
         raise DatasetError(f"grid must be an integer or a pair (H, W) of integers, got {grid!r}")
     g = (int(g[0]), int(g[1]))
-    from .scene import procedural
+    from .scene import procedural as proc
 
-    need = procedural.min_grid_cells(cell) if hasattr(procedural, "min_grid_cells") else 3
+    need = proc.min_grid_cells(cell) if procedural and hasattr(proc, "min_grid_cells") else 3
     if min(g) < need:
         raise DatasetError(f"grid {g[0]}x{g[1]} is too small for a procedural home at cell "
                            f"{cell} m: each side needs at least {need} cells")
@@ -358,20 +247,17 @@ def _check_grid(grid: Any, cell: float) -> tuple[int, int]:
     return g
 
 
-def _check_args(splits, grid, cell, config, seed, scenes_per_chunk):
+def _check_args(cell, config, seed, scenes_per_chunk):
     if not isinstance(config, WalkConfig):
         raise DatasetError(f"config must be a crjax.config.WalkConfig, got {type(config).__name__}")
     if not (isinstance(cell, (int, float, np.floating)) and not isinstance(cell, bool)
             and math.isfinite(cell) and cell > 0):
         raise DatasetError(f"cell must be a positive number of metres, got {cell!r}")
-    cell = float(cell)
-    splits = _check_splits(splits)
-    grid = _check_grid(grid, cell)
     if not _is_int(seed) or not 0 <= seed < 2 ** 32:
         raise DatasetError(f"seed must be an integer in [0, 2**32), got {seed!r}")
     if not _is_int(scenes_per_chunk) or scenes_per_chunk < 1:
         raise DatasetError(f"scenes_per_chunk must be a positive integer, got {scenes_per_chunk!r}")
-    return splits, grid, cell, int(seed), int(scenes_per_chunk)
+    return float(cell), int(seed), int(scenes_per_chunk)
 
 
 # ------------------------------------------------------------------ manifest
@@ -412,13 +298,23 @@ def code_hash(images: bool = False) -> str:
     return h.hexdigest()
 
 
-def _spec(config, seed, grid, cell, seeds, images, scenes_per_chunk, homes) -> dict:
-    return {"format_version": FORMAT_VERSION, "code": code_hash(images),
+def _spec(config, seed, grid, cell, seeds, images, scenes_per_chunk, homes,
+          own: Mapping[str, list] | None = None) -> dict:
+    """What decides the content. own: {split: [`dataset_scenes.identity`]} of a dataset with
+    scenes of its own (the keys `scenes` and `importer` exist only then, so procedural
+    datasets keep the fingerprints they always had)."""
+    spec = {"format_version": FORMAT_VERSION, "code": code_hash(images),
             "config": config.to_dict(), "seed": seed, "homes": homes,
             "grid": list(grid), "cell": cell, "max_dist": DEFAULT_MAX_DIST,
             "scene_seeds": seeds, "images": images,
             "depth_dtype": DEPTH_DTYPE if images else None,
             "scenes_per_chunk": scenes_per_chunk}
+    if own is not None:
+        from .dataset_scenes import importer_hash
+
+        spec["scenes"] = {k: list(v) for k, v in own.items()}
+        spec["importer"] = importer_hash()
+    return spec
 
 
 def fingerprint(spec: Mapping[str, Any]) -> str:
@@ -426,15 +322,23 @@ def fingerprint(spec: Mapping[str, Any]) -> str:
                           .encode()).hexdigest()
 
 
-def _new_manifest(spec: dict, fp: str, config: WalkConfig) -> dict:
+def _new_manifest(spec: dict, fp: str, config: WalkConfig,
+                  records: Mapping[str, list] | None = None, source: str | None = None) -> dict:
+    """records: {split: [`dataset_scenes.record`]} of the scenes of its own, source: where
+    they were read from."""
     spc = spec["scenes_per_chunk"]
     splits = {}
     for name, seeds in spec["scene_seeds"].items():
+        own = list(records.get(name, [])) if records is not None else []
+        n = len(seeds) + len(own)
         chunks = [{"file": _chunk_name(name, i), "first": first,
-                   "count": min(spc, len(seeds) - first)}
-                  for i, first in enumerate(range(0, len(seeds), spc))]
-        splits[name] = {"num_scenes": len(seeds), "scene_seeds": seeds, "chunks": chunks}
-    return {
+                   "count": min(spc, n - first)}
+                  for i, first in enumerate(range(0, n, spc))]
+        splits[name] = {"num_scenes": n, "scene_seeds": seeds, "chunks": chunks}
+        if records is not None:
+            splits[name]["scenes"] = own
+    extra = {} if records is None else {"importer": spec["importer"], "scene_source": source}
+    return {**extra,
         "format": FORMAT_NAME, "format_version": FORMAT_VERSION, "status": "incomplete",
         "fingerprint": fp, "code": spec["code"], "config": spec["config"], "seed": spec["seed"],
         "homes": spec["homes"],
@@ -443,7 +347,9 @@ def _new_manifest(spec: dict, fp: str, config: WalkConfig) -> dict:
         "images": spec["images"], "depth_dtype": spec["depth_dtype"],
         "scenes_per_chunk": spc, "splits": splits,
         "walk_keys": "walk w of scene seed s: fold_in(fold_in(fold_in(jax.random.key(seed), "
-                     "zlib.crc32(split.encode())), s), w)",
+                     "zlib.crc32(split.encode())), s), w)" + (
+                         "" if records is None else "; an imported scene's s is its id "
+                         "(2**30 + SHA-256 of its name mod 2**30)"),
         "versions": _versions(), "files": {},
     }
 
@@ -488,7 +394,20 @@ def _old_spec(m: Mapping) -> dict:
             "max_dist": m.get("max_dist"),
             "scene_seeds": {k: v.get("scene_seeds") for k, v in m.get("splits", {}).items()},
             "images": m.get("images"), "depth_dtype": m.get("depth_dtype"),
-            "scenes_per_chunk": m.get("scenes_per_chunk")}
+            "scenes_per_chunk": m.get("scenes_per_chunk"),
+            **({} if "importer" not in m else {
+                "importer": m["importer"],
+                "scenes": {k: [{"name": r.get("name"), "sha256": r.get("sha256"),
+                                "settings": r.get("settings")} for r in v.get("scenes", [])]
+                           for k, v in m.get("splits", {}).items()}})}
+
+
+def own_records(m: Mapping | None) -> dict[str, list]:
+    """{split: [record]} of the imported scenes of a manifest (empty for none)."""
+    if not m:
+        return {}
+    return {k: list(v.get("scenes", [])) for k, v in m.get("splits", {}).items()
+            if v.get("scenes")}
 
 
 # ------------------------------------------------------------------ directory handling
@@ -529,11 +448,16 @@ def _clean_temps(out: Path) -> None:
 def _format_text(manifest: Mapping) -> str:
     doc = __doc__ or ""
     body = doc.split("<!-- FORMAT -->", 1)[-1].split("<!-- /FORMAT -->", 1)[0].strip()
-    counts = ", ".join(f"{k} {v['num_scenes']}" for k, v in manifest["splits"].items())
+    counts = ", ".join(
+        f"{k} {v['num_scenes']}" + (f" ({len(v['scenes'])} imported)" if "scenes" in v else "")
+        for k, v in manifest["splits"].items())
     g = manifest["grid"]
+    homes = manifest.get("homes", LEGACY_HOMES)
+    made = (f"procedural homes {homes!r}" if homes else "no procedural homes") + (
+        f" and scenes imported from {manifest['scene_source']}" if "importer" in manifest
+        else "")
     head = (f"# crjax random-walk dataset (format {FORMAT_NAME} v{FORMAT_VERSION})\n\n"
-            f"Scenes per split: {counts}, procedural homes "
-            f"{manifest.get('homes', LEGACY_HOMES)!r}. Grid {g[0]} x {g[1]} cells of "
+            f"Scenes per split: {counts}, {made}. Grid {g[0]} x {g[1]} cells of "
             f"{manifest['cell']} m; "
             f"{manifest['walks_per_scene']} walks of {manifest['steps']} steps per scene; "
             f"images: {'yes' if manifest['images'] else 'no'}; "
@@ -552,27 +476,53 @@ def _make_scene(seed: int, grid: tuple[int, int], cell: float, radius: float,
                                        max_dist=DEFAULT_MAX_DIST, homes=homes)
 
 
-def _chunk_arrays(seeds: list[int], key, config: WalkConfig, grid, cell, scenes_per_chunk,
-                  images: bool, homes: str) -> dict[str, np.ndarray]:
+def _members(info: Mapping) -> list:
+    """The scenes of a manifest split in order: procedural seeds, then imported names."""
+    return list(info["scene_seeds"]) + [r["name"] for r in info.get("scenes", [])]
+
+
+def _chunk_scenes(members: list, grid, cell, radius, homes, own):
+    """(scenes, walk ids, names) of a chunk's members (seeds or imported names)."""
+    from .dataset_scenes import scene_id
+
+    scenes, ids, names = [], [], []
+    for m in members:
+        if isinstance(m, str):
+            scenes.append(own.fitted(m, grid))
+            ids.append(scene_id(m))
+            names.append(m)
+        else:
+            scenes.append(_make_scene(m, grid, cell, radius, homes))
+            ids.append(int(m))
+            names.append(f"procedural-{int(m)}")
+    return scenes, ids, names
+
+
+def _chunk_arrays(members: list, key, config: WalkConfig, grid, cell, scenes_per_chunk,
+                  images: bool, homes: str, own=None) -> dict[str, np.ndarray]:
+    """The arrays of one chunk. own: the `dataset_scenes.OwnScenes` of a dataset with
+    scenes of its own, whose chunks also hold `scene_name` and the collision field."""
     import jax
     import jax.numpy as jnp
 
     from .walk import rollout
 
-    radius = config.agent.radius
-    scenes = [_make_scene(s, grid, cell, radius, homes) for s in seeds]
+    scenes, ids, names = _chunk_scenes(members, grid, cell, config.agent.radius, homes, own)
     per = [scene_arrays(sc) for sc in scenes]
-    arrays: dict[str, np.ndarray] = {"scene_seed": np.asarray(seeds, np.int64)}
+    arrays: dict[str, np.ndarray] = {"scene_seed": np.asarray(ids, np.int64)}
     for k in SCENE_KEYS[1:]:
         arrays[k] = np.stack([p[k] for p in per])
+    if own is not None:
+        arrays["scene_name"] = np.asarray(names, str)
+        arrays[COLLISION_KEY] = np.stack([np.asarray(sc.obstacle_dist, np.float32)
+                                          for sc in scenes])
     # pad to a fixed number of scenes so every chunk reuses one compiled rollout; walks
-    # depend only on (key, scene seed, walk id), so the padding does not change them
-    n = len(seeds)
+    # depend only on (key, scene id, walk id), so the padding does not change them
+    n = len(members)
     pad = scenes_per_chunk - n
-    ids = list(seeds) + [seeds[-1]] * pad
     stacked = stack_scenes(scenes + [scenes[-1]] * pad)
     traj = rollout(key, stacked, dataclasses.replace(config, render=False),
-                   scene_ids=jnp.asarray(ids, jnp.int32))
+                   scene_ids=jnp.asarray(ids + [ids[-1]] * pad, jnp.int32))
     traj = jax.device_get(traj)
     arrays["pose"] = np.asarray(traj.pose[:n], np.float32)
     arrays["est_pose"] = np.asarray(traj.est_pose[:n], np.float32)
@@ -591,63 +541,96 @@ def _chunk_arrays(seeds: list[int], key, config: WalkConfig, grid, cell, scenes_
     return arrays
 
 
-def generate(out_dir: str | os.PathLike, *, splits: Mapping[str, int] | None = None,
-             grid: int | tuple[int, int] | None = None, cell: float = DEFAULT_CELL,
-             config: WalkConfig = WalkConfig(), seed: int = 0, images: bool = False,
-             force: bool = False, progress: bool = True, scenes_per_chunk: int = 8,
-             homes: str = DEFAULT_HOMES) -> Path:
-    """Generate (or resume, or verify) a random-walk dataset in `out_dir`; returns its path.
+@dataclasses.dataclass
+class _Plan:
+    """What a `generate` call will write: its spec (fingerprinted), walk config, the
+    scenes of its own (None for a procedural dataset), their manifest records per split
+    and the source they come from."""
 
-    splits: {"train": n, "val": n, "test": n} scene counts (default `DEFAULT_SPLITS`, the
-    paper's 360/35/35; omitted splits are absent). Scene i of a split is the
-    procedural home `split_seeds(split, n)[i]` of preset `homes`
-    (`crjax.scene.procedural.PRESETS`: 'gibson', the default, or 'compact') on a `grid`
-    of `cell` m cells (default: the preset's grid, `HomeStyle.grid`: 288 x 288 for gibson,
-    256 x 256 for compact), built for `config.agent.radius`. config: the walks (default 10 walks of 500 steps per scene).
-    seed: base of the walk keys. images: also store RGB-D frames for every step
-    (rendered from scene + pose; large). scenes_per_chunk: scenes per `.npz` file.
+    spec: dict
+    config: WalkConfig
+    own: Any = None
+    records: dict | None = None
+    source: str | None = None
 
-    If `out_dir` already holds a dataset with the same fingerprint, verified chunks are
-    kept and missing or corrupt ones regenerated. A dataset with a different fingerprint,
-    or a non-empty directory that is not a crjax dataset, raises `DatasetError` unless
-    `force` (then the old dataset's files are removed; in a foreign directory nothing but
-    files named like a dataset's is touched). Raises `DatasetError`/`ConfigError` naming
-    the problem for invalid arguments.
-    """
-    splits = DEFAULT_SPLITS if splits is None else splits
+
+def _own_plan(scenes, cell, config, val_frac, test_frac, old, progress):
+    """(OwnScenes, footprints, {split: [SceneSource]}) of a scene source."""
+    from . import dataset_scenes as ds
+
+    specs = ds.read_scenes(scenes, cell=cell, val_frac=val_frac, test_frac=test_frac)
+    known = {r["name"]: r for recs in own_records(old).values() for r in recs}
+    own = ds.OwnScenes(specs, cell=cell, agent_radius=config.agent.radius, known=known,
+                       progress=progress)
+    by_split = {k: [s for s in specs if s.split == k] for k in SPLIT_NAMES}
+    return own, own.footprints(), by_split
+
+
+def _plan(*, splits, grid, cell, config, seed, images, scenes_per_chunk, homes, scenes,
+          val_frac, test_frac, old, progress) -> _Plan:
+    """Check the arguments of `generate` and decide its spec (imports the scenes of its
+    own whose footprints the old manifest does not hold)."""
     from .scene import procedural
 
-    try:
-        style = procedural.home_style(homes)
-    except ValueError as e:
-        raise DatasetError(str(e)) from None
-    grid = style.grid if grid is None else grid
-    splits, grid, cell, seed, spc = _check_args(splits, grid, cell, config, seed,
-                                                scenes_per_chunk)
+    cell, seed, spc = _check_args(cell, config, seed, scenes_per_chunk)
+    with_own = scenes is not None
+    if splits is None:
+        splits = {} if with_own else DEFAULT_SPLITS
+    splits = _check_splits(splits, own_scenes=with_own)
+    has_procedural = sum(splits.values()) > 0
+    if has_procedural:
+        try:
+            grid = procedural.home_style(homes).grid if grid is None else grid
+        except ValueError as e:
+            raise DatasetError(str(e)) from None
     images = bool(images or config.render)
     config = dataclasses.replace(config, render=images)
+    if grid is not None:
+        grid = _check_grid(grid, cell, procedural=has_procedural)
     try:
         seeds = {k: [int(s) for s in procedural.split_seeds(k, n)] for k, n in splits.items()}
     except ValueError as e:
         raise DatasetError(str(e)) from None
-    spec = _spec(config, seed, grid, cell, seeds, images, spc, homes)
-    fp = fingerprint(spec)
+    if not with_own:
+        return _Plan(_spec(config, seed, grid, cell, seeds, images, spc, homes), config)
 
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise DatasetError(f"{out} exists and is not a directory")
-    old = _read_manifest(out) if out.is_dir() else None
-    manifest = None
+    from . import dataset_scenes as ds
+
+    own, footprints, by_split = _own_plan(scenes, cell, config, val_frac, test_frac, old,
+                                          progress)
+    grid = _check_grid(ds.dataset_grid(footprints, grid), cell, procedural=has_procedural)
+    seeds = {k: seeds.get(k, []) for k in SPLIT_NAMES}
+    idents = {k: [ds.identity(s) for s in v] for k, v in by_split.items()}
+    records = {k: [ds.record(s, footprints[s.name]) for s in v] for k, v in by_split.items()}
+    spec = _spec(config, seed, grid, cell, seeds, images, spc,
+                 homes if has_procedural else None, own=idents)
+    return _Plan(spec, config, own, records, str(scenes))
+
+
+def _refusal(out: Path, old: Mapping, plan: _Plan) -> DatasetError:
+    """The error for a dataset in `out` written with another configuration."""
+    diff = _spec_diff(_old_spec(old), json.loads(json.dumps(plan.spec)))  # tuples as lists
+    lines = []
+    if plan.own is not None:
+        from .dataset_scenes import changes
+
+        lines = changes(own_records(old), plan.own.specs.values())
+    return DatasetError(
+        f"{out} holds a crjax dataset with a different configuration (differs in: "
+        f"{', '.join(diff) or 'fingerprint'}){''.join('; ' + x for x in lines)}; pass "
+        f"force=True (--force) to replace it")
+
+
+def _claim(out: Path, old: Mapping | None, plan: _Plan, fp: str, force: bool) -> dict:
+    """The manifest to write into `out`: the old one to resume with, or a new one after
+    removing a replaced dataset (`force`)."""
     if old is not None:
         if old.get("fingerprint") == fp:
-            manifest = old
-        elif force:
-            _remove_dataset(out, old)
-        else:
-            diff = _spec_diff(_old_spec(old), json.loads(json.dumps(spec)))  # tuples as lists
-            raise DatasetError(
-                f"{out} holds a crjax dataset with a different configuration (differs in: "
-                f"{', '.join(diff) or 'fingerprint'}); pass force=True (--force) to replace it")
+            _clean_temps(out)
+            return _resumed(old)
+        if not force:
+            raise _refusal(out, old, plan)
+        _remove_dataset(out, old)
     elif out.is_dir() and any(out.iterdir()):
         if not force:
             raise DatasetError(f"{out} is not empty and not a crjax dataset; choose an empty "
@@ -655,16 +638,69 @@ def generate(out_dir: str | os.PathLike, *, splits: Mapping[str, int] | None = N
         _remove_dataset(out, None)
     out.mkdir(parents=True, exist_ok=True)
     _clean_temps(out)
+    return _new_manifest(plan.spec, fp, plan.config, plan.records, plan.source)
 
-    if manifest is None:
-        manifest = _new_manifest(spec, fp, config)
-    else:
-        now = _versions()
-        if manifest.get("versions") != now:
-            warnings.warn(f"resuming a dataset written with {manifest.get('versions')} using "
-                          f"{now}; regenerated chunks may differ from kept ones", stacklevel=2)
-        manifest["versions"] = now
-        manifest["status"] = "incomplete"
+
+def _resumed(manifest: dict) -> dict:
+    now = _versions()
+    if manifest.get("versions") != now:
+        warnings.warn(f"resuming a dataset written with {manifest.get('versions')} using "
+                      f"{now}; regenerated chunks may differ from kept ones", stacklevel=3)
+    manifest["versions"] = now
+    manifest["status"] = "incomplete"
+    return manifest
+
+
+def generate(out_dir: str | os.PathLike, *, splits: Mapping[str, int] | None = None,
+             grid: int | tuple[int, int] | None = None, cell: float = DEFAULT_CELL,
+             config: WalkConfig = WalkConfig(), seed: int = 0, images: bool = False,
+             force: bool = False, progress: bool = True, scenes_per_chunk: int = 8,
+             homes: str = DEFAULT_HOMES, scenes: str | os.PathLike | None = None,
+             val_frac: float = 0.1, test_frac: float = 0.1) -> Path:
+    """Generate (or resume, or verify) a random-walk dataset in `out_dir`; returns its path.
+
+    splits: {"train": n, "val": n, "test": n} procedural scene counts (default
+    `DEFAULT_SPLITS`, the paper's 360/35/35, or none with `scenes`; omitted splits are
+    absent). Scene i of a split is the procedural home `split_seeds(split, n)[i]` of
+    preset `homes` (`crjax.scene.procedural.PRESETS`: 'gibson', the default, or
+    'compact') on a `grid` of `cell` m cells (default: the preset's grid,
+    `HomeStyle.grid`: 288 x 288 for gibson, 256 x 256 for compact), built for
+    `config.agent.radius`. config: the walks (default 10 walks of 500 steps per scene).
+    seed: base of the walk keys. images: also store RGB-D frames for every step
+    (rendered from scene + pose; large). scenes_per_chunk: scenes per `.npz` file.
+
+    scenes: a folder of meshes and scene files or a list file (`crjax.scene.sources`):
+    scenes of the user's own, after the procedural ones of each split, each in its
+    split or one from its name (`val_frac`, `test_frac`); all three splits exist. The
+    grid is then `grid`, or the preset's with procedural scenes, or the largest
+    footprint; a scene that does not fit is refused, named with the grid it needs
+    (`crjax.dataset_scenes`).
+
+    If `out_dir` already holds a dataset with the same fingerprint, verified chunks are
+    kept and missing or corrupt ones regenerated. A dataset with a different fingerprint
+    (another configuration, or a scene file changed since), or a non-empty directory
+    that is not a crjax dataset, raises `DatasetError` unless `force` (then the old
+    dataset's files are removed; in a foreign directory nothing but files named like a
+    dataset's is touched). Raises `DatasetError`/`ConfigError`/`SceneError` naming the
+    problem for invalid arguments.
+    """
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise DatasetError(f"{out} exists and is not a directory")
+    old = _read_manifest(out) if out.is_dir() else None
+    plan = _plan(splits=splits, grid=grid, cell=cell, config=config, seed=seed,
+                 images=images, scenes_per_chunk=scenes_per_chunk, homes=homes,
+                 scenes=scenes, val_frac=val_frac, test_frac=test_frac, old=old,
+                 progress=progress)
+    manifest = _claim(out, old, plan, fingerprint(plan.spec), force)
+    _write_chunks(out, manifest, plan, progress)
+    return out
+
+
+def _write_chunks(out: Path, manifest: dict, plan: _Plan, progress: bool) -> None:
+    """Write every chunk the manifest names that is not already there and verified; the
+    manifest is saved after each, "complete" at the end."""
+    spec = plan.spec
     # records of files written earlier stay in the manifest until they fail verification,
     # so a crash during verification or generation never forgets a finished chunk
     expected = {FORMAT_FILE} | {c["file"] for s in manifest["splits"].values()
@@ -695,11 +731,13 @@ def generate(out_dir: str | os.PathLike, *, splits: Mapping[str, int] | None = N
 
     from tqdm.auto import tqdm
 
-    total = sum(splits.values())
+    total = sum(s["num_scenes"] for s in manifest["splits"].values())
+    grid = tuple(spec["grid"])
     with tqdm(total=total, unit="scene", desc="crjax data", disable=not progress,
               file=sys.stderr, dynamic_ncols=True) as bar:
         for name in [k for k in SPLIT_NAMES if k in manifest["splits"]]:
             info = manifest["splits"][name]
+            members = _members(info)
             key = None
             for c in info["chunks"]:
                 rel = c["file"]
@@ -709,16 +747,17 @@ def generate(out_dir: str | os.PathLike, *, splits: Mapping[str, int] | None = N
                     continue
                 manifest["files"].pop(rel, None)
                 if key is None:
-                    key = split_key(seed, name)
-                chunk_seeds = info["scene_seeds"][c["first"]:c["first"] + c["count"]]
-                arrays = _chunk_arrays(chunk_seeds, key, config, grid, cell, spc, images, homes)
+                    key = split_key(spec["seed"], name)
+                arrays = _chunk_arrays(members[c["first"]:c["first"] + c["count"]], key,
+                                       plan.config, grid, spec["cell"],
+                                       spec["scenes_per_chunk"], spec["images"],
+                                       spec["homes"], plan.own)
                 write_npz(out / rel, arrays)
                 record(rel)
                 save_manifest()
                 bar.update(c["count"])
     manifest["status"] = "complete"
     save_manifest()
-    return out
 
 
 # ------------------------------------------------------------------ loading

@@ -4,9 +4,9 @@ CSV) naming each scene with its import settings and, optionally, its split.
 
     specs = sources.read("my_homes/")                       # or "homes.json", "homes.csv"
     [(s.name, s.split, s.settings, s.sha256) for s in specs]
-    scenes = [dataset.load_scene_source(s, agent_radius=0.18) for s in specs]
-    grid = max(sc.grid_shape[0] for sc in scenes), max(sc.grid_shape[1] for sc in scenes)
-    scenes = [fit_scene(sc, grid, s.name) for sc, s in zip(scenes, specs)]  # one grid
+    scene = fit_scene(scene, (300, 300), "kitchen")  # centred on a dataset's grid
+
+(`crjax.dataset_scenes` makes the scenes of a dataset from them.)
 
 A list file's entries (a JSON list of objects, or {"scenes": [...]}; a CSV with a header
 row) name a `file` (relative to the list file) and may give `name` (default the file's
@@ -61,7 +61,7 @@ def file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _settings(raw: dict, where: str, is_mesh: bool) -> dict:
+def _settings(raw: dict, where: str, is_mesh: bool, defaults: dict) -> dict:
     """The import settings of one entry, checked, with the defaults filled in."""
     given = {k: v for k, v in raw.items() if v not in (None, "")}
     if not is_mesh:
@@ -69,7 +69,7 @@ def _settings(raw: dict, where: str, is_mesh: bool) -> dict:
             raise SceneError(f"{where}: a scene .npz takes no import settings (got "
                              f"{', '.join(sorted(given))})")
         return {}
-    out = dict(DEFAULTS)
+    out = dict(defaults)
     try:
         if "up_axis" in given:
             out["up_axis"] = str(given["up_axis"]).strip().lower().removeprefix("+")
@@ -90,7 +90,8 @@ def _settings(raw: dict, where: str, is_mesh: bool) -> dict:
     return out
 
 
-def _entry(raw: dict, base: Path, where: str, val_frac: float, test_frac: float):
+def _entry(raw: dict, base: Path, where: str, val_frac: float, test_frac: float,
+           defaults: dict):
     unknown = set(raw) - {"file", "name", "split", *SETTINGS}
     if unknown:
         raise SceneError(f"{where}: unknown field(s) {', '.join(sorted(unknown))}; known: "
@@ -109,7 +110,7 @@ def _entry(raw: dict, base: Path, where: str, val_frac: float, test_frac: float)
     if split not in SPLITS:
         raise SceneError(f"{where} ({name}): split {split!r} is not one of {', '.join(SPLITS)}")
     settings = _settings({k: raw.get(k) for k in SETTINGS}, f"{where} ({name})",
-                         suffix != SCENE_SUFFIX)
+                         suffix != SCENE_SUFFIX, defaults)
     return SceneSource(name, path, split, settings, file_sha256(path))
 
 
@@ -129,9 +130,12 @@ def _list_entries(path: Path) -> list[dict]:
         raise SceneError(f"cannot read the scene list {path}: {e}") from None
 
 
-def read(source, *, val_frac: float = 0.1, test_frac: float = 0.1) -> list[SceneSource]:
-    """The scenes of a folder or list file, sorted by name (module docstring)."""
+def read(source, *, val_frac: float = 0.1, test_frac: float = 0.1,
+         cell: float | None = None) -> list[SceneSource]:
+    """The scenes of a folder or list file, sorted by name (module docstring). cell: the
+    cell of meshes whose entry gives none (default `DEFAULTS["cell"]`)."""
     src = Path(source)
+    defaults = dict(DEFAULTS, **({} if cell is None else {"cell": float(cell)}))
     if not (0 <= val_frac and 0 <= test_frac and val_frac + test_frac < 1):
         raise SceneError(f"val_frac and test_frac must be >= 0 with a sum below 1, got "
                          f"{val_frac} and {test_frac}")
@@ -149,7 +153,7 @@ def read(source, *, val_frac: float = 0.1, test_frac: float = 0.1) -> list[Scene
                          f"({', '.join(LIST_SUFFIXES)})")
     else:
         raise SceneError(f"scene source not found: {src}")
-    specs = [_entry(e, base, f"{src} entry {i + 1}", val_frac, test_frac)
+    specs = [_entry(e, base, f"{src} entry {i + 1}", val_frac, test_frac, defaults)
              for i, e in enumerate(entries)]
     if not specs:
         raise SceneError(f"{src} names no scenes")
