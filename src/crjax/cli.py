@@ -118,12 +118,26 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     p = sub.add_parser("data", help="generate a random-walk dataset",
-                       description="Generate (or resume) a random-walk dataset in OUT; see "
-                                   "OUT/FORMAT.md for the layout.")
+                       description="Generate (or resume) a random-walk dataset in OUT, of "
+                                   "procedural homes and/or scenes of your own (--scenes); "
+                                   "see OUT/FORMAT.md for the layout.")
     p.add_argument("out", metavar="OUT", help="dataset directory")
-    p.add_argument("--train", type=int, default=360, help="train scenes (default 360)")
-    p.add_argument("--val", type=int, default=35, help="val scenes (default 35)")
-    p.add_argument("--test", type=int, default=35, help="test scenes (default 35)")
+    p.add_argument("--train", type=int, default=None,
+                   help="procedural train scenes (default 360, or 0 with --scenes)")
+    p.add_argument("--val", type=int, default=None,
+                   help="procedural val scenes (default 35, or 0 with --scenes)")
+    p.add_argument("--test", type=int, default=None,
+                   help="procedural test scenes (default 35, or 0 with --scenes)")
+    p.add_argument("--scenes", default=None, metavar="SOURCE",
+                   help="scenes of your own: a folder of meshes (OBJ, GLB, GLTF, PLY, STL) "
+                        "and crjax scene .npz files, or a JSON / CSV list file naming each "
+                        "with its split and import settings (crjax.scene.sources); they "
+                        "join the procedural scenes of their split")
+    p.add_argument("--val-frac", type=float, default=0.1,
+                   help="share of --scenes without a split that go to val, by the hash of "
+                        "their name (default 0.1)")
+    p.add_argument("--test-frac", type=float, default=0.1,
+                   help="the same for test (default 0.1)")
     _add_walk_args(p)
     p.add_argument("--noise", default="ans", help="actuation noise: ans, pyrobot or none "
                                                   "(default ans)")
@@ -288,17 +302,33 @@ def _walk_config(args):
 def _generate(out, splits, args, *, force, images=False):
     from .dataset import generate
 
+    own = getattr(args, "scenes", None)
+    if isinstance(own, str):  # `crjax data --scenes SOURCE` (the demo's --scenes are counts)
+        own = {"scenes": own, "val_frac": args.val_frac, "test_frac": args.test_frac}
     return generate(out, splits=splits, grid=args.grid, cell=args.cell,
                     config=_walk_config(args), seed=args.seed, images=images, force=force,
                     progress=not args.no_progress, scenes_per_chunk=args.scenes_per_chunk,
-                    **({"homes": args.homes} if getattr(args, "homes", None) else {}))
+                    **({"homes": args.homes} if getattr(args, "homes", None) else {}),
+                    **(own if isinstance(own, dict) else {}))
+
+
+def _data_splits(args) -> dict[str, int]:
+    """The procedural scene counts of `crjax data`: as given, else the paper's 360/35/35
+    (none with --scenes)."""
+    from .dataset import DEFAULT_SPLITS
+
+    given = {k: getattr(args, k) for k in ("train", "val", "test")}
+    if all(v is None for v in given.values()):
+        return {} if args.scenes else dict(DEFAULT_SPLITS)
+    return {k: 0 if v is None and args.scenes else DEFAULT_SPLITS[k] if v is None else v
+            for k, v in given.items()}
 
 
 def cmd_data(args) -> int:
     import time
 
     t0 = time.perf_counter()
-    splits = {"train": args.train, "val": args.val, "test": args.test}
+    splits = _data_splits(args)
     if args.images and args.walks > 0 and args.steps > 0:
         from .config import CameraConfig
 
@@ -319,9 +349,16 @@ def cmd_data(args) -> int:
     m = load_manifest(out)
     n = sum(s["num_scenes"] for s in m["splits"].values())
     size = sum(f["bytes"] for f in m["files"].values())
-    print(f"wrote {out}: {n} scenes ({', '.join(f'{k} {v}' for k, v in splits.items())}), "
+    counts = ", ".join(f"{k} {v['num_scenes']}" + (
+        f" ({len(v['scenes'])} imported)" if v.get("scenes") else "")
+        for k, v in m["splits"].items())
+    print(f"wrote {out}: {n} scenes ({counts}) on a {m['grid'][0]}x{m['grid'][1]} grid, "
           f"{m['walks_per_scene']} walks x {m['steps']} steps each, "
           f"{size / 1e6:.1f} MB in {time.perf_counter() - t0:.1f} s")
+    empty = [k for k, v in m["splits"].items() if v["num_scenes"] == 0]
+    if empty:
+        print(f"note: no scenes in {', '.join(empty)}; `crjax train` needs train and val "
+              f"scenes, `crjax eval` those of the split it scores", file=sys.stderr)
     return 0
 
 

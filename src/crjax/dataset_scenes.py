@@ -123,7 +123,7 @@ def own_scene(spec: sources.SceneSource, *, cell: float, agent_radius: float) ->
     except Exception as e:  # a damaged or foreign .npz
         raise SceneError(f"scene {spec.name}: cannot load {spec.path}: {e}") from None
     if abs(float(scene.cell) - cell) > 1e-6:
-        raise SceneError(f"scene {spec.name}: {spec.path.name} has {float(scene.cell)} m "
+        raise SceneError(f"scene {spec.name}: {spec.path.name} has {float(scene.cell):.6g} m "
                          f"cells, the dataset {cell} m (one cell per dataset)")
     if float(scene.agent_radius) != float(jnp.float32(agent_radius)):
         scene = with_obstacle_dist(scene.replace(agent_radius=jnp.float32(agent_radius)),

@@ -1,0 +1,186 @@
+"""Datasets of scenes of your own (`crjax data OUT --scenes SOURCE`, crjax.dataset_scenes):
+the manifest's records, one grid, scenes rebuilt exactly, walks that depend on the scene's
+name alone, mixing with procedural homes, a changed file found on a re-run, resuming
+without importing again, and the errors that name the scene."""
+import json
+import shutil
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from home_meshes import corpus
+from crjax import dataset, dataset_scenes
+from crjax.config import WalkConfig
+from crjax.dataset import DatasetError, generate, load_manifest, load_split
+from crjax.scene import SceneError
+from crjax.scene.core import distance_at, make_scene
+from crjax.scene.files import save_scene
+from crjax.scene.sources import fit_scene, read
+
+CELL = 0.1
+CFG = WalkConfig(steps=20, walks_per_scene=2)
+KW = dict(cell=CELL, config=CFG, progress=False, scenes_per_chunk=2)
+GRID = (84, 97)  # the largest footprint below (the turned home at 0.1 m cells)
+
+
+def box_scene():
+    hf = np.zeros((30, 40))
+    hf[10:12, 5:30] = 1.0
+    return make_scene(hf, cell=CELL, origin=(-1.0, 2.0), agent_radius=0.25)
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory):
+    d = tmp_path_factory.mktemp("own")
+    homes = corpus()
+    homes["thin_slab"].mesh.export(d / "flat.glb")
+    homes["turned"].mesh.export(d / "turned.ply")
+    save_scene(box_scene(), d / "box.npz")
+    (d / "homes.json").write_text(json.dumps([
+        {"file": "flat.glb", "split": "train"}, {"file": "turned.ply", "split": "val"},
+        {"file": "box.npz", "split": "test"}]))
+    return d
+
+
+@pytest.fixture(scope="module")
+def made(source, tmp_path_factory):
+    out = tmp_path_factory.mktemp("ds") / "own"
+    generate(out, scenes=source / "homes.json", **KW)
+    return out
+
+
+def test_manifest_records_each_scene_and_the_grid_is_the_largest_footprint(source, made):
+    m = load_manifest(made)
+    assert m["status"] == "complete" and m["grid"] == list(GRID) and m["homes"] is None
+    recs = {r["name"]: (split, r) for split, v in m["splits"].items() for r in v["scenes"]}
+    assert {n: s for n, (s, _) in recs.items()} == {"flat": "train", "turned": "val",
+                                                   "box": "test"}
+    for name, (split, r) in recs.items():
+        path = source / {"flat": "flat.glb", "turned": "turned.ply", "box": "box.npz"}[name]
+        assert r["file"] == str(path.resolve())
+        assert r["sha256"] == dataset.sha256_file(path)
+        assert 2 ** 30 <= r["id"] < 2 ** 31 and r["id"] == dataset_scenes.scene_id(name)
+        assert m["splits"][split]["num_scenes"] == 1 and m["splits"][split]["scene_seeds"] == []
+    assert recs["flat"][1]["settings"]["cell"] == CELL and recs["box"][1]["settings"] == {}
+    assert recs["turned"][1]["footprint"] == list(GRID)
+    assert recs["flat"][1]["footprint"] == [62, 82]
+    a = load_split(made, "train")
+    assert list(a["scene_name"]) == ["flat"] and a["scene_seed"][0] == recs["flat"][1]["id"]
+    assert a["obstacle_dist"].shape == (1, 2 * GRID[0] + 1, 2 * GRID[1] + 1)
+
+
+def test_chunks_rebuild_each_scene_exactly_on_the_dataset_grid(source, made):
+    specs = {s.name: s for s in read(source / "homes.json", cell=CELL)}
+    for split, name in (("train", "flat"), ("val", "turned"), ("test", "box")):
+        [got] = [dataset.scene_from_arrays(load_split(made, split), 0)]
+        own = dataset_scenes.own_scene(specs[name], cell=CELL, agent_radius=0.18)
+        want = fit_scene(own, GRID, name)
+        for f in ("height", "material", "obstacle_dist", "reachable", "origin"):
+            np.testing.assert_array_equal(np.asarray(getattr(got, f)),
+                                          np.asarray(getattr(want, f)), err_msg=f"{name} {f}")
+    # the scene file was made for a 0.25 m radius: its start cells are those of the
+    # dataset's 0.18 m (largest 4-connected component of the cells that far from obstacles)
+    box = dataset.scene_from_arrays(load_split(made, "test"), 0)
+    nav = np.asarray(box.obstacle_dist)[1::2, 1::2] >= 0.18
+    lab, _ = ndimage.label(nav)
+    biggest = lab == np.argmax(np.bincount(lab[lab > 0])) if lab.max() else nav
+    np.testing.assert_array_equal(np.asarray(box.reachable), biggest)
+    assert float(box.agent_radius) == pytest.approx(0.18)
+
+
+def test_walks_keep_the_agent_radius_from_every_obstacle(made):
+    for split in ("train", "val", "test"):
+        a = load_split(made, split)
+        scene = dataset.scene_from_arrays(a, 0)
+        xy = a["pose"][0].reshape(-1, 3)[:, :2]
+        d = np.asarray(distance_at(scene, xy, 0.0))
+        assert d.min() >= 0.18 - 1e-3, (split, d.min())
+
+
+def test_walks_depend_on_the_name_alone_and_runs_are_byte_identical(source, made, tmp_path):
+    again = tmp_path / "again"
+    generate(again, scenes=source / "homes.json", **KW)
+    assert load_manifest(again)["files"] == load_manifest(made)["files"]
+    lone = tmp_path / "lone.json"  # the flat alone, under its name, beside other scenes
+    lone.write_text(json.dumps([{"file": str(source / "flat.glb"), "split": "train"},
+                                {"file": str(source / "box.npz"), "split": "val"}]))
+    generate(tmp_path / "lone", scenes=lone, grid=GRID, **KW)
+    a, b = load_split(made, "train"), load_split(tmp_path / "lone", "train")
+    for k in ("pose", "action", "collided", "height"):
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_procedural_and_own_scenes_mix_and_the_procedural_ones_do_not_change(source, tmp_path):
+    mixed, plain = tmp_path / "mixed", tmp_path / "plain"
+    generate(mixed, splits={"train": 1}, homes="compact", grid=GRID,
+             scenes=source / "homes.json", **KW)
+    generate(plain, splits={"train": 1}, homes="compact", grid=GRID, **KW)
+    m = load_manifest(mixed)
+    assert m["homes"] == "compact" and m["splits"]["train"]["num_scenes"] == 2
+    a, p = load_split(mixed, "train"), load_split(plain, "train")
+    assert list(a["scene_name"]) == ["procedural-0", "flat"]
+    assert a["scene_seed"][0] == 0 and "scene_name" not in p and "scenes" not in \
+        load_manifest(plain)["splits"]["train"]
+    for k in ("height", "pose", "action", "collided"):
+        np.testing.assert_array_equal(a[k][:1], p[k], err_msg=k)
+    assert [m["splits"][k]["num_scenes"] for k in ("val", "test")] == [1, 1]
+
+
+def test_a_changed_file_is_found_and_a_resume_imports_only_what_it_needs(source, tmp_path,
+                                                                       monkeypatch):
+    src = tmp_path / "src"
+    shutil.copytree(source, src)
+    out = tmp_path / "ds"
+    generate(out, scenes=src / "homes.json", **KW)
+    calls = []
+    real = dataset_scenes.own_scene
+    monkeypatch.setattr(dataset_scenes, "own_scene",
+                        lambda spec, **kw: calls.append(spec.name) or real(spec, **kw))
+    generate(out, scenes=src / "homes.json", **KW)  # complete: verified, nothing imported
+    assert calls == []
+    (out / load_manifest(out)["splits"]["test"]["chunks"][0]["file"]).unlink()
+    generate(out, scenes=src / "homes.json", **KW)
+    assert calls == ["box"] and dataset.verify(out) == []
+    corpus()["thick_slab"].mesh.export(src / "flat.glb")
+    with pytest.raises(DatasetError, match=r"scene flat: its file changed.*--force"):
+        generate(out, scenes=src / "homes.json", **KW)
+    generate(out, scenes=src / "homes.json", force=True, **KW)
+    rec = load_manifest(out)["splits"]["train"]["scenes"][0]
+    assert rec["sha256"] == dataset.sha256_file(src / "flat.glb")
+
+
+def test_bad_sources_are_refused_naming_the_scene(source, tmp_path):
+    with pytest.raises(SceneError, match=r"scene turned needs 84x97 cells.*grid 80x100.*"
+                                         r"--grid 84x100"):
+        generate(tmp_path / "a", scenes=source / "homes.json", grid=(80, 100), **KW)
+    lst = tmp_path / "cells.json"
+    lst.write_text(json.dumps([{"file": str(source / "flat.glb"), "cell": 0.05}]))
+    with pytest.raises(SceneError, match=r"scene flat: cell 0.05 m differs from the "
+                                         r"dataset's 0.1 m"):
+        generate(tmp_path / "b", scenes=lst, **KW)
+    lst.write_text(json.dumps([{"file": str(source / "box.npz")}]))
+    with pytest.raises(SceneError, match=r"scene box: box.npz has 0.1 m cells, the dataset "
+                                         r"0.05 m"):
+        generate(tmp_path / "c", scenes=lst, **dict(KW, cell=0.05))
+    lst.write_text(json.dumps([{"file": str(source / "gone.glb")}]))
+    with pytest.raises(SceneError, match="file not found"):
+        generate(tmp_path / "d", scenes=lst, **KW)
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_cli_writes_a_dataset_from_a_folder(source, tmp_path, capsys):
+    from crjax import cli
+
+    out = tmp_path / "cli"
+    rc = cli.main(["data", str(out), "--scenes", str(source), "--grid", "84x97", "--cell",
+                   str(CELL), "--walks", "2", "--steps", "20", "--scenes-per-chunk", "2",
+                   "--test-frac", "0.5", "--val-frac", "0", "--no-progress"])
+    stdout, err = capsys.readouterr()
+    assert rc == 0, err
+    m = load_manifest(out)
+    splits = {r["name"]: k for k, v in m["splits"].items() for r in v["scenes"]}
+    want = {s.name: s.split for s in read(source, val_frac=0.0, test_frac=0.5)}
+    assert splits == want and len(want) == 3
+    assert "3 scenes" in stdout and "imported" in stdout and "84x97 grid" in stdout
+    assert "no scenes in val" in err
