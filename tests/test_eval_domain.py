@@ -42,12 +42,30 @@ def test_foreign_test_split_scored_with_the_runs_own_choices(run_and_data):
     saved = json.loads((run / "eval" / f"test_metrics@compact_homes_choices@{own.name}.json")
                        .read_text())
     assert saved["metrics"]["mae"] == away["metrics"]["mae"]
-    # without the run's own data: the plain evaluation, choices made on the other
-    # dataset's splits, and the run's result (as the suite scores its noise-free runs)
-    alone = evaluate_run(run, other, **EVAL)
+    # by default the choices come from where the run was trained from: the same file
+    again = evaluate_run(run, other, **EVAL)
+    assert again["calibration_data"] == str(own) and again["per_frame"] == away["per_frame"]
+    # with the other dataset itself: choices made on its own splits, and the run's result
+    # (as the suite scores its noise-free runs on the noisy test frames)
+    alone = evaluate_run(run, other, calibration_data=other, **EVAL)
     assert not alone["calibration"]["reused"] and alone["calibration_data"] == str(other)
     kept = json.loads((run / "eval" / "test_metrics.json").read_text())
     assert kept["dataset_fingerprint"] == alone["dataset_fingerprint"]
+
+
+def test_a_run_whose_training_data_is_not_found_asks_for_it(run_and_data, tmp_path):
+    run, own, other = run_and_data
+    moved = tmp_path / "moved_run"
+    shutil.copytree(run, moved)
+    (moved / "trained_on.json").write_text(json.dumps({"data_dir": str(tmp_path / "gone")}))
+    with pytest.raises(EvalError, match=r"not the dataset .* was trained on, and that "
+                                        r"dataset is not where the run found it .*gone.*"
+                                        r"--calibration-data"):
+        evaluate_run(moved, other, **EVAL)
+    (moved / "trained_on.json").unlink()
+    with pytest.raises(EvalError, match="not recorded"):
+        evaluate_run(moved, other, **EVAL)
+    assert evaluate_run(moved, own, **EVAL)["foreign"] is False  # at home it needs nothing
 
 
 def test_refuses_another_agent_and_a_wrong_own_dataset(run_and_data, tmp_path):

@@ -233,7 +233,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--calibration-data", default=None, metavar="OWN",
                    help="with DATA another dataset (cross-domain): the run's own training "
                         "dataset, whose val and train splits make the decoding choices "
-                        "(without it they are made on DATA's); results in "
+                        "(default: where the run was trained from; DATA itself: DATA's own "
+                        "splits, results in <split>_metrics.json); results in "
                         "WORKDIR/eval/<split>_metrics@<DATA's name>_choices@<OWN's name>.json")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_eval)

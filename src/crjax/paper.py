@@ -237,7 +237,8 @@ def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
                  "made on other frames or another grid; redoing it")
         _say(f"evaluate {r.name}")
         t0 = time.perf_counter()
-        res[r.name] = evaluate_run(wd, test_data, frames=frames, grid=grid, progress=progress)
+        res[r.name] = evaluate_run(wd, test_data, frames=frames, grid=grid, progress=progress,
+                                   calibration_data=test_data)  # noise-free runs: its choices
         timing[f"eval {r.name}"] = time.perf_counter() - t0
         save_timing()
     return res

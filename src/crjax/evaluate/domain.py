@@ -9,11 +9,12 @@ those with the message `incompatibility` gives, naming the field.
 
 The decoding choices (epsilon, thresholds) and the chance constant are made on the val
 and train splits of OWN, the dataset the run was trained on (checked by its
-fingerprint), so the other domain's labels are never seen, and the result is written
-beside the run's own as <split>_metrics@<OTHER's directory name>_choices@<OWN's
-name>.json, so it never replaces the in-domain result. Without OWN the evaluation is the
-plain one: choices made on OTHER's splits, the result in <split>_metrics.json (the paper
-suite scores its noise-free runs that way on the noisy test frames).
+fingerprint; by default the directory it was trained from, `train.loop.trained_on`), so
+the other domain's labels are never seen, and the result is written beside the run's
+own as <split>_metrics@<OTHER's directory name>_choices@<OWN's name>.json, so it never
+replaces the in-domain result (`choice_data`). With OWN = OTHER the choices are made on
+OTHER's own splits and the result is the run's <split>_metrics.json (the paper suite
+scores its noise-free runs that way on the noisy test frames).
 """
 from __future__ import annotations
 
@@ -38,6 +39,42 @@ def suffix(data_dir, calibration_data) -> str:
     """What a cross-domain result's file name carries: @<its dataset's name>_choices@<the
     run's own dataset's name>."""
     return f"@{tag(data_dir)}_choices@{tag(calibration_data)}"
+
+
+def choice_data(workdir, data_dir, calibration_data, manifest: dict, record: dict,
+                known_own=None):
+    """(the dataset the choices are made on, its manifest or None when it is `data_dir`
+    itself, the result file's suffix) for evaluating the run in `workdir` (its `record`)
+    on `data_dir` (its `manifest`). calibration_data: as given (None: the run's own
+    dataset when `data_dir` is foreign, found at `known_own`); a str for the errors."""
+    from ..dataset import load_manifest
+
+    if calibration_data is not None and same_dir(calibration_data, data_dir):
+        return data_dir, None, ""
+    if not foreign(manifest, record):
+        if calibration_data is not None and foreign(load_manifest(calibration_data), record):
+            raise ValueError(f"{calibration_data} is not the dataset {workdir} was trained "
+                             "on (its fingerprint differs); pass the run's own training data")
+        return data_dir, None, ""
+    if calibration_data is None:
+        if known_own is None or not Path(known_own).is_dir() or foreign(
+                load_manifest(known_own), record):
+            raise ValueError(
+                f"{data_dir} is not the dataset {workdir} was trained on, and that dataset "
+                f"is not where the run found it ({known_own or 'not recorded'}): pass "
+                "--calibration-data with the run's training dataset (the choices and the "
+                f"chance constant are made there), or --calibration-data {data_dir} to make "
+                "them on this dataset's own val and train splits")
+        calibration_data = known_own
+    own = load_manifest(calibration_data)
+    if foreign(own, record):
+        raise ValueError(f"{calibration_data} is not the dataset {workdir} was trained on "
+                         "(its fingerprint differs); pass the run's own training data")
+    return calibration_data, own, suffix(data_dir, calibration_data)
+
+
+def same_dir(a, b) -> bool:
+    return Path(a).resolve() == Path(b).resolve()
 
 
 def incompatibility(other: dict, own: dict | None, config) -> str | None:

@@ -874,8 +874,8 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256,
     """Evaluate the latest checkpoint of the run in `workdir` on `split` of the dataset at
     `data_dir` (see the module docstring). calibration_data: the run's own training
     dataset, whose val and train splits make the decoding choices and the chance constant
-    when `data_dir` is another one (`evaluate.domain`: cross-domain; default: data_dir's
-    own splits). Returns a dict:
+    when `data_dir` is another one (`evaluate.domain`: cross-domain; default: where the
+    run found it; `data_dir` itself: that dataset's own splits). Returns a dict:
       run, task, loss, step, split, frames, grid, headings (used), seed; method
         ("Supervised", supervised runs only);
       metrics: mae, rmse, within, overestimate, count (points) and, remote and
@@ -897,9 +897,10 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256,
         frames), points;
       dataset_fingerprint, trained_fingerprint, calibration_data (the dataset the
       choices were made on), foreign (data_dir is not the run's training dataset).
-    Also written to workdir/eval/<split>_metrics.json (cross-domain, with
-    calibration_data: <split>_metrics@<name>_choices@<own name>.json, `domain.suffix`)."""
+    Also written to workdir/eval/<split>_metrics.json (cross-domain, choices from the
+    run's own data: <split>_metrics@<name>_choices@<own name>.json, `domain.suffix`)."""
     from ..dataset import load_manifest
+    from ..train.loop import trained_on
 
     workdir = Path(workdir)
     config, state, record = load_run(workdir)
@@ -925,18 +926,14 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256,
                             f"floorplan; evaluate it with grid={out_size} (got grid={n})")
     manifest = load_manifest(data_dir)
     foreign = domain.foreign(manifest, record)
-    own = None if calibration_data is None else load_manifest(calibration_data)
-    if own is not None and domain.foreign(own, record):
-        raise EvalError(f"{calibration_data} is not the dataset {workdir} was trained on "
-                        f"(its fingerprint differs); pass the run's own training data")
+    try:
+        cal_dir, own, suffix = domain.choice_data(workdir, data_dir, calibration_data,
+                                                  manifest, record, trained_on(workdir))
+    except ValueError as e:
+        raise EvalError(str(e)) from None
     why = domain.incompatibility(manifest, own, config)
     if why:
         raise EvalError(f"cannot evaluate {workdir} on {data_dir}: {why}")
-    # only a cross-domain result (choices from the run's own data) is filed apart; a
-    # plain evaluation on another dataset (the suite scores its noise-free runs on the
-    # noisy test frames) is the run's result, as before
-    suffix = domain.suffix(data_dir, calibration_data) if foreign and own is not None else ""
-    cal_dir = data_dir if own is None else calibration_data
 
     # calibration: reuse when made for this checkpoint and these settings
     cal_file = workdir / EVAL_DIR / CALIBRATION_FILE

@@ -37,6 +37,7 @@ from .step import TrainState, abstract_state, init_state, make_eval_step, make_t
 CONFIG_FILE = "config.json"
 METRICS_FILE = "metrics.jsonl"
 FINAL_FILE = "final.json"
+TRAINED_ON_FILE = "trained_on.json"  # where the training data was (for cross-domain eval)
 CKPT_DIR = "checkpoints"
 _FINITE_KEYS = ("loss", "grad_norm", "param_norm", "update_norm")
 
@@ -54,6 +55,17 @@ def run_record(config: TrainConfig, data_dir: str | Path) -> dict:
     """What identifies a run: its config and the dataset's fingerprint."""
     m = load_manifest(data_dir)
     return {"config": config.to_dict(), "dataset_fingerprint": m.get("fingerprint")}
+
+
+def trained_on(workdir: str | Path) -> Path | None:
+    """Where the run in `workdir` found its training dataset (`TRAINED_ON_FILE`), or None
+    (runs from before it was recorded). Not part of the run's identity: the dataset may
+    move; its fingerprint is what counts."""
+    f = Path(workdir) / TRAINED_ON_FILE
+    try:
+        return Path(json.loads(f.read_text())["data_dir"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 # ------------------------------------------------------------------ checkpoints
@@ -215,6 +227,8 @@ def train_and_evaluate(config: TrainConfig, data_dir: str | Path, workdir: str |
         raise ValueError(f"prefetch must be a positive integer (got {prefetch!r})")
     record = run_record(config, data_dir)
     _check_workdir(workdir, record, force)
+    atomic_write_bytes(workdir / TRAINED_ON_FILE,
+                       _json({"data_dir": str(Path(data_dir).resolve())}))
     t_load = time.perf_counter()
     train = load_walk_data(data_dir, "train", config, max_scenes=max_scenes)
     val = load_walk_data(data_dir, "val", config, max_scenes=max_scenes)
