@@ -90,6 +90,40 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     assert "ego_cls" not in (rep / "README.md").read_text().split("Partial run")[1].splitlines()[0]
     timing = json.loads((rep / "timing.json").read_text())
     assert timing["data"] > 0
+    # a column for a test set of imported scenes, with each run's own choices; the
+    # in-domain results stay as they were
+    other = _imported_test_set(tmp_path)
+    rep = paper.run_paper(out, **kw, figures=False, other_test=other)
+    assert untouched.stat().st_mtime_ns == t_cls
+    rows = {r["row"]: r for r in csv.DictReader(open(rep / "table1.csv"))}
+    assert {n for n, r in rows.items() if r["other_mae"] != ""} == {"cls", "l1", "depthmap"}
+    saved = json.loads((out / "runs" / "cls" / "eval" /
+                        "test_metrics@own_homes_choices@noise.json").read_text())
+    assert float(rows["cls"]["other_mae"]) == pytest.approx(saved["metrics"]["mae"])
+    assert saved["calibration"]["settings"]["dataset_fingerprint"] == \
+        json.loads((out / "data" / "noise" / "manifest.json").read_text())["fingerprint"]
+    md = (rep / "README.md").read_text()
+    assert "MAE on own_homes | IoU on own_homes |" in md and "1 of them imported" in md
+    from crjax.dataset import DatasetError
+
+    with pytest.raises(DatasetError, match="has no test scenes"):
+        paper.run_paper(out, **kw, figures=False,
+                        other_test=_imported_test_set(tmp_path, "val"))
+
+
+def _imported_test_set(tmp_path, split="test"):
+    """A dataset whose `split` is one imported home (tests/home_meshes.py)."""
+    from home_meshes import corpus
+    from crjax import dataset
+    from crjax.config import WalkConfig
+
+    corpus()["thin_slab"].mesh.export(tmp_path / "flat.glb")
+    lst = tmp_path / f"homes_{split}.json"
+    lst.write_text(json.dumps([{"file": "flat.glb", "split": split}]))
+    out = tmp_path / ("own_homes" if split == "test" else f"own_{split}")
+    dataset.generate(out, scenes=lst, progress=False,
+                     config=WalkConfig(steps=40, walks_per_scene=2))
+    return out
 
 
 def test_every_run_config_loads_and_runs_are_selected_by_name(capsys):

@@ -263,6 +263,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "depth_pred); the report lists the others as missing")
     p.add_argument("--report-only", action="store_true",
                    help="rebuild OUT/report from the results that exist (a partial run)")
+    p.add_argument("--other-test", default=None, metavar="DATA",
+                   help="also score every Table 1 run on DATA's test split (e.g. a dataset "
+                        "of your own scenes, `crjax data --scenes`), with the decoding "
+                        "choices of its own training data: two more Table 1 columns")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_paper)
 
@@ -345,14 +349,14 @@ def cmd_data(args) -> int:
         print(f"interrupted; run the same command again to resume ({args.out})",
               file=sys.stderr)
         return 130
-    from .dataset import load_manifest
+    from .dataset import SPLIT_NAMES, load_manifest
 
     m = load_manifest(out)
     n = sum(s["num_scenes"] for s in m["splits"].values())
     size = sum(f["bytes"] for f in m["files"].values())
     counts = ", ".join(f"{k} {v['num_scenes']}" + (
         f" ({len(v['scenes'])} imported)" if v.get("scenes") else "")
-        for k, v in m["splits"].items())
+        for k, v in ((k, m["splits"][k]) for k in SPLIT_NAMES if k in m["splits"]))
     print(f"wrote {out}: {n} scenes ({counts}) on a {m['grid'][0]}x{m['grid'][1]} grid, "
           f"{m['walks_per_scene']} walks x {m['steps']} steps each, "
           f"{size / 1e6:.1f} MB in {time.perf_counter() - t0:.1f} s")
@@ -452,7 +456,8 @@ def cmd_paper(args) -> int:
         rep = run_paper(args.out, scale=args.scale, frames=args.frames, grid=args.grid,
                         homes=args.homes, progress=not args.no_progress,
                         report_only=args.report_only, budgets=budgets,
-                        runs=None if args.runs is None else tuple(args.runs.split(",")))
+                        runs=None if args.runs is None else tuple(args.runs.split(",")),
+                        other_test=args.other_test)
     except ValueError as e:
         if isinstance(e, _expected_errors()):
             raise

@@ -25,6 +25,13 @@ is 32). Decoding the gibson CPU-scale classification run with 1, 8 or 32 heading
 same test DF MAE (0.206 m), and 8 make the demo's evaluation about three times cheaper."""
 
 
+def _scene_label(arrays, i: int) -> str:
+    """An imported scene's name, or a procedural home's seed."""
+    if "scene_name" in arrays:
+        return str(arrays["scene_name"][i])
+    return f"seed {int(arrays['scene_seed'][i])}"
+
+
 def overview_figures(data: Path, out: Path, n_frames: int) -> list[Path]:
     """Top-down walks of up to four scenes per split, and RGB / depth contact sheets of
     walk 0 of the first scene, re-rendered exactly from scene + pose."""
@@ -43,8 +50,8 @@ def overview_figures(data: Path, out: Path, n_frames: int) -> list[Path]:
         sub = {key: v[:k] for key, v in a.items()}
         p = out / f"topdown_{split}.png"
         plots.topdown(sub, sub, p, max_walks=3, max_scenes=k,
-                      titles=[f"{split} scene {i} (seed {int(s)})"
-                              for i, s in enumerate(sub["scene_seed"])])
+                      titles=[f"{split} scene {i} ({_scene_label(sub, i)})"
+                              for i in range(k)])
         written.append(p)
     first = loaded.get("train") or next(iter(loaded.values()))
     scene = scene_from_arrays(first, 0)
@@ -53,14 +60,14 @@ def overview_figures(data: Path, out: Path, n_frames: int) -> list[Path]:
     idx = np.unique(np.linspace(0, t - 1, min(n_frames, t)).round().astype(int))
     coll = first["collided"][0, 0]
     titles = [f"t={i}" + (" bump" if coll[i] else "") for i in idx]
-    seed = int(first["scene_seed"][0])
+    label = "scene " + _scene_label(first, 0)
     p = out / "frames_rgb.png"
     plots.contact_sheet(rgb[idx], p, ncols=8, titles=titles,
-                        suptitle=f"scene seed {seed}, walk 0: RGB, {len(idx)} of {t} steps")
+                        suptitle=f"{label}, walk 0: RGB, {len(idx)} of {t} steps")
     written.append(p)
     p = out / "frames_depth.png"
     plots.contact_sheet(depth[idx], p, ncols=8, titles=titles, label="depth (m)",
-                        suptitle=f"scene seed {seed}, walk 0: depth")
+                        suptitle=f"{label}, walk 0: depth")
     written.append(p)
     return written
 

@@ -292,7 +292,12 @@ def _f(v, d=2) -> str:
     return "-" if v is None else f"{v:.{d}f}"
 
 
-def table1(results: dict) -> tuple[str, str, list[dict]]:
+def table1(results: dict, other: dict | None = None,
+           other_name: str | None = None) -> tuple[str, str, list[dict]]:
+    """Table 1 as Markdown, CSV and rows; other: the runs' results on another dataset's
+    test split (`paper_domain`), two more columns named after it."""
+    from . import paper_domain
+
     rows = []
     meta = {r.name: r for r in RUNS}
     for name in TABLE1_ORDER:
@@ -306,16 +311,21 @@ def table1(results: dict) -> tuple[str, str, list[dict]]:
                      **{k: _get(r, k) for k in ("mae", "rmse", "within", "iou")},
                      "overestimate": _get(r, "overestimate"),
                      "occluded_free_mae": _get((r or {}).get("occluded_free"), "mae"),
-                     **{f"paper_{k}": pub.get(k) for k in ("mae", "rmse", "within", "iou")}})
+                     **{f"paper_{k}": pub.get(k) for k in ("mae", "rmse", "within", "iou")},
+                     **(paper_domain.values(other, name) if other is not None else {})})
     head = ("| method | angle | noise | MAE | RMSE | % <= 0.25 m | floor IoU | over | "
             "occl.+free MAE | paper MAE | paper RMSE | paper % | paper IoU |")
-    lines = [head, "|" + "---|" * 13]
+    if other is not None:
+        head += f" MAE on {other_name} | IoU on {other_name} |"
+    lines = [head, "|" + "---|" * (13 + 2 * (other is not None))]
     for x in rows:
-        lines.append("| " + " | ".join([x["method"], x["angle"], x["noise"], _f(x["mae"]),
-                                        _f(x["rmse"]), _f(x["within"]), _f(x["iou"]),
-                                        _f(x["overestimate"]), _f(x["occluded_free_mae"]),
-                                        _f(x["paper_mae"]), _f(x["paper_rmse"]),
-                                        _f(x["paper_within"]), _f(x["paper_iou"])]) + " |")
+        cells = [x["method"], x["angle"], x["noise"], _f(x["mae"]), _f(x["rmse"]),
+                 _f(x["within"]), _f(x["iou"]), _f(x["overestimate"]),
+                 _f(x["occluded_free_mae"]), _f(x["paper_mae"]), _f(x["paper_rmse"]),
+                 _f(x["paper_within"]), _f(x["paper_iou"])]
+        if other is not None:
+            cells += [_f(x["other_mae"]), _f(x["other_iou"])]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines), _csv(rows), rows
 
 
@@ -490,7 +500,7 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
               grid: int | None = None, homes: str = "gibson", progress: bool = True,
               figures: bool = True, report_only: bool = False,
               budgets: tuple[int, ...] | None = None,
-              runs: tuple[str, ...] | None = None) -> Path:
+              runs: tuple[str, ...] | None = None, other_test=None) -> Path:
     """Run (or resume) the whole suite into `out`; returns the report directory.
     grid: the evaluation grid (default the scale's: 64, tiny 16). homes: the procedural
     home preset of every dataset. budgets: the step budgets of the budget study
@@ -498,13 +508,19 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
     these runs (names of RUNS and EGO_RUNS; default all; "cls" is always needed, the
     budget study, topography and figures build on it); the report names the rest as
     missing. report_only: rebuild the report from the results that exist (a partial
-    run)."""
+    run). other_test: another dataset (e.g. of imported scenes) whose test split every
+    Table 1 run is also scored on (`paper_domain`: two more columns)."""
     from . import paper_budget
     from .scene.procedural import home_style
+
+    from . import paper_domain
 
     grid = check_scale(scale, grid)
     home_style(homes)
     chosen = select_runs(runs)
+    other = None if other_test is None else Path(other_test)
+    if other is not None:
+        paper_domain.check(other)
     budgets = paper_budget.BUDGETS[scale] if budgets is None else tuple(budgets)
     out = Path(out)
     rep = out / "report"
@@ -543,7 +559,13 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
             progress))
         heads = timed("heading information", lambda: paper_breakdown.headings(
             out, res, data["noise"], _say, nf, grid))
-    md1, md2 = _write_tables(rep, res)
+    other_res = None
+    if other is not None:
+        other_res = (paper_domain.collect(out, RUNS, data, other) if report_only else
+                     timed(f"on {other.name}", lambda: paper_domain.stage(
+                         out, RUNS, res, data, other, frames, grid, cls_cfg.camera,
+                         cls_cfg.replay_config(), progress, _say)))
+    md1, md2 = _write_tables(rep, res, other_res, other)
     statements = trends(res)
     topo = None
     figs: list[str] = []
@@ -556,7 +578,8 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
     extra = {"homes": homes, "stats": stats_res, "budget": budget_res, "budgets": budgets,
              "breakdown": breakdown, "headings": heads,
              "main_steps": cls_cfg.steps,
-             "lr": lr_res or {}, "lr_lines": paper_budget.lr_lines(out, res, lr_res)}
+             "lr": lr_res or {}, "lr_lines": paper_budget.lr_lines(out, res, lr_res),
+             "other_lines": paper_domain.report_lines(other_res or {}, other) if other else []}
     if figures:
         extra["curves"] = curves_figure(out, rep / "learning_curves.png")
         if budget_res:
@@ -568,9 +591,12 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
     return rep
 
 
-def _write_tables(rep: Path, res: dict) -> tuple[str, str]:
+def _write_tables(rep: Path, res: dict, other_res: dict | None = None,
+                  other: Path | None = None) -> tuple[str, str]:
     """Table 1 and the egocentric table as Markdown and CSV in `rep`; their Markdown."""
-    md1, csv1, _ = table1(res)
+    from .evaluate.domain import tag
+
+    md1, csv1, _ = table1(res, other_res, tag(other) if other is not None else None)
     md2, csv2, _ = ego_table(res)
     atomic_write_bytes(rep / "table1.md", (md1 + "\n").encode())
     atomic_write_bytes(rep / "table1.csv", csv1.encode())
@@ -688,8 +714,9 @@ def _report(rep: Path, scale, md1, md2, statements, res, topo, figs, timing, mis
              f"Chance (training-set mean): MAE {_f(chance, 3)} m (paper: {PUBLISHED_CHANCE_MAE}). "
              f"Predicting DF = 0 everywhere: MAE {_f(zero, 3)} m (the ground-truth DF is 0 "
              "at most points of the square in these homes; the paper gives no such figure). "
-             f"Calling every covered point free: floor IoU {_f(all_free, 3)}.",
-             "", "## Egocentric prediction (32 x 32 RGB)", "", md2, "",
+             f"Calling every covered point free: floor IoU {_f(all_free, 3)}.", ""]
+    lines += extra.get("other_lines") or []
+    lines += ["## Egocentric prediction (32 x 32 RGB)", "", md2, "",
              "## The main method against the trivial baselines", ""]
     lines += [f"- {s}" for s in goals(res)]
     lines += paper_breakdown.why_goals(extra.get("breakdown") or {}, chance, zero)

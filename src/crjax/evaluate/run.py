@@ -1042,7 +1042,7 @@ def _depthmap_fn(camera, rc, n: int, B: int):
 
 def evaluate_depthmap(data_dir, *, camera, replay=None, split: str = "test",
                       frames: int = 256, grid: int = 64, seed: int = 0, out=None,
-                      progress: bool = True) -> dict:
+                      progress: bool = True, chance_data=None) -> dict:
     """Evaluate the analytical "Simulated depthmap" baseline (module docstring) on `split`
     of the dataset at `data_dir`: no model, no calibration.
 
@@ -1052,7 +1052,9 @@ def evaluate_depthmap(data_dir, *, camera, replay=None, split: str = "test",
     replay: `ReplayConfig` or dict, the evaluation square (default the remote runs'
     `train.config.REMOTE_REPLAY`, as their TrainConfig default). frames, grid, seed: as
     `evaluate_run` (the same `eval_frames`, so the rows of one table share frames).
-    The chance baseline is measured on the train split as in `evaluate_run`.
+    The chance baseline is measured on the train split as in `evaluate_run`, of
+    `chance_data` (default `data_dir`; another dataset's: the one the runs it stands
+    beside were trained on, `paper_domain`).
     out: optional JSON path the result is written to (atomically).
 
     Returns the keys of an `evaluate_run` result of a grid model: run (None), method
@@ -1087,7 +1089,9 @@ def evaluate_depthmap(data_dir, *, camera, replay=None, split: str = "test",
             raise EvalError(f"{name} must be a positive integer (got {v!r})")
     n = int(grid)
     manifest = load_manifest(data_dir)
-    chance_cal = _train_mean_geom(camera, replay, False, data_dir, n, seed, progress)
+    chance_cal = _train_mean_geom(camera, replay, False,
+                                  data_dir if chance_data is None else chance_data, n, seed,
+                                  progress)
     chance = float(chance_cal["train_mean"])
 
     data = load_split_data(data_dir, split)
