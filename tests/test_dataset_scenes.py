@@ -2,6 +2,7 @@
 the manifest's records, one grid, scenes rebuilt exactly, walks that depend on the scene's
 name alone, mixing with procedural homes, a changed file found on a re-run, resuming
 without importing again, and the errors that name the scene."""
+import hashlib
 import json
 import shutil
 
@@ -60,7 +61,8 @@ def test_manifest_records_each_scene_and_the_grid_is_the_largest_footprint(sourc
         path = source / {"flat": "flat.glb", "turned": "turned.ply", "box": "box.npz"}[name]
         assert r["file"] == str(path.resolve())
         assert r["sha256"] == dataset.sha256_file(path)
-        assert 2 ** 30 <= r["id"] < 2 ** 31 and r["id"] == dataset_scenes.scene_id(name)
+        digest = hashlib.sha256(name.encode()).digest()  # the rule FORMAT.md states
+        assert r["id"] == 2 ** 30 + int.from_bytes(digest[:8], "big") % 2 ** 30
         assert m["splits"][split]["num_scenes"] == 1 and m["splits"][split]["scene_seeds"] == []
     assert recs["flat"][1]["settings"]["cell"] == CELL and recs["box"][1]["settings"] == {}
     assert recs["turned"][1]["footprint"] == list(GRID)

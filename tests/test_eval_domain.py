@@ -78,3 +78,21 @@ def test_refuses_another_agent_and_a_wrong_own_dataset(run_and_data, tmp_path):
         evaluate_run(run, wide, calibration_data=own, **EVAL)
     with pytest.raises(EvalError, match="not the dataset .* was trained on"):
         evaluate_run(run, wide, calibration_data=other, **EVAL)
+
+
+def test_versus_baselines_states_ratios_and_differences_with_intervals():
+    from crjax.evaluate.versus import versus_baselines
+
+    # hand-worked: every frame's error is half of predicting 0's and a quarter of
+    # chance's, its IoU 0.1 above calling everything free, so every resample agrees
+    pf = {"abs_err": [1.0, 3.0, 2.0], "count": [10, 30, 20], "zero_abs_err": [2.0, 6.0, 4.0],
+          "chance_abs_err": [4.0, 12.0, 8.0], "iou": [0.5, 0.7, None],
+          "all_free_iou": [0.4, 0.6, 0.3]}
+    line = versus_baselines({"per_frame": pf})
+    assert line.startswith("DF MAE / predicting 0 = 0.50 [0.50, 0.50], / chance = 0.25 "
+                           "[0.25, 0.25]; floor IoU minus calling everything free = "
+                           "+0.100 [+0.100, +0.100] (on 2 frames)"), line
+    assert line.endswith("over 3 frames)")
+    ego = {k: v for k, v in pf.items() if "iou" not in k}
+    assert "IoU" not in versus_baselines({"per_frame": ego})
+    assert versus_baselines({"metrics": {}}) == ""

@@ -417,7 +417,10 @@ def cmd_eval(args) -> int:
                        grid=args.grid, headings=args.headings, seed=args.seed,
                        recalibrate=args.recalibrate, progress=not args.no_progress,
                        calibration_data=args.calibration_data)
+    from .evaluate.versus import versus_baselines
+
     print(format_table(res))
+    print(versus_baselines(res))
     return 0
 
 

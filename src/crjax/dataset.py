@@ -45,6 +45,14 @@ identical bytes).
   `walks_per_scene` N, `steps` T, `images`, `depth_dtype`, `scenes_per_chunk`.
 - `splits`: per split `num_scenes`, `scene_seeds` (procedural seeds, in order) and
   `chunks`: a list of {`file`, `first`, `count`} (scene indices within the split).
+  A dataset with scenes of its own (`crjax data --scenes SOURCE`) has all three splits,
+  and in each `scenes`: a record per imported scene, after the procedural ones, sorted
+  by name: `name`, `file` (the source file's path when written), `sha256` (of that
+  file), `settings` (the import settings: up_axis, cell, level, scale, subcells; empty
+  for a scene .npz), `id` (its walk id) and `footprint` [H, W] (cells before padding).
+  The fingerprint then also covers the `scenes` (name, sha256, settings per split) and
+  `importer`, the SHA-256 of the importer's source (`crjax.dataset_scenes`), which the
+  manifest holds too, with `scene_source` (where they were read from).
 - `walk_keys`: how the walks' keys are derived (see below).
 - `versions`: crjax, jax, jaxlib, numpy, python used to write the dataset.
 - `files`: {relative path: {`sha256`, `bytes`}} for every chunk and FORMAT.md.
@@ -53,7 +61,7 @@ identical bytes).
 
 | name | shape | dtype | meaning |
 |---|---|---|---|
-| scene_seed | (S,) | int64 | procedural seed (`crjax.scene.procedural`) |
+| scene_seed | (S,) | int64 | procedural seed (`crjax.scene.procedural`); an imported scene's walk id |
 | height | (S, H, W) | float32 | occupied height per cell (m), 0 = open floor, border sealed |
 | material | (S, H, W) | int8 | material id (`crjax.scene.materials`) |
 | cell | (S,) | float32 | cell size (m) |
@@ -70,11 +78,15 @@ identical bytes).
 | final_est_pose | (S, N, 3) | float32 | estimated pose after the last step |
 | rgb | (S, N, T, h, w, 3) | uint8 | only with images: the frame seen at `pose` |
 | depth | (S, N, T, h, w) | float16 | only with images: z-depth (m) |
+| scene_name | (S,) | unicode | only with scenes of its own: the name ("procedural-SEED" for a procedural home) |
+| obstacle_dist | (S, 2H+1, 2W+1) | float32 | only with scenes of its own: the collision field (m, `crjax.scene.collision`) |
 
 The scene's distance field and start cells are not stored: `make_scene(height,
 material, cell=..., origin=..., ceiling=..., floor_clearance=..., agent_radius=...,
 max_dist=...)` recomputes them exactly and deterministically
-(`crjax.dataset.scenes_from_chunk`). Images (h x w from `config.camera`) are rendered
+(`crjax.dataset.scenes_from_chunk`); an imported scene's collision field comes from
+finer cells than its heightfield, so it is stored (`obstacle_dist`) and replaces the
+recomputed one, and its start cells are recomputed from it. Images (h x w from `config.camera`) are rendered
 by `crjax.render.make_renderer(config.camera)`, jitted and vmapped over the T poses of
 one walk; `crjax.dataset.render_walks(scene, pose, camera)` re-renders them exactly
 from scene + pose, so storing them is optional (they dominate the size: about
@@ -85,7 +97,9 @@ T x h x w x 5 bytes per walk).
 Walk w of the scene with seed s in split `split` uses the key
 `fold_in(fold_in(split_key, s), w)` with `split_key = fold_in(jax.random.key(seed),
 zlib.crc32(split.encode()))` (`crjax.walk.walk_keys`), so a scene's walks do not depend
-on chunking, on the other scenes or on the number of scenes in the split.
+on chunking, on the other scenes or on the number of scenes in the split. An imported
+scene's s is its walk id, 2**30 + (the first 8 bytes of the SHA-256 of its name, big
+endian) mod 2**30: above every procedural seed, and a function of the name alone.
 <!-- /FORMAT -->
 """
 from __future__ import annotations
