@@ -186,3 +186,37 @@ def test_cli_writes_a_dataset_from_a_folder(source, tmp_path, capsys):
     assert splits == want and len(want) == 3
     assert "3 scenes" in stdout and "imported" in stdout and "84x97 grid" in stdout
     assert "no scenes in val" in err
+
+
+def test_unusable_meshes_are_refused_naming_the_scene_and_the_problem(tmp_path):
+    import trimesh
+
+    from home_meshes import box
+
+    (tmp_path / "empty.glb").write_bytes(b"")
+    (tmp_path / "junk.obj").write_text("this is not a mesh\n")
+    trimesh.util.concatenate([box((0, 0, 0), (0.1, 5, 2.6)),
+                              box((3, 0, 0), (3.1, 5, 2.6))]).export(tmp_path / "walls.ply")
+    mm = corpus()["thin_slab"].mesh.copy()
+    mm.apply_scale(1000.0)  # millimetres
+    mm.export(tmp_path / "mm.stl")
+    for f, why in (("empty.glb", "cannot read mesh file"), ("junk.obj", "no triangles"),
+                   ("walls.ply", "no cell is navigable.*is there a floor"),
+                   ("mm.stl", "8000.0 x 6000.0 m.*is it in metres")):
+        lst = tmp_path / "one.json"
+        lst.write_text(json.dumps([{"file": f}]))
+        with pytest.raises(SceneError, match=f"scene {f.split('.')[0]}: .*{why}"):
+            generate(tmp_path / "out", scenes=lst, **KW)
+        assert not (tmp_path / "out").exists()
+
+
+def test_training_refuses_a_dataset_without_the_splits_it_needs(source, made):
+    from crjax.train.config import TrainConfig
+    from crjax.train.data import load_walk_data
+
+    only = made.parent / "only_test"
+    lone = made.parent / "only_test.json"
+    lone.write_text(json.dumps([{"file": str(source / "box.npz"), "split": "test"}]))
+    generate(only, scenes=lone, grid=GRID, **KW)
+    with pytest.raises(DatasetError, match="split 'train' has no scenes to train on"):
+        load_walk_data(only, "train", TrainConfig())

@@ -548,7 +548,10 @@ def import_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z", level: i
         if fine is not None:
             scene = _fine_collisions(scene, fine, shape, subcells, make_scene_kwargs)
     except SceneError as e:
-        raise SceneError(f"{e} (mesh {name})") from None
+        floor_m2 = float(has_floor.sum()) * cell * cell
+        raise SceneError(f"{e} (mesh {name}; floor taken at z = {floor.z:.3f} m in the "
+                         f"mesh's frame, {floor_m2:.1f} m^2 of it under the grid: is there a "
+                         f"floor, and is up_axis {axis!r} right?)") from None
     info = {"source": name, "up_axis": axis, "scale": scale, "cell": cell,
             "subcells": subcells,
             "level": level,
