@@ -267,7 +267,8 @@ def test_cli_eval_prints_a_table_and_errors_in_one_line(remote_run, data_dir, tm
     out, err = capsys.readouterr()
     assert rc == 0, err
     lines = out.strip().splitlines()
-    assert lines[0].startswith("| run |") and len(lines) == 3 and "remote/classification" in out
+    assert lines[0].startswith("| run |") and len(lines) == 4 and "remote/classification" in out
+    assert lines[3].startswith("DF MAE / predicting 0 = ") and "over 8 frames" in lines[3]
     assert (wd / EVAL_DIR / "test_metrics.json").is_file()
     rc = cli.main(["eval", "--workdir", str(tmp_path / "missing"), "--data", str(data_dir)])
     out, err = capsys.readouterr()

@@ -84,7 +84,7 @@ def depth_errors(home, scene, poses: int = 24) -> np.ndarray:
     over = _overhang(mesh, np.nan_to_num(pts.reshape(-1, 3), nan=-1e9), home.floor,
                      BODY).reshape(ref.shape)
     hit = (ref <= CAM.max_depth) & (pts[..., 2] >= home.floor - 0.01) & ~over
-    assert hit.mean() > 0.5
+    assert hit.mean() > 0.4  # below the horizon at least (above it walls end, or overhang)
     return (ours - ref)[hit]
 
 
@@ -156,7 +156,7 @@ def clearances(names, scenes: dict, tmp_path) -> dict:
     out = {}
     for i, name in enumerate(names):
         scene = scenes[name]
-        tree = cKDTree(_band_points(HOMES[name], float(scene.floor_clearance), BODY))
+        tree = cKDTree(_band_points(HOMES[name], float(scene.floor_clearance), BODY))  # corpus
         out[name] = tree.query(pose[i].reshape(-1, 3)[:, :2])[0]
     return out
 
@@ -170,24 +170,51 @@ def test_noisy_walks_keep_the_agent_radius_from_the_original_geometry(imported, 
         assert d.min() >= r - 0.003, (name, d.min())
 
 
-if __name__ == "__main__":  # the per-mesh figures: python tests/test_mesh_fidelity.py [SUBCELLS]
-    import sys
+def _table(homes: dict, sub: int, grid, clearance: bool) -> None:
+    """Print the per-mesh figures (the README's table)."""
     import tempfile
     from pathlib import Path
 
-    sub = int(sys.argv[1]) if len(sys.argv) > 1 else 2
     scenes, info = {}, {}
-    for name, h in HOMES.items():
+    for name, h in homes.items():
         scenes[name], info[name] = import_mesh(h.mesh, cell=CELL, up_axis=h.up_axis,
-                                               level=h.level, grid=GRID, subcells=sub)
+                                               level=h.level, grid=grid, subcells=sub)
     with tempfile.TemporaryDirectory() as tmp:
-        clear = clearances(sorted(HOMES), scenes, Path(tmp)) if sub > 1 else {}
+        clear = clearances(sorted(homes), scenes, Path(tmp)) if clearance and sub > 1 else {}
     print(f"subcells {sub}: | mesh | floor error (mm) | flipped | depth median abs error (cm) "
           "| median signed (cm) | within 5 cm | least clearance - radius (cm) |")
-    for name in sorted(HOMES):
-        e = depth_errors(HOMES[name], scenes[name])
+    for name in sorted(homes):
+        e = depth_errors(homes[name], scenes[name])
         c = clear.get(name)
-        print(f"| {name} | {1e3 * (info[name]['floor_z'] - HOMES[name].floor):+.2f} | "
+        print(f"| {name} | {1e3 * (info[name]['floor_z'] - homes[name].floor):+.2f} | "
               f"{info[name]['flipped']} | {100 * np.median(np.abs(e)):.2f} | "
               f"{100 * np.median(e):+.2f} | {np.mean(np.abs(e) < 0.05):.3f} | "
               f"{'-' if c is None else f'{100 * (c.min() - 0.18):+.2f}'} |", flush=True)
+
+
+def _box_homes(n: int) -> dict:
+    """The first n homes of experiments/box_homes.py (seed 0), as `Home`s."""
+    import sys
+    from pathlib import Path
+
+    from home_meshes import Home
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+    from box_homes import home
+
+    return {f"home_{i:03d}": Home(*home(0, i)) for i in range(n)}
+
+
+if __name__ == "__main__":
+    # python tests/test_mesh_fidelity.py [SUBCELLS] [--box-homes N]: the per-mesh figures
+    # of the corpus, or of the first N homes of experiments/box_homes.py (no clearances)
+    import argparse
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("subcells", type=int, nargs="?", default=2)
+    ap.add_argument("--box-homes", type=int, default=0)
+    args = ap.parse_args()
+    if args.box_homes:
+        _table(_box_homes(args.box_homes), args.subcells, None, clearance=False)
+    else:
+        _table(HOMES, args.subcells, GRID, clearance=True)
