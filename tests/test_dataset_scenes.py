@@ -220,3 +220,16 @@ def test_training_refuses_a_dataset_without_the_splits_it_needs(source, made):
     generate(only, scenes=lone, grid=GRID, **KW)
     with pytest.raises(DatasetError, match="split 'train' has no scenes to train on"):
         load_walk_data(only, "train", TrainConfig())
+
+
+def test_train_and_eval_take_a_dataset_of_own_scenes_as_it_is(made, tmp_path):
+    from helpers import tiny
+    from crjax.evaluate.run import evaluate_run
+    from crjax.train import train_and_evaluate
+
+    wd = tmp_path / "run"
+    summary = train_and_evaluate(tiny(), made, wd, progress=False, tensorboard=False)
+    assert summary["step"] == 6
+    res = evaluate_run(wd, made, frames=4, grid=8, headings=2, progress=False)
+    assert not res["foreign"] and res["metrics"]["count"] > 0
+    assert np.isfinite(res["metrics"]["mae"]) and res["zero"]["mae"] >= 0
