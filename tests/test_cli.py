@@ -97,7 +97,13 @@ def test_turn_options_are_exclusive_and_egocentric_sets_45_degrees(tmp_path, cap
     args = cli.build_parser().parse_args(["data", "d", "--turn-deg", "15"])
     assert cli._walk_config(args).agent.turn_deg == 15.0
     args = cli.build_parser().parse_args(["data", "d"])
-    assert (args.train, args.val, args.test) == (360, 35, 35)
+    assert cli._data_splits(args) == {"train": 360, "val": 35, "test": 35}
+    args = cli.build_parser().parse_args(["data", "d", "--scenes", "mine/"])
+    assert cli._data_splits(args) == {}  # scenes of your own alone
+    args = cli.build_parser().parse_args(["data", "d", "--scenes", "mine/", "--train", "4"])
+    assert cli._data_splits(args) == {"train": 4, "val": 0, "test": 0}
+    args = cli.build_parser().parse_args(["data", "d", "--val", "3"])
+    assert cli._data_splits(args) == {"train": 360, "val": 3, "test": 35}
 
 
 # ------------------------------------------------------------------ crjax scene

@@ -340,9 +340,11 @@ def cmd_data(args) -> int:
         cam = CameraConfig()
         frames = max(sum(splits.values()), 0) * args.walks * args.steps
         gb = frames * cam.width * cam.height * 5 / 1e9
-        print(f"note: --images stores {frames:,} RGB-D frames (~{gb:.1f} GB before "
-              f"compression); they can instead be re-rendered exactly from scene + pose "
-              f"(crjax.dataset.render_walks)", file=sys.stderr)
+        what = (f"{frames:,} RGB-D frames (~{gb:.1f} GB before compression)" if not args.scenes
+                else f"{args.walks * args.steps:,} RGB-D frames per scene (~"
+                     f"{args.walks * args.steps * cam.width * cam.height * 5 / 1e9:.2f} GB)")
+        print(f"note: --images stores {what}; they can instead be re-rendered exactly from "
+              f"scene + pose (crjax.dataset.render_walks)", file=sys.stderr)
     try:
         out = _generate(args.out, splits, args, force=args.force, images=args.images)
     except KeyboardInterrupt:

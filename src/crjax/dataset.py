@@ -409,11 +409,15 @@ def _old_spec(m: Mapping) -> dict:
             "scene_seeds": {k: v.get("scene_seeds") for k, v in m.get("splits", {}).items()},
             "images": m.get("images"), "depth_dtype": m.get("depth_dtype"),
             "scenes_per_chunk": m.get("scenes_per_chunk"),
-            **({} if "importer" not in m else {
-                "importer": m["importer"],
-                "scenes": {k: [{"name": r.get("name"), "sha256": r.get("sha256"),
-                                "settings": r.get("settings")} for r in v.get("scenes", [])]
-                           for k, v in m.get("splits", {}).items()}})}
+            **({} if "importer" not in m else _old_own_spec(m))}
+
+
+def _old_own_spec(m: Mapping) -> dict:
+    from .dataset_scenes import identity_of
+
+    return {"importer": m["importer"],
+            "scenes": {k: [identity_of(r) for r in v.get("scenes", [])]
+                       for k, v in m.get("splits", {}).items()}}
 
 
 def own_records(m: Mapping | None) -> dict[str, list]:

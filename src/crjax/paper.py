@@ -42,7 +42,7 @@ import math
 import time
 from pathlib import Path
 
-from . import paper_breakdown
+from . import paper_breakdown, paper_domain
 from .atomic import atomic_write_bytes
 
 # published numbers (final version, Table 1 and the egocentric table)
@@ -230,7 +230,7 @@ def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
         test_data = data["ego"] if r.data == "ego" else data["noise"]
         if f.is_file():
             old = json.loads(f.read_text())
-            if current_result(old, _test_frames(test_data, frames), grid):
+            if current_result(old, paper_domain.test_frames(test_data, frames), grid):
                 res[r.name] = old
                 continue
             _say(f"{r.name}: its evaluation predates the current calibration rules or was "
@@ -242,15 +242,6 @@ def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
         timing[f"eval {r.name}"] = time.perf_counter() - t0
         save_timing()
     return res
-
-
-def _test_frames(data_dir: Path, frames: int) -> int:
-    """The number of test frames `evaluate_run(frames=frames)` scores on this dataset."""
-    from .dataset import load_manifest
-
-    m = load_manifest(data_dir)
-    total = m["splits"]["test"]["num_scenes"] * m["walks_per_scene"] * m["steps"]
-    return min(int(frames), int(total))
 
 
 def collect(out: Path) -> dict:
@@ -296,8 +287,6 @@ def table1(results: dict, other: dict | None = None,
            other_name: str | None = None) -> tuple[str, str, list[dict]]:
     """Table 1 as Markdown, CSV and rows; other: the runs' results on another dataset's
     test split (`paper_domain`), two more columns named after it."""
-    from . import paper_domain
-
     rows = []
     meta = {r.name: r for r in RUNS}
     for name in TABLE1_ORDER:
@@ -513,8 +502,6 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
     from . import paper_budget
     from .scene.procedural import home_style
 
-    from . import paper_domain
-
     grid = check_scale(scale, grid)
     home_style(homes)
     chosen = select_runs(runs)
@@ -547,7 +534,7 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
         res = stage_runs(out, scale, data, chosen, frames, grid, progress, timing, save)
         res["depthmap"] = timed("depthmap", lambda: stage_depthmap(out, scale, data, frames,
                                                                    grid, progress))
-        nf = _test_frames(data["noise"], frames)  # what the evaluations are checked for
+        nf = paper_domain.test_frames(data["noise"], frames)  # what evaluations are checked for
         budget_res = timed("budget study", lambda: paper_budget.stage_budget(
             out, cls_cfg, data["noise"], budgets, nf, grid, progress, _say))
         bases = {r.name: (load_config(r, scale), data[r.data]) for r in chosen

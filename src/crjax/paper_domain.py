@@ -32,7 +32,8 @@ def _current(f: Path, fingerprint: str, frames: int, grid: int,
 
 def result_file(out: Path, run, data: dict, other: Path) -> Path:
     """Where `run`'s result on `other` is filed."""
-    return out / "runs" / run.name / "eval" / f"test_metrics{domain.suffix(other, data[run.data])}.json"
+    name = f"test_metrics{domain.suffix(other, data[run.data])}.json"
+    return out / "runs" / run.name / "eval" / name
 
 
 def depthmap_file(out: Path, other: Path) -> Path:
@@ -57,7 +58,7 @@ def stage(out: Path, runs, res: dict, data: dict, other: Path, frames: int, grid
     from .evaluate.run import evaluate_depthmap, evaluate_run
 
     fp = load_manifest(other)["fingerprint"]
-    nf = _test_frames(other, frames)
+    nf = test_frames(other, frames)
     got = {}
     for r in runs:
         if r.name not in res:
@@ -78,11 +79,13 @@ def stage(out: Path, runs, res: dict, data: dict, other: Path, frames: int, grid
     return got
 
 
-def _test_frames(data_dir: Path, frames: int) -> int:
+def test_frames(data_dir: Path, frames: int) -> int:
+    """The number of test frames `evaluate_run(frames=frames)` scores on this dataset."""
     from .dataset import load_manifest
 
     m = load_manifest(data_dir)
-    return min(frames, m["splits"]["test"]["num_scenes"] * m["walks_per_scene"] * m["steps"])
+    total = m["splits"]["test"]["num_scenes"] * m["walks_per_scene"] * m["steps"]
+    return min(int(frames), int(total))
 
 
 def collect(out: Path, runs, data: dict, other: Path) -> dict:
