@@ -222,14 +222,29 @@ def test_training_refuses_a_dataset_without_the_splits_it_needs(source, made):
         load_walk_data(only, "train", TrainConfig())
 
 
-def test_train_and_eval_take_a_dataset_of_own_scenes_as_it_is(made, tmp_path):
+def test_train_and_eval_take_a_dataset_of_own_scenes_as_it_is(source, tmp_path):
     from helpers import tiny
     from crjax.evaluate.run import evaluate_run
     from crjax.train import train_and_evaluate
 
+    # the shapes of the shared evaluation dataset (tests/helpers.make_eval_dataset: 3/1/2
+    # scenes of 96 x 96 cells, 2 walks of 120 steps), so its compiled steps serve
+    homes = corpus()
+    for name in ("heavy_furniture", "legs_rug_threshold", "thick_slab", "plane_up"):
+        homes[name].mesh.export(tmp_path / f"{name}.glb")
+    splits = {"flat.glb": "train", "heavy_furniture.glb": "train", "box.npz": "train",
+              "legs_rug_threshold.glb": "val", "thick_slab.glb": "test",
+              "plane_up.glb": "test"}
+    lst = tmp_path / "six.json"
+    lst.write_text(json.dumps([{"file": str((source if f in ("flat.glb", "box.npz")
+                                             else tmp_path) / f), "split": k}
+                               for f, k in splits.items()]))
+    data = tmp_path / "six"
+    generate(data, scenes=lst, grid=(96, 96), cell=CELL, progress=False,
+             config=WalkConfig(steps=120, walks_per_scene=2))
     wd = tmp_path / "run"
-    summary = train_and_evaluate(tiny(), made, wd, progress=False, tensorboard=False)
+    summary = train_and_evaluate(tiny(), data, wd, progress=False, tensorboard=False)
     assert summary["step"] == 6
-    res = evaluate_run(wd, made, frames=4, grid=8, headings=2, progress=False)
+    res = evaluate_run(wd, data, frames=4, grid=8, headings=2, progress=False)
     assert not res["foreign"] and res["metrics"]["count"] > 0
     assert np.isfinite(res["metrics"]["mae"]) and res["zero"]["mae"] >= 0
