@@ -106,23 +106,29 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     assert "MAE on own_homes | IoU on own_homes |" in md and "1 of them imported" in md
     from crjax.dataset import DatasetError
 
+    empty = tmp_path / "no_test"  # a manifest whose test split is empty: refused up front
+    empty.mkdir()
+    m = json.loads((other / "manifest.json").read_text())
+    m["splits"]["test"]["num_scenes"] = 0
+    (empty / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(DatasetError, match="has no test scenes"):
-        paper.run_paper(out, **kw, figures=False,
-                        other_test=_imported_test_set(tmp_path, "val"))
+        paper.run_paper(out, **kw, figures=False, other_test=empty)
 
 
-def _imported_test_set(tmp_path, split="test"):
-    """A dataset whose `split` is one imported home (tests/home_meshes.py)."""
+def _imported_test_set(tmp_path):
+    """A dataset whose test split is one imported home (tests/home_meshes.py), in the
+    shapes of the tiny suite's test split (1 scene of 96 x 96 cells, 2 walks of 120
+    steps; 0.1 m cells to fit), so the suite's compiled evaluations serve."""
     from home_meshes import corpus
     from crjax import dataset
     from crjax.config import WalkConfig
 
     corpus()["thin_slab"].mesh.export(tmp_path / "flat.glb")
-    lst = tmp_path / f"homes_{split}.json"
-    lst.write_text(json.dumps([{"file": "flat.glb", "split": split}]))
-    out = tmp_path / ("own_homes" if split == "test" else f"own_{split}")
-    dataset.generate(out, scenes=lst, progress=False,
-                     config=WalkConfig(steps=40, walks_per_scene=2))
+    lst = tmp_path / "homes.json"
+    lst.write_text(json.dumps([{"file": "flat.glb", "split": "test"}]))
+    out = tmp_path / "own_homes"
+    dataset.generate(out, scenes=lst, progress=False, grid=(96, 96), cell=0.1,
+                     config=WalkConfig(steps=120, walks_per_scene=2))
     return out
 
 
