@@ -31,9 +31,20 @@ def _z_up(home):
 
 
 @pytest.fixture(scope="module")
-def imported():
-    return {name: import_mesh(h.mesh, cell=CELL, up_axis=h.up_axis, level=h.level, grid=GRID)[0]
-            for name, h in HOMES.items()}
+def imported(tmp_path_factory):
+    """The corpus imported once per session (every xdist worker loads the scene files the
+    first one wrote; `load_scene` rebuilds them exactly, tests/test_dataset.py)."""
+    from helpers import once, shared_root
+    from crjax.scene.files import load_scene, save_scene
+
+    def make(d):
+        d.mkdir()
+        for name, h in HOMES.items():
+            save_scene(import_mesh(h.mesh, cell=CELL, up_axis=h.up_axis, level=h.level,
+                                   grid=GRID)[0], d / f"{name}.npz")
+
+    d = once(shared_root(tmp_path_factory, "mesh_fidelity"), "corpus", make)
+    return {name: load_scene(d / f"{name}.npz") for name in HOMES}
 
 
 def _embree_depth(mesh, poses, z):
