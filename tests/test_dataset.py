@@ -274,13 +274,32 @@ def test_refusal_names_exactly_the_fields_that_differ(ref, tmp_path):
     assert "probs" not in str(e.value)
 
 
-def test_changed_simulator_code_is_a_different_dataset(ref, tmp_path, monkeypatch):
+def test_another_simulator_version_is_a_different_dataset(ref, tmp_path, monkeypatch):
     out = tmp_path / "ds"
     shutil.copytree(ref, out)
-    monkeypatch.setattr(dataset, "code_hash", lambda images=False: "0" * 64)
-    with pytest.raises(DatasetError, match=r"different configuration.*code"):
+    monkeypatch.setattr(dataset, "SIMULATOR_VERSION", dataset.SIMULATOR_VERSION + 1)
+    with pytest.raises(DatasetError, match=r"different configuration.*simulator"):
         dataset.generate(out, **KW)
     assert all_files(out) == all_files(ref)
+
+
+def test_a_dataset_from_before_simulator_versions_is_still_the_same(ref, tmp_path):
+    """A manifest naming version 1's source hash (`code`, no `simulator`) resumes as it
+    is, fingerprint kept; an unknown hash is another simulator."""
+    out = tmp_path / "ds"
+    shutil.copytree(ref, out)
+    m = json.loads((out / "manifest.json").read_text())
+    old_fp = "f" * 64  # what the legacy formula gave: runs trained on it name it
+    m.pop("simulator")
+    m.update(code=next(iter(dataset.LEGACY_CODE)), fingerprint=old_fp)
+    (out / "manifest.json").write_text(json.dumps(m))
+    dataset.generate(out, **KW)
+    assert dataset.load_manifest(out)["fingerprint"] == old_fp
+    assert dataset.verify(out) == []
+    m["code"] = "0" * 64
+    (out / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(DatasetError, match=r"different configuration.*simulator"):
+        dataset.generate(out, **KW)
 
 
 def test_refuses_a_foreign_nonempty_directory(tmp_path):

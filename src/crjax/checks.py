@@ -1,8 +1,8 @@
 """Validation helpers shared by the config modules (`crjax.train.config`,
 `crjax.models.config`): every failure is a `crjax.config.ConfigError` naming the field.
 
-(`crjax.config` keeps its own copy of `_check`: its source is part of the datasets' code
-hash, `crjax.dataset.code_hash`, so it changes only when the simulation does.)
+(`crjax.config` keeps its own copy of `_check`, from when the datasets' identity was a
+hash of its source; it is now `crjax.dataset.SIMULATOR_VERSION`.)
 """
 from __future__ import annotations
 

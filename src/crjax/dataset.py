@@ -31,12 +31,16 @@ identical bytes).
 - `format` = "crjax-dataset", `format_version` (int), `status` ("incomplete" while being
   written, "complete" when every chunk is present and verified).
 - `fingerprint`: SHA-256 of the canonical JSON of everything that determines the
-  content (`format_version`, `code`, `config`, `seed`, `homes`, `grid`, `cell`, `max_dist`, the
-  scene seeds of every split, `images`, `depth_dtype`, `scenes_per_chunk`). A re-run with
-  the same fingerprint resumes; a different one is refused unless forced.
-- `code`: SHA-256 of the source of the modules that decide the content (config, noise,
-  dynamics, walk, scene core and procedural generator, the noise-model numbers; the
-  renderer too with images), so chunks made by different code are never mixed.
+  content (`format_version`, `simulator`, `config`, `seed`, `homes`, `grid`, `cell`,
+  `max_dist`, the scene seeds of every split, `images`, `depth_dtype`,
+  `scenes_per_chunk`). A re-run with the same fingerprint resumes; a different one is
+  refused unless forced.
+- `simulator`: the version of what decides the content (`crjax.dataset.SIMULATOR_VERSION`:
+  config, noise, dynamics, walk, scene core and procedural generator, the noise-model
+  numbers, the renderer with images), so chunks made by a simulator that behaves
+  differently are never mixed. Datasets written before it existed hold `code` instead,
+  a SHA-256 of those modules' source; one whose hash is a known version's
+  (`LEGACY_CODE`) is that version's and keeps its fingerprint.
 - `config`: the full `crjax.config.WalkConfig` as a dict (`WalkConfig.from_dict`
   rebuilds it); `config.render` records whether images were stored.
 - `homes`: the procedural home preset (`crjax.scene.procedural.PRESETS`; datasets
@@ -297,19 +301,17 @@ def _chunk_name(split: str, i: int) -> str:
     return f"{split}/chunk_{i:05d}.npz"
 
 
-# the modules whose code decides a dataset's bytes: a change to any of them makes an
-# unfinished dataset non-resumable (no mixing of chunks made by different code)
-_CONTENT_MODULES = ("config.py", "noise.py", "dynamics.py", "walk.py", "scene/core.py",
-                    "scene/procedural.py", "data/noise_models.json")
-
-
-def code_hash(images: bool = False) -> str:
-    """SHA-256 over the source of the modules that decide a dataset's content."""
-    root = Path(__file__).resolve().parent
-    h = hashlib.sha256()
-    for name in _CONTENT_MODULES + (("render.py",) if images else ()):
-        h.update(name.encode() + b"\0" + (root / name).read_bytes() + b"\0")
-    return h.hexdigest()
+# The simulator's version: what the modules that decide a dataset's bytes do (config,
+# noise, dynamics, walk, scene core and procedural generator, the noise-model numbers;
+# the renderer for images). Bump it when they produce other bytes: tests/test_golden.py
+# holds the checksums of a small rollout and frame for each version and fails when the
+# behaviour changes without a bump. A docstring or a refactor leaves it (and every
+# dataset) as it is.
+SIMULATOR_VERSION = 1
+# datasets written before the version existed name a SHA-256 of those modules' source
+# instead (`code`): the hashes of version 1's sources, without and with the renderer
+LEGACY_CODE = {"91a14988edfd557f44d90e14e9884e003bd7c5fac16de8f49188f7f645d84777": 1,
+               "4f607a31a913d1a09d21251610f5152294a5f958cd58955185d4aaaac054f0bf": 1}
 
 
 def _spec(config, seed, grid, cell, seeds, images, scenes_per_chunk, homes,
@@ -317,7 +319,7 @@ def _spec(config, seed, grid, cell, seeds, images, scenes_per_chunk, homes,
     """What decides the content. own: {split: [`dataset_scenes.identity`]} of a dataset with
     scenes of its own (the keys `scenes` and `importer` exist only then, so procedural
     datasets keep the fingerprints they always had)."""
-    spec = {"format_version": FORMAT_VERSION, "code": code_hash(images),
+    spec = {"format_version": FORMAT_VERSION, "simulator": SIMULATOR_VERSION,
             "config": config.to_dict(), "seed": seed, "homes": homes,
             "grid": list(grid), "cell": cell, "max_dist": DEFAULT_MAX_DIST,
             "scene_seeds": seeds, "images": images,
@@ -354,7 +356,8 @@ def _new_manifest(spec: dict, fp: str, config: WalkConfig,
     extra = {} if records is None else {"importer": spec["importer"], "scene_source": source}
     return {**extra,
         "format": FORMAT_NAME, "format_version": FORMAT_VERSION, "status": "incomplete",
-        "fingerprint": fp, "code": spec["code"], "config": spec["config"], "seed": spec["seed"],
+        "fingerprint": fp, "simulator": spec["simulator"], "config": spec["config"],
+        "seed": spec["seed"],
         "homes": spec["homes"],
         "grid": spec["grid"], "cell": spec["cell"], "max_dist": spec["max_dist"],
         "walks_per_scene": config.walks_per_scene, "steps": config.steps,
@@ -401,8 +404,16 @@ def _spec_diff(old: Mapping, new: Mapping, prefix: str = "") -> list[str]:
     return out
 
 
+def _simulator(m: Mapping):
+    """The simulator version a manifest was written with (a legacy one's from its source
+    hash; an unknown hash stays itself, matching no version)."""
+    if "simulator" in m:
+        return m["simulator"]
+    return LEGACY_CODE.get(m.get("code"), f"source {m.get('code')}")
+
+
 def _old_spec(m: Mapping) -> dict:
-    return {"format_version": m.get("format_version"), "code": m.get("code"),
+    return {"format_version": m.get("format_version"), "simulator": _simulator(m),
             "config": m.get("config"),
             "seed": m.get("seed"), "homes": m.get("homes", LEGACY_HOMES), "grid": m.get("grid"), "cell": m.get("cell"),
             "max_dist": m.get("max_dist"),
@@ -643,7 +654,7 @@ def _claim(out: Path, old: Mapping | None, plan: _Plan, fp: str, force: bool) ->
     """The manifest to write into `out`: the old one to resume with, or a new one after
     removing a replaced dataset (`force`)."""
     if old is not None:
-        if old.get("fingerprint") == fp:
+        if old.get("fingerprint") == fp or _legacy_same(old, plan.spec):
             _clean_temps(out)
             return _resumed(old)
         if not force:
@@ -657,6 +668,13 @@ def _claim(out: Path, old: Mapping | None, plan: _Plan, fp: str, force: bool) ->
     out.mkdir(parents=True, exist_ok=True)
     _clean_temps(out)
     return _new_manifest(plan.spec, fp, plan.config, plan.records, plan.source)
+
+
+def _legacy_same(old: Mapping, spec: dict) -> bool:
+    """Whether a dataset written before simulator versions (its manifest names a source
+    hash) is the one `spec` describes: it keeps its fingerprint, so runs trained on it
+    still know it."""
+    return "simulator" not in old and _old_spec(old) == json.loads(json.dumps(spec))
 
 
 def _resumed(manifest: dict) -> dict:
