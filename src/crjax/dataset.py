@@ -588,7 +588,9 @@ def _own_plan(scenes, cell, config, val_frac, test_frac, old, progress):
     from . import dataset_scenes as ds
 
     specs = ds.read_scenes(scenes, cell=cell, val_frac=val_frac, test_frac=test_frac)
-    known = {r["name"]: r for recs in own_records(old).values() for r in recs}
+    same_importer = bool(old) and old.get("importer") == ds.importer_hash()
+    known = {r["name"]: r for recs in own_records(old).values() for r in recs
+             if same_importer}  # footprints of an earlier run by the same importer
     own = ds.OwnScenes(specs, cell=cell, agent_radius=config.agent.radius, known=known,
                        progress=progress)
     by_split = {k: [s for s in specs if s.split == k] for k in SPLIT_NAMES}
