@@ -39,6 +39,37 @@ def test_determinism_and_batch_invariance(scenes):
     assert not np.array_equal(np.asarray(c.pose), np.asarray(a.pose))
 
 
+def test_a_scan_of_the_public_step_is_rollouts_walk_bit_for_bit(scenes):
+    """The random-number contract: walk w of scene s is `start` on its walk key, then
+    `step` after `step` (a `lax.scan`), exactly as `rollout` runs it."""
+    from crjax.dynamics import grid_of, step_spec, walk_params
+
+    key, sid, w = jax.random.key(3), 12, 5
+    traj = walk.rollout(key, scenes, CFG, scene_ids=jnp.array([11, sid]))
+    scene = jax.tree.map(lambda x: x[1], scenes)
+    params, spec = walk_params(CFG), step_spec(CFG)
+    grid = grid_of(scene, params.radius)
+    k = walk.walk_keys(key, jnp.array([sid]), jnp.array([w]))[0, 0]
+
+    @jax.jit
+    def scanned(k):
+        seed, state = walk.start(k, scene, params, grid)
+
+        def body(st, _):
+            new, action, coll = walk.step(seed, grid, st, params, spec)
+            return new, (st.pose, st.est_pose, action, coll)
+
+        last, rec = jax.lax.scan(body, state, None, length=CFG.steps)
+        return rec, last
+
+    (pose, est, action, coll), last = scanned(k)
+    for name, got, want in (("pose", pose, traj.pose), ("est_pose", est, traj.est_pose),
+                            ("action", action, traj.action), ("collided", coll, traj.collided)):
+        assert np.asarray(got).tobytes() == np.asarray(want)[1, w].tobytes(), name
+    assert np.asarray(last.pose).tobytes() == np.asarray(traj.final_pose)[1, w].tobytes()
+    assert np.asarray(coll).any() and len(set(np.asarray(action).tolist())) >= 3
+
+
 def test_start_poses_free_and_reachable(scenes):
     tr = walk.rollout(jax.random.key(0), scenes, WalkConfig(steps=1, walks_per_scene=2000))
     h = np.asarray(scenes.height[0])

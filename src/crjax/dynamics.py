@@ -415,5 +415,7 @@ def step_with(rand: dict, scene: Scene, state: WalkState, action: jax.Array,
 
 def step(key: jax.Array, scene: Scene, state: WalkState, action: jax.Array,
          params: WalkParams, spec: StepSpec) -> tuple[WalkState, dict]:
-    """One step of one agent: `step_with(draw_step(key, spec), ...)`."""
+    """One step of one agent: `step_with(draw_step(key, spec), ...)`, its random numbers
+    drawn from `jax.random` with `key`. Not the generator `rollout` uses: for its walks,
+    step with `walk.step` (counter-based words of the walk's seed and step index)."""
     return step_with(draw_step(key, spec), scene, state, action, params, spec)

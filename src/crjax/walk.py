@@ -9,7 +9,9 @@ vmapped over walks), the walks split over all local devices.
     traj.pose.shape  # (4 scenes, 10 walks, 500 steps, 3)
 
 Walk keys are `fold_in(fold_in(key, scene_id), walk_id)`, so walk i of scene s is the same
-whatever the batch it runs in.
+whatever the batch it runs in. One walk by hand, bit for bit the walk `rollout` runs:
+`seed, state = walk.start(walk_key, scene, params)`, then `walk.step(seed, scene, state,
+params, spec)` step after step (e.g. in a `lax.scan`).
 
 Speed (CPU): the time loop runs over all walks of all scenes at once, walks as the minor
 axis of every array (a `lax.scan` over a vmapped step). Each walk's randomness is drawn
@@ -35,7 +37,7 @@ from flax import struct
 from jax.sharding import Mesh, PartitionSpec
 
 from .config import TURN_AROUND, AgentConfig, CameraConfig, WalkConfig  # noqa: F401 (re-exported)
-from .dynamics import (Grid, StepSpec, WalkParams, WalkState, grid_of, is_free, materialize,
+from .dynamics import (Grid, StepSpec, WalkParams, WalkState, is_free, materialize,
                        pack_clearance, step_spec, step_with, walk_params)
 from .noise import (rand_from_words, stack_rand, step_word_list, step_words, uniform_from_bits,
                     walk_seed, words_per_step)
@@ -111,21 +113,9 @@ def _walks(seeds: jax.Array, pose0: jax.Array, base: jax.Array, origin: jax.Arra
     origin (B, 2), half (B,) locate each walk's scene lattice in the flat `table`.
     Returns (pose (B, T, 3), est (B, T, 3), action (B, T), collided (B, T), final pose,
     final est pose)."""
-    m = _num_uniforms(policy)
-    n_words = m + words_per_step(spec.noise, spec.odometry)
-
     def agent(seed, state, base, origin, half):
-        words = step_word_list(seed, state.t, n_words)
-        u = jnp.stack([uniform_from_bits(w) for w in words[:m]])
-        action = jnp.asarray(policy(u, state, params), jnp.int32)
-        # one pass for the step's random numbers and action (threefry, erfinv) instead of
-        # one per consumer (see `dynamics.materialize`)
-        action, rand = materialize((action, rand_from_words(words[m:], spec.noise, spec.odometry,
-                                                             stacked=False)))
-        rand = stack_rand(rand)
         g = Grid(table=table, base=base, origin=origin, half=half, shape=shape)
-        new, info = step_with(rand, g, state, action, params, spec)
-        return new, action, info["collided"]
+        return step(seed, g, state, params, spec, policy)
 
     vstep = jax.vmap(agent, in_axes=(1, _STATE_AXES, 0, 1, 0), out_axes=(_STATE_AXES, 0, 0))
     seeds_t, origin_t = seeds.T, origin.T
@@ -178,18 +168,39 @@ def _walks(seeds: jax.Array, pose0: jax.Array, base: jax.Array, origin: jax.Arra
     return bufs + (jnp.stack(c[0:3], -1), jnp.stack(c[3:6], -1))
 
 
-def walk_one(key: jax.Array, scene: Scene, params: WalkParams, spec: StepSpec, steps: int,
-             policy: Policy, start_pose: jax.Array | None = None) -> Trajectory:
-    """One walk of `steps` steps in one scene (no images), from its walk key: the same
-    walk as the one `rollout` runs for that key."""
+def start(key: jax.Array, scene: Scene, params: WalkParams,
+          grid: Grid | None = None) -> tuple[jax.Array, WalkState]:
+    """(seed, state) at the start of the walk whose key is `key` (`walk_keys`): the walk
+    `rollout` runs for that key. `split(key)` gives the start pose's key (`sample_start`)
+    and the step key, whose `noise.walk_seed` feeds every `step`."""
     key_start, key_steps = jax.random.split(key)
-    g = grid_of(scene, params.radius)
-    pose0 = sample_start(key_start, scene, params.radius, g) if start_pose is None else start_pose
-    pose, est, action, coll, fp, fe = _walks(
-        walk_seed(key_steps)[None], jnp.asarray(pose0, jnp.float32)[None], jnp.zeros((1,), jnp.int32),
-        scene.origin[None], g.half[None], g.table, g.shape, params, spec, steps, policy)
-    return Trajectory(pose=pose[0], est_pose=est[0], action=action[0], collided=coll[0],
-                      final_pose=fp[0], final_est_pose=fe[0])
+    pose0 = sample_start(key_start, scene, params.radius, grid)
+    return walk_seed(key_steps), WalkState(pose=pose0, est_pose=pose0,
+                                           collided=jnp.zeros((), bool),
+                                           t=jnp.zeros((), jnp.int32))
+
+
+def step(seed: jax.Array, scene, state: WalkState, params: WalkParams, spec: StepSpec,
+         policy: Policy = random_walk) -> tuple[WalkState, jax.Array, jax.Array]:
+    """One step of one walk exactly as `rollout` runs it: (new state, action, collided).
+
+    The random numbers are counter-based: Threefry words of the walk's `seed` (`start`)
+    and the step index `state.t` (`noise.step_word_list`), first the policy's uniforms,
+    then the step's noise (`dynamics.step_with`). So a `lax.scan` of `step` from `start`
+    gives `rollout`'s walk bit for bit (tests/test_walk.py). scene: an unbatched `Scene`
+    or its `dynamics.grid_of(scene, params.radius)` (pass the grid when stepping one
+    scene many times). `dynamics.step(key, ...)` is another generator: it draws the step's
+    numbers from `jax.random` with a key per step."""
+    m = _num_uniforms(policy)
+    words = step_word_list(seed, state.t, m + words_per_step(spec.noise, spec.odometry))
+    u = jnp.stack([uniform_from_bits(w) for w in words[:m]])
+    action = jnp.asarray(policy(u, state, params), jnp.int32)
+    # one pass for the step's random numbers and action (threefry, erfinv) instead of one
+    # per consumer (see `dynamics.materialize`)
+    action, rand = materialize((action, rand_from_words(words[m:], spec.noise, spec.odometry,
+                                                         stacked=False)))
+    new, info = step_with(stack_rand(rand), scene, state, action, params, spec)
+    return new, action, info["collided"]
 
 
 def walk_keys(key: jax.Array, scene_ids: jax.Array, walk_ids: jax.Array) -> jax.Array:
