@@ -240,11 +240,15 @@ def test_training_refuses_a_dataset_without_the_splits_it_needs(source, made):
         load_walk_data(only, "train", TrainConfig())
 
 
-def test_train_and_eval_take_a_dataset_of_own_scenes_as_it_is(made, tmp_path):
-    from helpers import tiny
+def test_train_and_eval_take_a_dataset_of_own_scenes_as_it_is(made, tmp_path,
+                                                              tmp_path_factory):
+    from helpers import shared_remote_run, tiny
     from crjax.evaluate.run import evaluate_run
     from crjax.train import train_and_evaluate
 
+    # the shared run of the same config on data of the same shapes (trained once per
+    # session) leaves its compiled steps in the persistent cache for this one
+    shared_remote_run(tmp_path_factory)
     wd = tmp_path / "run"
     summary = train_and_evaluate(tiny(), made, wd, progress=False, tensorboard=False)
     assert summary["step"] == 6
