@@ -159,7 +159,7 @@ def test_a_changed_file_is_found_and_a_resume_imports_only_what_it_needs(source,
     rec = load_manifest(out)["splits"]["train"]["scenes"][1]
     assert rec["name"] == "flat" and rec["sha256"] == dataset.sha256_file(src / "flat.glb")
     # another importer: its datasets are others, and no footprint of the old one is trusted
-    monkeypatch.setattr(dataset_scenes, "importer_hash", lambda: "0" * 64)
+    monkeypatch.setattr(dataset_scenes, "IMPORTER_VERSION", dataset_scenes.IMPORTER_VERSION + 1)
     with pytest.raises(DatasetError, match=r"differs in: importer"):
         generate(out, scenes=src / "homes.json", **KW)
     calls.clear()

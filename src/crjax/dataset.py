@@ -55,8 +55,9 @@ identical bytes).
   file), `settings` (the import settings: up_axis, cell, level, scale, subcells; empty
   for a scene .npz), `id` (its walk id) and `footprint` [H, W] (cells before padding).
   The fingerprint then also covers the `scenes` (name, sha256, settings per split) and
-  `importer`, the SHA-256 of the importer's source (`crjax.dataset_scenes`), which the
-  manifest holds too, with `scene_source` (where they were read from).
+  `importer`, the importer's version (`crjax.dataset_scenes.IMPORTER_VERSION`; datasets
+  from before it hold a SHA-256 of its source, `LEGACY_IMPORTER`), which the manifest
+  holds too, with `scene_source` (where they were read from).
 - `walk_keys`: how the walks' keys are derived (see below).
 - `versions`: crjax, jax, jaxlib, numpy, python used to write the dataset.
 - `files`: {relative path: {`sha256`, `bytes`}} for every chunk and FORMAT.md.
@@ -326,10 +327,10 @@ def _spec(config, seed, grid, cell, seeds, images, scenes_per_chunk, homes,
             "depth_dtype": DEPTH_DTYPE if images else None,
             "scenes_per_chunk": scenes_per_chunk}
     if own is not None:
-        from .dataset_scenes import importer_hash
+        from .dataset_scenes import IMPORTER_VERSION
 
         spec["scenes"] = {k: list(v) for k, v in own.items()}
-        spec["importer"] = importer_hash()
+        spec["importer"] = IMPORTER_VERSION
     return spec
 
 
@@ -424,9 +425,9 @@ def _old_spec(m: Mapping) -> dict:
 
 
 def _old_own_spec(m: Mapping) -> dict:
-    from .dataset_scenes import identity_of
+    from .dataset_scenes import identity_of, importer_of
 
-    return {"importer": m["importer"],
+    return {"importer": importer_of(m),
             "scenes": {k: [identity_of(r) for r in v.get("scenes", [])]
                        for k, v in m.get("splits", {}).items()}}
 
@@ -588,7 +589,7 @@ def _own_plan(scenes, cell, config, val_frac, test_frac, old, progress):
     from . import dataset_scenes as ds
 
     specs = ds.read_scenes(scenes, cell=cell, val_frac=val_frac, test_frac=test_frac)
-    same_importer = bool(old) and old.get("importer") == ds.importer_hash()
+    same_importer = bool(old) and ds.importer_of(old) == ds.IMPORTER_VERSION
     known = {r["name"]: r for recs in own_records(old).values() for r in recs
              if same_importer}  # footprints of an earlier run by the same importer
     own = ds.OwnScenes(specs, cell=cell, agent_radius=config.agent.radius, known=known,
@@ -673,10 +674,10 @@ def _claim(out: Path, old: Mapping | None, plan: _Plan, fp: str, force: bool) ->
 
 
 def _legacy_same(old: Mapping, spec: dict) -> bool:
-    """Whether a dataset written before simulator versions (its manifest names a source
-    hash) is the one `spec` describes: it keeps its fingerprint, so runs trained on it
-    still know it."""
-    return "simulator" not in old and _old_spec(old) == json.loads(json.dumps(spec))
+    """Whether a dataset written before simulator or importer versions (its manifest
+    names a source hash) is the one `spec` describes: it keeps its fingerprint, so runs
+    trained on it still know it."""
+    return _old_spec(old) == json.loads(json.dumps(spec))
 
 
 def _resumed(manifest: dict) -> dict:

@@ -14,14 +14,13 @@ never repeat a procedural home's.
 
 The manifest records each scene's name, split, source file (path and SHA-256), import
 settings, id and footprint (`record`); the dataset's fingerprint covers name, SHA-256 and
-settings (`identity`) and the source of the importer (`importer_hash`), so a changed
+settings (`identity`) and the importer's version (`IMPORTER_VERSION`), so a changed
 file or setting is found on a re-run (`changes` says which).
 """
 from __future__ import annotations
 
 import hashlib
 import sys
-from pathlib import Path
 from typing import Iterable, Mapping
 
 from .scene import sources
@@ -29,9 +28,14 @@ from .scene.core import Scene, SceneError
 from .scene.files import load_scene
 
 IMPORTED_ID_BASE = 1 << 30
-# the modules whose code decides an imported scene's arrays (besides scene/core.py)
-IMPORTER_MODULES = ("scene/mesh.py", "scene/levels.py", "scene/collision.py",
-                    "scene/materials.py")
+# The importer's version: what `scene.mesh.import_mesh` makes of a mesh (with
+# scene/levels.py, scene/collision.py, scene/materials.py). Bump it when an import comes
+# out differently: tests/test_golden.py holds a checksum of an import per version.
+IMPORTER_VERSION = 1
+# datasets written before the version existed name a SHA-256 of those modules' source:
+# the sources of version 1 (before and after an error message changed)
+LEGACY_IMPORTER = {"f3b11a0c50af6d8e9ebebffc34cf45eda6560b0af84c6de6c8052a4e55c5b5eb": 1,
+                   "43d5848be972f15b6d0ad09c8ce11e0e7e222c616c41bdec855866323493daaa": 1}
 
 
 def scene_id(name: str) -> int:
@@ -40,13 +44,11 @@ def scene_id(name: str) -> int:
     return IMPORTED_ID_BASE + h % IMPORTED_ID_BASE
 
 
-def importer_hash() -> str:
-    """SHA-256 over the source of `IMPORTER_MODULES`."""
-    root = Path(__file__).resolve().parent
-    h = hashlib.sha256()
-    for name in IMPORTER_MODULES:
-        h.update(name.encode() + b"\0" + (root / name).read_bytes() + b"\0")
-    return h.hexdigest()
+def importer_of(manifest) -> object:
+    """The importer version a manifest's datasets were imported with (a legacy one's from
+    its source hash; an unknown hash stays itself, matching no version)."""
+    v = manifest.get("importer")
+    return LEGACY_IMPORTER.get(v, f"source {v}") if isinstance(v, str) else v
 
 
 def read_scenes(source, *, cell: float, val_frac: float = 0.1,
