@@ -3,10 +3,12 @@
 Every output (dataset chunks and manifests, PNGs, GLB exports, benchmark JSON) is written
 to a temporary file in the destination's directory, flushed and fsynced, given the usual
 permissions (0666 minus the umask), then `os.replace`d over the final name.
-`write_npz` writes a `.npz` that way, byte-identical for identical arrays.
+`write_npz` writes a `.npz` that way, byte-identical for identical arrays; `sha256_file`
+is the checksum the manifests record of such files.
 """
 from __future__ import annotations
 
+import hashlib
 import os
 import tempfile
 import zipfile
@@ -93,3 +95,12 @@ def write_npz(path: str | os.PathLike, arrays: Mapping[str, Any], *,
                     np.lib.format.write_array(out, arr, allow_pickle=False)
 
     atomic_write(Path(path), write)
+
+
+def sha256_file(path: str | os.PathLike) -> str:
+    """The SHA-256 of a file's bytes (hex), read in 1 MiB blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()

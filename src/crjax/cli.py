@@ -304,17 +304,15 @@ def _walk_config(args):
     return WalkConfig(steps=args.steps, walks_per_scene=args.walks, agent=agent)
 
 
-def _generate(out, splits, args, *, force, images=False):
+def _generate(out, splits, args, *, force, images=False, **own):
+    """`dataset.generate` with the walk arguments of `args`; own: `crjax data`'s scene
+    source (scenes, val_frac, test_frac)."""
     from .dataset import generate
 
-    own = getattr(args, "scenes", None)
-    if isinstance(own, str):  # `crjax data --scenes SOURCE` (the demo's --scenes are counts)
-        own = {"scenes": own, "val_frac": args.val_frac, "test_frac": args.test_frac}
     return generate(out, splits=splits, grid=args.grid, cell=args.cell,
                     config=_walk_config(args), seed=args.seed, images=images, force=force,
                     progress=not args.no_progress, scenes_per_chunk=args.scenes_per_chunk,
-                    **({"homes": args.homes} if getattr(args, "homes", None) else {}),
-                    **(own if isinstance(own, dict) else {}))
+                    **({"homes": args.homes} if getattr(args, "homes", None) else {}), **own)
 
 
 def _data_splits(args) -> dict[str, int]:
@@ -346,19 +344,19 @@ def cmd_data(args) -> int:
         print(f"note: --images stores {what}; they can instead be re-rendered exactly from "
               f"scene + pose (crjax.dataset.render_walks)", file=sys.stderr)
     try:
-        out = _generate(args.out, splits, args, force=args.force, images=args.images)
+        own = {} if args.scenes is None else dict(
+            scenes=args.scenes, val_frac=args.val_frac, test_frac=args.test_frac)
+        out = _generate(args.out, splits, args, force=args.force, images=args.images, **own)
     except KeyboardInterrupt:
         print(f"interrupted; run the same command again to resume ({args.out})",
               file=sys.stderr)
         return 130
-    from .dataset import SPLIT_NAMES, load_manifest
+    from .dataset import load_manifest, split_counts
 
     m = load_manifest(out)
     n = sum(s["num_scenes"] for s in m["splits"].values())
     size = sum(f["bytes"] for f in m["files"].values())
-    counts = ", ".join(f"{k} {v['num_scenes']}" + (
-        f" ({len(v['scenes'])} imported)" if v.get("scenes") else "")
-        for k, v in ((k, m["splits"][k]) for k in SPLIT_NAMES if k in m["splits"]))
+    counts = split_counts(m)
     print(f"wrote {out}: {n} scenes ({counts}) on a {m['grid'][0]}x{m['grid'][1]} grid, "
           f"{m['walks_per_scene']} walks x {m['steps']} steps each, "
           f"{size / 1e6:.1f} MB in {time.perf_counter() - t0:.1f} s")

@@ -126,7 +126,7 @@ import numpy as np
 
 from .atomic import TMP_PREFIX as _TMP_PREFIX
 from .atomic import atomic_write as _atomic_write
-from .atomic import write_npz
+from .atomic import sha256_file, write_npz  # noqa: F401 (sha256_file re-exported)
 from .config import WalkConfig
 from .scene.core import DEFAULT_MAX_DIST, Scene, stack_scenes
 from .scene.files import (COLLISION_KEY, INFO_KEY, load_scene, load_scene_info,  # noqa: F401
@@ -163,14 +163,6 @@ def _write_text(path: Path, text: str) -> None:
 
 def _json_text(obj: Any) -> str:
     return json.dumps(obj, indent=1, sort_keys=True) + "\n"
-
-
-def sha256_file(path: str | os.PathLike) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 # ------------------------------------------------------------------ scenes
@@ -475,12 +467,17 @@ def _clean_temps(out: Path) -> None:
                     pass
 
 
+def split_counts(manifest: Mapping) -> str:
+    """"train 30 (30 imported), val 4, ...": the scenes per split of a manifest."""
+    return ", ".join(
+        f"{k} {v['num_scenes']}" + (f" ({len(v['scenes'])} imported)" if v.get("scenes") else "")
+        for k, v in ((k, manifest["splits"][k]) for k in SPLIT_NAMES if k in manifest["splits"]))
+
+
 def _format_text(manifest: Mapping) -> str:
     doc = __doc__ or ""
     body = doc.split("<!-- FORMAT -->", 1)[-1].split("<!-- /FORMAT -->", 1)[0].strip()
-    counts = ", ".join(
-        f"{k} {v['num_scenes']}" + (f" ({len(v['scenes'])} imported)" if "scenes" in v else "")
-        for k, v in manifest["splits"].items())
+    counts = split_counts(manifest)
     g = manifest["grid"]
     homes = manifest.get("homes", LEGACY_HOMES)
     made = (f"procedural homes {homes!r}" if homes else "no procedural homes") + (

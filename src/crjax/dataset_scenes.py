@@ -19,7 +19,6 @@ file or setting is found on a re-run (`changes` says which).
 """
 from __future__ import annotations
 
-import hashlib
 import sys
 from typing import Iterable, Mapping
 
@@ -40,8 +39,7 @@ LEGACY_IMPORTER = {"f3b11a0c50af6d8e9ebebffc34cf45eda6560b0af84c6de6c8052a4e55c5
 
 def scene_id(name: str) -> int:
     """The walk id of the imported scene `name`: in [2**30, 2**31), from its SHA-256."""
-    h = int.from_bytes(hashlib.sha256(name.encode()).digest()[:8], "big")
-    return IMPORTED_ID_BASE + h % IMPORTED_ID_BASE
+    return IMPORTED_ID_BASE + sources.name_hash(name) % IMPORTED_ID_BASE
 
 
 def importer_of(manifest) -> object:

@@ -25,9 +25,11 @@ def _current(f: Path, fingerprint: str, frames: int, grid: int,
     if not f.is_file():
         return None
     old = json.loads(f.read_text())
-    ok = (old.get("dataset_fingerprint") == fingerprint and old.get("frames") == frames
-          and old.get("grid", grid) == grid and (not model or current_result(old)))
-    return old if ok else None
+    if model:  # the frames and grid too (`current_result`)
+        ok = current_result(old, frames, grid)
+    else:  # the depthmap has no calibration rules to be current with
+        ok = old.get("frames") == frames and old.get("grid", grid) == grid
+    return old if ok and old.get("dataset_fingerprint") == fingerprint else None
 
 
 def result_file(out: Path, run, data: dict, other: Path) -> Path:

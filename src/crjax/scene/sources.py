@@ -23,6 +23,7 @@ import hashlib
 import json
 from pathlib import Path
 
+from ..atomic import sha256_file
 from .collision import valid_subcells
 from .core import Scene, SceneError
 from .mesh import MESH_SUFFIXES, UP_AXES
@@ -46,19 +47,17 @@ class SceneSource:
     sha256: str
 
 
+def name_hash(name: str) -> int:
+    """The first 8 bytes of the SHA-256 of `name`, big endian: what a scene's split
+    (`assign_split`) and walk id (`dataset_scenes.scene_id`) come from."""
+    return int.from_bytes(hashlib.sha256(name.encode()).digest()[:8], "big")
+
+
 def assign_split(name: str, val_frac: float, test_frac: float) -> str:
     """test, val or train from the SHA-256 of `name`, as a uniform number u in [0, 1):
     test below test_frac, val below test_frac + val_frac."""
-    u = int.from_bytes(hashlib.sha256(name.encode()).digest()[:8], "big") / 2.0 ** 64
+    u = name_hash(name) / 2.0 ** 64
     return "test" if u < test_frac else "val" if u < test_frac + val_frac else "train"
-
-
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _settings(raw: dict, where: str, is_mesh: bool, defaults: dict) -> dict:
@@ -111,7 +110,7 @@ def _entry(raw: dict, base: Path, where: str, val_frac: float, test_frac: float,
         raise SceneError(f"{where} ({name}): split {split!r} is not one of {', '.join(SPLITS)}")
     settings = _settings({k: raw.get(k) for k in SETTINGS}, f"{where} ({name})",
                          suffix != SCENE_SUFFIX, defaults)
-    return SceneSource(name, path, split, settings, file_sha256(path))
+    return SceneSource(name, path, split, settings, sha256_file(path))
 
 
 def _list_entries(path: Path) -> list[dict]:
