@@ -18,8 +18,8 @@ from crjax.hostflags import set_xla_flags
 
 set_xla_flags(2)
 
-from crjax import stats  # noqa: E402
-from crjax.dataset import generate  # noqa: E402
+from crjax.report import stats  # noqa: E402
+from crjax.datasets.dataset import generate  # noqa: E402
 from crjax.scene import procedural  # noqa: E402
 
 OPEN = dict(room_area=(25.0, 45.0), rooms=(3, 6), open_plan=1.0, hall=0.0)

@@ -10,10 +10,10 @@ from crjax.config import CameraConfig
 from crjax.evaluate.baselines import (depthmap_free, floorplan_df, supervised_df,
                                       supervised_free, supervised_prob_free)
 from crjax.evaluate.decode import df_from_floorplan
-from crjax.evaluate.grid import eval_grid, frame_targets, grid_cell
+from crjax.datasets.grid import eval_grid, frame_targets, grid_cell
 from crjax.models.config import ModelConfig
 from crjax.render import render
-from crjax.replay import ReplayConfig
+from crjax.datasets.replay import ReplayConfig
 from crjax.scene.core import make_scene, stack_scenes
 from crjax.train import TrainConfig
 from crjax.train.config import REMOTE_REPLAY

@@ -1,5 +1,5 @@
-"""`crjax.bench_eval`: its two decoding forms give the same logits, which are not zero."""
-from crjax.bench_eval import bench_eval
+"""`crjax.bench.eval`: its two decoding forms give the same logits, which are not zero."""
+from crjax.bench.eval import bench_eval
 
 
 def test_bench_eval_compares_equal_nonzero_outputs():

@@ -1,9 +1,9 @@
-"""The NumPy reference of `crjax.bench_walk` does the same walk as crjax."""
+"""The NumPy reference of `crjax.bench.walk` does the same walk as crjax."""
 import jax
 import numpy as np
 
-from crjax import walk
-from crjax.bench_walk import bench_walk, numpy_walks
+from crjax.sim import walk
+from crjax.bench.walk import bench_walk, numpy_walks
 from crjax.config import AgentConfig, WalkConfig
 from crjax.scene import make_scene
 from helpers import room_scene_arrays
@@ -57,7 +57,7 @@ def test_fast_path_building_blocks():
     import jax.numpy as jnp
     from jax.extend.random import threefry_2x32
 
-    from crjax import dynamics, noise
+    from crjax.sim import dynamics, noise
 
     # our fused Threefry-2x32 is the real one
     k = jnp.array([7, 99], jnp.uint32)

@@ -7,7 +7,8 @@ import types
 import numpy as np
 import pytest
 
-from crjax import cli, dataset
+from crjax import cli
+from crjax.datasets import dataset
 from crjax.config import WalkConfig
 
 # the same tiny setting as tests/test_dataset.py (one compiled rollout for both)
@@ -175,9 +176,9 @@ def test_demo_writes_figures(tmp_path, capsys):
 # ------------------------------------------------------------------ crjax bench
 def test_bench_hook_passes_all_arguments(monkeypatch, capsys):
     seen = []
-    fake = types.ModuleType("crjax.bench")
+    fake = types.ModuleType("crjax.bench.suite")
     fake.main = lambda argv: seen.append(argv) or 0
-    monkeypatch.setitem(sys.modules, "crjax.bench", fake)
+    monkeypatch.setitem(sys.modules, "crjax.bench.suite", fake)
     assert cli.main(["bench", "--out", "x.json", "-n", "3"]) == 0
     assert seen == [["--out", "x.json", "-n", "3"]]
 

@@ -1,4 +1,4 @@
-"""crjax.dataset: determinism, atomic/resumable writes, refusals, loaders."""
+"""crjax.datasets.dataset: determinism, atomic/resumable writes, refusals, loaders."""
 import json
 import os
 import shutil
@@ -13,11 +13,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from crjax import dataset
+from crjax.datasets import dataset
 from crjax.config import WalkConfig
-from crjax.dataset import DatasetError
+from crjax.datasets.dataset import DatasetError
 from crjax.scene import index_scene, stack_scenes
-from crjax.walk import rollout
+from crjax.sim.walk import rollout
 
 # One tiny setting shared by every test (and by tests/test_cli.py) so the rollout is
 # compiled once: 2 scenes per chunk (the last chunk is padded), 3 walks x 30 steps.

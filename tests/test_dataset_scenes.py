@@ -1,4 +1,4 @@
-"""Datasets of scenes of your own (`crjax data OUT --scenes SOURCE`, crjax.dataset_scenes):
+"""Datasets of scenes of your own (`crjax data OUT --scenes SOURCE`, crjax.datasets.own_scenes):
 the manifest's records, one grid, scenes rebuilt exactly, walks that depend on the scene's
 name alone, mixing with procedural homes, a changed file found on a re-run, resuming
 without importing again, and the errors that name the scene."""
@@ -11,9 +11,9 @@ import pytest
 from scipy import ndimage
 
 from home_meshes import corpus
-from crjax import dataset, dataset_scenes
+from crjax.datasets import dataset, own_scenes as dataset_scenes
 from crjax.config import WalkConfig
-from crjax.dataset import DatasetError, generate, load_manifest, load_split
+from crjax.datasets.dataset import DatasetError, generate, load_manifest, load_split
 from crjax.scene import SceneError
 from crjax.scene.core import distance_at, make_scene
 from crjax.scene.files import save_scene

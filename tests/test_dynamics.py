@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from crjax import dynamics, walk
+from crjax.sim import dynamics, walk
 from crjax.config import FORWARD, TURN_AROUND, TURN_LEFT, TURN_RIGHT, AgentConfig, WalkConfig
 from crjax.scene import make_scene, stack_scenes
 from helpers import exact_clearance, room_scene_arrays

@@ -13,13 +13,13 @@ from helpers import eval_data, once, shared_root
 
 from crjax.config import CameraConfig
 from crjax.evaluate import baselines as BL
-from crjax.evaluate import grid as G
+from crjax.datasets import grid as G
 from crjax.evaluate.metrics import Accumulator, batch_sums
 from crjax.evaluate.run import (CALIBRATION_FILE, EVAL_DIR, P_THRESHOLDS, EvalError,
                                 depthmap_frame, eval_frames, evaluate_depthmap, evaluate_run,
                                 format_table, load_run)
 from crjax.render import make_renderer
-from crjax.replay import ReplayConfig
+from crjax.datasets.replay import ReplayConfig
 from crjax.scene.core import index_scene, make_scene
 from crjax.train import TrainConfig, train_and_evaluate
 from crjax.train.config import REMOTE_CAMERA, REMOTE_REPLAY

@@ -7,7 +7,7 @@ import shutil
 import pytest
 
 from helpers import eval_data, shared_remote_run
-from crjax import dataset
+from crjax.datasets import dataset
 from crjax.config import AgentConfig, WalkConfig
 from crjax.evaluate.run import EvalError, evaluate_run
 

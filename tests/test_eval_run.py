@@ -12,7 +12,7 @@ import pytest
 from helpers import eval_data, shared_ego_run, shared_remote_run, tiny
 
 from crjax import cli
-from crjax.evaluate import grid as G
+from crjax.datasets import grid as G
 from crjax.evaluate import run as run_mod
 from crjax.evaluate.run import (CALIBRATION_FILE, EVAL_DIR, EvalError, eval_frames,
                                 evaluate_run, format_table, load_run)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from crjax import replay as rp
+from crjax.datasets import replay as rp
 from crjax.evaluate import (Accumulator, batch_sums, chance_baseline, choose_epsilon,
                             choose_threshold, coverage, df_from_distribution, df_from_floorplan,
                             df_from_regression, df_metrics, eval_grid, first_step,

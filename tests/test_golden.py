@@ -1,6 +1,6 @@
-"""The simulator's behaviour against its version (`crjax.dataset.SIMULATOR_VERSION`, the
+"""The simulator's behaviour against its version (`crjax.datasets.dataset.SIMULATOR_VERSION`, the
 datasets' identity): checksums of a small rollout and a small rendered frame for each
-version; and the importer's against its own (`crjax.dataset_scenes.IMPORTER_VERSION`):
+version; and the importer's against its own (`crjax.datasets.own_scenes.IMPORTER_VERSION`):
 a checksum of one imported home. A change that makes walks, scenes or frames come out differently fails here
 until the version is bumped and its checksums are added; a refactor passes untouched.
 
@@ -14,11 +14,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from crjax.config import CameraConfig, WalkConfig
-from crjax.dataset import SIMULATOR_VERSION
-from crjax.dataset_scenes import IMPORTER_VERSION
+from crjax.datasets.dataset import SIMULATOR_VERSION
+from crjax.datasets.own_scenes import IMPORTER_VERSION
 from crjax.render import make_renderer
 from crjax.scene import procedural, stack_scenes
-from crjax.walk import rollout
+from crjax.sim.walk import rollout
 
 GOLDEN = {
     1: {"walk": "e07262dc46fc69b5767e10561be1df6779c03f4d918f1b6d647d1766ebffda49",
@@ -68,7 +68,7 @@ def test_an_import_matches_the_importer_version():
     got = import_checksum()
     assert GOLDEN_IMPORT.get(IMPORTER_VERSION) == got, (
         f"the importer makes something else of a mesh than version {IMPORTER_VERSION}: "
-        f"if that is meant, bump crjax.dataset_scenes.IMPORTER_VERSION and add "
+        f"if that is meant, bump crjax.datasets.own_scenes.IMPORTER_VERSION and add "
         f"GOLDEN_IMPORT[...] = {got!r}")
 
 
@@ -77,7 +77,7 @@ def test_behaviour_matches_the_simulator_version():
     assert SIMULATOR_VERSION in GOLDEN, f"add GOLDEN[{SIMULATOR_VERSION}] = {got}"
     assert got == GOLDEN[SIMULATOR_VERSION], (
         f"the simulator behaves differently from version {SIMULATOR_VERSION}: if that is "
-        f"meant, bump crjax.dataset.SIMULATOR_VERSION and add GOLDEN[...] = {got}")
+        f"meant, bump crjax.datasets.dataset.SIMULATOR_VERSION and add GOLDEN[...] = {got}")
 
 
 if __name__ == "__main__":  # print the checksums of the current behaviour

@@ -4,8 +4,9 @@ import jax
 import numpy as np
 import pytest
 
-from crjax import gridworld as gw
-from crjax.replay import steps_to_collision
+from crjax.sim import gridworld as gw
+from crjax.report import figures
+from crjax.datasets.replay import steps_to_collision
 
 
 def _random_map(seed, h=9, w=11, p=0.2):
@@ -257,7 +258,7 @@ def test_sampled_estimates_and_convergence():
 
 def test_figure_2(tmp_path):
     path = tmp_path / "fig" / "fig2.png"
-    out = gw.figure_2(path, sample_counts=(1, 4, 16), t_show=12, dpi=60)
+    out = figures.figure_2(path, sample_counts=(1, 4, 16), t_show=12, dpi=60)
     assert out == os.fspath(path)
     data = path.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n"

@@ -12,7 +12,7 @@ from scipy.spatial import cKDTree
 from home_meshes import corpus
 from crjax.config import CameraConfig
 from crjax.render import make_renderer, ray_directions
-from crjax.render_bench import bench_poses
+from crjax.bench.render import bench_poses
 from crjax.scene.mesh import _UP_ROTATIONS, import_mesh
 
 CELL = 0.05
@@ -130,7 +130,7 @@ import sys
 import jax
 import numpy as np
 from crjax import walk
-from crjax.dataset import load_scene
+from crjax.datasets.dataset import load_scene
 from crjax.scene import stack_scenes
 d, names = sys.argv[1], sys.argv[2:]
 scenes = stack_scenes([load_scene(f"{d}/{n}.npz") for n in names])
@@ -148,7 +148,7 @@ def _walk_poses(tmp_path, scenes: dict) -> np.ndarray:
     import sys
 
     from conftest import _FAST_COMPILE
-    from crjax.dataset import save_scene
+    from crjax.datasets.dataset import save_scene
 
     for name, scene in scenes.items():
         save_scene(scene, tmp_path / f"{name}.npz")

@@ -54,7 +54,7 @@ def test_two_storeys_are_found_and_a_missing_one_is_refused():
 
 def test_cli_import_explains_and_stores_its_decisions(tmp_path, capsys):
     from crjax import cli
-    from crjax.dataset import load_scene, load_scene_info
+    from crjax.datasets.dataset import load_scene, load_scene_info
 
     mesh = tmp_path / "flat.glb"
     HOMES["inverted"].mesh.export(mesh)

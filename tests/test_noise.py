@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from crjax import noise
+from crjax.sim import noise
 from crjax.config import AgentConfig, ConfigError
 
 N = 200_000

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from crjax import paper
+from crjax.report import paper
 from crjax.evaluate.run import current_result
 
 
@@ -104,7 +104,7 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
         json.loads((out / "data" / "noise" / "manifest.json").read_text())["fingerprint"]
     md = (rep / "README.md").read_text()
     assert "MAE on own_homes | IoU on own_homes |" in md and "1 of them imported" in md
-    from crjax.dataset import DatasetError
+    from crjax.datasets.dataset import DatasetError
 
     empty = tmp_path / "no_test"  # a manifest whose test split is empty: refused up front
     empty.mkdir()
@@ -120,7 +120,7 @@ def _imported_test_set(tmp_path):
     shapes of the tiny suite's test split (1 scene of 96 x 96 cells, 2 walks of 120
     steps; 0.1 m cells to fit), so the suite's compiled evaluations serve."""
     from home_meshes import corpus
-    from crjax import dataset
+    from crjax.datasets import dataset
     from crjax.config import WalkConfig
 
     corpus()["thin_slab"].mesh.export(tmp_path / "flat.glb")
@@ -156,7 +156,7 @@ def test_every_run_config_loads_and_runs_are_selected_by_name(capsys):
 
 
 def test_budget_summary_gain_and_flattening():
-    from crjax import paper_budget as PB
+    from crjax.report import paper_budget as PB
 
     def res(mae):
         return {"metrics": {"mae": mae, "iou": 0.5}, "zero": {"mae": 0.25},
@@ -224,7 +224,7 @@ def test_current_result_checks_rules_frames_and_grid():
 
 
 def test_occupancy_experiment_verdict_follows_the_goal():
-    from crjax import paper_breakdown as pb
+    from crjax.report import paper_breakdown as pb
 
     def bd(mae, occl, auroc):
         parts = {"occupied": 0.01, "visible free": 0.07, "occluded free": occl}
@@ -246,7 +246,7 @@ def test_occupancy_experiment_verdict_follows_the_goal():
 
 
 def test_against_depthmap_pairs_the_run_with_the_visible_floor_as_the_paper_did():
-    from crjax import paper_breakdown as pb
+    from crjax.report import paper_breakdown as pb
 
     n = 40
     dm_err = [1.0 + 0.05 * i for i in range(n)]
@@ -273,7 +273,7 @@ def test_against_depthmap_pairs_the_run_with_the_visible_floor_as_the_paper_did(
 
 
 def test_why_trends_explain_only_the_failing_ones():
-    from crjax import paper_breakdown as pb
+    from crjax.report import paper_breakdown as pb
 
     def bd(mae, vis):
         return {"rows": [{}, {"mae": mae, "parts": {"visible free": vis}}]}
@@ -314,7 +314,7 @@ def test_why_trends_explain_only_the_failing_ones():
 
 
 def test_learning_rate_lines_pair_each_run_with_its_experiment(tmp_path):
-    from crjax import paper_budget as pbud
+    from crjax.report import paper_budget as pbud
 
     def result(errs, iou):
         return {"metrics": {"mae": sum(errs) / len(errs), "iou": iou},

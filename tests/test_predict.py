@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from helpers import eval_data, once, shared_ego_run, shared_remote_run, shared_root
 
-from crjax import topography as topo
+from crjax.evaluate import topography as topo
 from crjax.evaluate import decode as dec
-from crjax.evaluate import grid as G
+from crjax.datasets import grid as G
 from crjax.evaluate import run as run_mod
 from crjax.evaluate.predict import predict_egocentric, predict_remote
 from crjax.evaluate.run import CALIBRATION_FILE, EVAL_DIR, EvalError, eval_frames, evaluate_run
@@ -275,7 +275,7 @@ def test_topography_on_the_tiny_run(shared_run, data_dir):
     json.dumps({k: v for k, v in r.items() if k not in ("queries", "point_data")})
     # drawing Fig. 6 from it works
     if r["queries"]:
-        from crjax.figures import fig6_neighbours
+        from crjax.report.figures import fig6_neighbours
         fig6_neighbours(r["queries"], shared_run.parent / "fig6_test.png")
 
 

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from crjax.render_bench import bench_poses
+from crjax.bench.render import bench_poses
 
 from crjax.config import CameraConfig
 from crjax.render import RenderOutput, make_renderer, ray_directions, render

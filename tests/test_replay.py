@@ -11,7 +11,7 @@ import pytest
 
 from helpers import room_scene_arrays
 
-from crjax import replay as rp
+from crjax.datasets import replay as rp
 from crjax.config import ConfigError, CameraConfig
 from crjax.render import render
 from crjax.scene import make_scene

@@ -105,7 +105,7 @@ def test_scale_turns_centimetres_into_metres():
 
 def test_fit_scene_keeps_the_world_and_the_collision_field(folder):
     from crjax.scene.core import distance_at, make_scene
-    from crjax.dataset_scenes import own_scene
+    from crjax.datasets.own_scenes import own_scene
     from crjax.scene.sources import fit_scene
 
     specs = {s.name: s for s in read(folder)}
@@ -133,7 +133,7 @@ def test_fit_scene_keeps_the_world_and_the_collision_field(folder):
 
 
 def test_unloadable_scene_files_are_named(tmp_path):
-    from crjax.dataset_scenes import own_scene
+    from crjax.datasets.own_scenes import own_scene
 
     bad = tmp_path / "broken.npz"
     bad.write_bytes(b"not a zip")

@@ -1,4 +1,4 @@
-"""Scene statistics (`crjax.stats`): a hand-worked example, hand-made scenes against
+"""Scene statistics (`crjax.report.stats`): a hand-worked example, hand-made scenes against
 analytic geometry (distance to walls and a box, the shadow of a box by 2-D ray
 intersection), agreement with the baselines `crjax eval` reports, and the CLI."""
 import json
@@ -7,9 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from crjax import stats
+from crjax.report import stats
 from crjax.evaluate.run import SplitData
-from crjax.replay import ReplayConfig
+from crjax.datasets.replay import ReplayConfig
 from crjax.scene.core import make_scene, stack_scenes
 from crjax.train.config import REMOTE_CAMERA, REMOTE_REPLAY
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from helpers import eval_data
 
-from crjax import dataset
+from crjax.datasets import dataset
 from crjax.config import ConfigError
 from crjax.train import TrainConfig, TrainError, train_and_evaluate
 from crjax.train.data import load_walk_data, make_batch_fn, step_key
@@ -283,9 +283,9 @@ def test_non_finite_loss_stops_and_keeps_last_good_checkpoint(data_dir, tmp_path
         train_and_evaluate(cfg, data_dir, wd, progress=False, tensorboard=False)
     saved = sorted(int(p.name) for p in (wd / CKPT_DIR).iterdir() if p.name.isdigit())
     assert saved, "the good steps before the blow-up were checkpointed"
-    from crjax.train.loop import _manager, restore_checkpoint, run_record
+    from crjax.train.loop import checkpoint_manager, restore_checkpoint, run_record
 
-    mngr = _manager(wd, cfg)
+    mngr = checkpoint_manager(wd, cfg)
     state = restore_checkpoint(mngr, cfg, run_record(cfg, data_dir), saved[-1])
     mngr.close()
     finite = [bool(np.all(np.isfinite(x))) for x in jax.tree.leaves(state.params)]

@@ -3,7 +3,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from crjax import walk
+from crjax.sim import walk
 from crjax.config import AgentConfig, ConfigError, WalkConfig
 from crjax.scene import SceneError, make_scene, stack_scenes
 from helpers import exact_clearance, room_scene_arrays
@@ -42,7 +42,7 @@ def test_determinism_and_batch_invariance(scenes):
 def test_a_scan_of_the_public_step_is_rollouts_walk_bit_for_bit(scenes):
     """The random-number contract: walk w of scene s is `start` on its walk key, then
     `step` after `step` (a `lax.scan`), exactly as `rollout` runs it."""
-    from crjax.dynamics import grid_of, step_spec, walk_params
+    from crjax.sim.dynamics import grid_of, step_spec, walk_params
 
     key, sid, w = jax.random.key(3), 12, 5
     traj = walk.rollout(key, scenes, CFG, scene_ids=jnp.array([11, sid]))

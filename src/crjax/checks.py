@@ -2,7 +2,7 @@
 `crjax.models.config`): every failure is a `crjax.config.ConfigError` naming the field.
 
 (`crjax.config` keeps its own copy of `_check`, from when the datasets' identity was a
-hash of its source; it is now `crjax.dataset.SIMULATOR_VERSION`.)
+hash of its source; it is now `crjax.datasets.dataset.SIMULATOR_VERSION`.)
 """
 from __future__ import annotations
 

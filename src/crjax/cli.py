@@ -12,7 +12,7 @@
                [--headings 32] [--seed 0] [--recalibrate]
     crjax paper [OUT] [--scale cpu|paper|tiny]
     crjax demo OUT_DIR [--force]
-    crjax bench ...        (crjax.bench.main(argv), when that module is installed)
+    crjax bench ...        (crjax.bench.suite.main(argv), when that module is installed)
 
 Invalid values (configuration, scene or dataset errors) print one `error: ...` line to
 stderr and exit with status 2, without a traceback.
@@ -34,7 +34,7 @@ class CLIError(Exception):
 
 def _expected_errors() -> tuple[type[BaseException], ...]:
     from .config import ConfigError
-    from .dataset import DatasetError
+    from crjax.datasets.dataset import DatasetError
     from .evaluate.run import EvalError
     from .scene.core import SceneError
     from .train.loop import TrainError
@@ -285,8 +285,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_demo)
 
     # `crjax bench ARGS...` is dispatched in main() before parsing, so that every
-    # argument (options included) reaches crjax.bench.main unchanged
-    sub.add_parser("bench", help="benchmarks: runs crjax.bench.main(ARGS)", add_help=False)
+    # argument (options included) reaches crjax.bench.suite.main unchanged
+    sub.add_parser("bench", help="benchmarks: runs crjax.bench.suite.main(ARGS)", add_help=False)
     return ap
 
 
@@ -307,7 +307,7 @@ def _walk_config(args):
 def _generate(out, splits, args, *, force, images=False, **own):
     """`dataset.generate` with the walk arguments of `args`; own: `crjax data`'s scene
     source (scenes, val_frac, test_frac)."""
-    from .dataset import generate
+    from crjax.datasets.dataset import generate
 
     return generate(out, splits=splits, grid=args.grid, cell=args.cell,
                     config=_walk_config(args), seed=args.seed, images=images, force=force,
@@ -318,7 +318,7 @@ def _generate(out, splits, args, *, force, images=False, **own):
 def _data_splits(args) -> dict[str, int]:
     """The procedural scene counts of `crjax data`: as given, else the paper's 360/35/35
     (none with --scenes)."""
-    from .dataset import DEFAULT_SPLITS
+    from crjax.datasets.dataset import DEFAULT_SPLITS
 
     given = {k: getattr(args, k) for k in ("train", "val", "test")}
     if all(v is None for v in given.values()):
@@ -342,7 +342,7 @@ def cmd_data(args) -> int:
                 else f"{args.walks * args.steps:,} RGB-D frames per scene (~"
                      f"{args.walks * args.steps * cam.width * cam.height * 5 / 1e9:.2f} GB)")
         print(f"note: --images stores {what}; they can instead be re-rendered exactly from "
-              f"scene + pose (crjax.dataset.render_walks)", file=sys.stderr)
+              f"scene + pose (crjax.datasets.dataset.render_walks)", file=sys.stderr)
     try:
         own = {} if args.scenes is None else dict(
             scenes=args.scenes, val_frac=args.val_frac, test_frac=args.test_frac)
@@ -351,7 +351,7 @@ def cmd_data(args) -> int:
         print(f"interrupted; run the same command again to resume ({args.out})",
               file=sys.stderr)
         return 130
-    from .dataset import load_manifest, split_counts
+    from crjax.datasets.dataset import load_manifest, split_counts
 
     m = load_manifest(out)
     n = sum(s["num_scenes"] for s in m["splits"].values())
@@ -368,7 +368,7 @@ def cmd_data(args) -> int:
 
 
 def cmd_stats(args) -> int:
-    from . import stats
+    from crjax.report import stats
 
     if args.frames < 1:
         raise CLIError(f"--frames must be >= 1, got {args.frames}")
@@ -400,7 +400,7 @@ def cmd_train(args) -> int:
         print(f"interrupted; run the same command again to resume from the latest "
               f"checkpoint in {workdir}", file=sys.stderr)
         return 130
-    from . import plots
+    from crjax.report import plots
     from .train.loop import METRICS_FILE
 
     png = plots.training_curves(Path(workdir) / METRICS_FILE, Path(workdir) / "training.png",
@@ -444,7 +444,7 @@ def cmd_breakdown(args) -> int:
 
 
 def cmd_paper(args) -> int:
-    from .paper import run_paper
+    from crjax.report.paper import run_paper
 
     budgets = None
     if args.budgets is not None:
@@ -494,7 +494,7 @@ def _refuse_existing(path: str, force: bool) -> None:
 
 
 def cmd_scene_export(args) -> int:
-    from .dataset import _check_grid
+    from crjax.datasets.dataset import check_grid
     from .scene import procedural
     from .scene.export import export_glb
 
@@ -505,7 +505,7 @@ def cmd_scene_export(args) -> int:
         style = procedural.home_style(args.homes)
     except ValueError as e:
         raise CLIError(str(e)) from None
-    grid = _check_grid(style.grid if args.grid is None else args.grid, args.cell)
+    grid = check_grid(style.grid if args.grid is None else args.grid, args.cell)
     if args.split not in procedural.SPLITS:
         raise CLIError(f"unknown split {args.split!r}; expected one of "
                        f"{', '.join(procedural.SPLITS)}")
@@ -525,7 +525,7 @@ def cmd_scene_export(args) -> int:
 def cmd_scene_import(args) -> int:
     import numpy as np
 
-    from .dataset import save_scene
+    from crjax.datasets.dataset import save_scene
     from .scene.mesh import explain, import_mesh
 
     _refuse_existing(args.out, args.force)
@@ -543,12 +543,12 @@ def cmd_scene_import(args) -> int:
     reach = float(np.asarray(scene.reachable).mean())
     print(f"wrote {args.out}: {h}x{w} cells of {float(scene.cell):g} m from {args.mesh} "
           f"({100 * reach:.1f}% of cells are start cells); load with "
-          f"crjax.dataset.load_scene")
+          f"crjax.datasets.dataset.load_scene")
     return 0
 
 
 def cmd_demo(args) -> int:
-    from .dataset import MANIFEST
+    from crjax.datasets.dataset import MANIFEST
 
     out = Path(args.out)
     data = out / "data"
@@ -568,7 +568,7 @@ def cmd_demo(args) -> int:
     for p in demo.overview_figures(data, out, args.frames):
         print(f"wrote {p}")
     if args.train_steps > 0:
-        from . import plots
+        from crjax.report import plots
         from .evaluate.run import evaluate_run, format_table, val_probe
         from .train import train_and_evaluate
         from .train.config import demo_config
@@ -597,12 +597,12 @@ def cmd_bench(argv: Sequence[str]) -> int:
     import importlib
 
     try:
-        bench = importlib.import_module("crjax.bench")
+        bench = importlib.import_module("crjax.bench.suite")
     except ModuleNotFoundError as e:
-        if e.name != "crjax.bench":
+        if e.name != "crjax.bench.suite":
             raise
         raise CLIError("crjax bench is not available in this installation "
-                       "(no module crjax.bench)") from None
+                       "(no module crjax.bench.suite)") from None
     rc = bench.main(list(argv))
     return int(rc or 0)
 

@@ -7,8 +7,24 @@ dataclasses; `WalkConfig.params()` turns the numeric settings into a traced
 from __future__ import annotations
 
 import dataclasses
+import functools
+import json
 import math
+from importlib import resources
 from typing import Any
+
+
+@functools.lru_cache(maxsize=1)
+def noise_data() -> dict:
+    """The packaged noise-model numbers (a copy of shared/data/noise_models.json), which
+    `crjax.sim.noise` turns into arrays and `AgentConfig` validates names against."""
+    text = resources.files("crjax").joinpath("data/noise_models.json").read_text()
+    return json.loads(text)
+
+
+def pyrobot_models() -> dict:
+    """{robot: {controller: model}} of the habitat-sim PyRobot noise models."""
+    return noise_data()["habitat_pyrobot"]["models"]
 
 ACTION_NAMES = ("forward", "turn_left", "turn_right", "turn_around")
 FORWARD, TURN_LEFT, TURN_RIGHT, TURN_AROUND = range(4)
@@ -106,9 +122,7 @@ class AgentConfig:
         _positive("agent.collision_resolution", self.collision_resolution)
         _positive("agent.sweep_spacing", self.sweep_spacing)
         if self.noise == "pyrobot":
-            from . import noise as _noise  # late import: noise reads the package data
-
-            robots = _noise.pyrobot_models()
+            robots = pyrobot_models()
             _check(self.pyrobot_robot in robots, "agent.pyrobot_robot",
                    f"unknown robot; choose one of {sorted(robots)}", self.pyrobot_robot)
             ctrls = robots[self.pyrobot_robot]

@@ -35,9 +35,10 @@ def _scene_label(arrays, i: int) -> str:
 def overview_figures(data: Path, out: Path, n_frames: int) -> list[Path]:
     """Top-down walks of up to four scenes per split, and RGB / depth contact sheets of
     walk 0 of the first scene, re-rendered exactly from scene + pose."""
-    from . import plots
+    from crjax.report import plots
     from .config import WalkConfig
-    from .dataset import SPLIT_NAMES, load_manifest, load_split, render_walks, scene_from_arrays
+    from crjax.datasets.dataset import (SPLIT_NAMES, load_manifest, load_split,
+                                        render_walks, scene_from_arrays)
 
     m = load_manifest(data)
     cfg = WalkConfig.from_dict(m["config"])
@@ -79,7 +80,7 @@ def prediction_figure(run: Path, data: Path, path: Path, frames: int) -> Path:
     MIN_FREE_SHARE of the covered square free."""
     from .evaluate.predict import predict_remote
     from .evaluate.run import eval_frames, load_split_data
-    from .figures import prediction_panels
+    from crjax.report.figures import prediction_panels
 
     shape = load_split_data(data, "test").shape
     cand = eval_frames(shape, min(frames, FIGURE_CANDIDATES), 0, "test")

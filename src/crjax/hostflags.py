@@ -7,7 +7,7 @@
   devices, so walks, renders and training batches shard over every core;
 - `YNN_OFF` turns off XLA's YNNPACK library fusions on the CPU. With them (the default
   of jaxlib 0.10) the CPU-scale remote model's train step ran 1.2-1.3x slower on this
-  project's 2-core Xeon (`python -m crjax.bench_train`), and the walk kernel's speed is
+  project's 2-core Xeon (`python -m crjax.bench.train`), and the walk kernel's speed is
   the same either way. The flag is added only where the installed jaxlib knows it (an
   unknown flag aborts XLA), found by its name in jaxlib's shared library.
 

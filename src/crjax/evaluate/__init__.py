@@ -7,8 +7,8 @@ conventions."""
 from .decode import (STEP, choose_epsilon, choose_threshold, df_from_distribution,
                      df_from_floorplan, df_from_regression, first_step, floorplan_from_df,
                      headings)
-from .grid import (DEFAULT_GRID, coverage, eval_grid, frame_points, frame_targets, grid_cell,
-                   project_grid)
+from crjax.datasets.grid import (DEFAULT_GRID, coverage, eval_grid, frame_points,
+                                 frame_targets, grid_cell, project_grid)
 from .metrics import (DEFAULT_WITHIN, Accumulator, batch_sums, chance_baseline, df_from_sums,
                       df_metrics, df_sums, floorplan_counts, floorplan_iou, frame_iou,
                       iou_from_counts, mean_frame_iou)

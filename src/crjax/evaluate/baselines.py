@@ -52,7 +52,7 @@ import jax
 import jax.numpy as jnp
 
 from ..config import CameraConfig
-from ..replay import visible
+from crjax.datasets.replay import visible
 from ..scene.core import DEFAULT_AGENT_RADIUS
 from .decode import df_from_floorplan
 

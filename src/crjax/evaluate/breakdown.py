@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..topography import auroc
+from crjax.evaluate.topography import auroc
 from . import run as _run
 from .decode import choose_epsilon, df_from_distribution
 from .predict import predict_remote

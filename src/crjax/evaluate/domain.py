@@ -47,7 +47,7 @@ def choice_data(workdir, data_dir, calibration_data, manifest: dict, record: dic
     itself, the result file's suffix) for evaluating the run in `workdir` (its `record`)
     on `data_dir` (its `manifest`). calibration_data: as given (None: the run's own
     dataset when `data_dir` is foreign, found at `known_own`); a str for the errors."""
-    from ..dataset import load_manifest
+    from crjax.datasets.dataset import load_manifest
 
     if calibration_data is not None and same_dir(calibration_data, data_dir):
         return data_dir, None, ""

@@ -11,7 +11,7 @@ evaluates them) once with the true headings of the collision-replay samples and 
 with headings drawn uniformly at random for the same points. The difference (nats per
 sample) is what the model has learned from the heading: 0 for a model that ignores it,
 and the larger, the more the angle can change its decoded distance function. It is the
-measurement behind the paper suite's "angle helps" statement (`crjax.paper_breakdown`).
+measurement behind the paper suite's "angle helps" statement (`crjax.report.paper_breakdown`).
 
 `decode_rules` decodes the run's per-heading distributions on `frames` val and test
 frames two ways, each with its own epsilon chosen on val (`decode.choose_epsilon` over

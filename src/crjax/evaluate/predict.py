@@ -38,7 +38,7 @@ from ..scene.core import index_scene
 from . import run as _run
 from .decode import df_from_distribution, df_from_regression, first_step, floorplan_from_df
 from .decode import headings as heading_grid
-from .grid import grid_cell
+from crjax.datasets.grid import grid_cell
 
 __all__ = ["predict_remote", "predict_egocentric", "load_calibration"]
 
@@ -54,7 +54,7 @@ def load_calibration(workdir, config, step: int, data_dir=None, *, calibrate: bo
     path = Path(workdir) / _run.EVAL_DIR / _run.CALIBRATION_FILE
     fp = None
     if data_dir is not None:
-        from ..dataset import load_manifest
+        from crjax.datasets.dataset import load_manifest
 
         fp = load_manifest(data_dir).get("fingerprint")
 

@@ -120,7 +120,7 @@ from .baselines import depthmap_free, floorplan_df, supervised_prob_free
 from .decode import (STEP, choose_epsilon, choose_threshold, df_from_distribution,
                      df_from_regression, floorplan_from_df)
 from .decode import headings as heading_grid
-from .grid import eval_grid, frame_targets, grid_cell, project_grid
+from crjax.datasets.grid import eval_grid, frame_targets, grid_cell, project_grid
 from .metrics import DEFAULT_WITHIN, Accumulator, batch_sums, df_sums, frame_iou
 
 EVAL_DIR = "eval"
@@ -161,7 +161,7 @@ def load_run(workdir):
     checkpoint is unreadable or belongs to another run."""
     from ..config import ConfigError
     from ..train.config import TrainConfig
-    from ..train.loop import CKPT_DIR, CONFIG_FILE, _manager, restore_checkpoint
+    from ..train.loop import CKPT_DIR, CONFIG_FILE, checkpoint_manager, restore_checkpoint
 
     workdir = Path(workdir)
     cfg_file = workdir / CONFIG_FILE
@@ -175,7 +175,7 @@ def load_run(workdir):
     ckpt = workdir / CKPT_DIR
     if not ckpt.is_dir() or not any(p.name.isdigit() for p in ckpt.iterdir()):
         raise EvalError(f"{workdir} holds no checkpoint yet (train first)")
-    mngr = _manager(workdir, config)
+    mngr = checkpoint_manager(workdir, config)
     try:
         step = mngr.latest_step()
         if step is None:
@@ -259,7 +259,7 @@ class SplitData:
 
 def load_split_data(data_dir, split: str) -> SplitData:
     """Scenes and true poses of `split` of the dataset at `data_dir` (no labels needed)."""
-    from ..dataset import DatasetError, load_split, scenes_from_chunk
+    from crjax.datasets.dataset import DatasetError, load_split, scenes_from_chunk
 
     a = load_split(data_dir, split)
     if a["pose"].shape[0] == 0:
@@ -899,7 +899,7 @@ def evaluate_run(workdir, data_dir, *, split: str = "test", frames: int = 256,
       choices were made on), foreign (data_dir is not the run's training dataset).
     Also written to workdir/eval/<split>_metrics.json (cross-domain, choices from the
     run's own data: <split>_metrics@<name>_choices@<own name>.json, `domain.suffix`)."""
-    from ..dataset import load_manifest
+    from crjax.datasets.dataset import load_manifest
     from ..train.loop import trained_on
 
     workdir = Path(workdir)
@@ -1065,8 +1065,8 @@ def evaluate_depthmap(data_dir, *, camera, replay=None, split: str = "test",
     import dataclasses
 
     from ..config import CameraConfig, ConfigError
-    from ..dataset import load_manifest
-    from ..replay import ReplayConfig
+    from crjax.datasets.dataset import load_manifest
+    from crjax.datasets.replay import ReplayConfig
     from ..train.config import REMOTE_REPLAY
 
     try:

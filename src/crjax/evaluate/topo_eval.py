@@ -33,7 +33,7 @@ Protocol (`topography`):
    type; `nn_same_type_chance` the same for neighbours drawn uniformly from the allowed
    candidates. `queries`: one seeded query point per location type present, each with
    what `figures.fig6_neighbours` needs (and its probs for `figures.fig5_distributions`).
-Divergences, types and AUROCs are computed on host in float64 (`crjax.topography`).
+Divergences, types and AUROCs are computed on host in float64 (`crjax.evaluate.topography`).
 """
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ from itertools import combinations
 
 import numpy as np
 
-from .. import topography as topo
+from crjax.evaluate import topography as topo
 from ..scene.core import DEFAULT_AGENT_RADIUS, index_scene, navigable
 from . import run as _run
 from .predict import iter_remote, remote_setup

@@ -283,12 +283,12 @@ def clearance_lower_bound(scene: Scene, xy: jax.Array) -> jax.Array:
     dist(v) - |xy - v| never exceeds it; it is exact at vertices and typically within a
     few millimetres elsewhere. Collisions use it, so a cylinder of radius r at a point
     with bound >= r never overlaps an obstacle. Points off the grid get -1.
-    (`crjax.dynamics.is_free` evaluates `bound >= r`, the bound rounded down to byte
+    (`crjax.sim.dynamics.is_free` evaluates `bound >= r`, the bound rounded down to byte
     codes, without square roots.)
     """
     half = scene.cell * 0.5
     na, nb = scene.obstacle_dist.shape[-2:]
-    inv = 1.0 / half  # the same lattice coordinates as `crjax.dynamics.is_free`
+    inv = 1.0 / half  # the same lattice coordinates as `crjax.sim.dynamics.is_free`
     a = (xy[1] - scene.origin[1]) * inv
     b = (xy[0] - scene.origin[0]) * inv
     a0 = jnp.clip(jnp.floor(a).astype(jnp.int32), 0, na - 2)

@@ -1,5 +1,5 @@
 """A scene as arrays and as a file: what rebuilds a `Scene` exactly, and the `.npz` scene
-files of `crjax scene import` (and the scenes of dataset chunks, `crjax.dataset`).
+files of `crjax scene import` (and the scenes of dataset chunks, `crjax.datasets.dataset`).
 
     save_scene(scene, "kitchen.npz", info=info)    # heightfield, collision field, info
     scene = load_scene("kitchen.npz")

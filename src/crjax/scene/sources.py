@@ -6,7 +6,7 @@ CSV) naming each scene with its import settings and, optionally, its split.
     [(s.name, s.split, s.settings, s.sha256) for s in specs]
     scene = fit_scene(scene, (300, 300), "kitchen")  # centred on a dataset's grid
 
-(`crjax.dataset_scenes` makes the scenes of a dataset from them.)
+(`crjax.datasets.own_scenes` makes the scenes of a dataset from them.)
 
 A list file's entries (a JSON list of objects, or {"scenes": [...]}; a CSV with a header
 row) name a `file` (relative to the list file) and may give `name` (default the file's

@@ -2,8 +2,9 @@
 
 A run is a pure function of its config and dataset: the model (`crjax.models`
 `ModelConfig`), the camera the frames are rendered with on the fly, the label geometry
-(`crjax.replay.ReplayConfig`), the optimiser schedule, the augmentations and the seed.
-Configs are JSON files (`experiments/configs/*.json`); `TrainConfig.from_dict` rejects
+(`crjax.datasets.replay.ReplayConfig`), the optimiser schedule, the augmentations and the seed.
+Configs are JSON files; the shipped ones are package data (`configs_dir()`, which
+`experiments/configs` links to in the repository); `TrainConfig.from_dict` rejects
 unknown fields and invalid values with a `ConfigError` that names the field.
 """
 from __future__ import annotations
@@ -11,11 +12,20 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from ..checks import build, checker, fields_of
 from ..config import CameraConfig, ConfigError
+
+
+
+def configs_dir() -> Path:
+    """The folder of the shipped training configs (`cpu/`, `paper/`), package data, so it
+    is found in any installation (the repository's experiments/configs links to it)."""
+    return Path(str(resources.files("crjax").joinpath("data", "configs")))
+
 
 TASKS = ("remote", "egocentric", "supervised", "depth")
 LOSSES = {
@@ -65,7 +75,7 @@ class TrainConfig:
     ('classification', or 'floorplan' for supervised).
     model: a `crjax.models.ModelConfig` as a dict. camera: the camera frames are
     rendered with during training (fixes image size, pitch). replay: a
-    `crjax.replay.ReplayConfig` as a dict (label cap, square placement; for the
+    `crjax.datasets.replay.ReplayConfig` as a dict (label cap, square placement; for the
     supervised task the square its floorplan covers: model.out_size x model.out_size
     cells of `crjax.evaluate.eval_grid`, so out_size is the evaluation grid size).
     steps: optimiser steps. batch_frames: frames per step. points_per_frame: remote
@@ -161,7 +171,7 @@ class TrainConfig:
         return cfg
 
     def replay_config(self):
-        from ..replay import ReplayConfig
+        from crjax.datasets.replay import ReplayConfig
 
         known = {f.name for f in dataclasses.fields(ReplayConfig)}
         unknown = set(self.replay) - known

@@ -2,7 +2,7 @@
 
 A dataset holds scenes and poses only; every batch renders its frames with the same
 jitted renderer that `crjax data --images` uses (so the pixels are bit-identical to
-materialised images) and computes its collision-replay samples with `crjax.replay`.
+materialised images) and computes its collision-replay samples with `crjax.datasets.replay`.
 A batch is a pure function of (walk data, key) and the key of step s is
 `fold_in(key(seed), s)`: a resumed run sees exactly the data an uninterrupted one
 would, whatever the number of devices.
@@ -45,10 +45,10 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from .. import replay
+from crjax.datasets import replay
 from ..config import TURN_AROUND
-from ..dataset import load_split, scenes_from_chunk
-from ..evaluate.grid import eval_grid, frame_targets
+from crjax.datasets.dataset import load_split, scenes_from_chunk
+from crjax.datasets.grid import eval_grid, frame_targets
 from ..render import cached_renderer
 from ..scene.core import Scene, index_scene
 from .config import TrainConfig
@@ -87,7 +87,7 @@ def load_walk_data(path: str | Path, split: str, config: TrainConfig, *,
     if max_scenes is not None:
         arrays = {k: v[:max_scenes] for k, v in arrays.items()}
     if arrays["pose"].shape[0] == 0:
-        from ..dataset import DatasetError
+        from crjax.datasets.dataset import DatasetError
 
         raise DatasetError(f"{path}: split {split!r} has no scenes to train on")
     scenes = scenes_from_chunk(arrays)

@@ -29,7 +29,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as PS
 
 from ..atomic import atomic_write_bytes
-from ..dataset import load_manifest
+from crjax.datasets.dataset import load_manifest
 from .config import TrainConfig
 from .data import WalkData, label_prior, load_walk_data, make_batch_fn, step_key, val_key
 from .step import TrainState, abstract_state, init_state, make_eval_step, make_train_step
@@ -69,7 +69,7 @@ def trained_on(workdir: str | Path) -> Path | None:
 
 
 # ------------------------------------------------------------------ checkpoints
-def _manager(workdir: Path, config: TrainConfig):
+def checkpoint_manager(workdir: Path, config: TrainConfig):
     import orbax.checkpoint as ocp
 
     opts = ocp.CheckpointManagerOptions(max_to_keep=config.keep_checkpoints, create=True,
@@ -243,7 +243,7 @@ def train_and_evaluate(config: TrainConfig, data_dir: str | Path, workdir: str |
     train = jax.device_put(train, replicated)
     val = jax.device_put(val, replicated)
 
-    mngr = _manager(workdir, config)
+    mngr = checkpoint_manager(workdir, config)
     latest = mngr.latest_step()
     if latest is not None:
         state = restore_checkpoint(mngr, config, record, latest)

@@ -1,7 +1,7 @@
 """Collision-replay labels (the paper's Sec. 3.3): steps to the next collision, egocentric
 samples, and remote samples by "unwinding twice".
 
-Walk records follow `crjax.walk.Trajectory`: step t starts at pose[t] / est_pose[t]
+Walk records follow `crjax.sim.walk.Trajectory`: step t starts at pose[t] / est_pose[t]
 (x m, y m, yaw rad, yaw counter-clockwise), takes action[t] (`config.FORWARD`,
 `TURN_LEFT`, `TURN_RIGHT`, `TURN_AROUND`) and collided[t] says its forward move was
 stopped by an obstacle.
@@ -43,7 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from .config import FORWARD, TURN_AROUND, TURN_LEFT, TURN_RIGHT, CameraConfig, ConfigError
+from crjax.config import FORWARD, TURN_AROUND, TURN_LEFT, TURN_RIGHT, CameraConfig, ConfigError
 
 UNKNOWN = -1
 """Label value of censored steps (known = False)."""

@@ -57,10 +57,10 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from .config import CameraConfig
-from .scene import materials as mat
-from .scene.core import Scene
-from .scene.export import CEILING_COLOR, MATERIAL_COLORS
+from crjax.config import CameraConfig
+from crjax.scene import materials as mat
+from crjax.scene.core import Scene
+from crjax.scene.export import CEILING_COLOR, MATERIAL_COLORS
 
 DEFAULT_MARCH_CELLS = 256
 PLANE_OVERSAMPLE = 4.0

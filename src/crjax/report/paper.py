@@ -8,7 +8,7 @@ latest checkpoint; re-running the command continues where it stopped):
 1. data: three datasets of procedural homes of one preset (`--homes`, default gibson;
    360/35/35 scenes, 10 walks x 500 steps): `noise` (ANS actuation noise, the paper's
    default), `nonoise` (exact motion) and `ego` (ANS noise, +/-45 degree turns, for the
-   egocentric model); then their evaluation-square statistics (`crjax.stats`).
+   egocentric model); then their evaluation-square statistics (`crjax.report.stats`).
 2. training: every Table 1 variant that the simulator can produce (RUNS: the remote
    models, free space, supervised, and the monocular depth network of the predicted-
    depthmap baseline), from the configs of experiments/configs/<scale>/, plus the two
@@ -16,8 +16,8 @@ latest checkpoint; re-running the command continues where it stopped):
 3. evaluation on the test split of the noisy dataset (the same frames for every
    method; ground truth comes from the scenes): `crjax.evaluate.run.evaluate_run`, and
    the analytical depthmap baseline.
-4. the budget study of the main method (`crjax.paper_budget`), and where the main
-   runs' DF error comes from (`crjax.paper_breakdown`).
+4. the budget study of the main method (`crjax.report.paper_budget`), and where the main
+   runs' DF error comes from (`crjax.report.paper_breakdown`).
 5. tables: Table 1 and the egocentric table as Markdown and CSV, the published numbers
    beside ours, the main method's goals against the trivial baselines and the trend
    statements, each with a paired bootstrap interval over the shared test frames.
@@ -42,8 +42,8 @@ import math
 import time
 from pathlib import Path
 
-from . import paper_breakdown, paper_domain
-from .atomic import atomic_write_bytes
+from crjax.report import paper_breakdown, paper_domain
+from crjax.atomic import atomic_write_bytes
 
 # published numbers (final version, Table 1 and the egocentric table)
 PUBLISHED = {
@@ -107,7 +107,9 @@ SCALES = {"cpu": Scale("cpu", 64), "paper": Scale("paper", 64), "tiny": Scale("c
 
 
 def _configs_dir(scale: str) -> Path:
-    return Path(__file__).resolve().parents[2] / "experiments" / "configs" / SCALES[scale].configs
+    from crjax.train.config import configs_dir
+
+    return configs_dir() / SCALES[scale].configs
 
 
 def check_scale(scale: str, grid: int | None) -> int:
@@ -128,7 +130,7 @@ def check_scale(scale: str, grid: int | None) -> int:
 
 
 def _data_specs(scale: str, homes: str = "gibson") -> dict:
-    from .config import AgentConfig, WalkConfig
+    from crjax.config import AgentConfig, WalkConfig
 
     if scale == "tiny":
         kw = dict(splits={"train": 3, "val": 1, "test": 1}, grid=(96, 96), homes=homes)
@@ -143,7 +145,7 @@ def _data_specs(scale: str, homes: str = "gibson") -> dict:
 
 def _tiny(cfg):
     """The smoke-test version of a config: a tiny network, a few steps."""
-    from .train.config import TrainConfig
+    from crjax.train.config import TrainConfig
 
     d = cfg.to_dict()
     m = d["model"]
@@ -157,7 +159,7 @@ def _tiny(cfg):
 
 
 def load_config(run: Run, scale: str):
-    from .train.config import TrainConfig
+    from crjax.train.config import TrainConfig
 
     cfg = TrainConfig.load(_configs_dir(scale) / run.config)
     return _tiny(cfg) if scale == "tiny" else cfg
@@ -173,7 +175,7 @@ def _say(msg: str) -> None:
 
 # ------------------------------------------------------------------ stages
 def stage_data(out: Path, scale: str, progress: bool, homes: str = "gibson") -> dict[str, Path]:
-    from .dataset import DatasetError, generate, load_manifest
+    from crjax.datasets.dataset import DatasetError, generate, load_manifest
 
     paths = {}
     for key, spec in _data_specs(scale, homes).items():
@@ -189,11 +191,11 @@ def stage_data(out: Path, scale: str, progress: bool, homes: str = "gibson") -> 
 
 
 def stage_stats(out: Path, data: dict, frames: int, progress: bool) -> dict:
-    """Evaluation-square statistics (`crjax.stats`) of every dataset of the suite: all
+    """Evaluation-square statistics (`crjax.report.stats`) of every dataset of the suite: all
     splits of the noisy dataset (the one every method is scored on), the test split of
     the others; report/stats.json, stats.md, df_hist.png. Kept once written, unless it
     lacks a statistic of `stats.FIELDS` (written by an older crjax)."""
-    from . import stats
+    from crjax.report import stats
 
     f = out / "report" / "stats.json"
     if f.is_file():
@@ -212,8 +214,8 @@ def stage_stats(out: Path, data: dict, frames: int, progress: bool) -> dict:
 def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
                progress: bool, timing: dict, save_timing) -> dict:
     """Train (or resume) and evaluate each run in turn, so partial results accumulate."""
-    from .evaluate.run import current_result, evaluate_run, val_probe
-    from .train import train_and_evaluate
+    from crjax.evaluate.run import current_result, evaluate_run, val_probe
+    from crjax.train import train_and_evaluate
 
     res = {}
     for r in runs:
@@ -259,7 +261,7 @@ def collect(out: Path) -> dict:
 
 def stage_depthmap(out: Path, scale: str, data: dict, frames: int, grid: int,
                    progress: bool) -> dict:
-    from .evaluate.run import evaluate_depthmap
+    from crjax.evaluate.run import evaluate_depthmap
 
     f = out / "report" / "depthmap_metrics.json"
     if f.is_file():
@@ -364,7 +366,7 @@ def compare(res: dict, a: str, b: str, op: str = "<") -> str:
     least as good), with the paired bootstrap interval of the difference over the shared
     test frames (`metrics.paired_bootstrap_mae`) when both results carry per-frame sums:
     'holds' / 'does NOT hold', and whether the 95 % interval excludes 0."""
-    from .evaluate.metrics import paired_bootstrap_mae
+    from crjax.evaluate.metrics import paired_bootstrap_mae
 
     ma, mb = _mae(res, a), _mae(res, b)
     if ma is None or mb is None:
@@ -398,7 +400,7 @@ def goals(res: dict, name: str = "cls") -> list[str]:
     """The main method's goals against the trivial baselines on the same test frames,
     each with a paired bootstrap interval over frames; a goal holds when its whole
     interval is on the right side."""
-    from .evaluate.metrics import paired_bootstrap_mean_diff, paired_bootstrap_ratio
+    from crjax.evaluate.metrics import paired_bootstrap_mean_diff, paired_bootstrap_ratio
 
     pf = (res.get(name) or {}).get("per_frame") or {}
     if "zero_abs_err" not in pf:
@@ -418,7 +420,7 @@ def goals(res: dict, name: str = "cls") -> list[str]:
 
 
 def _ego_over(res: dict) -> str:
-    from .evaluate.metrics import paired_bootstrap_mean_diff
+    from crjax.evaluate.metrics import paired_bootstrap_mean_diff
 
     a, b = ((res.get(k) or {}).get("per_frame") or {} for k in ("ego_l1", "ego_cls"))
     if "over" not in a or "over" not in b or len(a["over"]) != len(b["over"]):
@@ -499,8 +501,8 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
     missing. report_only: rebuild the report from the results that exist (a partial
     run). other_test: another dataset (e.g. of imported scenes) whose test split every
     Table 1 run is also scored on (`paper_domain`: two more columns)."""
-    from . import paper_budget
-    from .scene.procedural import home_style
+    from crjax.report import paper_budget
+    from crjax.scene.procedural import home_style
 
     grid = check_scale(scale, grid)
     home_style(homes)
@@ -557,7 +559,7 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
     topo = None
     figs: list[str] = []
     if figures and (out / "data" / "noise" / "manifest.json").is_file():
-        from . import paper_figures
+        from crjax.report import paper_figures
 
         topo = timed("topography", lambda: paper_figures.topography_stage(out, data, frames, progress))
         figs = timed("figures", lambda: paper_figures.figures_stage(out, data, res, progress))
@@ -581,7 +583,7 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
 def _write_tables(rep: Path, res: dict, other_res: dict | None = None,
                   other: Path | None = None) -> tuple[str, str]:
     """Table 1 and the egocentric table as Markdown and CSV in `rep`; their Markdown."""
-    from .evaluate.domain import tag
+    from crjax.evaluate.domain import tag
 
     md1, csv1, _ = table1(res, other_res, tag(other) if other is not None else None)
     md2, csv2, _ = ego_table(res)
@@ -595,7 +597,7 @@ def _write_tables(rep: Path, res: dict, other_res: dict | None = None,
 def _existing(out: Path, main_steps: int, budgets, frames: int, progress: bool):
     """(results, data dirs, budget study, LR experiment, stats, breakdowns) that exist in
     `out`, for a report of a partial run (only the stats are computed, if missing)."""
-    from . import paper_budget
+    from crjax.report import paper_budget
 
     data = {k: out / "data" / k for k in ("noise", "nonoise", "ego")}
     have = all((d / "manifest.json").is_file() for d in data.values())
@@ -607,8 +609,8 @@ def _existing(out: Path, main_steps: int, budgets, frames: int, progress: bool):
 def curves_figure(out: Path, path: Path) -> str | None:
     """learning_curves.png: validation DF MAE per step of every run of the suite (one
     panel each), with the all-zero MAE on the same validation points."""
-    from .paper_budget import read_curve
-    from .plots import df_curve, new_figure, save_png
+    from crjax.report.paper_budget import read_curve
+    from crjax.report.plots import df_curve, new_figure, save_png
 
     curves = [(r, read_curve(out / "runs" / r.name)) for r in RUNS + EGO_RUNS]
     curves = [(r, c) for r, c in curves if c]
@@ -627,7 +629,7 @@ def curves_figure(out: Path, path: Path) -> str | None:
 
 
 def _report_homes(extra: dict) -> list[str]:
-    from . import stats
+    from crjax.report import stats
 
     if not extra.get("stats"):
         return []
@@ -640,7 +642,7 @@ def _report_homes(extra: dict) -> list[str]:
 
 
 def _report_budget(extra: dict) -> list[str]:
-    from . import paper_budget
+    from crjax.report import paper_budget
 
     res = extra.get("budget") or {}
     if not res:

@@ -25,8 +25,8 @@ import json
 from pathlib import Path
 from typing import Callable
 
-from .atomic import atomic_write_bytes
-from .paper_budget import LR_FACTOR, LR_RUNS, trained_result
+from crjax.atomic import atomic_write_bytes
+from crjax.report.paper_budget import LR_FACTOR, LR_RUNS, trained_result
 
 RUNS = ("cls", "l1", "cls_noangle")  # the main method, regression, the angle ablation
 HEADING_RUNS = ("cls", "cls_noangle")  # `evaluate.heading` behind the angle trend
@@ -60,7 +60,7 @@ def stage(out: Path, res: dict, data_dir: Path, frames: int, grid: int,
     runs/<name>/eval/FILE and redone only for another checkpoint, frame count or grid.
     With `cls_config` (and cls evaluated), the OCC_RUN experiment is trained and broken
     down too."""
-    from .evaluate.breakdown import error_breakdown
+    from crjax.evaluate.breakdown import error_breakdown
 
     n = min(int(grid), MAX_GRID)
     res = dict(res)
@@ -114,7 +114,7 @@ def against_depthmap(res: dict, published: dict, published_chance: float,
 
     res: {run: `evaluate_run` result} with "depthmap"; published: the paper's Table 1
     ({run: dict(mae, iou)}, with "depthmap"); published_chance: its chance MAE."""
-    from .evaluate.metrics import paired_bootstrap_mean_diff, paired_bootstrap_ratio
+    from crjax.evaluate.metrics import paired_bootstrap_mean_diff, paired_bootstrap_ratio
 
     a, d = ((res.get(k) or {}).get("per_frame") or {} for k in (name, "depthmap"))
     if ("chance_abs_err" not in d or "abs_err" not in a
@@ -177,7 +177,7 @@ def headings(out: Path, res: dict, data_dir: Path, say: Callable[[str], None],
     `decode_rules` on the suite's `frames` test frames under "decode"} of the
     HEADING_RUNS evaluated in `res`, kept in runs/<name>/eval/HEADING_FILE and redone
     only for another checkpoint or frame count."""
-    from .evaluate.heading import decode_rules, heading_information
+    from crjax.evaluate.heading import decode_rules, heading_information
 
     done = {}
     for name in HEADING_RUNS:
@@ -268,7 +268,7 @@ def _why_supervised(sup: dict, all_free_iou: float, best: float, fast: dict | No
 
 def report_lines(found: dict) -> list[str]:
     """The report's "Where the error comes from" section (none without breakdowns)."""
-    from .evaluate.breakdown import format_breakdown
+    from crjax.evaluate.breakdown import format_breakdown
 
     if not found:
         return []

@@ -50,8 +50,8 @@ def trained_result(wd: Path, cfg, data_dir: Path, frames: int, grid: int, progre
     `wd` unless it is finished, then its result on the test split of `test_dir`
     (default `data_dir`): the kept evaluation if it was made under the current rules on
     these frames and grid, else a new one. `what` is said before training."""
-    from .evaluate.run import current_result, evaluate_run, val_probe
-    from .train import train_and_evaluate
+    from crjax.evaluate.run import current_result, evaluate_run, val_probe
+    from crjax.train import train_and_evaluate
 
     if not (wd / "final.json").is_file():
         say(what)
@@ -110,7 +110,7 @@ def lr_lines(out: Path, res: dict, fast: dict | None) -> list[str]:
     """The learning-rate experiments' statements: final validation NLL (loss where a
     run has no NLL), test DF MAE and floor IoU of each pair of runs, and the paired
     interval of their test DF MAE difference."""
-    from .evaluate.metrics import paired_bootstrap_mae
+    from crjax.evaluate.metrics import paired_bootstrap_mae
 
     fmt = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
     lines = []
@@ -181,7 +181,7 @@ def table(rows: list[dict], zero: float | None, chance: float | None) -> str:
 def figure(out: Path, res: dict, main_steps: int, path: Path) -> str:
     """budget.png: validation DF MAE per step for every budget (left) and test DF MAE
     against the budget (right), with the all-zero and chance MAE."""
-    from .plots import new_figure, save_png
+    from crjax.report.plots import new_figure, save_png
 
     fig = new_figure(11, 4.0)
     ax1, ax2 = fig.subplots(1, 2, gridspec_kw={"wspace": 0.3})

@@ -29,10 +29,10 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from .config import FORWARD, AgentConfig, WalkConfig
-from .noise import (NoiseParams, commanded, draw, make_noise_params, sample_actuation,
-                    sample_odometry_error)
-from .scene.core import Scene
+from crjax.config import FORWARD, AgentConfig, WalkConfig
+from crjax.sim.noise import (NoiseParams, commanded, draw, make_noise_params,
+                             sample_actuation, sample_odometry_error)
+from crjax.scene.core import Scene
 
 POLICY_PROBS = {"random": None, "rotation_heavy": (0.2, 0.4, 0.4), "laser": (1.0, 0.0, 0.0)}
 
@@ -77,13 +77,13 @@ def max_translation(agent: AgentConfig) -> float:
     (0.2835 m for the default 'ans' model). A longer motion (ever more unlikely) is
     swept with proportionally wider spacing."""
     if agent.noise == "pyrobot":
-        from .noise import _pyrobot_arrays
+        from crjax.sim.noise import pyrobot_arrays
 
-        mean, std, lo, hi = _pyrobot_arrays(agent)
+        mean, std, lo, hi = pyrobot_arrays(agent)
         n = max(abs(lo[:, :2]).max(), abs(hi[:, :2]).max()) * agent.noise_multiplier
         return agent.forward_m + math.sqrt(2) * n
     if agent.noise == "ans":  # 10 sigma beyond the mean of every mixture component
-        from .noise import ans_actuation
+        from crjax.sim.noise import ans_actuation
 
         w, mu, cov = ans_actuation(agent)
         sd = np.sqrt(np.diagonal(cov, axis1=-2, axis2=-1))

@@ -1,6 +1,6 @@
 """Random-walk datasets on disk (`crjax data`): generation, resumption and loading.
 
-    from crjax import dataset
+    from crjax.datasets import dataset
     path = dataset.generate("data/crjax")                # the paper's 360/35/35 scenes
     train = dataset.load_split(path, "train")        # dict of NumPy arrays
     scenes = dataset.scenes_from_chunk(train)         # stacked `Scene`, rebuilt exactly
@@ -35,7 +35,7 @@ identical bytes).
   `max_dist`, the scene seeds of every split, `images`, `depth_dtype`,
   `scenes_per_chunk`). A re-run with the same fingerprint resumes; a different one is
   refused unless forced.
-- `simulator`: the version of what decides the content (`crjax.dataset.SIMULATOR_VERSION`:
+- `simulator`: the version of what decides the content (`crjax.datasets.dataset.SIMULATOR_VERSION`:
   config, noise, dynamics, walk, scene core and procedural generator, the noise-model
   numbers, the renderer with images), so chunks made by a simulator that behaves
   differently are never mixed. Datasets written before it existed hold `code` instead,
@@ -55,7 +55,7 @@ identical bytes).
   file), `settings` (the import settings: up_axis, cell, level, scale, subcells; empty
   for a scene .npz), `id` (its walk id) and `footprint` [H, W] (cells before padding).
   The fingerprint then also covers the `scenes` (name, sha256, settings per split) and
-  `importer`, the importer's version (`crjax.dataset_scenes.IMPORTER_VERSION`; datasets
+  `importer`, the importer's version (`crjax.datasets.own_scenes.IMPORTER_VERSION`; datasets
   from before it hold a SHA-256 of its source, `LEGACY_IMPORTER`), which the manifest
   holds too, with `scene_source` (where they were read from).
 - `walk_keys`: how the walks' keys are derived (see below).
@@ -89,11 +89,11 @@ identical bytes).
 The scene's distance field and start cells are not stored: `make_scene(height,
 material, cell=..., origin=..., ceiling=..., floor_clearance=..., agent_radius=...,
 max_dist=...)` recomputes them exactly and deterministically
-(`crjax.dataset.scenes_from_chunk`); an imported scene's collision field comes from
+(`crjax.datasets.dataset.scenes_from_chunk`); an imported scene's collision field comes from
 finer cells than its heightfield, so it is stored (`obstacle_dist`) and replaces the
 recomputed one, and its start cells are recomputed from it. Images (h x w from `config.camera`) are rendered
 by `crjax.render.make_renderer(config.camera)`, jitted and vmapped over the T poses of
-one walk; `crjax.dataset.render_walks(scene, pose, camera)` re-renders them exactly
+one walk; `crjax.datasets.dataset.render_walks(scene, pose, camera)` re-renders them exactly
 from scene + pose, so storing them is optional (they dominate the size: about
 T x h x w x 5 bytes per walk).
 
@@ -101,7 +101,7 @@ T x h x w x 5 bytes per walk).
 
 Walk w of the scene with seed s in split `split` uses the key
 `fold_in(fold_in(split_key, s), w)` with `split_key = fold_in(jax.random.key(seed),
-zlib.crc32(split.encode()))` (`crjax.walk.walk_keys`), so a scene's walks do not depend
+zlib.crc32(split.encode()))` (`crjax.sim.walk.walk_keys`), so a scene's walks do not depend
 on chunking, on the other scenes or on the number of scenes in the split. An imported
 scene's s is its walk id, 2**30 + (the first 8 bytes of the SHA-256 of its name, big
 endian) mod 2**30: above every procedural seed, and a function of the name alone.
@@ -124,13 +124,13 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from .atomic import TMP_PREFIX as _TMP_PREFIX
-from .atomic import atomic_write as _atomic_write
-from .atomic import sha256_file, write_npz  # noqa: F401 (sha256_file re-exported)
-from .config import WalkConfig
-from .scene.core import DEFAULT_MAX_DIST, Scene, stack_scenes
-from .scene.files import (COLLISION_KEY, INFO_KEY, load_scene, load_scene_info,  # noqa: F401
-                          save_scene, scene_arrays, scene_from_arrays)
+from crjax.atomic import TMP_PREFIX as _TMP_PREFIX
+from crjax.atomic import atomic_write as _atomic_write
+from crjax.atomic import sha256_file, write_npz  # noqa: F401 (sha256_file re-exported)
+from crjax.config import WalkConfig
+from crjax.scene.core import DEFAULT_MAX_DIST, Scene, stack_scenes
+from crjax.scene.files import (COLLISION_KEY, INFO_KEY, load_scene, load_scene_info,
+                               save_scene, scene_arrays, scene_from_arrays)
 
 FORMAT_NAME = "crjax-dataset"
 FORMAT_VERSION = 1
@@ -184,7 +184,7 @@ def _walk_renderer(camera):
     if fn is None:
         import jax
 
-        from .render import make_renderer
+        from crjax.render import make_renderer
 
         r = make_renderer(camera)
         fn = jax.jit(jax.vmap(lambda scene, p: (lambda o: (o.rgb, o.depth))(r(scene, p)),
@@ -237,7 +237,7 @@ def _check_splits(splits: Any, *, own_scenes: bool = False) -> dict[str, int]:
     return {k: out[k] for k in SPLIT_NAMES if k in out}
 
 
-def _check_grid(grid: Any, cell: float, procedural: bool = True) -> tuple[int, int]:
+def check_grid(grid: Any, cell: float, procedural: bool = True) -> tuple[int, int]:
     if _is_int(grid):
         grid = (grid, grid)
     try:
@@ -247,7 +247,7 @@ def _check_grid(grid: Any, cell: float, procedural: bool = True) -> tuple[int, i
     if len(g) != 2 or not all(_is_int(v) for v in g):
         raise DatasetError(f"grid must be an integer or a pair (H, W) of integers, got {grid!r}")
     g = (int(g[0]), int(g[1]))
-    from .scene import procedural as proc
+    from crjax.scene import procedural as proc
 
     need = proc.min_grid_cells(cell) if procedural and hasattr(proc, "min_grid_cells") else 3
     if min(g) < need:
@@ -276,7 +276,7 @@ def _versions() -> dict[str, str]:
     import jax
     import jaxlib
 
-    from . import __version__
+    from crjax import __version__
 
     return {"crjax": __version__, "jax": jax.__version__, "jaxlib": jaxlib.__version__,
             "numpy": np.__version__,
@@ -319,7 +319,7 @@ def _spec(config, seed, grid, cell, seeds, images, scenes_per_chunk, homes,
             "depth_dtype": DEPTH_DTYPE if images else None,
             "scenes_per_chunk": scenes_per_chunk}
     if own is not None:
-        from .dataset_scenes import IMPORTER_VERSION
+        from crjax.datasets.own_scenes import IMPORTER_VERSION
 
         spec["scenes"] = {k: list(v) for k, v in own.items()}
         spec["importer"] = IMPORTER_VERSION
@@ -417,7 +417,7 @@ def _old_spec(m: Mapping) -> dict:
 
 
 def _old_own_spec(m: Mapping) -> dict:
-    from .dataset_scenes import identity_of, importer_of
+    from crjax.datasets.own_scenes import identity_of, importer_of
 
     return {"importer": importer_of(m),
             "scenes": {k: [identity_of(r) for r in v.get("scenes", [])]
@@ -489,7 +489,7 @@ def _format_text(manifest: Mapping) -> str:
             f"{manifest['walks_per_scene']} walks of {manifest['steps']} steps per scene; "
             f"images: {'yes' if manifest['images'] else 'no'}; "
             f"{manifest['scenes_per_chunk']} scenes per chunk.\n"
-            f"Written by `crjax.dataset.generate` (`crjax data`).\n\n")
+            f"Written by `crjax.datasets.dataset.generate` (`crjax data`).\n\n")
     return head + body + "\n"
 
 
@@ -497,7 +497,7 @@ def _format_text(manifest: Mapping) -> str:
 def _make_scene(seed: int, grid: tuple[int, int], cell: float, radius: float,
                 homes: str) -> Scene:
     """The procedural scene of `seed` (module-level so tests can substitute it)."""
-    from .scene import procedural
+    from crjax.scene import procedural
 
     return procedural.procedural_scene(int(seed), grid=grid, cell=cell, agent_radius=radius,
                                        max_dist=DEFAULT_MAX_DIST, homes=homes)
@@ -510,7 +510,7 @@ def _members(info: Mapping) -> list:
 
 def _chunk_scenes(members: list, grid, cell, radius, homes, own):
     """(scenes, walk ids, names) of a chunk's members (seeds or imported names)."""
-    from .dataset_scenes import scene_id
+    from crjax.datasets.own_scenes import scene_id
 
     scenes, ids, names = [], [], []
     for m in members:
@@ -532,7 +532,7 @@ def _chunk_arrays(members: list, key, config: WalkConfig, grid, cell, scenes_per
     import jax
     import jax.numpy as jnp
 
-    from .walk import rollout
+    from crjax.sim.walk import rollout
 
     scenes, ids, names = _chunk_scenes(members, grid, cell, config.agent.radius, homes, own)
     per = [scene_arrays(sc) for sc in scenes]
@@ -583,7 +583,7 @@ class _Plan:
 
 def _own_plan(scenes, cell, config, val_frac, test_frac, old, progress):
     """(OwnScenes, footprints, {split: [SceneSource]}) of a scene source."""
-    from . import dataset_scenes as ds
+    from crjax.datasets import own_scenes as ds
 
     specs = ds.read_scenes(scenes, cell=cell, val_frac=val_frac, test_frac=test_frac)
     same_importer = bool(old) and ds.importer_of(old) == ds.IMPORTER_VERSION
@@ -599,7 +599,7 @@ def _plan(*, splits, grid, cell, config, seed, images, scenes_per_chunk, homes, 
           val_frac, test_frac, old, progress) -> _Plan:
     """Check the arguments of `generate` and decide its spec (imports the scenes of its
     own whose footprints the old manifest does not hold)."""
-    from .scene import procedural
+    from crjax.scene import procedural
 
     cell, seed, spc = _check_args(cell, config, seed, scenes_per_chunk)
     with_own = scenes is not None
@@ -615,7 +615,7 @@ def _plan(*, splits, grid, cell, config, seed, images, scenes_per_chunk, homes, 
     images = bool(images or config.render)
     config = dataclasses.replace(config, render=images)
     if grid is not None:
-        grid = _check_grid(grid, cell, procedural=has_procedural)
+        grid = check_grid(grid, cell, procedural=has_procedural)
     try:
         seeds = {k: [int(s) for s in procedural.split_seeds(k, n)] for k, n in splits.items()}
     except ValueError as e:
@@ -623,11 +623,11 @@ def _plan(*, splits, grid, cell, config, seed, images, scenes_per_chunk, homes, 
     if not with_own:
         return _Plan(_spec(config, seed, grid, cell, seeds, images, spc, homes), config)
 
-    from . import dataset_scenes as ds
+    from crjax.datasets import own_scenes as ds
 
     own, footprints, by_split = _own_plan(scenes, cell, config, val_frac, test_frac, old,
                                           progress)
-    grid = _check_grid(ds.dataset_grid(footprints, grid), cell, procedural=has_procedural)
+    grid = check_grid(ds.dataset_grid(footprints, grid), cell, procedural=has_procedural)
     seeds = {k: seeds.get(k, []) for k in SPLIT_NAMES}
     idents = {k: [ds.identity(s) for s in v] for k, v in by_split.items()}
     records = {k: [ds.record(s, footprints[s.name]) for s in v] for k, v in by_split.items()}
@@ -641,7 +641,7 @@ def _refusal(out: Path, old: Mapping, plan: _Plan) -> DatasetError:
     diff = _spec_diff(_old_spec(old), json.loads(json.dumps(plan.spec)))  # tuples as lists
     lines = []
     if plan.own is not None:
-        from .dataset_scenes import changes
+        from crjax.datasets.own_scenes import changes
 
         lines = changes(own_records(old), plan.own.specs.values())
     return DatasetError(
@@ -710,7 +710,7 @@ def generate(out_dir: str | os.PathLike, *, splits: Mapping[str, int] | None = N
     split or one from its name (`val_frac`, `test_frac`); all three splits exist. The
     grid is then `grid`, or the preset's with procedural scenes, or the largest
     footprint; a scene that does not fit is refused, named with the grid it needs
-    (`crjax.dataset_scenes`).
+    (`crjax.datasets.own_scenes`).
 
     If `out_dir` already holds a dataset with the same fingerprint, verified chunks are
     kept and missing or corrupt ones regenerated. A dataset with a different fingerprint

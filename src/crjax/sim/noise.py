@@ -16,32 +16,17 @@ Models (numbers in `crjax/data/noise_models.json`):
 from __future__ import annotations
 
 import dataclasses
-import functools
-import json
 import math
-from importlib import resources
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from .config import AgentConfig
+from crjax.config import AgentConfig, noise_data, pyrobot_models
 
 K_MAX = 2  # mixture components per action
 _DEG = math.pi / 180.0
-
-
-@functools.lru_cache(maxsize=1)
-def noise_data() -> dict:
-    """The packaged noise-model numbers (a copy of shared/data/noise_models.json)."""
-    text = resources.files("crjax").joinpath("data/noise_models.json").read_text()
-    return json.loads(text)
-
-
-def pyrobot_models() -> dict:
-    """{robot: {controller: model}} of the habitat-sim PyRobot noise models."""
-    return noise_data()["habitat_pyrobot"]["models"]
 
 
 @struct.dataclass
@@ -117,7 +102,7 @@ def ans_actuation(agent: AgentConfig) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return np.stack(ws), np.stack(mus), np.stack(covs)
 
 
-def _pyrobot_arrays(agent: AgentConfig):
+def pyrobot_arrays(agent: AgentConfig):
     model = pyrobot_models()[agent.pyrobot_robot][agent.pyrobot_controller]
     mean = np.zeros((4, 3)); std = np.zeros((4, 3)); lo = np.zeros((4, 3)); hi = np.zeros((4, 3))
     turn = {1: agent.turn_deg * _DEG, 2: agent.turn_deg * _DEG, 3: agent.around_deg * _DEG}
@@ -153,7 +138,7 @@ def make_noise_params(agent: AgentConfig) -> NoiseParams:
                 chol[a, k] = np.linalg.cholesky(cov[a, k])
     robot = agent.pyrobot_robot if agent.noise == "pyrobot" else "LoCoBot"
     ctrl = agent.pyrobot_controller if agent.noise == "pyrobot" else "ILQR"
-    pm, ps, plo, phi = _pyrobot_arrays(dataclasses.replace(agent, pyrobot_robot=robot,
+    pm, ps, plo, phi = pyrobot_arrays(dataclasses.replace(agent, pyrobot_robot=robot,
                                                            pyrobot_controller=ctrl))
     odo = noise_data()["active_neural_slam"]["odometry"]
     ow, omu, ocov = zip(*[_mixture(odo[n]) for n in ("forward", "turn_left", "turn_right", "turn_left")])
@@ -295,7 +280,7 @@ def draw(key: jax.Array, model: str, odometry: str, shape: tuple[int, ...] = ())
 
     Returns {'act_u': (...,), 'act_z': (..., 3), 'odo_u', 'odo_z'} as needed by the models
     (entries a model does not use are omitted). Same distributions as the in-loop draws of
-    `crjax.walk` (`rand_from_words`), from `jax.random.bits(key)`.
+    `crjax.sim.walk` (`rand_from_words`), from `jax.random.bits(key)`.
     """
     n = words_per_step(model, odometry)
     if n == 0:

@@ -1,4 +1,5 @@
-"""Write every training config of experiments/configs/ (run: python generate.py).
+"""Write every training config into the package, src/crjax/data/configs/ (experiments/configs
+links to it), run: python experiments/make_configs.py.
 
 cpu/   reduced scale: finishes on a 2-core CPU (the `make train` default is
        cpu/remote_classification.json, about 20 minutes).
@@ -9,7 +10,7 @@ Every file is a `crjax.train.TrainConfig` as JSON; `crjax train --config FILE` r
 import json
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
+HERE = Path(__file__).resolve().parents[1] / "src" / "crjax" / "data" / "configs"
 FRAMES = 360 * 10 * 500  # the paper's training frames
 
 REMOTE_LOSSES = ("classification", "regression_l1", "regression_l2")

@@ -14,7 +14,7 @@ collision (the agent stays).
 
 Hitting time t of a state = the number of forward moves until the first collision, turns
 not counted and the colliding move itself counting 0: the label of
-`crjax.replay.steps_to_collision` at the walk's first step (with an unlimited cap).
+`crjax.datasets.replay.steps_to_collision` at the walk's first step (with an unlimited cap).
 
 Exact distribution (`exact_hitting_distribution`). Turns do not change t, they only
 change the heading with which the next forward move is made; the heading of the next
@@ -43,23 +43,23 @@ E[t | x, alpha], what an L2 regressor of t per heading decodes to; DF_mean >= DF
 mean overestimates the distance (Sec. 3.2).
 
 Sampling (`sample_hitting_times`, `sampled_estimates`, `convergence_curves`). A small
-jitted JAX sampler of this grid world itself (not `crjax.walk.rollout` on a Scene built
+jitted JAX sampler of this grid world itself (not `crjax.sim.walk.rollout` on a Scene built
 from the map: that simulates a disc agent in metres with its own collision geometry,
 and tests/test_walk.py already checks it against this chain). Walk i draws one uniform
 u_s = jax.random.uniform(fold_in(key, s), (N,))[i] per action s and maps it to an action
-as `crjax.walk.random_walk` does (forward if u < pf, left if u < pf + pl, else right).
+as `crjax.sim.walk.random_walk` does (forward if u < pf, left if u < pf + pl, else right).
 `sample_walks` returns the same walks as fixed-length (action, collided) records in the
-`crjax.walk.Trajectory` convention, so `replay.steps_to_collision` labels can be
+`crjax.sim.walk.Trajectory` convention, so `replay.steps_to_collision` labels can be
 compared with the sampler's counts.
 
-    from crjax import gridworld as gw
+    from crjax.sim import gridworld as gw
     free = gw.fig2_map()
     P = gw.exact_hitting_distribution(free, (0.6, 0.2, 0.2), t_max=30)   # (H, W, 4, 31)
-    gw.figure_2("fig2.png")
+
+The paper's Fig. 2 of it is `crjax.report.figures.figure_2("fig2.png")`.
 """
 from __future__ import annotations
 
-import os
 from functools import partial
 from typing import NamedTuple, Sequence
 
@@ -67,7 +67,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .config import FORWARD, TURN_LEFT, TURN_RIGHT
+from crjax.config import FORWARD, TURN_LEFT, TURN_RIGHT
 
 __all__ = [
     "HEADING_NAMES", "DIRECTIONS", "DEFAULT_PROBS", "FIG2_LOCATIONS", "CENSORED",
@@ -75,7 +75,7 @@ __all__ = [
     "exact_mean_hitting_time", "min_moves_to_collision", "distance_transform", "df_min",
     "df_mean", "exact_estimates", "all_states", "sample_hitting_times", "sample_walks",
     "empirical_distribution", "SampledEstimates", "sampled_estimates",
-    "estimates_from_samples", "convergence_curves", "figure_2",
+    "estimates_from_samples", "convergence_curves", "check_free",
 ]
 
 HEADING_NAMES = ("E", "N", "W", "S")
@@ -126,7 +126,7 @@ def fig2_map() -> np.ndarray:
     return parse_map(_FIG2)
 
 
-def _check_free(free) -> np.ndarray:
+def check_free(free) -> np.ndarray:
     free = np.asarray(free)
     if free.ndim != 2 or free.dtype != bool:
         raise ValueError(f"free must be an (H, W) bool array, got {free.dtype} {free.shape}")
@@ -176,7 +176,7 @@ def exact_hitting_distribution(free, probs=DEFAULT_PROBS, t_max: int = 30) -> np
     P(t) and index t_max is the tail P(t >= t_max) (the same layout as the capped labels
     with cap = t_max). Blocked cells are all zeros; every free state sums to 1 (up to
     float rounding). See the module docstring for the recursion."""
-    free = _check_free(free)
+    free = check_free(free)
     if int(t_max) < 1:
         raise ValueError("t_max must be >= 1")
     t_max = int(t_max)
@@ -203,7 +203,7 @@ def exact_mean_hitting_time(free, probs=DEFAULT_PROBS) -> np.ndarray:
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
 
-    free = _check_free(free)
+    free = check_free(free)
     M = turn_matrix(probs)
     blocked, _ = _ahead(free)
     H, W = free.shape
@@ -237,7 +237,7 @@ def min_moves_to_collision(free) -> np.ndarray:
     DF_min of the grid world whenever turns have positive probability."""
     from collections import deque
 
-    free = _check_free(free)
+    free = check_free(free)
     blocked, _ = _ahead(free)
     dist = np.full(free.shape, -1, np.int64)
     dq = deque()
@@ -262,7 +262,7 @@ def distance_transform(free) -> np.ndarray:
     distance d from a straight wall makes d - 1 forward moves before bumping into it."""
     from scipy.ndimage import distance_transform_edt
 
-    free = _check_free(free)
+    free = check_free(free)
     return distance_transform_edt(np.pad(free, 1, constant_values=False))[1:-1, 1:-1]
 
 
@@ -284,7 +284,7 @@ def df_mean(mean) -> np.ndarray:
 def exact_estimates(free, probs=DEFAULT_PROBS, t_max: int = 64):
     """(DF_min, DF_mean), each (H, W) float64, NaN at blocked cells, from the exact
     distribution (support minimum over t < t_max) and the exact mean."""
-    free = _check_free(free)
+    free = check_free(free)
     P = exact_hitting_distribution(free, probs, t_max)
     mn = np.where(free, df_min(P).astype(np.float64), np.nan)
     me = np.where(free, df_mean(exact_mean_hitting_time(free, probs)), np.nan)
@@ -295,7 +295,7 @@ def exact_estimates(free, probs=DEFAULT_PROBS, t_max: int = 64):
 def all_states(free) -> np.ndarray:
     """(n, 3) int32 (row, col, heading) of every free cell and heading, cells in row-major
     order, headings innermost."""
-    cells = np.argwhere(_check_free(free))
+    cells = np.argwhere(check_free(free))
     s = np.repeat(cells, 4, 0)
     return np.concatenate([s, np.tile(np.arange(4), len(cells))[:, None]], 1).astype(np.int32)
 
@@ -361,7 +361,7 @@ def _trace(freep, starts, key, cdf, n_actions: int):
 
 
 def _prep(free, probs, starts):
-    free = _check_free(free)
+    free = check_free(free)
     pf, pl, pr = _check_probs(probs)
     starts = np.asarray(starts, np.int32).reshape(-1, 3)
     if len(starts) and not free[starts[:, 0], starts[:, 1]].all():
@@ -422,7 +422,7 @@ def estimates_from_samples(free, times, censored) -> SampledEstimates:
     DF_min = min over headings and samples (censored samples ignored; the minimum of the
     empirical distribution's support, `df_min` of it); DF_mean = min over headings of the
     sample mean (censored samples enter with their lower bound)."""
-    free = _check_free(free)
+    free = check_free(free)
     times = np.asarray(times)
     censored = np.asarray(censored, bool)
     n = times.shape[-1]
@@ -455,7 +455,7 @@ def convergence_curves(free, probs=DEFAULT_PROBS, sample_counts=(1, 2, 4, 8, 16,
     averaged over the cells), "min_mae" / "mean_mae" (mean absolute error against the
     exact DF_min / DF_mean), and scalars "exact_min" / "exact_mean" (exact values averaged
     over the cells), "censored" (fraction of censored walks)."""
-    free = _check_free(free)
+    free = check_free(free)
     counts = sorted({int(n) for n in sample_counts})
     if counts[0] < 1:
         raise ValueError("sample counts must be >= 1")
@@ -477,75 +477,3 @@ def convergence_curves(free, probs=DEFAULT_PROBS, sample_counts=(1, 2, 4, 8, 16,
     res["exact_mean"] = float(ex_mean[sel].mean())
     res["censored"] = float(c.mean())
     return res
-
-
-# --------------------------------------------------------------------------- figure
-def figure_2(path: str | os.PathLike, free=None, probs=DEFAULT_PROBS, locations=None,
-             t_show: int = 16, sample_counts=(1, 2, 4, 8, 16, 32, 64, 128), key=None,
-             dpi: int = 110) -> str:
-    """The paper's Fig. 2 for a grid world (default `fig2_map()` and `FIG2_LOCATIONS`):
-    (A) the map with locations 1-4 and its distance transform, (B) P(t | x, alpha) at the
-    four locations (bars for the four headings, t < t_show and the tail "t_show+"), (C)
-    the min and mean estimates against the number of independent samples per (cell,
-    heading), sampled (solid) and exact (dashed), and their mean absolute errors.
-    Writes the PNG atomically and returns the path."""
-    from .plots import new_figure, save_png
-
-    free = fig2_map() if free is None else _check_free(free)
-    locations = FIG2_LOCATIONS if locations is None else tuple(tuple(x) for x in locations)
-    P = exact_hitting_distribution(free, probs, t_show)
-    dt = distance_transform(free)
-    conv = convergence_curves(free, probs, sample_counts, key)
-
-    fig = new_figure(15, 7.5)
-    gs = fig.add_gridspec(2, 4, height_ratios=[1.1, 1], hspace=0.45, wspace=0.42)
-    ax = fig.add_subplot(gs[0, 0])
-    ax.imshow(free, origin="lower", cmap="gray", vmin=0, vmax=1, interpolation="nearest")
-    for i, (r, c) in enumerate(locations):
-        ax.plot(c, r, "o", ms=11, mfc="#d62728", mec="white")
-        ax.text(c, r, str(i + 1), color="white", ha="center", va="center", fontsize=8,
-                fontweight="bold")
-    ax.set_title("(A) map and locations")
-    ax.set_xticks([]); ax.set_yticks([])
-    ax = fig.add_subplot(gs[0, 1])
-    im = ax.imshow(np.where(free, dt, np.nan), origin="lower", cmap="viridis",
-                   interpolation="nearest")
-    fig.colorbar(im, ax=ax, fraction=0.035, label="cells")
-    ax.set_title("(A) distance transform")
-    ax.set_xticks([]); ax.set_yticks([])
-
-    ax = fig.add_subplot(gs[0, 2])
-    n = conv["n"]
-    ax.plot(n, conv["min_est"], "o-", color="#1f77b4", label="min, sampled")
-    ax.axhline(conv["exact_min"], color="#1f77b4", ls="--", label="min, exact")
-    ax.plot(n, conv["mean_est"], "s-", color="#ff7f0e", label="mean, sampled")
-    ax.axhline(conv["exact_mean"], color="#ff7f0e", ls="--", label="mean, exact")
-    ax.set_xscale("log", base=2)
-    ax.set_xlabel("samples per (cell, heading)")
-    ax.set_ylabel("estimate (steps)")
-    ax.set_title("(C) estimates, mean over cells")
-    ax.legend(fontsize=7)
-    ax = fig.add_subplot(gs[0, 3])
-    ax.plot(n, conv["min_mae"], "o-", color="#1f77b4", label="min")
-    ax.plot(n, conv["mean_mae"], "s-", color="#ff7f0e", label="mean")
-    ax.set_xscale("log", base=2)
-    ax.set_xlabel("samples per (cell, heading)")
-    ax.set_ylabel("|sampled - exact| (steps)")
-    ax.set_title("(C) mean abs. error")
-    ax.legend(fontsize=7)
-
-    colors = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd")
-    t = np.arange(t_show + 1)
-    for i, (r, c) in enumerate(locations[:4]):
-        ax = fig.add_subplot(gs[1, i])
-        for k in range(4):
-            ax.bar(t + (k - 1.5) * 0.2, P[r, c, k], width=0.2, color=colors[k],
-                   label=HEADING_NAMES[k])
-        ax.set_xticks(t[::2])
-        ax.set_xticklabels([str(x) if x < t_show else f"{t_show}+" for x in t[::2]])
-        ax.set_xlabel("t (forward steps to collision)")
-        ax.set_title(f"(B) P(t | x={i + 1}, alpha)")
-        if i == 0:
-            ax.set_ylabel("probability")
-            ax.legend(title="heading", fontsize=7)
-    return save_png(fig, path, dpi)

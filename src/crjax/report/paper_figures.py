@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_write_bytes
+from crjax.atomic import atomic_write_bytes
 
 FIG_HEADINGS_DEG = (90.0, 45.0, 0.0, -45.0, -90.0)
 
@@ -28,8 +28,8 @@ def _plain(obj):
 
 
 def topography_stage(out: Path, data: dict, frames: int, progress: bool) -> dict | None:
-    from . import figures
-    from .evaluate.topo_eval import topography
+    from crjax.report import figures
+    from crjax.evaluate.topo_eval import topography
 
     rep = out / "report"
     f = rep / "topography.json"
@@ -59,16 +59,16 @@ def _nearest(headings: np.ndarray, degs) -> list[int]:
 
 
 def figures_stage(out: Path, data: dict, results: dict, progress: bool) -> list[str]:
-    from . import figures, gridworld
-    from .evaluate import run as run_mod
-    from .evaluate.predict import predict_egocentric, predict_remote
-    from .train.config import TrainConfig
+    from crjax.report import figures
+    from crjax.evaluate import run as run_mod
+    from crjax.evaluate.predict import predict_egocentric, predict_remote
+    from crjax.train.config import TrainConfig
 
     rep = out / "report"
     made = []
     p = rep / "fig2_gridworld.png"
     if not p.is_file():
-        gridworld.figure_2(p)
+        figures.figure_2(p)
     made.append(str(p))
     runs = out / "runs"
     test = run_mod.load_split_data(data["noise"], "test")
@@ -85,7 +85,7 @@ def figures_stage(out: Path, data: dict, results: dict, progress: bool) -> list[
             # per heading, the first t whose cumulative collision probability reaches the
             # floorplan's epsilon (the DF's is small, about 0.1, and gives t = 0 nearly
             # everywhere), on the navigable floor of the frame
-            from .evaluate.decode import first_step
+            from crjax.evaluate.decode import first_step
 
             fe = float(pred["floorplan_epsilon"])
             fs = np.moveaxis(np.asarray(first_step(pred["probs"][0][..., None, :], fe)), -1, 0)

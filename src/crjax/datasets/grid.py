@@ -8,10 +8,10 @@ Grid orientation (image-like, a top-down map in front of the agent):
 - column c: increasing to the camera's right. Column 0 is the left edge:
   left(c) = square_size / 2 - (c + 0.5) * cell.
 with cell = square_size / n. Points are cell centres, so every point lies strictly
-inside the square (`crjax.replay.in_square` holds for all of them) and `plt.imshow(x)`
+inside the square (`crjax.datasets.replay.in_square` holds for all of them) and `plt.imshow(x)`
 of an (n, n) map shows the floor as seen from above with the agent at the bottom centre.
 
-Ground-frame and world conventions follow `crjax.replay` (forward along the camera's
+Ground-frame and world conventions follow `crjax.datasets.replay` (forward along the camera's
 yaw, left = 90 degrees counter-clockwise; world x, y in m). All functions are pure and
 jit/vmap compatible; `camera` and `config` are static (hashable dataclasses).
 """
@@ -21,9 +21,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..config import CameraConfig
-from ..replay import ReplayConfig, floor_projection, visible
-from ..scene.core import DEFAULT_AGENT_RADIUS, Scene, distance_at
+from crjax.config import CameraConfig
+from crjax.datasets.replay import ReplayConfig, floor_projection, visible
+from crjax.scene.core import DEFAULT_AGENT_RADIUS, Scene, distance_at
 
 DEFAULT_GRID = 64
 
@@ -51,7 +51,7 @@ def eval_grid(n: int = DEFAULT_GRID, config: ReplayConfig = ReplayConfig()) -> j
 def frame_points(cam_pose: jax.Array, grid: jax.Array) -> jax.Array:
     """World (x, y) m of ground-frame points. cam_pose: (3,) (x m, y m, yaw rad);
     grid: (..., 2) (forward, left) m, e.g. `eval_grid()` (n, n, 2). Returns (..., 2)
-    float32, the inverse of `crjax.replay.ground_frame`."""
+    float32, the inverse of `crjax.datasets.replay.ground_frame`."""
     cam_pose = jnp.asarray(cam_pose, jnp.float32)
     grid = jnp.asarray(grid, jnp.float32)
     c, s = jnp.cos(cam_pose[2]), jnp.sin(cam_pose[2])
@@ -62,7 +62,7 @@ def frame_points(cam_pose: jax.Array, grid: jax.Array) -> jax.Array:
 def project_grid(grid: jax.Array, camera: CameraConfig):
     """Project ground-frame points into the image of `camera` (pose independent: a camera
     at the origin facing +x). grid: (..., 2) (forward, left) m. Returns
-    `crjax.replay.floor_projection`'s (pixel (..., 2), depth (...,), in_image (...,))."""
+    `crjax.datasets.replay.floor_projection`'s (pixel (..., 2), depth (...,), in_image (...,))."""
     zero = jnp.zeros((3,), jnp.float32)
     return floor_projection(zero, frame_points(zero, grid), camera)
 

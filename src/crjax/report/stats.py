@@ -1,6 +1,6 @@
 """Scene statistics of a dataset on the evaluation square (`crjax stats DATA`).
 
-    from crjax import stats
+    from crjax.report import stats
     s = stats.dataset_stats("data")          # {split: {...}} over the evaluation frames
     print(stats.format_table(s))
     stats.histogram_png(s, "df_hist.png")
@@ -65,9 +65,9 @@ def _frame_fn(camera, replay, n: int):
     """jit fn(scenes, pose, frames (B, 3)) -> per-frame (covered, gt_distance, gt_free,
     occluded, depthmap df), each (B, n, n); covered is pose independent, as `crjax eval`
     scores."""
-    from .evaluate.run import depthmap_frame
-    from .render import cached_renderer
-    from .scene.core import index_scene
+    from crjax.evaluate.run import depthmap_frame
+    from crjax.render import cached_renderer
+    from crjax.scene.core import index_scene
 
     render = cached_renderer(camera)
 
@@ -130,10 +130,10 @@ def dataset_stats(data_dir, *, splits=None, frames: int = DEFAULT_FRAMES, seed: 
     default every split the dataset has, in train/val/test order. camera / replay: a
     `CameraConfig` and a `ReplayConfig` (default the remote models' camera and square);
     n: the grid side. Raises `DatasetError` for a missing dataset or split."""
-    from .dataset import DatasetError, load_manifest
-    from .evaluate.run import CHANCE_FRAMES, eval_frames, load_split_data
-    from .replay import ReplayConfig
-    from .train.config import REMOTE_CAMERA, REMOTE_REPLAY
+    from crjax.datasets.dataset import DatasetError, load_manifest
+    from crjax.evaluate.run import CHANCE_FRAMES, eval_frames, load_split_data
+    from crjax.datasets.replay import ReplayConfig
+    from crjax.train.config import REMOTE_CAMERA, REMOTE_REPLAY
 
     camera = REMOTE_CAMERA if camera is None else camera
     replay = ReplayConfig(**REMOTE_REPLAY) if replay is None else replay
@@ -193,7 +193,7 @@ def format_table(stats: dict, *, reference: dict | None = GIBSON,
 
 def histogram_png(stats: dict, path) -> str:
     """The DF histograms of the splits in `stats` (shares of covered points per bin) as a PNG."""
-    from .plots import new_figure, save_png
+    from crjax.report.plots import new_figure, save_png
 
     fig = new_figure(6.0, 3.4)
     ax = fig.add_subplot(1, 1, 1)
@@ -212,7 +212,7 @@ def histogram_png(stats: dict, path) -> str:
 def write(stats: dict, out_dir) -> dict:
     """Write stats.json, stats.md and df_hist.png into `out_dir` (atomically each);
     returns {name: path}."""
-    from .atomic import atomic_write_bytes
+    from crjax.atomic import atomic_write_bytes
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

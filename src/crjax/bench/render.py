@@ -1,12 +1,12 @@
 """Throughput of the JAX renderer against trimesh + embree ray casting of the same mesh.
 
-`python -m crjax.render_bench` prints a table; `bench_render()` returns its rows. Both
+`python -m crjax.bench.render` prints a table; `bench_render()` returns its rows. Both
 sides render the same poses of one scene at the same resolution:
 
 - crjax: `jax.jit(jax.vmap(make_renderer(camera)))` over a batch of poses, full RGB-D
   output (rgb, depth, floor, floor_xy), median wall time of several repeats after a
   warm-up, `block_until_ready`. `crjax_fps` shards the batch over all JAX devices
-  (`python -m crjax.render_bench` starts one XLA host device per CPU core, the usual way to
+  (`python -m crjax.bench.render` starts one XLA host device per CPU core, the usual way to
   use several cores with JAX on CPU); `crjax_1dev_fps` is the same on one device.
 - embree (`embree_fps`): trimesh's embree-backed `RayMeshIntersector.intersects_location`
   on `to_mesh(scene)`, depth only, every ray of every pose in one call, z-depth computed
@@ -29,7 +29,7 @@ import argparse
 
 import numpy as np
 
-from .benchutil import median_time, steady_malloc
+from crjax.bench.util import median_time, steady_malloc
 
 _CACHE_DIR = ".cache/jax"
 
@@ -45,11 +45,11 @@ def _setup_jax():
 def bench_scene(seed: int = 0, grid: tuple[int, int] = (128, 128), cell: float = 0.05):
     """A procedural home if `crjax.scene.procedural` is available, else a hand-made room."""
     try:
-        from .scene.procedural import procedural_scene
+        from crjax.scene.procedural import procedural_scene
 
         return procedural_scene(seed, grid=grid, cell=cell), f"procedural home seed {seed} {grid}"
     except ImportError:
-        from .scene import make_scene, materials as mat
+        from crjax.scene import make_scene, materials as mat
 
         rng = np.random.default_rng(seed)
         h = np.zeros(grid)
@@ -80,7 +80,7 @@ def bench_poses(scene, n: int, seed: int = 0, *, rng: np.random.Generator | None
 
 
 def _rays(camera, poses):
-    from .render import ray_directions
+    from crjax.render import ray_directions
 
     dirs = np.stack([ray_directions(camera, float(p[2])) for p in poses]).reshape(-1, 3)
     hw = camera.width * camera.height
@@ -104,9 +104,9 @@ def bench_render(resolutions=((32, 32), (64, 64), (128, 128), (160, 120)), n_pos
     import jax.numpy as jnp
     from trimesh.ray.ray_pyembree import RayMeshIntersector
 
-    from .config import CameraConfig
-    from .render import make_renderer
-    from .scene.export import to_mesh
+    from crjax.config import CameraConfig
+    from crjax.render import make_renderer
+    from crjax.scene.export import to_mesh
 
     if scene is None:
         scene, _ = bench_scene(seed)

@@ -13,14 +13,14 @@ import json
 import math
 from pathlib import Path
 
-from .evaluate import domain
+from crjax.evaluate import domain
 
 
 def _current(f: Path, fingerprint: str, frames: int, grid: int,
              model: bool = True) -> dict | None:
     """The result in `f` if it was made on this dataset, frames and grid (and, for a
     model, under the current calibration rules)."""
-    from .evaluate.run import current_result
+    from crjax.evaluate.run import current_result
 
     if not f.is_file():
         return None
@@ -44,7 +44,7 @@ def depthmap_file(out: Path, other: Path) -> Path:
 
 def check(other: Path) -> None:
     """Refuse a DATA without test scenes before anything runs."""
-    from .dataset import DatasetError, load_manifest
+    from crjax.datasets.dataset import DatasetError, load_manifest
 
     m = load_manifest(other)
     if (m.get("splits", {}).get("test") or {}).get("num_scenes", 0) < 1:
@@ -56,8 +56,8 @@ def stage(out: Path, runs, res: dict, data: dict, other: Path, frames: int, grid
           camera, replay, progress: bool, say) -> dict:
     """{run name: result on other's test split} for the runs of `runs` that have an
     in-domain result in `res`, plus "depthmap"."""
-    from .dataset import load_manifest
-    from .evaluate.run import evaluate_depthmap, evaluate_run
+    from crjax.datasets.dataset import load_manifest
+    from crjax.evaluate.run import evaluate_depthmap, evaluate_run
 
     fp = load_manifest(other)["fingerprint"]
     nf = test_frames(other, frames)
@@ -83,7 +83,7 @@ def stage(out: Path, runs, res: dict, data: dict, other: Path, frames: int, grid
 
 def test_frames(data_dir: Path, frames: int) -> int:
     """The number of test frames `evaluate_run(frames=frames)` scores on this dataset."""
-    from .dataset import load_manifest
+    from crjax.datasets.dataset import load_manifest
 
     m = load_manifest(data_dir)
     total = m["splits"]["test"]["num_scenes"] * m["walks_per_scene"] * m["steps"]
@@ -114,7 +114,7 @@ def values(got: dict, name: str) -> dict:
 
 def report_lines(got: dict, other: Path) -> list[str]:
     """The paragraph under Table 1: what DATA is and its trivial baselines."""
-    from .dataset import load_manifest
+    from crjax.datasets.dataset import load_manifest
 
     cls = got.get("cls")
     if not got or cls is None:

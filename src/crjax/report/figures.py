@@ -1,11 +1,11 @@
 """The paper's figures 3-7 as PNGs (matplotlib Agg, written atomically).
 
-Every function takes plain arrays (the evaluation produces them; see `crjax.paper`) so
-figures can be redrawn from saved results. Fig. 2 (the grid world) is
-`crjax.gridworld.figure_2`.
+Every function takes plain arrays (the evaluation produces them; see `crjax.report.paper`) so
+figures can be redrawn from saved results. Fig. 2 is drawn from the
+grid world's exact and sampled hitting times (`crjax.sim.gridworld`).
 
 Conventions: evaluation grids are (n, n) with row 0 the far edge of the square and
-columns left to right (`crjax.evaluate.grid.eval_grid`), so `imshow` shows a top-down
+columns left to right (`crjax.datasets.grid.eval_grid`), so `imshow` shows a top-down
 map with the agent below the bottom edge, looking up. Headings are radians in the
 camera frame (0 = straight ahead, positive = to the left).
 """
@@ -17,7 +17,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .plots import new_figure, save_png
+from crjax.report.plots import new_figure, save_png
+from crjax.sim import gridworld as gw
 
 STEP = 0.25
 
@@ -212,3 +213,72 @@ def prediction_panels(rows: Sequence[dict], path: str | os.PathLike, *,
     if title:
         fig.suptitle(title, fontsize=10)
     return save_png(fig, path, 100)
+
+
+def figure_2(path: str | os.PathLike, free=None, probs=gw.DEFAULT_PROBS, locations=None,
+             t_show: int = 16, sample_counts=(1, 2, 4, 8, 16, 32, 64, 128), key=None,
+             dpi: int = 110) -> str:
+    """The paper's Fig. 2 for a grid world (default `gw.fig2_map()` and `gw.FIG2_LOCATIONS`):
+    (A) the map with locations 1-4 and its distance transform, (B) P(t | x, alpha) at the
+    four locations (bars for the four headings, t < t_show and the tail "t_show+"), (C)
+    the min and mean estimates against the number of independent samples per (cell,
+    heading), sampled (solid) and exact (dashed), and their mean absolute errors.
+    Writes the PNG atomically and returns the path."""
+    free = gw.fig2_map() if free is None else gw.check_free(free)
+    locations = gw.FIG2_LOCATIONS if locations is None else tuple(tuple(x) for x in locations)
+    P = gw.exact_hitting_distribution(free, probs, t_show)
+    dt = gw.distance_transform(free)
+    conv = gw.convergence_curves(free, probs, sample_counts, key)
+
+    fig = new_figure(15, 7.5)
+    gs = fig.add_gridspec(2, 4, height_ratios=[1.1, 1], hspace=0.45, wspace=0.42)
+    ax = fig.add_subplot(gs[0, 0])
+    ax.imshow(free, origin="lower", cmap="gray", vmin=0, vmax=1, interpolation="nearest")
+    for i, (r, c) in enumerate(locations):
+        ax.plot(c, r, "o", ms=11, mfc="#d62728", mec="white")
+        ax.text(c, r, str(i + 1), color="white", ha="center", va="center", fontsize=8,
+                fontweight="bold")
+    ax.set_title("(A) map and locations")
+    ax.set_xticks([]); ax.set_yticks([])
+    ax = fig.add_subplot(gs[0, 1])
+    im = ax.imshow(np.where(free, dt, np.nan), origin="lower", cmap="viridis",
+                   interpolation="nearest")
+    fig.colorbar(im, ax=ax, fraction=0.035, label="cells")
+    ax.set_title("(A) distance transform")
+    ax.set_xticks([]); ax.set_yticks([])
+
+    ax = fig.add_subplot(gs[0, 2])
+    n = conv["n"]
+    ax.plot(n, conv["min_est"], "o-", color="#1f77b4", label="min, sampled")
+    ax.axhline(conv["exact_min"], color="#1f77b4", ls="--", label="min, exact")
+    ax.plot(n, conv["mean_est"], "s-", color="#ff7f0e", label="mean, sampled")
+    ax.axhline(conv["exact_mean"], color="#ff7f0e", ls="--", label="mean, exact")
+    ax.set_xscale("log", base=2)
+    ax.set_xlabel("samples per (cell, heading)")
+    ax.set_ylabel("estimate (steps)")
+    ax.set_title("(C) estimates, mean over cells")
+    ax.legend(fontsize=7)
+    ax = fig.add_subplot(gs[0, 3])
+    ax.plot(n, conv["min_mae"], "o-", color="#1f77b4", label="min")
+    ax.plot(n, conv["mean_mae"], "s-", color="#ff7f0e", label="mean")
+    ax.set_xscale("log", base=2)
+    ax.set_xlabel("samples per (cell, heading)")
+    ax.set_ylabel("|sampled - exact| (steps)")
+    ax.set_title("(C) mean abs. error")
+    ax.legend(fontsize=7)
+
+    colors = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd")
+    t = np.arange(t_show + 1)
+    for i, (r, c) in enumerate(locations[:4]):
+        ax = fig.add_subplot(gs[1, i])
+        for k in range(4):
+            ax.bar(t + (k - 1.5) * 0.2, P[r, c, k], width=0.2, color=colors[k],
+                   label=gw.HEADING_NAMES[k])
+        ax.set_xticks(t[::2])
+        ax.set_xticklabels([str(x) if x < t_show else f"{t_show}+" for x in t[::2]])
+        ax.set_xlabel("t (forward steps to collision)")
+        ax.set_title(f"(B) P(t | x={i + 1}, alpha)")
+        if i == 0:
+            ax.set_ylabel("probability")
+            ax.legend(title="heading", fontsize=7)
+    return save_png(fig, path, dpi)

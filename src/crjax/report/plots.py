@@ -1,6 +1,6 @@
 """Figures for datasets and walks (matplotlib, Agg; no pyplot state is touched).
 
-    from crjax import plots
+    from crjax.report import plots
     plots.contact_sheet(rgb[0, 0, ::16], "frames.png", titles=[f"t={t}" for t in ...])
     plots.topdown(scenes, traj, "walks.png", max_walks=3)
 
@@ -9,7 +9,7 @@ Both functions write their PNG atomically (a temp file in the same directory, th
 """
 from __future__ import annotations
 
-from .atomic import atomic_write_bytes
+from crjax.atomic import atomic_write_bytes
 
 import io
 import os
@@ -148,8 +148,8 @@ def scene_image(height: np.ndarray, material: np.ndarray, ceiling: float,
     """(H, W, 3) float RGB in [0, 1] of a heightfield seen from above (row 0 = lowest y):
     pale material colours for open floor, furniture in its material colour darkened
     with height, full-height walls dark grey, outside (VOID) white."""
-    from .scene import materials as mat
-    from .scene.export import MATERIAL_COLORS
+    from crjax.scene import materials as mat
+    from crjax.scene.export import MATERIAL_COLORS
 
     height = np.asarray(height, np.float32)
     material = np.asarray(material).astype(np.int64)
@@ -167,7 +167,7 @@ def scene_image(height: np.ndarray, material: np.ndarray, ceiling: float,
 
 
 def _crop(height: np.ndarray, material: np.ndarray, margin: int = 2):
-    from .scene import materials as mat
+    from crjax.scene import materials as mat
 
     inside = material != mat.VOID
     if not inside.any():

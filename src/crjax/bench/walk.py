@@ -1,6 +1,6 @@
-"""Agent steps per second of `crjax.walk.rollout` (no rendering) beside a NumPy reference.
+"""Agent steps per second of `crjax.sim.walk.rollout` (no rendering) beside a NumPy reference.
 
-    python -m crjax.bench_walk [--host-devices N] [--steps T] [--walks 1 1024 16384]
+    python -m crjax.bench.walk [--host-devices N] [--steps T] [--walks 1 1024 16384]
 
 `bench_walk()` returns rows {walks, steps, devices, crjax_steps_per_s, numpy_steps_per_s,
 ratio}. Both sides do the same walk in the same scene, measured in the same run:
@@ -29,7 +29,7 @@ import sys
 
 import numpy as np
 
-from .benchutil import median_time, steady_malloc
+from crjax.bench.util import median_time, steady_malloc
 
 _CACHE_DIR = os.path.join(".cache", "jax")
 DEFAULT_STEPS = {1: 2000, 1024: 500, 16384: 200}
@@ -75,8 +75,8 @@ def numpy_walks(scene, config, starts: np.ndarray, uniforms: np.ndarray | None =
     (default drawn from `rng`). Returns {'pose', 'est_pose': (N, T, 3), 'action',
     'collided': (N, T), 'final_pose', 'final_est_pose': (N, 3)}.
     """
-    from .dynamics import CLEARANCE_LEVELS, POLICY_PROBS, pack_clearance, step_spec
-    from .noise import ans_actuation, commanded_motion
+    from crjax.sim.dynamics import CLEARANCE_LEVELS, POLICY_PROBS, pack_clearance, step_spec
+    from crjax.sim.noise import ans_actuation, commanded_motion
 
     agent = config.agent
     if agent.noise not in ("ans", "none") or agent.odometry != "commanded":
@@ -152,11 +152,11 @@ def numpy_walks(scene, config, starts: np.ndarray, uniforms: np.ndarray | None =
 def bench_scene(seed: int = 0, grid: tuple[int, int] = (256, 256)):
     """A procedural home (`crjax.scene.procedural`) if available, else hand-made rooms."""
     try:
-        from .scene.procedural import procedural_scene
+        from crjax.scene.procedural import procedural_scene
 
         return procedural_scene(seed, grid=grid), f"procedural home seed {seed} {grid}"
     except ImportError:
-        from .scene import make_scene
+        from crjax.scene import make_scene
 
         h = np.zeros(grid)
         gy, gx = grid
@@ -192,8 +192,8 @@ def bench_walk(walks=(1, 1024, 16384), steps: int | dict | None = None, seed: in
 
     if not jax.config.jax_compilation_cache_dir:
         jax.config.update("jax_compilation_cache_dir", _CACHE_DIR)
-    from . import walk
-    from .config import AgentConfig, WalkConfig
+    from crjax.sim import walk
+    from crjax.config import AgentConfig, WalkConfig
 
     if scene is None:
         scene, _ = bench_scene(seed)
@@ -243,7 +243,7 @@ def _table(rows: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m crjax.bench_walk", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m crjax.bench.walk", description=__doc__.splitlines()[0])
     ap.add_argument("--host-devices", type=int, default=0,
                     help="split the CPU into N XLA host devices (sets XLA_FLAGS before JAX starts)")
     ap.add_argument("--walks", type=int, nargs="+", default=[1, 1024, 16384])

@@ -23,7 +23,7 @@ built once per rollout for the walks' radius); the step's stages are
 `dynamics.materialize`d so XLA computes each once. Records are written walk-major in
 blocks of `OUT_BLOCK` steps. With several local devices the walks are split
 over them (`shard_map`; on CPU start JAX with
-XLA_FLAGS=--xla_force_host_platform_device_count=<cores>, see `crjax.bench_walk`).
+XLA_FLAGS=--xla_force_host_platform_device_count=<cores>, see `crjax.bench.walk`).
 """
 from __future__ import annotations
 
@@ -36,12 +36,13 @@ import numpy as np
 from flax import struct
 from jax.sharding import Mesh, PartitionSpec
 
-from .config import TURN_AROUND, AgentConfig, CameraConfig, WalkConfig  # noqa: F401 (re-exported)
-from .dynamics import (Grid, StepSpec, WalkParams, WalkState, is_free, materialize,
-                       pack_clearance, step_spec, step_with, walk_params)
-from .noise import (rand_from_words, stack_rand, step_word_list, step_words, uniform_from_bits,
-                    walk_seed, words_per_step)
-from .scene.core import Scene, SceneError
+from crjax.config import TURN_AROUND, AgentConfig, CameraConfig, WalkConfig  # noqa: F401 (re-exported)
+from crjax.sim.dynamics import (Grid, StepSpec, WalkParams, WalkState, is_free,
+                                materialize, pack_clearance, step_spec, step_with,
+                                walk_params)
+from crjax.sim.noise import (rand_from_words, stack_rand, step_word_list, step_words,
+                             uniform_from_bits, walk_seed, words_per_step)
+from crjax.scene.core import Scene, SceneError
 
 Policy = Callable[[jax.Array, WalkState, WalkParams], jax.Array]
 """A policy is a pure function `(u, state, params) -> action` where `u` holds
@@ -238,7 +239,7 @@ def _compiled(config: WalkConfig, policy: Policy, with_start: bool, single: bool
     steps = config.steps
     renderer = None
     if config.render:
-        from .render import make_renderer
+        from crjax.render import make_renderer
 
         renderer = make_renderer(config.camera)
     mesh = _local_mesh()

@@ -14,13 +14,13 @@ output heads get random weights: a fresh model's are 0). The decoder is the defa
 features, MLP 512-256-128: the CPU- and paper-scale configs'); one call decodes a chunk
 of the evaluation's size (8 frames, QUERY_CHUNK queries).
 
-    python -m crjax.bench_eval
+    python -m crjax.bench.eval
 """
 from __future__ import annotations
 
 import sys
 
-from .benchutil import median_time, table
+from crjax.bench.util import median_time, table
 
 
 def bench_eval(headings=(8, 32), repeats: int = 5) -> list[dict]:
@@ -28,9 +28,9 @@ def bench_eval(headings=(8, 32), repeats: int = 5) -> list[dict]:
     import jax.numpy as jnp
     import numpy as np
 
-    from .evaluate.run import EVAL_BATCH, QUERY_CHUNK
-    from .models import ModelConfig, RemoteModel, init_params, make_model
-    from .models.pifu import decode_at_headings
+    from crjax.evaluate.run import EVAL_BATCH, QUERY_CHUNK
+    from crjax.models import ModelConfig, RemoteModel, init_params, make_model
+    from crjax.models.pifu import decode_at_headings
 
     cfg = ModelConfig(kind="remote", base_width=16)
     model = make_model(cfg)
@@ -78,7 +78,7 @@ def bench_eval(headings=(8, 32), repeats: int = 5) -> list[dict]:
 
 
 def main(argv=None) -> int:
-    from .hostflags import set_xla_flags
+    from crjax.hostflags import set_xla_flags
 
     set_xla_flags()
     rows = bench_eval()

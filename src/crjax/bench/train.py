@@ -1,7 +1,7 @@
 """Training throughput: samples per second per model and the share of step time spent
 waiting for input (goal: under 5 %), measured on the CPU-scale configs.
 
-`python -m crjax.bench_train` prints a table; `bench_train()` returns its rows. For each
+`python -m crjax.bench.train` prints a table; `bench_train()` returns its rows. For each
 config it builds a small dataset (procedural homes, the default walks), then measures,
 as medians of repeats after a warm-up:
 
@@ -23,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from .benchutil import median_time, table
+from crjax.bench.util import median_time, table
 
 CONFIGS = ("cpu/remote_classification.json", "cpu/egocentric_classification.json",
            "cpu/remote_classification.json@paper_width")
@@ -31,13 +31,9 @@ CONFIGS = ("cpu/remote_classification.json", "cpu/egocentric_classification.json
 PAPER_WIDTH = {"base_width": 64, "fpn_dim": 256, "mlp": [512, 256, 128]}
 
 
-def _configs_dir() -> Path:
-    return Path(__file__).resolve().parents[2] / "experiments" / "configs"
-
-
 def _dataset(root: Path, scenes: int, egocentric: bool) -> Path:
-    from .config import WalkConfig
-    from .dataset import generate
+    from crjax.config import WalkConfig
+    from crjax.datasets.dataset import generate
 
     cfg = WalkConfig.egocentric() if egocentric else WalkConfig()
     return generate(root / ("ego" if egocentric else "remote"),
@@ -50,7 +46,7 @@ def _loop(step_fn, batch_fn, state, data, steps: int, depth: int):
 
     import jax
 
-    from .train.data import step_key
+    from crjax.train.data import step_key
 
     q = collections.deque(batch_fn(data, step_key(0, 100 + k)) for k in range(depth))
     wait, points = 0.0, 0.0
@@ -72,8 +68,8 @@ def bench_one(config, data_dir: Path, *, steps: int = 12, repeats: int = 5,
               prefetch: int = 2) -> dict:
     import jax
 
-    from .train.data import load_walk_data, make_batch_fn, step_key
-    from .train.step import init_state, make_train_step
+    from crjax.train.data import load_walk_data, make_batch_fn, step_key
+    from crjax.train.step import init_state, make_train_step
 
     ndev = len(jax.devices())
     sharded = config.batch_frames % ndev == 0
@@ -116,14 +112,14 @@ def bench_one(config, data_dir: Path, *, steps: int = 12, repeats: int = 5,
 
 
 def bench_train(configs=CONFIGS, *, scenes: int = 8, steps: int = 12, repeats: int = 5) -> list[dict]:
-    from .train.config import TrainConfig
+    from crjax.train.config import TrainConfig, configs_dir
 
     rows = []
     with tempfile.TemporaryDirectory(prefix="crjax-bench-train-") as tmp:
         made: dict[bool, Path] = {}
         for name in configs:
             file, _, variant = name.partition("@")
-            cfg = TrainConfig.load(_configs_dir() / file)
+            cfg = TrainConfig.load(configs_dir() / file)
             if variant == "paper_width":
                 import dataclasses
 
@@ -137,7 +133,7 @@ def bench_train(configs=CONFIGS, *, scenes: int = 8, steps: int = 12, repeats: i
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m crjax.bench_train",
+    ap = argparse.ArgumentParser(prog="python -m crjax.bench.train",
                                  description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=12)
     ap.add_argument("--repeats", type=int, default=5)

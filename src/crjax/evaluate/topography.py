@@ -21,7 +21,7 @@ corner, crowded space, or none (ambiguous / occupied). `same_type_auroc` measure
 well -D predicts "same type" (the protocol is in its docstring); `nearest_neighbours`
 gives the Fig. 6-style queries.
 
-    from crjax import topography as topo
+    from crjax.evaluate import topography as topo
     D = topo.pairwise_divergence(P, "js")          # P (N, A, K) -> (N, N)
     types = topo.location_types(free, 0.05, points)
     topo.same_type_auroc(D, types)                  # {"all": ..., "open vs crowded": ...}

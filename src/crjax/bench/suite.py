@@ -16,7 +16,7 @@ import os
 import platform
 import sys
 
-from .benchutil import table
+from crjax.bench.util import table
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -27,14 +27,14 @@ def main(argv: list[str] | None = None) -> int:
                     help="split the CPU into N XLA host devices, one per core by default, so "
                          "the batch axis is sharded over all cores (set before JAX starts)")
     args = ap.parse_args(argv)
-    from .hostflags import set_xla_flags
+    from crjax.hostflags import set_xla_flags
 
     set_xla_flags(host_devices=args.host_devices)
     import jax
 
     jax.config.update("jax_compilation_cache_dir", os.path.join(".cache", "jax"))
-    from .bench_walk import bench_walk
-    from .render_bench import bench_render
+    from crjax.bench.walk import bench_walk
+    from crjax.bench.render import bench_render
 
     result = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                           "jax": jax.__version__, "devices": [str(d) for d in jax.devices()]}}
@@ -47,18 +47,18 @@ def main(argv: list[str] | None = None) -> int:
     print(table(result["render"], list(result["render"][0].keys())), flush=True)
     print("\ntraining throughput (CPU-scale configs; input wait = share of loop time the "
           "step waits for its batch)", flush=True)
-    from .bench_train import bench_train
+    from crjax.bench.train import bench_train
 
     result["train"] = bench_train(steps=6 if args.quick else 12, repeats=3 if args.quick else 5)
     cols = list(dict.fromkeys(k for r in result["train"] for k in r))
     print(table(result["train"], cols), flush=True)
     print("\nevaluation decoding, queries (point x heading) per second: every hidden layer "
           "per query against the heading-independent terms once per point", flush=True)
-    from .bench_eval import bench_eval
+    from crjax.bench.eval import bench_eval
 
     result["eval_decode"] = bench_eval(repeats=3 if args.quick else 5)
     print(table(result["eval_decode"], list(result["eval_decode"][0].keys())), flush=True)
-    from .atomic import atomic_write_bytes
+    from crjax.atomic import atomic_write_bytes
 
     atomic_write_bytes(args.out, json.dumps(result, indent=1).encode())
     print(f"\nwrote {args.out}")

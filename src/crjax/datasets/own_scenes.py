@@ -22,9 +22,9 @@ from __future__ import annotations
 import sys
 from typing import Iterable, Mapping
 
-from .scene import sources
-from .scene.core import Scene, SceneError
-from .scene.files import load_scene
+from crjax.scene import sources
+from crjax.scene.core import Scene, SceneError
+from crjax.scene.files import load_scene
 
 IMPORTED_ID_BASE = 1 << 30
 # The importer's version: what `scene.mesh.import_mesh` makes of a mesh (with
@@ -107,8 +107,8 @@ def own_scene(spec: sources.SceneSource, *, cell: float, agent_radius: float) ->
     `agent_radius`. Errors name the scene."""
     import jax.numpy as jnp
 
-    from .scene.collision import with_obstacle_dist
-    from .scene.mesh import import_mesh
+    from crjax.scene.collision import with_obstacle_dist
+    from crjax.scene.mesh import import_mesh
 
     if spec.path.suffix.lower() != sources.SCENE_SUFFIX:
         st = spec.settings
