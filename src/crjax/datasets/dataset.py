@@ -176,23 +176,6 @@ def scenes_from_chunk(chunk: Mapping[str, Any]) -> Scene:
 
 
 # ------------------------------------------------------------------ rendering
-_RENDER_CACHE: dict = {}
-
-
-def _walk_renderer(camera):
-    fn = _RENDER_CACHE.get(camera)
-    if fn is None:
-        import jax
-
-        from crjax.render import make_renderer
-
-        r = make_renderer(camera)
-        fn = jax.jit(jax.vmap(lambda scene, p: (lambda o: (o.rgb, o.depth))(r(scene, p)),
-                              in_axes=(None, 0)))
-        _RENDER_CACHE[camera] = fn
-    return fn
-
-
 def render_walks(scene: Scene, pose: Any, camera) -> tuple[np.ndarray, np.ndarray]:
     """RGB (N, T, h, w, 3) uint8 and depth (N, T, h, w) float32 for poses (N, T, 3) (or
     (T, 3)) in one unbatched scene: exactly the images a dataset stores (depth there is
@@ -203,7 +186,9 @@ def render_walks(scene: Scene, pose: Any, camera) -> tuple[np.ndarray, np.ndarra
     single = pose.ndim == 2
     if single:
         pose = pose[None]
-    fn = _walk_renderer(camera)
+    from crjax.render import jitted_renderer
+
+    fn = jitted_renderer(camera, batched=True, fields=("rgb", "depth"))
     rgbs, depths = [], []
     for p in pose:
         rgb, depth = fn(scene, jnp.asarray(p))

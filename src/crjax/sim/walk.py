@@ -239,9 +239,9 @@ def _compiled(config: WalkConfig, policy: Policy, with_start: bool, single: bool
     steps = config.steps
     renderer = None
     if config.render:
-        from crjax.render import make_renderer
+        from crjax.render import cached_renderer
 
-        renderer = make_renderer(config.camera)
+        renderer = cached_renderer(config.camera)
     mesh = _local_mesh()
 
     def run(key, scenes, params, scene_ids, walk_ids, start_poses):
