@@ -37,9 +37,10 @@ class RenderPlan:
     chunks NC = M / CHUNK_CELLS, planes P, level (pitch 0: one plane per column), chunk
     (poses per vmapped chunk). Camera: cam_h (m), max_depth (m). Per pixel (H, W) float32:
     a, b, dz (`rays.camera_rays`), tau (slope dz / |d_xy|), inv_g (1 / |d_xy|), inv_dz_up
-    (1 / dz where the ray rises, else 0), inv_tau (1 / tau); lo, hi, near int32 (its
-    planes, `rays.PlaneLayout`). Per plane (P,) float32: cos_phi, sin_phi. ks: (M + 1,)
-    float32 event numbers 0..M. words: `textures.packed_table` as an array.
+    (1 / dz where the ray rises, else 0), inv_tau (1 / tau, a level ray's tau taken as
+    -1e-12); lo, hi, near int32 (its planes, `rays.PlaneLayout`). Per plane (P,) float32:
+    cos_phi, sin_phi. ks: (M + 1,) float32 event numbers 0..M. words:
+    `textures.packed_table` as an array.
     """
 
     camera: CameraConfig

@@ -143,7 +143,8 @@ def packed_table(t: np.ndarray) -> np.ndarray:
 
 def hash2(a: jax.Array, b: jax.Array) -> jax.Array:
     """Integer lattice hash -> float in [0, 1)."""
-    h = a.astype(jnp.uint32) * jnp.uint32(0x8DA6B343) ^ b.astype(jnp.uint32) * jnp.uint32(0xD8163841)
+    h = (a.astype(jnp.uint32) * jnp.uint32(0x8DA6B343)
+         ^ b.astype(jnp.uint32) * jnp.uint32(0xD8163841))
     h = (h ^ (h >> 13)) * jnp.uint32(0x27D4EB2D)
     h = h ^ (h >> 15)
     return (h >> 8).astype(jnp.float32) * jnp.float32(1.0 / (1 << 24))
