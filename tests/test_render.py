@@ -1,5 +1,6 @@
 """Renderer tests: depth against embree ray casting of the exported mesh, floor maps,
-shapes, texture variety, single tracing, chunked vmap and a hand-worked scene."""
+shapes, texture variety, single tracing, chunked vmap, a hand-worked scene and the
+one renderer cache."""
 
 import chex
 import jax
@@ -332,3 +333,25 @@ def test_camera_config_is_respected(scenes):
     assert float(np.asarray(near.depth).max()) <= 0.5
     rf = make_renderer(CameraConfig(width=32, height=32), march_cells=200)
     assert rf.march_cells == 208
+
+
+def test_one_renderer_cache(scenes):
+    """`cached_renderer` is made once per (camera, march_cells); `jitted_renderer` (what
+    `render` and `datasets.dataset.render_walks` use) is its jitted form, once per
+    arguments, and selecting fields returns exactly those fields of the full output."""
+    from crjax.render import cached_renderer, jitted_renderer
+
+    cam = CameraConfig(width=32, height=32)
+    assert cached_renderer(cam) is cached_renderer(cam)
+    assert cached_renderer(cam, 100) is not cached_renderer(cam)
+    assert cached_renderer(cam, 100).march_cells == 112
+    pick = jitted_renderer(cam, batched=True, fields=["rgb", "depth"])
+    assert pick is jitted_renderer(cam, batched=True, fields=("rgb", "depth"))
+    s = scenes["walls"]
+    poses = jnp.asarray(_poses(s, 3, np.random.default_rng(9)))
+    full = render(s, poses, cam)
+    rgb, depth = pick(s, poses)
+    np.testing.assert_array_equal(np.asarray(rgb), np.asarray(full.rgb))
+    np.testing.assert_array_equal(np.asarray(depth), np.asarray(full.depth))
+    one = jitted_renderer(cam)(s, poses[1])
+    np.testing.assert_array_equal(np.asarray(one.depth), np.asarray(full.depth[1]))
