@@ -4,7 +4,7 @@ import trimesh
 
 from crjax.scene import SceneError, make_scene, materials as mat
 from crjax.scene.export import export_glb, to_mesh
-from crjax.scene.mesh import UP_AXES, _UP_ROTATIONS, from_heightmap, from_mesh
+from crjax.scene.mesh import UP_AXES, UP_ROTATIONS, from_heightmap, from_mesh
 
 CELL = 0.05
 
@@ -256,7 +256,7 @@ def test_y_up_matches_z_up():
     for axis in UP_AXES:
         m = room.copy()
         rot = np.eye(4)
-        rot[:3, :3] = _UP_ROTATIONS[axis].T  # our rotation undone: axis points up
+        rot[:3, :3] = UP_ROTATIONS[axis].T  # our rotation undone: axis points up
         m.apply_transform(rot)
         np.testing.assert_allclose(np.asarray(from_mesh(m, cell=CELL, up_axis=axis).height),
                                    np.asarray(base.height), atol=1e-6, err_msg=axis)

@@ -13,7 +13,7 @@ from home_meshes import corpus
 from crjax.config import CameraConfig
 from crjax.render import make_renderer, ray_directions
 from crjax.bench.render import bench_poses
-from crjax.scene.mesh import _UP_ROTATIONS, import_mesh
+from crjax.scene.mesh import UP_ROTATIONS, import_mesh
 
 CELL = 0.05
 GRID = (200, 200)  # one grid for all, so the walks run as one rollout
@@ -26,7 +26,7 @@ def _z_up(home):
     """The original mesh in the z-up frame the scene's x, y are in."""
     m = home.mesh.copy()
     rot = np.eye(4)
-    rot[:3, :3] = _UP_ROTATIONS[home.up_axis]
+    rot[:3, :3] = UP_ROTATIONS[home.up_axis]
     return m.apply_transform(rot)
 
 

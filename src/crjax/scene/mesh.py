@@ -1,7 +1,8 @@
 """Import scenes from heightmaps and triangle meshes.
 
-`from_heightmap` wraps an array of heights; `from_mesh` turns a mesh file (OBJ, GLB,
-GLTF, PLY, STL) or a `trimesh.Trimesh` into a `Scene` heightfield:
+`from_heightmap` wraps an array of heights (`crjax.scene.heightmap`, re-exported here);
+`from_mesh` turns a mesh file (OBJ, GLB, GLTF, PLY, STL) or a `trimesh.Trimesh` into a
+`Scene` heightfield:
 
 1. **Up axis.** The mesh is rotated so that `up_axis` becomes +z (proper rotations
    only, so face winding is kept; Y-up maps (x, y, z) -> (x, -z, y) as Blender does
@@ -33,7 +34,7 @@ GLTF, PLY, STL) or a `trimesh.Trimesh` into a `Scene` heightfield:
      hanging entirely above the band is not an obstacle.
 
    With `subcells` > 1 (default 2) this is done on subcells of cell / subcells, and a
-   cell takes the verdict of its subcells (`_rasterise`): thick solids by a
+   cell takes the verdict of its subcells (`crjax.scene.raster.rasterise`): thick solids by a
    bias-corrected majority, so their faces fall to the nearest cell boundary rather than
    the outer one, thinner features wherever they enter the band. Collisions, start cells
    and the DF ground truth then use the exact distance to the blocked subcells
@@ -50,21 +51,23 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
 from . import materials as mat
 from .collision import fine_obstacle_dist, valid_subcells, with_obstacle_dist
 from .core import (DEFAULT_CEILING, DEFAULT_FLOOR_CLEARANCE, DEFAULT_MAX_DIST, Scene,
-                   SceneError, fit_to_grid, make_scene)
+                   SceneError, make_scene)
+from .heightmap import check_grid, from_heightmap, pad_to_grid, positive
 from .levels import Level, find_ceiling, floor_levels, orient, turn_floor_up
+from .raster import rasterise
 
 MESH_SUFFIXES = (".obj", ".glb", ".gltf", ".ply", ".stl")
 UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
 
 # rotations taking the named axis to +z (rows: new x, y, z in old coordinates)
-_UP_ROTATIONS = {
+UP_ROTATIONS = {
     "z": np.eye(3),
     "-z": np.array([[1, 0, 0], [0, -1, 0], [0, 0, -1]], float),
     "y": np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]], float),
@@ -74,86 +77,9 @@ _UP_ROTATIONS = {
 }
 
 MAX_CELLS = 32_000_000  # refuse grids larger than this (mesh probably not in metres)
-_NONVERTICAL = 0.3  # |normal z| above this: a top (up) or a bottom (down) surface
-_CHUNK_POINTS = 2_000_000
 
-
-# ------------------------------------------------------------------ heightmaps
-def _default_material(height: np.ndarray, floor_clearance: float) -> np.ndarray:
-    return np.where(height > floor_clearance, mat.WALL_PLAIN, mat.FLOOR_WOOD).astype(np.int32)
-
-
-def _positive(name: str, value: Any, where: str = "") -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        v = float("nan")
-    if not (math.isfinite(v) and v > 0):
-        raise SceneError(f"{name} must be a positive number of metres, got {value!r}{where}")
-    return v
-
-
-def _check_grid(grid: Any) -> tuple[int, int]:
-    try:
-        gh, gw = (int(g) for g in grid)
-    except (TypeError, ValueError):
-        raise SceneError(f"grid must be a pair of cell counts (H, W), got {grid!r}") from None
-    if gh < 3 or gw < 3 or (gh, gw) != tuple(grid):
-        raise SceneError(f"grid must be two integers >= 3, got {grid!r}")
-    return gh, gw
-
-
-def _pad(height: np.ndarray, material: np.ndarray, origin: np.ndarray, cell: float,
-         grid: Any, ceiling: float, what: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Centre the heightfield in `grid` (VOID around it), shifting the origin to match."""
-    gh, gw = _check_grid(grid)
-    h, w = height.shape
-    if h > gh or w > gw:
-        raise SceneError(f"{what} of {h}x{w} cells ({h * cell:.2f} x {w * cell:.2f} m) is "
-                         f"larger than the grid {gh}x{gw}; use a larger grid or a coarser cell")
-    hp, mp = fit_to_grid(height, material, (gh, gw), ceiling=ceiling)
-    top, left = (gh - h) // 2, (gw - w) // 2
-    return hp, mp, origin - cell * np.array([left, top], np.float64)
-
-
-def from_heightmap(height: Any, cell: float, material: Any = None, *,
-                   origin: Sequence[float] = (0.0, 0.0), grid: tuple[int, int] | None = None,
-                   **make_scene_kwargs: Any) -> Scene:
-    """A `Scene` from an (H, W) array of heights (m above the floor, 0 = open floor).
-
-    cell: cell size (m). material: (H, W) int ids or None (plain wall / wood floor by
-    height). origin: world (x, y) of the array's lower corner. grid: optional (H, W) to
-    centre the heightmap in, padded with full-height VOID; the scene origin moves so the
-    heightmap keeps its world position. Other keywords go to `make_scene` (ceiling,
-    floor_clearance, agent_radius, max_dist, require_start).
-    """
-    cell = _positive("cell", cell)
-    try:
-        h = np.array(height, dtype=np.float64)
-    except (TypeError, ValueError) as e:
-        raise SceneError(f"height must be a numeric array: {e}") from None
-    if h.ndim != 2 or h.size == 0:
-        raise SceneError(f"height must be a non-empty 2-D array, got shape {h.shape}")
-    if not np.all(np.isfinite(h)):
-        raise SceneError(f"height contains {int((~np.isfinite(h)).sum())} NaN or infinite values")
-    if np.any(h < 0):
-        raise SceneError(f"height must be >= 0 m above the floor (min {h.min():.3f} m)")
-    org = np.asarray(origin, np.float64).reshape(-1)
-    if org.shape != (2,) or not np.all(np.isfinite(org)):
-        raise SceneError(f"origin must be a finite (x, y) pair, got {origin!r}")
-    fc = float(make_scene_kwargs.get("floor_clearance", DEFAULT_FLOOR_CLEARANCE))
-    ceiling = float(make_scene_kwargs.get("ceiling", DEFAULT_CEILING))
-    if material is None:
-        m = _default_material(h, fc)
-    else:
-        m = np.asarray(material)
-        if m.shape != h.shape:
-            raise SceneError(f"material shape {m.shape} differs from height shape {h.shape}")
-        if not np.issubdtype(m.dtype, np.integer):
-            raise SceneError(f"material must hold integer ids, got dtype {m.dtype}")
-    if grid is not None:
-        h, m, org = _pad(h, m, org, cell, grid, ceiling, "heightmap")
-    return make_scene(h, m, cell=cell, origin=tuple(org), **make_scene_kwargs)
+__all__ = ["MESH_SUFFIXES", "UP_AXES", "UP_ROTATIONS", "MAX_CELLS", "from_heightmap",
+           "load_mesh", "import_mesh", "from_mesh", "explain"]
 
 
 # ---------------------------------------------------------------------- loading
@@ -199,179 +125,6 @@ def load_mesh(source: Any):
     return loaded, name
 
 
-# ---------------------------------------------------------------- rasterisation
-def _segments(tris: np.ndarray, step: float):
-    """Sampling segments covering every triangle: (start, end, count, tri) arrays.
-
-    Rows parallel to the longest edge at most `step` apart, plus the two other edges.
-    """
-    t = tris.shape[0]
-    opp = np.stack([np.linalg.norm(tris[:, 1] - tris[:, 2], axis=1),
-                    np.linalg.norm(tris[:, 2] - tris[:, 0], axis=1),
-                    np.linalg.norm(tris[:, 0] - tris[:, 1], axis=1)], axis=1)
-    apex = np.argmax(opp, axis=1)
-    ar = np.arange(t)
-    c = tris[ar, apex]
-    a = tris[ar, (apex + 1) % 3]
-    b = tris[ar, (apex + 2) % 3]
-    base = b - a
-    blen = np.linalg.norm(base, axis=1)
-    cross = np.linalg.norm(np.cross(base, c - a), axis=1)
-    hgt = np.where(blen > 0, cross / np.maximum(blen, 1e-300), 0.0)
-    m = np.ceil(hgt / step).astype(np.int64)  # rows 0..m
-    nrow = m + 1
-    tri_r = np.repeat(ar, nrow)
-    k = np.arange(tri_r.size) - np.repeat(np.cumsum(nrow) - nrow, nrow)
-    frac = (k / np.maximum(m[tri_r], 1))[:, None]
-    start = a[tri_r] + frac * (c - a)[tri_r]
-    end = b[tri_r] + frac * (c - b)[tri_r]
-    # the two edges meeting at the apex
-    start = np.concatenate([start, a, b])
-    end = np.concatenate([end, c, c])
-    tri = np.concatenate([tri_r, ar, ar])
-    length = np.linalg.norm(end - start, axis=1)
-    count = np.ceil(length / step).astype(np.int64) + 1
-    return start, end, count, tri
-
-
-def _sample_points(start, end, count, sel):
-    """Points along the selected segments (sel: index array into the segment arrays)."""
-    cnt = count[sel]
-    seg = np.repeat(sel, cnt)
-    j = np.arange(seg.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-    u = (j / np.maximum(count[seg] - 1, 1))[:, None]
-    return start[seg] + u * (end[seg] - start[seg]), seg
-
-
-def _rasterise(tris, normals, origin, cell, shape, fc, band_top, ceiling, sub: int = 1):
-    """Per-cell (occupied, height, has_floor) of floor-shifted triangles on the grid,
-    each cell judged from sub x sub subcells (`_rasterise_cells` at cell / sub, where a
-    subcell is occupied when any face sample falls in it). The occupied subcells of thick
-    solids (those within sub - 1 subcells of a point at least sub subcells deep inside)
-    occupy a cell when they say the solid covers at least half of it (at least 1/2 +
-    1/(2 sub) of its subcells: a face marks the whole subcell it enters), so a thick
-    solid's face falls to the nearer cell boundary instead of the outer one; thinner
-    features occupy every cell where a face enters the band, and so does any connected
-    piece that would otherwise occupy none. A cell's height is the highest of its
-    occupied subcells'; it has floor if any subcell has. The fourth result is the subcells an obstacle or
-    without floor ((H sub, W sub) bool; None for sub 1), for the collision field
-    (`scene.collision`)."""
-    from scipy import ndimage
-
-    if sub == 1:
-        return (*_rasterise_cells(tris, normals, origin, cell, shape, fc, band_top,
-                                  ceiling)[:3], None)
-    h, w = shape
-    occ, hgt, flo, band = _rasterise_cells(tris, normals, origin, cell / sub,
-                                           (h * sub, w * sub), fc, band_top, ceiling)
-    blocks = lambda a: a.reshape(h, sub, w, sub).swapaxes(1, 2).reshape(h, w, sub * sub)  # noqa: E731
-    depth = ndimage.distance_transform_cdt(occ, metric="chessboard")
-    thick = occ & ndimage.binary_dilation(depth >= sub, iterations=sub - 1,
-                                          structure=np.ones((3, 3), bool))
-    major = blocks(thick).mean(axis=2) >= 0.5 + 0.5 / sub
-    occupied = major | blocks(band & ~thick).any(axis=2)
-    # a connected piece that occupies no cell by these rules occupies every cell it enters
-    lab, n = ndimage.label(occ, structure=np.ones((3, 3), bool))
-    kept = np.zeros(n + 1, bool)
-    kept[np.unique(lab[np.repeat(np.repeat(occupied, sub, 0), sub, 1) & occ])] = True
-    occupied |= blocks(band & ~kept[lab]).any(axis=2)
-    height = np.where(occupied, blocks(np.where(occ, hgt, 0.0)).max(axis=2), 0.0)
-    return occupied, height, blocks(flo).any(axis=2), occ | ~flo
-
-
-def _rasterise_cells(tris, normals, origin, cell, shape, fc, band_top, ceiling):
-    """Per-cell (occupied, height, has_floor, in_band) of floor-shifted triangles on the
-    grid: a cell is occupied when any sample of a face in the band falls in it (in_band)
-    or the band lies inside a solid there (module docstring).
-
-    normals: (T, 3) unit outward normals (already flipped for inverted meshes)."""
-    h, w = shape
-    ncell = h * w
-    step = cell / 2.0
-    nudge = 1e-3 * cell
-    gap_tol = 1.5 * cell
-    floor_tol = max(fc, 0.02)
-    nz_tri = normals[:, 2].astype(np.float32)
-    n_xy = normals[:, :2]
-    centroid = tris.mean(axis=1)
-    start, end, count, seg_tri = _segments(tris, step)
-    bounds = np.concatenate([[0], np.cumsum(count)])
-    has_floor = np.zeros(ncell, bool)
-    keep_cell, keep_z, keep_nz = [], [], []
-    s0 = 0
-    nseg = count.size
-    while s0 < nseg:
-        s1 = int(np.searchsorted(bounds, bounds[s0] + _CHUNK_POINTS, side="right")) - 1
-        s1 = min(max(s1, s0 + 1), nseg)
-        p, seg = _sample_points(start, end, count, np.arange(s0, s1))
-        s0 = s1
-        tri = seg_tri[seg]
-        to_c = centroid[tri] - p
-        dist = np.linalg.norm(to_c, axis=1, keepdims=True)
-        xy = p[:, :2] - nudge * n_xy[tri] + np.where(dist > 0, to_c / np.maximum(dist, 1e-300),
-                                                     0.0)[:, :2] * np.minimum(nudge, dist)
-        ix = np.clip(np.floor((xy[:, 0] - origin[0]) / cell), 0, w - 1).astype(np.int64)
-        iy = np.clip(np.floor((xy[:, 1] - origin[1]) / cell), 0, h - 1).astype(np.int64)
-        cid = iy * w + ix
-        z = p[:, 2]
-        nz = nz_tri[tri]
-        has_floor[cid[(nz > 0.5) & (np.abs(z) <= floor_tol)]] = True
-        up = z > fc
-        keep_cell.append(cid[up])
-        keep_z.append(z[up])
-        keep_nz.append(nz[up])
-    cid = np.concatenate(keep_cell)
-    z = np.concatenate(keep_z)
-    nz = np.concatenate(keep_nz)
-    order = np.lexsort((z, cid))
-    cid, z, nz = cid[order], z[order], nz[order]
-    n = cid.size
-    height = np.zeros(ncell)
-    occupied = np.zeros(ncell, bool)
-    if n == 0:
-        return (occupied.reshape(shape), height.reshape(shape), has_floor.reshape(shape),
-                occupied.reshape(shape))
-
-    seg_start = np.searchsorted(cid, np.arange(ncell), side="left")
-    seg_end = np.searchsorted(cid, np.arange(ncell), side="right")
-    in_band = z <= band_top  # z > fc already
-    # samples are sorted by z within a cell, so the band samples are each cell's prefix
-    n_band = np.bincount(cid[in_band], minlength=ncell)
-    band_cell = n_band > 0
-    # is the band inside a solid? nearest non-vertical surface above the band faces up
-    above = ~in_band & (np.abs(nz) > _NONVERTICAL)
-    ca, za = cid[above], z[above]
-    first_cell, first_idx = np.unique(ca, return_index=True)
-    z_first = np.full(ncell, np.inf)
-    z_first[first_cell] = za[first_idx]
-    tie = above & (nz > _NONVERTICAL)
-    tie_idx = np.flatnonzero(tie)
-    tie_idx = tie_idx[z[tie_idx] <= z_first[cid[tie_idx]] + 1e-3]
-    solid = np.zeros(ncell, bool)
-    solid[cid[tie_idx]] = True
-    occupied = band_cell | solid
-
-    cells = np.flatnonzero(occupied)
-    start_i = seg_start[cells] + n_band[cells] - np.where(band_cell[cells], 1, 0)
-    start_i = np.minimum(start_i, seg_end[cells] - 1)
-    height[cells] = np.minimum(_climb(cid, z, nz, gap_tol)[start_i], ceiling)
-    return (occupied.reshape(shape), height.reshape(shape), has_floor.reshape(shape),
-            band_cell.reshape(shape))
-
-
-def _climb(cid, z, nz, gap_tol):
-    """For each sample (sorted by cell, then z), the height reached by climbing its
-    column through connected samples: gaps up to gap_tol, or a gap under an upward face
-    or over a downward face (inside a solid)."""
-    n = cid.size
-    link = np.zeros(n, bool)
-    same = cid[1:] == cid[:-1]
-    gap = z[1:] - z[:-1]
-    link[:-1] = same & ((gap <= gap_tol) | (nz[1:] > _NONVERTICAL) | (nz[:-1] < -_NONVERTICAL))
-    idx = np.where(link, n, np.arange(n))
-    return z[np.minimum.accumulate(idx[::-1])[::-1]]
-
-
 def _classify(height, occupied, has_floor, body_height, ceiling, floor_material):
     m = np.full(height.shape, floor_material, np.int32)
     m[occupied & (height <= body_height)] = mat.TABLE
@@ -386,12 +139,12 @@ def _check_options(name, cell, up_axis, body_height, floor_clearance, ceiling, l
     """Validated (cell, axis, body_height, fc, ceiling, level, subcells, grid) of
     `import_mesh`."""
     where = f" (mesh {name})"
-    cell = _positive("cell", cell, where)
+    cell = positive("cell", cell, where)
     axis = up_axis.strip().lower().removeprefix("+") if isinstance(up_axis, str) else None
-    if axis not in _UP_ROTATIONS:
+    if axis not in UP_ROTATIONS:
         raise SceneError(f"bad up_axis {up_axis!r} for mesh {name}: expected one of "
                          f"{', '.join(UP_AXES)}")
-    body_height = _positive("body_height", body_height, where)
+    body_height = positive("body_height", body_height, where)
     try:
         fc = float(floor_clearance)
     except (TypeError, ValueError):
@@ -400,7 +153,7 @@ def _check_options(name, cell, up_axis, body_height, floor_clearance, ceiling, l
         raise SceneError(f"floor_clearance must be in [0, body_height={body_height}) m, got "
                          f"{floor_clearance!r}{where}")
     if ceiling is not None:
-        ceiling = _positive("ceiling", ceiling, where)
+        ceiling = positive("ceiling", ceiling, where)
         if ceiling <= fc:
             raise SceneError(f"ceiling {ceiling} m must be above floor_clearance {fc} m{where}")
     if not valid_subcells(subcells):
@@ -412,7 +165,7 @@ def _check_options(name, cell, up_axis, body_height, floor_clearance, ceiling, l
         if k in make_scene_kwargs:
             raise SceneError(f"from_mesh sets {k!r} itself; do not pass it{where}")
     return cell, axis, body_height, fc, ceiling, int(level), int(subcells), (
-        None if grid is None else _check_grid(grid))
+        None if grid is None else check_grid(grid))
 
 
 def _triangles(mesh, name: str, axis: str, scale: float = 1.0):
@@ -424,7 +177,7 @@ def _triangles(mesh, name: str, axis: str, scale: float = 1.0):
         raise SceneError(f"mesh {name} has NaN or infinite vertex coordinates")
     if faces.min() < 0 or faces.max() >= len(verts):
         raise SceneError(f"mesh {name} has face indices outside its vertex list")
-    tris = (scale * verts @ _UP_ROTATIONS[axis].T)[faces]
+    tris = (scale * verts @ UP_ROTATIONS[axis].T)[faces]
     cr = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     dbl = np.linalg.norm(cr, axis=1)
     if not np.any(dbl > 0):
@@ -481,10 +234,10 @@ def _materials(material, height, occupied, has_floor, body_height, ceiling, orig
             raise SceneError(f"material id {fm} outside [0, {mat.NUM_MATERIALS}){where}")
         m = _classify(height, occupied, has_floor, body_height, ceiling, fm)
         if grid is not None:
-            height, m, origin = _pad(height, m, origin, cell, grid, ceiling, f"mesh {name}")
+            height, m, origin = pad_to_grid(height, m, origin, cell, grid, ceiling, f"mesh {name}")
         return height, m, origin
     if grid is not None:
-        height, _, origin = _pad(height, np.zeros(height.shape, np.int32), origin, cell, grid,
+        height, _, origin = pad_to_grid(height, np.zeros(height.shape, np.int32), origin, cell, grid,
                                  ceiling, f"mesh {name}")
     m = np.asarray(material)
     if m.shape != height.shape:
@@ -508,6 +261,48 @@ def _fine_collisions(scene: Scene, fine: np.ndarray, shape, sub: int, kw: dict) 
     return scene
 
 
+def _floor_frame(tris, normals, areas, body_height, level, name, up_axis, ceiling):
+    """Orient the faces, pick the floor of storey `level` and shift it to z = 0, and
+    find the ceiling unless given: (tris, normals, orientation, levels, floor, ceiling,
+    detected)."""
+    orientation = orient(tris, normals, areas)
+    levels, floor = _pick_floor(tris, orientation, areas, body_height, level, name, up_axis)
+    normals = turn_floor_up(tris, orientation, floor.z)
+    tris = tris.copy()
+    tris[:, :, 2] -= floor.z
+    detected = ceiling is None
+    if detected:
+        ceiling = find_ceiling(tris, normals, areas, floor.area, body_height)
+        detected = ceiling is not None
+        ceiling = DEFAULT_CEILING if ceiling is None else ceiling
+    return tris, normals, orientation, levels, floor, ceiling, detected
+
+
+def _heightfield(tris, normals, cell, grid, name, fc, body_height, ceiling, subcells):
+    """(occupied, height with VOID at the ceiling, has_floor, blocked subcells or None,
+    shape, origin) of the floor-shifted mesh on its grid frame."""
+    shape, origin = _grid_frame(tris, cell, grid, name)
+    occupied, height, has_floor, fine = rasterise(tris, normals, origin, cell, shape, fc,
+                                                  min(body_height, ceiling), ceiling, subcells)
+    height = np.where(occupied, height, 0.0)
+    height[~occupied & ~has_floor] = ceiling  # VOID
+    return occupied, height, has_floor, fine, shape, origin
+
+
+def _info(name, axis, scale, cell, subcells, level, levels, floor, orientation, ceiling,
+          detected, body_height, fc, scene, origin) -> dict:
+    """`import_mesh`'s record of what it decided (JSON-ready)."""
+    return {"source": name, "up_axis": axis, "scale": scale, "cell": cell,
+            "subcells": subcells,
+            "level": level,
+            "levels": [{"z": round(lv.z, 6), "area": round(lv.area, 4)} for lv in levels],
+            "floor_z": round(floor.z, 6), "flipped": orientation.inverted_share > 0.5,
+            **orientation.summary(), "ceiling": round(float(ceiling), 6),
+            "ceiling_detected": detected, "body_height": body_height,
+            "floor_clearance": fc, "grid": list(scene.grid_shape),
+            "origin": [round(float(v), 6) for v in origin]}
+
+
 def import_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z", level: int = 0,
                 subcells: int = 2, scale: float = 1.0, grid: tuple[int, int] | None = None,
                 floor_clearance: float = DEFAULT_FLOOR_CLEARANCE, body_height: float = 1.5,
@@ -522,24 +317,13 @@ def import_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z", level: i
     cell, axis, body_height, fc, ceiling, level, subcells, grid = _check_options(
         name, cell, up_axis, body_height, floor_clearance, ceiling, level, subcells, grid,
         make_scene_kwargs)
-    scale = _positive("scale", scale, f" (mesh {name})")
+    scale = positive("scale", scale, f" (mesh {name})")
     mesh, name = load_mesh(source)
     tris, normals, areas = _triangles(mesh, name, axis, scale)
-    orientation = orient(tris, normals, areas)
-    levels, floor = _pick_floor(tris, orientation, areas, body_height, level, name, up_axis)
-    normals = turn_floor_up(tris, orientation, floor.z)
-    tris = tris.copy()
-    tris[:, :, 2] -= floor.z
-    detected = ceiling is None
-    if detected:
-        ceiling = find_ceiling(tris, normals, areas, floor.area, body_height)
-        detected = ceiling is not None
-        ceiling = DEFAULT_CEILING if ceiling is None else ceiling
-    shape, origin = _grid_frame(tris, cell, grid, name)
-    occupied, height, has_floor, fine = _rasterise(tris, normals, origin, cell, shape, fc,
-                                                   min(body_height, ceiling), ceiling, subcells)
-    height = np.where(occupied, height, 0.0)
-    height[~occupied & ~has_floor] = ceiling  # VOID
+    tris, normals, orientation, levels, floor, ceiling, detected = _floor_frame(
+        tris, normals, areas, body_height, level, name, up_axis, ceiling)
+    occupied, height, has_floor, fine, shape, origin = _heightfield(
+        tris, normals, cell, grid, name, fc, body_height, ceiling, subcells)
     height, m, origin = _materials(material, height, occupied, has_floor, body_height,
                                    ceiling, origin, cell, grid, name)
     try:
@@ -552,16 +336,8 @@ def import_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z", level: i
         raise SceneError(f"{e} (mesh {name}; floor taken at z = {floor.z:.3f} m in the "
                          f"mesh's frame, {floor_m2:.1f} m^2 of it under the grid: is there a "
                          f"floor, and is up_axis {axis!r} right?)") from None
-    info = {"source": name, "up_axis": axis, "scale": scale, "cell": cell,
-            "subcells": subcells,
-            "level": level,
-            "levels": [{"z": round(lv.z, 6), "area": round(lv.area, 4)} for lv in levels],
-            "floor_z": round(floor.z, 6), "flipped": orientation.inverted_share > 0.5,
-            **orientation.summary(), "ceiling": round(float(ceiling), 6),
-            "ceiling_detected": detected, "body_height": body_height,
-            "floor_clearance": fc, "grid": list(scene.grid_shape),
-            "origin": [round(float(v), 6) for v in origin]}
-    return scene, info
+    return scene, _info(name, axis, scale, cell, subcells, level, levels, floor, orientation,
+                        ceiling, detected, body_height, fc, scene, origin)
 
 
 def from_mesh(source: Any, *, cell: float = 0.05, up_axis: str = "z", level: int = 0,
