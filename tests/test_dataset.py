@@ -209,7 +209,8 @@ def test_kill9_mid_write_leaves_no_partial_file_and_resumes(ref, tmp_path, monke
         import jax
         jax.config.update("jax_compilation_cache_dir", {str(cache)!r})
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-        from crjax import atomic, dataset
+        from crjax import atomic
+        from crjax.datasets import dataset
         from crjax.config import WalkConfig
         orig = atomic.atomic_write
         n = [0]

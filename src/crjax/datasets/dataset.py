@@ -110,12 +110,9 @@ endian) mod 2**30: above every procedural seed, and a function of the name alone
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
-import math
 import os
 import sys
-import warnings
 import zipfile
 import zlib
 from pathlib import Path
@@ -124,34 +121,25 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from crjax.atomic import TMP_PREFIX as _TMP_PREFIX
 from crjax.atomic import atomic_write as _atomic_write
 from crjax.atomic import sha256_file, write_npz  # noqa: F401 (sha256_file re-exported)
 from crjax.config import WalkConfig
+from crjax.datasets.manifest import (  # noqa: F401 (the manifest's names, re-exported)
+    DEPTH_DTYPE, FORMAT_FILE, FORMAT_NAME, FORMAT_VERSION, LEGACY_CODE, LEGACY_HOMES, MANIFEST,
+    SPLIT_NAMES, DatasetError, fingerprint, load_manifest, own_records, read_manifest,
+    split_counts)
+from crjax.datasets.plan import DEFAULT_SPLITS, PAPER_SPLITS, Plan, check_grid, claim, make_plan  # noqa: F401
 from crjax.scene.core import DEFAULT_MAX_DIST, Scene, stack_scenes
-from crjax.scene.files import (COLLISION_KEY, INFO_KEY, load_scene, load_scene_info,
+from crjax.scene.files import (COLLISION_KEY, INFO_KEY, load_scene, load_scene_info,  # noqa: F401
                                save_scene, scene_arrays, scene_from_arrays)
 
-FORMAT_NAME = "crjax-dataset"
-FORMAT_VERSION = 1
-MANIFEST = "manifest.json"
-FORMAT_FILE = "FORMAT.md"
-SPLIT_NAMES = ("train", "val", "test")  # == crjax.scene.procedural.SPLITS
-PAPER_SPLITS = {"train": 360, "val": 35, "test": 35}
-DEFAULT_SPLITS = dict(PAPER_SPLITS)  # ~45 s on 2 CPU cores (10 x 500 steps per scene)
 DEFAULT_CELL = 0.05
-DEPTH_DTYPE = "float16"
 DEFAULT_HOMES = "gibson"  # == crjax.scene.procedural.DEFAULT_HOMES
-LEGACY_HOMES = "compact"  # the homes of datasets whose manifest names no preset
 
 SCENE_KEYS = ("scene_seed", "height", "material", "cell", "origin", "ceiling",
               "floor_clearance", "agent_radius", "max_dist")
 TRAJ_KEYS = ("pose", "est_pose", "action", "collided", "final_pose", "final_est_pose")
 IMAGE_KEYS = ("rgb", "depth")
-
-
-class DatasetError(ValueError):
-    """An invalid dataset request or an unusable dataset directory; names the problem."""
 
 
 # ------------------------------------------------------------------ file writing
@@ -213,76 +201,7 @@ def render_walks(scene: Scene, pose: Any, camera) -> tuple[np.ndarray, np.ndarra
     return (rgb[0], depth[0]) if single else (rgb, depth)
 
 
-# ------------------------------------------------------------------ validation
-def _is_int(v: Any) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
-
-
-def _check_splits(splits: Any, *, own_scenes: bool = False) -> dict[str, int]:
-    if not isinstance(splits, Mapping):
-        raise DatasetError(f"splits must be a mapping of split name to scene count, got "
-                           f"{type(splits).__name__}")
-    out = {}
-    for name, n in splits.items():
-        if name not in SPLIT_NAMES:
-            raise DatasetError(f"unknown split {name!r}; expected one of {', '.join(SPLIT_NAMES)}")
-        if not _is_int(n):
-            raise DatasetError(f"split {name!r}: scene count must be an integer, got {n!r}")
-        if n < 0:
-            raise DatasetError(f"split {name!r}: scene count must be >= 0, got {n}")
-        out[name] = int(n)
-    if sum(out.values()) == 0 and not own_scenes:
-        raise DatasetError("the dataset would hold no scenes: give at least one split a "
-                           "positive scene count")
-    return {k: out[k] for k in SPLIT_NAMES if k in out}
-
-
-def check_grid(grid: Any, cell: float, procedural: bool = True) -> tuple[int, int]:
-    if _is_int(grid):
-        grid = (grid, grid)
-    try:
-        g = tuple(grid)
-    except TypeError:
-        raise DatasetError(f"grid must be an integer or a pair (H, W) of integers, got {grid!r}")
-    if len(g) != 2 or not all(_is_int(v) for v in g):
-        raise DatasetError(f"grid must be an integer or a pair (H, W) of integers, got {grid!r}")
-    g = (int(g[0]), int(g[1]))
-    from crjax.scene import procedural as proc
-
-    need = proc.min_grid_cells(cell) if procedural and hasattr(proc, "min_grid_cells") else 3
-    if min(g) < need:
-        raise DatasetError(f"grid {g[0]}x{g[1]} is too small for a procedural home at cell "
-                           f"{cell} m: each side needs at least {need} cells")
-    if g[0] * g[1] > 4096 * 4096:
-        raise DatasetError(f"grid {g[0]}x{g[1]} is too large (at most 4096x4096 cells)")
-    return g
-
-
-def _check_args(cell, config, seed, scenes_per_chunk):
-    if not isinstance(config, WalkConfig):
-        raise DatasetError(f"config must be a crjax.config.WalkConfig, got {type(config).__name__}")
-    if not (isinstance(cell, (int, float, np.floating)) and not isinstance(cell, bool)
-            and math.isfinite(cell) and cell > 0):
-        raise DatasetError(f"cell must be a positive number of metres, got {cell!r}")
-    if not _is_int(seed) or not 0 <= seed < 2 ** 32:
-        raise DatasetError(f"seed must be an integer in [0, 2**32), got {seed!r}")
-    if not _is_int(scenes_per_chunk) or scenes_per_chunk < 1:
-        raise DatasetError(f"scenes_per_chunk must be a positive integer, got {scenes_per_chunk!r}")
-    return float(cell), int(seed), int(scenes_per_chunk)
-
-
-# ------------------------------------------------------------------ manifest
-def _versions() -> dict[str, str]:
-    import jax
-    import jaxlib
-
-    from crjax import __version__
-
-    return {"crjax": __version__, "jax": jax.__version__, "jaxlib": jaxlib.__version__,
-            "numpy": np.__version__,
-            "python": ".".join(str(v) for v in sys.version_info[:3])}
-
-
+# ------------------------------------------------------------------ walks and versions
 def split_key(seed: int, split: str):
     """The base key of a split's walks: fold_in(key(seed), crc32(split name))."""
     import jax
@@ -290,188 +209,13 @@ def split_key(seed: int, split: str):
     return jax.random.fold_in(jax.random.key(seed), zlib.crc32(split.encode()))
 
 
-def _chunk_name(split: str, i: int) -> str:
-    return f"{split}/chunk_{i:05d}.npz"
-
-
 # The simulator's version: what the modules that decide a dataset's bytes do (config,
 # noise, dynamics, walk, scene core and procedural generator, the noise-model numbers;
 # the renderer for images). Bump it when they produce other bytes: tests/test_golden.py
 # holds the checksums of a small rollout and frame for each version and fails when the
 # behaviour changes without a bump. A docstring or a refactor leaves it (and every
-# dataset) as it is.
+# dataset) as it is. (Datasets from before it: `LEGACY_CODE`, crjax.datasets.manifest.)
 SIMULATOR_VERSION = 1
-# datasets written before the version existed name a SHA-256 of those modules' source
-# instead (`code`): the hashes of version 1's sources, without and with the renderer
-LEGACY_CODE = {"91a14988edfd557f44d90e14e9884e003bd7c5fac16de8f49188f7f645d84777": 1,
-               "4f607a31a913d1a09d21251610f5152294a5f958cd58955185d4aaaac054f0bf": 1}
-
-
-def _spec(config, seed, grid, cell, seeds, images, scenes_per_chunk, homes,
-          own: Mapping[str, list] | None = None) -> dict:
-    """What decides the content. own: {split: [`dataset_scenes.identity`]} of a dataset with
-    scenes of its own (the keys `scenes` and `importer` exist only then, so procedural
-    datasets keep the fingerprints they always had)."""
-    spec = {"format_version": FORMAT_VERSION, "simulator": SIMULATOR_VERSION,
-            "config": config.to_dict(), "seed": seed, "homes": homes,
-            "grid": list(grid), "cell": cell, "max_dist": DEFAULT_MAX_DIST,
-            "scene_seeds": seeds, "images": images,
-            "depth_dtype": DEPTH_DTYPE if images else None,
-            "scenes_per_chunk": scenes_per_chunk}
-    if own is not None:
-        from crjax.datasets.own_scenes import IMPORTER_VERSION
-
-        spec["scenes"] = {k: list(v) for k, v in own.items()}
-        spec["importer"] = IMPORTER_VERSION
-    return spec
-
-
-def fingerprint(spec: Mapping[str, Any]) -> str:
-    return hashlib.sha256(json.dumps(spec, sort_keys=True, separators=(",", ":"))
-                          .encode()).hexdigest()
-
-
-def _new_manifest(spec: dict, fp: str, config: WalkConfig,
-                  records: Mapping[str, list] | None = None, source: str | None = None) -> dict:
-    """records: {split: [`dataset_scenes.record`]} of the scenes of its own, source: where
-    they were read from."""
-    spc = spec["scenes_per_chunk"]
-    splits = {}
-    for name, seeds in spec["scene_seeds"].items():
-        own = list(records.get(name, [])) if records is not None else []
-        n = len(seeds) + len(own)
-        chunks = [{"file": _chunk_name(name, i), "first": first,
-                   "count": min(spc, n - first)}
-                  for i, first in enumerate(range(0, n, spc))]
-        splits[name] = {"num_scenes": n, "scene_seeds": seeds, "chunks": chunks}
-        if records is not None:
-            splits[name]["scenes"] = own
-    extra = {} if records is None else {"importer": spec["importer"], "scene_source": source}
-    return {**extra,
-        "format": FORMAT_NAME, "format_version": FORMAT_VERSION, "status": "incomplete",
-        "fingerprint": fp, "simulator": spec["simulator"], "config": spec["config"],
-        "seed": spec["seed"],
-        "homes": spec["homes"],
-        "grid": spec["grid"], "cell": spec["cell"], "max_dist": spec["max_dist"],
-        "walks_per_scene": config.walks_per_scene, "steps": config.steps,
-        "images": spec["images"], "depth_dtype": spec["depth_dtype"],
-        "scenes_per_chunk": spc, "splits": splits,
-        "walk_keys": "walk w of scene seed s: fold_in(fold_in(fold_in(jax.random.key(seed), "
-                     "zlib.crc32(split.encode())), s), w)" + (
-                         "" if records is None else "; an imported scene's s is its id "
-                         "(2**30 + SHA-256 of its name mod 2**30)"),
-        "versions": _versions(), "files": {},
-    }
-
-
-def _read_manifest(out: Path) -> dict | None:
-    """The manifest of a crjax dataset in `out`, or None if there is none/unreadable."""
-    p = out / MANIFEST
-    if not p.is_file():
-        return None
-    try:
-        m = json.loads(p.read_text("utf-8"))
-    except (OSError, ValueError, UnicodeDecodeError):
-        return None
-    if not isinstance(m, dict) or m.get("format") != FORMAT_NAME:
-        return None
-    return m
-
-
-def load_manifest(path: str | os.PathLike) -> dict:
-    """The manifest of the dataset in directory `path` (DatasetError if there is none)."""
-    m = _read_manifest(Path(path))
-    if m is None:
-        raise DatasetError(f"{path}: not a crjax dataset (no readable {MANIFEST})")
-    return m
-
-
-def _spec_diff(old: Mapping, new: Mapping, prefix: str = "") -> list[str]:
-    out = []
-    for k in sorted(set(old) | set(new)):
-        a, b = old.get(k, "<missing>"), new.get(k, "<missing>")
-        if isinstance(a, Mapping) and isinstance(b, Mapping):
-            out += _spec_diff(a, b, f"{prefix}{k}.")
-        elif a != b:
-            out.append(f"{prefix}{k}")
-    return out
-
-
-def _simulator(m: Mapping):
-    """The simulator version a manifest was written with (a legacy one's from its source
-    hash; an unknown hash stays itself, matching no version)."""
-    if "simulator" in m:
-        return m["simulator"]
-    return LEGACY_CODE.get(m.get("code"), f"source {m.get('code')}")
-
-
-def _old_spec(m: Mapping) -> dict:
-    return {"format_version": m.get("format_version"), "simulator": _simulator(m),
-            "config": m.get("config"),
-            "seed": m.get("seed"), "homes": m.get("homes", LEGACY_HOMES), "grid": m.get("grid"), "cell": m.get("cell"),
-            "max_dist": m.get("max_dist"),
-            "scene_seeds": {k: v.get("scene_seeds") for k, v in m.get("splits", {}).items()},
-            "images": m.get("images"), "depth_dtype": m.get("depth_dtype"),
-            "scenes_per_chunk": m.get("scenes_per_chunk"),
-            **({} if "importer" not in m else _old_own_spec(m))}
-
-
-def _old_own_spec(m: Mapping) -> dict:
-    from crjax.datasets.own_scenes import identity_of, importer_of
-
-    return {"importer": importer_of(m),
-            "scenes": {k: [identity_of(r) for r in v.get("scenes", [])]
-                       for k, v in m.get("splits", {}).items()}}
-
-
-def own_records(m: Mapping | None) -> dict[str, list]:
-    """{split: [record]} of the imported scenes of a manifest (empty for none)."""
-    if not m:
-        return {}
-    return {k: list(v.get("scenes", [])) for k, v in m.get("splits", {}).items()
-            if v.get("scenes")}
-
-
-# ------------------------------------------------------------------ directory handling
-def _own_files(out: Path, manifest: Mapping | None) -> list[Path]:
-    """Files of a (possibly partial) crjax dataset in `out`, temp files included."""
-    files = {out / MANIFEST, out / FORMAT_FILE}
-    if manifest:
-        files |= {out / f for f in manifest.get("files", {})}
-        for s in manifest.get("splits", {}).values():
-            files |= {out / c["file"] for c in s.get("chunks", []) if "file" in c}
-    for d in [out] + [out / s for s in SPLIT_NAMES]:
-        if d.is_dir():
-            files |= set(d.glob(_TMP_PREFIX + "*"))
-            if d != out:
-                files |= set(d.glob("chunk_*.npz"))
-    return sorted(f for f in files if f.is_file() and out in f.parents)
-
-
-def _remove_dataset(out: Path, manifest: Mapping | None) -> None:
-    for f in _own_files(out, manifest):
-        f.unlink()
-    for s in SPLIT_NAMES:
-        d = out / s
-        if d.is_dir() and not any(d.iterdir()):
-            d.rmdir()
-
-
-def _clean_temps(out: Path) -> None:
-    for d in [out] + [out / s for s in SPLIT_NAMES]:
-        if d.is_dir():
-            for f in d.glob(_TMP_PREFIX + "*"):
-                try:
-                    f.unlink()
-                except OSError:
-                    pass
-
-
-def split_counts(manifest: Mapping) -> str:
-    """"train 30 (30 imported), val 4, ...": the scenes per split of a manifest."""
-    return ", ".join(
-        f"{k} {v['num_scenes']}" + (f" ({len(v['scenes'])} imported)" if v.get("scenes") else "")
-        for k, v in ((k, manifest["splits"][k]) for k in SPLIT_NAMES if k in manifest["splits"]))
 
 
 def _format_text(manifest: Mapping) -> str:
@@ -568,125 +312,6 @@ def _chunk_arrays(members: list, key, config: WalkConfig, grid, cell, scenes_per
     return arrays
 
 
-@dataclasses.dataclass
-class _Plan:
-    """What a `generate` call will write: its spec (fingerprinted), walk config, the
-    scenes of its own (None for a procedural dataset), their manifest records per split
-    and the source they come from."""
-
-    spec: dict
-    config: WalkConfig
-    own: Any = None
-    records: dict | None = None
-    source: str | None = None
-
-
-def _own_plan(scenes, cell, config, val_frac, test_frac, old, progress):
-    """(OwnScenes, footprints, {split: [SceneSource]}) of a scene source."""
-    from crjax.datasets import own_scenes as ds
-
-    specs = ds.read_scenes(scenes, cell=cell, val_frac=val_frac, test_frac=test_frac)
-    same_importer = bool(old) and ds.importer_of(old) == ds.IMPORTER_VERSION
-    known = {r["name"]: r for recs in own_records(old).values() for r in recs
-             if same_importer}  # footprints of an earlier run by the same importer
-    own = ds.OwnScenes(specs, cell=cell, agent_radius=config.agent.radius, known=known,
-                       progress=progress)
-    by_split = {k: [s for s in specs if s.split == k] for k in SPLIT_NAMES}
-    return own, own.footprints(), by_split
-
-
-def _plan(*, splits, grid, cell, config, seed, images, scenes_per_chunk, homes, scenes,
-          val_frac, test_frac, old, progress) -> _Plan:
-    """Check the arguments of `generate` and decide its spec (imports the scenes of its
-    own whose footprints the old manifest does not hold)."""
-    from crjax.scene import procedural
-
-    cell, seed, spc = _check_args(cell, config, seed, scenes_per_chunk)
-    with_own = scenes is not None
-    if splits is None:
-        splits = {} if with_own else DEFAULT_SPLITS
-    splits = _check_splits(splits, own_scenes=with_own)
-    has_procedural = sum(splits.values()) > 0
-    if has_procedural:
-        try:
-            grid = procedural.home_style(homes).grid if grid is None else grid
-        except ValueError as e:
-            raise DatasetError(str(e)) from None
-    images = bool(images or config.render)
-    config = dataclasses.replace(config, render=images)
-    if grid is not None:
-        grid = check_grid(grid, cell, procedural=has_procedural)
-    try:
-        seeds = {k: [int(s) for s in procedural.split_seeds(k, n)] for k, n in splits.items()}
-    except ValueError as e:
-        raise DatasetError(str(e)) from None
-    if not with_own:
-        return _Plan(_spec(config, seed, grid, cell, seeds, images, spc, homes), config)
-
-    from crjax.datasets import own_scenes as ds
-
-    own, footprints, by_split = _own_plan(scenes, cell, config, val_frac, test_frac, old,
-                                          progress)
-    grid = check_grid(ds.dataset_grid(footprints, grid), cell, procedural=has_procedural)
-    seeds = {k: seeds.get(k, []) for k in SPLIT_NAMES}
-    idents = {k: [ds.identity(s) for s in v] for k, v in by_split.items()}
-    records = {k: [ds.record(s, footprints[s.name]) for s in v] for k, v in by_split.items()}
-    spec = _spec(config, seed, grid, cell, seeds, images, spc,
-                 homes if has_procedural else None, own=idents)
-    return _Plan(spec, config, own, records, str(scenes))
-
-
-def _refusal(out: Path, old: Mapping, plan: _Plan) -> DatasetError:
-    """The error for a dataset in `out` written with another configuration."""
-    diff = _spec_diff(_old_spec(old), json.loads(json.dumps(plan.spec)))  # tuples as lists
-    lines = []
-    if plan.own is not None:
-        from crjax.datasets.own_scenes import changes
-
-        lines = changes(own_records(old), plan.own.specs.values())
-    return DatasetError(
-        f"{out} holds a crjax dataset with a different configuration (differs in: "
-        f"{', '.join(diff) or 'fingerprint'}){''.join('; ' + x for x in lines)}; pass "
-        f"force=True (--force) to replace it")
-
-
-def _claim(out: Path, old: Mapping | None, plan: _Plan, fp: str, force: bool) -> dict:
-    """The manifest to write into `out`: the old one to resume with, or a new one after
-    removing a replaced dataset (`force`)."""
-    if old is not None:
-        if old.get("fingerprint") == fp or _legacy_same(old, plan.spec):
-            _clean_temps(out)
-            return _resumed(old)
-        if not force:
-            raise _refusal(out, old, plan)
-        _remove_dataset(out, old)
-    elif out.is_dir() and any(out.iterdir()):
-        if not force:
-            raise DatasetError(f"{out} is not empty and not a crjax dataset; choose an empty "
-                               f"or new directory, or pass force=True (--force)")
-        _remove_dataset(out, None)
-    out.mkdir(parents=True, exist_ok=True)
-    _clean_temps(out)
-    return _new_manifest(plan.spec, fp, plan.config, plan.records, plan.source)
-
-
-def _legacy_same(old: Mapping, spec: dict) -> bool:
-    """Whether a dataset written before simulator or importer versions (its manifest
-    names a source hash) is the one `spec` describes: it keeps its fingerprint, so runs
-    trained on it still know it."""
-    return _old_spec(old) == json.loads(json.dumps(spec))
-
-
-def _resumed(manifest: dict) -> dict:
-    now = _versions()
-    if manifest.get("versions") != now:
-        warnings.warn(f"resuming a dataset written with {manifest.get('versions')} using "
-                      f"{now}; regenerated chunks may differ from kept ones", stacklevel=3)
-    manifest["versions"] = now
-    manifest["status"] = "incomplete"
-    return manifest
-
-
 def generate(out_dir: str | os.PathLike, *, splits: Mapping[str, int] | None = None,
              grid: int | tuple[int, int] | None = None, cell: float = DEFAULT_CELL,
              config: WalkConfig = WalkConfig(), seed: int = 0, images: bool = False,
@@ -723,17 +348,17 @@ def generate(out_dir: str | os.PathLike, *, splits: Mapping[str, int] | None = N
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise DatasetError(f"{out} exists and is not a directory")
-    old = _read_manifest(out) if out.is_dir() else None
-    plan = _plan(splits=splits, grid=grid, cell=cell, config=config, seed=seed,
-                 images=images, scenes_per_chunk=scenes_per_chunk, homes=homes,
-                 scenes=scenes, val_frac=val_frac, test_frac=test_frac, old=old,
-                 progress=progress)
-    manifest = _claim(out, old, plan, fingerprint(plan.spec), force)
+    old = read_manifest(out) if out.is_dir() else None
+    plan = make_plan(splits=splits, grid=grid, cell=cell, config=config, seed=seed,
+                     images=images, scenes_per_chunk=scenes_per_chunk, homes=homes,
+                     scenes=scenes, val_frac=val_frac, test_frac=test_frac, old=old,
+                     progress=progress, simulator=SIMULATOR_VERSION)
+    manifest = claim(out, old, plan, fingerprint(plan.spec), force)
     _write_chunks(out, manifest, plan, progress)
     return out
 
 
-def _write_chunks(out: Path, manifest: dict, plan: _Plan, progress: bool) -> None:
+def _write_chunks(out: Path, manifest: dict, plan: Plan, progress: bool) -> None:
     """Write every chunk the manifest names that is not already there and verified; the
     manifest is saved after each, "complete" at the end."""
     spec = plan.spec
