@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from crjax import cli
+from crjax.cli_commands import data_splits, walk_config
 from crjax.datasets import dataset
 from crjax.config import WalkConfig
 
@@ -92,19 +93,19 @@ def test_turn_options_are_exclusive_and_egocentric_sets_45_degrees(tmp_path, cap
         cli.main(["data", str(tmp_path / "d"), "--egocentric", "--turn-deg", "30"])
     assert e.value.code == 2
     args = cli.build_parser().parse_args(["data", "d", "--egocentric", "--noise", "none"])
-    cfg = cli._walk_config(args)
+    cfg = walk_config(args)
     assert cfg.agent.turn_deg == 45.0 and cfg.agent.noise == "none"
     assert cfg.steps == 500 and cfg.walks_per_scene == 10
     args = cli.build_parser().parse_args(["data", "d", "--turn-deg", "15"])
-    assert cli._walk_config(args).agent.turn_deg == 15.0
+    assert walk_config(args).agent.turn_deg == 15.0
     args = cli.build_parser().parse_args(["data", "d"])
-    assert cli._data_splits(args) == {"train": 360, "val": 35, "test": 35}
+    assert data_splits(args) == {"train": 360, "val": 35, "test": 35}
     args = cli.build_parser().parse_args(["data", "d", "--scenes", "mine/"])
-    assert cli._data_splits(args) == {}  # scenes of your own alone
+    assert data_splits(args) == {}  # scenes of your own alone
     args = cli.build_parser().parse_args(["data", "d", "--scenes", "mine/", "--train", "4"])
-    assert cli._data_splits(args) == {"train": 4, "val": 0, "test": 0}
+    assert data_splits(args) == {"train": 4, "val": 0, "test": 0}
     args = cli.build_parser().parse_args(["data", "d", "--val", "3"])
-    assert cli._data_splits(args) == {"train": 360, "val": 3, "test": 35}
+    assert data_splits(args) == {"train": 360, "val": 3, "test": 35}
 
 
 # ------------------------------------------------------------------ crjax scene
