@@ -82,7 +82,7 @@ def main(argv=None) -> int:
 
     set_xla_flags()
     rows = bench_eval()
-    print(table(rows, list(rows[0].keys())))
+    print(table(rows))
     return 0
 
 

@@ -29,7 +29,7 @@ import argparse
 
 import numpy as np
 
-from crjax.bench.util import median_time, steady_malloc
+from crjax.bench.util import bench_scene, median_time, steady_malloc, table
 
 _CACHE_DIR = ".cache/jax"
 
@@ -40,28 +40,6 @@ def _setup_jax():
     jax.config.update("jax_compilation_cache_dir", _CACHE_DIR)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     return jax
-
-
-def bench_scene(seed: int = 0, grid: tuple[int, int] = (128, 128), cell: float = 0.05):
-    """A procedural home if `crjax.scene.procedural` is available, else a hand-made room."""
-    try:
-        from crjax.scene.procedural import procedural_scene
-
-        return procedural_scene(seed, grid=grid, cell=cell), f"procedural home seed {seed} {grid}"
-    except ImportError:
-        from crjax.scene import make_scene, materials as mat
-
-        rng = np.random.default_rng(seed)
-        h = np.zeros(grid)
-        m = np.full(grid, mat.FLOOR_WOOD, np.int32)
-        gy, gx = grid
-        h[gy // 2, 5:gx - 30] = 2.6
-        m[gy // 2, :] = mat.WALL_BRICK
-        h[gy // 5:gy // 5 + 10, gx // 6:gx // 6 + 20] = 0.75
-        h[3 * gy // 4:3 * gy // 4 + 4, gx // 2:gx // 2 + 20] = 1.9
-        c = rng.random(grid) < 0.01
-        h[c] = rng.uniform(0.1, 1.2, c.sum())
-        return make_scene(h, m, cell=cell), f"hand-made room {grid}"
 
 
 def bench_poses(scene, n: int, seed: int = 0, *, rng: np.random.Generator | None = None,
@@ -89,6 +67,65 @@ def _rays(camera, poses):
     return org, dirs
 
 
+def _embree_raw_scene(mesh):
+    """embreex's own scene of the mesh (the cheapest path of trimesh's embree backend)."""
+    from embreex import rtcore_scene
+    from embreex.mesh_construction import TriangleMesh
+
+    raw_scene = rtcore_scene.EmbreeScene()
+    TriangleMesh(raw_scene, np.ascontiguousarray(mesh.vertices[mesh.faces], np.float32))
+    return raw_scene
+
+
+def _time_crjax(jax, batched, scene, jposes, ndev: int, repeats: int) -> tuple[float, float]:
+    """(seconds on one device, seconds sharded over `ndev` devices) of one batch, each
+    the median of `repeats` after compiling and a warm-up."""
+    fn1 = jax.jit(batched)
+    jax.block_until_ready(fn1(scene, jposes))  # compile + warm-up
+    jax.block_until_ready(fn1(scene, jposes))
+    t_1dev = median_time(lambda: jax.block_until_ready(fn1(scene, jposes)), repeats)
+    if ndev <= 1:
+        return t_1dev, t_1dev
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec as PS
+
+    mesh = Mesh(np.array(jax.devices()[:ndev]), ("b",))
+    fnd = jax.jit(jax.shard_map(batched, mesh=mesh, in_specs=(PS(), PS("b")),
+                                out_specs=PS("b")))
+    sp = jax.device_put(jposes, NamedSharding(mesh, PS("b")))
+    jax.block_until_ready(fnd(scene, sp))
+    jax.block_until_ready(fnd(scene, sp))
+    return t_1dev, median_time(lambda: jax.block_until_ready(fnd(scene, sp)), repeats)
+
+
+def _time_embree(intersector, raw_scene, cam, poses, repeats: int) -> tuple[float, float | None]:
+    """(seconds of trimesh's embree depth casting, seconds of embreex's raw casting or
+    None without `raw_scene`) of every ray of every pose, medians of `repeats`."""
+    org, d = _rays(cam, poses)
+    norm = np.linalg.norm(d, axis=1, keepdims=True)
+    unit = d / norm
+
+    def cast():
+        loc, ray, _ = intersector.intersects_location(org, unit, multiple_hits=False)
+        depth = np.full(len(d), cam.max_depth)
+        depth[ray] = np.minimum(np.einsum("ij,ij->i", loc - org[ray], unit[ray]) / norm[ray, 0],
+                                cam.max_depth)
+        return depth
+
+    cast()
+    t_embree = median_time(cast, repeats)
+    if raw_scene is None:
+        return t_embree, None
+    o32, u32 = org.astype(np.float32), unit.astype(np.float32)
+
+    def cast_raw():
+        r = raw_scene.run(o32, u32, output=1)
+        return np.minimum(np.where(r["geomID"] >= 0, r["tfar"] / norm[:, 0], cam.max_depth),
+                          cam.max_depth)
+
+    cast_raw()
+    return t_embree, median_time(cast_raw, repeats)
+
+
 def bench_render(resolutions=((32, 32), (64, 64), (128, 128), (160, 120)), n_poses: int = 256,
                  seed: int = 0, repeats: int = 7, embree_repeats: int = 3, raw: bool = True,
                  scene=None, steady: bool = True) -> list[dict]:
@@ -109,83 +146,30 @@ def bench_render(resolutions=((32, 32), (64, 64), (128, 128), (160, 120)), n_pos
     from crjax.scene.export import to_mesh
 
     if scene is None:
-        scene, _ = bench_scene(seed)
+        scene, _ = bench_scene(seed, grid=(128, 128))
     poses = bench_poses(scene, n_poses, seed)
     mesh = to_mesh(scene)
     intersector = RayMeshIntersector(mesh)
-    raw_scene = None
-    if raw:
-        from embreex import rtcore_scene
-        from embreex.mesh_construction import TriangleMesh
-
-        raw_scene = rtcore_scene.EmbreeScene()
-        TriangleMesh(raw_scene, np.ascontiguousarray(mesh.vertices[mesh.faces], np.float32))
+    raw_scene = _embree_raw_scene(mesh) if raw else None
     jposes = jnp.asarray(poses)
-    devs = jax.devices()
-    ndev = len(devs) if n_poses % len(devs) == 0 else 1
+    ndev = len(jax.devices()) if n_poses % len(jax.devices()) == 0 else 1
     rows = []
     for (w, h) in resolutions:
         cam = CameraConfig(width=int(w), height=int(h))
         batched = jax.vmap(make_renderer(cam), in_axes=(None, 0))
-        fn1 = jax.jit(batched)
-        jax.block_until_ready(fn1(scene, jposes))  # compile + warm-up
-        jax.block_until_ready(fn1(scene, jposes))
-        t_1dev = median_time(lambda: jax.block_until_ready(fn1(scene, jposes)), repeats)
-        t_crjax = t_1dev
-        if ndev > 1:
-            from jax.sharding import Mesh, NamedSharding, PartitionSpec as PS
-
-            mesh = Mesh(np.array(devs[:ndev]), ("b",))
-            fnd = jax.jit(jax.shard_map(batched, mesh=mesh, in_specs=(PS(), PS("b")),
-                                        out_specs=PS("b")))
-            sp = jax.device_put(jposes, NamedSharding(mesh, PS("b")))
-            jax.block_until_ready(fnd(scene, sp))
-            jax.block_until_ready(fnd(scene, sp))
-            t_crjax = median_time(lambda: jax.block_until_ready(fnd(scene, sp)), repeats)
-
-        org, d = _rays(cam, poses)
-        norm = np.linalg.norm(d, axis=1, keepdims=True)
-        unit = d / norm
-
-        def cast():
-            loc, ray, _ = intersector.intersects_location(org, unit, multiple_hits=False)
-            depth = np.full(len(d), cam.max_depth)
-            depth[ray] = np.minimum(np.einsum("ij,ij->i", loc - org[ray], unit[ray]) / norm[ray, 0],
-                                    cam.max_depth)
-            return depth
-
-        cast()
-        t_embree = median_time(cast, embree_repeats)
+        t_1dev, t_crjax = _time_crjax(jax, batched, scene, jposes, ndev, repeats)
+        t_embree, t_raw = _time_embree(intersector, raw_scene, cam, poses, embree_repeats)
         row = dict(resolution=f"{w}x{h}", crjax_fps=n_poses / t_crjax,
                    embree_fps=n_poses / t_embree, ratio=t_embree / t_crjax,
                    crjax_1dev_fps=n_poses / t_1dev, devices=ndev)
-        if raw_scene is not None:
-            o32, u32 = org.astype(np.float32), unit.astype(np.float32)
-
-            def cast_raw():
-                r = raw_scene.run(o32, u32, output=1)
-                return np.minimum(np.where(r["geomID"] >= 0, r["tfar"] / norm[:, 0], cam.max_depth),
-                                  cam.max_depth)
-
-            cast_raw()
-            t_raw = median_time(cast_raw, embree_repeats)
+        if t_raw is not None:
             row.update(embree_raw_fps=n_poses / t_raw, ratio_raw=t_raw / t_crjax)
         rows.append(row)
     return rows
 
 
-def format_table(rows: list[dict]) -> str:
-    cols = ["resolution", "crjax_fps", "embree_fps", "ratio", "crjax_1dev_fps",
-            "embree_raw_fps", "ratio_raw"]
-    cols = [c for c in cols if any(c in r for r in rows)]
-    lines = ["  ".join(f"{c:>14s}" for c in cols)]
-    for r in rows:
-        cells = []
-        for c in cols:
-            v = r.get(c, "")
-            cells.append(f"{v:>14s}" if isinstance(v, str) else f"{v:14.1f}")
-        lines.append("  ".join(cells))
-    return "\n".join(lines)
+TABLE_COLUMNS = ["resolution", "crjax_fps", "embree_fps", "ratio", "crjax_1dev_fps",
+                 "embree_raw_fps", "ratio_raw"]
 
 
 def main(argv=None):
@@ -208,13 +192,13 @@ def main(argv=None):
         os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
                                    f" --xla_force_host_platform_device_count={n}").strip()
     res = [tuple(int(v) for v in r.lower().split("x")) for r in args.res]
-    scene, desc = bench_scene(args.seed)
+    scene, desc = bench_scene(args.seed, grid=(128, 128))
     rows = bench_render(res, n_poses=args.poses, seed=args.seed, repeats=args.repeats, scene=scene)
     import jax
 
     print(f"scene: {desc}; {args.poses} poses per batch; {len(jax.devices())} x "
           f"{jax.devices()[0].device_kind} device(s); crjax_fps uses {rows[0]['devices']}")
-    print(format_table(rows))
+    print(table(rows, [c for c in TABLE_COLUMNS if any(c in r for r in rows)]))
     return rows
 
 

@@ -41,23 +41,22 @@ def main(argv: list[str] | None = None) -> int:
     walks = (1, 1024) if args.quick else (1, 1024, 16384)
     print("agent steps per second without rendering (median of repeats)", flush=True)
     result["walk"] = bench_walk(walks=walks)
-    print(table(result["walk"], list(result["walk"][0].keys())), flush=True)
+    print(table(result["walk"]), flush=True)
     print("\nRGB-D frames per second", flush=True)
     result["render"] = bench_render()
-    print(table(result["render"], list(result["render"][0].keys())), flush=True)
+    print(table(result["render"]), flush=True)
     print("\ntraining throughput (CPU-scale configs; input wait = share of loop time the "
           "step waits for its batch)", flush=True)
     from crjax.bench.train import bench_train
 
     result["train"] = bench_train(steps=6 if args.quick else 12, repeats=3 if args.quick else 5)
-    cols = list(dict.fromkeys(k for r in result["train"] for k in r))
-    print(table(result["train"], cols), flush=True)
+    print(table(result["train"]), flush=True)
     print("\nevaluation decoding, queries (point x heading) per second: every hidden layer "
           "per query against the heading-independent terms once per point", flush=True)
     from crjax.bench.eval import bench_eval
 
     result["eval_decode"] = bench_eval(repeats=3 if args.quick else 5)
-    print(table(result["eval_decode"], list(result["eval_decode"][0].keys())), flush=True)
+    print(table(result["eval_decode"]), flush=True)
     from crjax.atomic import atomic_write_bytes
 
     atomic_write_bytes(args.out, json.dumps(result, indent=1).encode())

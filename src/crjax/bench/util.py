@@ -1,5 +1,5 @@
 """Shared benchmark helpers: median wall time of repeats, steady allocator settings,
-the printed table."""
+the scene benchmarks run in (`bench_scene`) and the printed table (`table`)."""
 from __future__ import annotations
 
 import time
@@ -30,8 +30,42 @@ def steady_malloc() -> bool:
         return False
 
 
-def table(rows: list[dict], cols: list[str]) -> str:
-    """rows as a right-aligned text table of the columns `cols`."""
+def _hand_made_rooms(seed: int, grid: tuple[int, int], cell: float):
+    """A 4 x 4 grid of rooms with doorways and 40 random boxes of furniture."""
+    from crjax.scene import make_scene
+
+    h = np.zeros(grid)
+    gy, gx = grid
+    for r in range(1, 4):  # a 4 x 4 grid of rooms with doorways
+        h[r * gy // 4, :] = h[:, r * gx // 4] = 2.6
+        for c in range(4):
+            y0, x0 = r * gy // 4, c * gx // 4 + gx // 8
+            h[y0, x0 - 10:x0 + 10] = 0.0
+            h[c * gy // 4 + gy // 8 - 10:c * gy // 4 + gy // 8 + 10, r * gx // 4] = 0.0
+    rng = np.random.default_rng(seed)
+    for _ in range(40):  # furniture
+        y, x = rng.integers(10, gy - 30), rng.integers(10, gx - 30)
+        h[y:y + rng.integers(4, 20), x:x + rng.integers(4, 20)] = rng.uniform(0.3, 2.0)
+    return make_scene(h, cell=cell)
+
+
+def bench_scene(seed: int = 0, grid: tuple[int, int] = (256, 256), cell: float = 0.05):
+    """(scene, description) of a benchmark: the procedural home `seed` on `grid` if
+    `crjax.scene.procedural` is available, else hand-made rooms."""
+    try:
+        from crjax.scene.procedural import procedural_scene
+
+        return procedural_scene(seed, grid=grid, cell=cell), f"procedural home seed {seed} {grid}"
+    except ImportError:
+        return _hand_made_rooms(seed, grid, cell), f"hand-made rooms {grid}"
+
+
+def table(rows: list[dict], cols: list[str] | None = None) -> str:
+    """rows as a right-aligned text table of the columns `cols` (default: every key of
+    the rows, in order of appearance); missing cells are blank."""
+    if cols is None:
+        cols = list(dict.fromkeys(k for r in rows for k in r))
+
     def fmt(v):
         if isinstance(v, float):
             return f"{v:,.3g}" if abs(v) < 1000 else f"{v:,.0f}"
