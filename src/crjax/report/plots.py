@@ -201,6 +201,78 @@ def _traj_arrays(trajectories: Any, n_scenes: int) -> dict[str, np.ndarray | Non
     return out
 
 
+def _draw_walks(ax, tr: dict, i: int, max_walks: int, show_estimate: bool) -> tuple[bool, bool]:
+    """The first `max_walks` walks of scene `i` on `ax`: true path, start dot, estimate,
+    collision crosses; returns (an estimate was drawn, a collision was drawn)."""
+    any_est = any_coll = False
+    pose = tr["pose"][i]
+    nw = min(int(max_walks), pose.shape[0])
+    for w in range(nw):
+        col = _WALK_COLORS[w % len(_WALK_COLORS)]
+        p = pose[w]
+        if tr["final_pose"] is not None:
+            p = np.concatenate([p, tr["final_pose"][i, w][None]])
+        ax.plot(p[:, 0], p[:, 1], "-", color=col, lw=1.1, alpha=0.9, zorder=2,
+                solid_capstyle="round")
+        ax.plot(p[0, 0], p[0, 1], "o", color=col, ms=5, mec="white", mew=0.8,
+                zorder=4)
+        if show_estimate and tr["est_pose"] is not None:
+            e = tr["est_pose"][i, w]
+            ax.plot(e[:, 0], e[:, 1], "--", color=col, lw=0.8, alpha=0.65,
+                    zorder=1, dashes=(3, 2))
+            any_est = True
+        if tr["collided"] is not None:
+            c = np.flatnonzero(tr["collided"][i, w])
+            if c.size:
+                after = np.minimum(c + 1, len(p) - 1)  # pose after the stopped step
+                ax.plot(p[after, 0], p[after, 1], "x", color=_COLLISION_COLOR, ms=4.0,
+                        mew=1.1, zorder=3)
+                any_coll = True
+    return any_est, any_coll
+
+
+def _draw_map(ax, s: Mapping, size) -> tuple[float, float, float, float]:
+    """The (cropped) scene image on `ax` in world metres; returns its extent."""
+    y0, y1, x0, x1 = size
+    cell = float(s["cell"])
+    ox, oy = (float(v) for v in np.asarray(s["origin"]).reshape(2))
+    img = scene_image(s["height"], s["material"], float(s["ceiling"]),
+                      float(s["floor_clearance"]))[y0:y1, x0:x1]
+    ext = (ox + x0 * cell, ox + x1 * cell, oy + y0 * cell, oy + y1 * cell)
+    ax.imshow(img, origin="lower", extent=ext, interpolation="nearest", zorder=0)
+    return ext
+
+
+def _finish_axes(ax, ext, first: bool, title) -> None:
+    ax.set_xlim(ext[0], ext[1])
+    ax.set_ylim(ext[2], ext[3])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)", fontsize=9)
+    if first:
+        ax.set_ylabel("y (m)", fontsize=9)
+    ax.tick_params(labelsize=8)
+    if title is not None:
+        ax.set_title(str(title), fontsize=10)
+
+
+def _topdown_legend(fig, any_est: bool, any_coll: bool) -> None:
+    import matplotlib.patches as mpatches
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color="#444444", lw=1.2, label="true path"),
+               Line2D([], [], color="#444444", marker="o", ls="", ms=5, label="start")]
+    if any_est:
+        handles.append(Line2D([], [], color="#444444", lw=0.9, ls="--", dashes=(3, 2),
+                              label="dead-reckoned estimate"))
+    if any_coll:
+        handles.append(Line2D([], [], color=_COLLISION_COLOR, marker="x", ls="", ms=5,
+                              mew=1.2, label="collision"))
+    handles += [mpatches.Patch(color=(0.22, 0.24, 0.28), label="wall"),
+                mpatches.Patch(color=(0.55, 0.42, 0.30), label="furniture (darker = taller)")]
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8,
+               frameon=False, bbox_to_anchor=(0.5, 0.0))
+
+
 def topdown(scene: Any, trajectories: Any, path: str | os.PathLike, max_walks: int = 3,
             *, max_scenes: int = 4, titles: Sequence[str] | None = None,
             show_estimate: bool = True, crop: bool = True, dpi: int = 110) -> str:
@@ -214,8 +286,6 @@ def topdown(scene: Any, trajectories: Any, path: str | os.PathLike, max_walks: i
     the start), estimated poses dashed, and the contact positions of collisions (the
     pose after a stopped step) as red crosses. Axes are world metres.
     """
-    from matplotlib.lines import Line2D
-
     scenes = _scene_list(scene)
     if not scenes:
         raise ValueError("topdown needs at least one scene")
@@ -223,11 +293,8 @@ def topdown(scene: Any, trajectories: Any, path: str | os.PathLike, max_walks: i
     ns = min(len(scenes), max(int(max_scenes), 1))
     if titles is not None and len(titles) < ns:
         raise ValueError(f"got {len(titles)} titles for {ns} scenes")
-    sizes = []
-    for s in scenes[:ns]:
-        y0, y1, x0, x1 = _crop(s["height"], s["material"]) if crop else \
-            (0, s["height"].shape[0], 0, s["height"].shape[1])
-        sizes.append((y0, y1, x0, x1))
+    sizes = [_crop(s["height"], s["material"]) if crop else
+             (0, s["height"].shape[0], 0, s["height"].shape[1]) for s in scenes[:ns]]
     aspect = max((y1 - y0) / max(x1 - x0, 1) for y0, y1, x0, x1 in sizes)
     pw = 4.2
     ph = min(max(pw * aspect, 2.0), 8.0)
@@ -237,61 +304,13 @@ def topdown(scene: Any, trajectories: Any, path: str | os.PathLike, max_walks: i
                         bottom=0.75 / (ph + 0.9), wspace=0.18)
     any_est = any_coll = False
     for i, ax in enumerate(axes):
-        s = scenes[i]
-        y0, y1, x0, x1 = sizes[i]
-        cell = float(s["cell"])
-        ox, oy = (float(v) for v in np.asarray(s["origin"]).reshape(2))
-        img = scene_image(s["height"], s["material"], float(s["ceiling"]),
-                          float(s["floor_clearance"]))[y0:y1, x0:x1]
-        ext = (ox + x0 * cell, ox + x1 * cell, oy + y0 * cell, oy + y1 * cell)
-        ax.imshow(img, origin="lower", extent=ext, interpolation="nearest", zorder=0)
+        title = None if titles is None else titles[i]
+        ext = _draw_map(ax, scenes[i], sizes[i])
         if tr["pose"] is not None:
-            pose = tr["pose"][i]
-            nw = min(int(max_walks), pose.shape[0])
-            for w in range(nw):
-                col = _WALK_COLORS[w % len(_WALK_COLORS)]
-                p = pose[w]
-                if tr["final_pose"] is not None:
-                    p = np.concatenate([p, tr["final_pose"][i, w][None]])
-                ax.plot(p[:, 0], p[:, 1], "-", color=col, lw=1.1, alpha=0.9, zorder=2,
-                        solid_capstyle="round")
-                ax.plot(p[0, 0], p[0, 1], "o", color=col, ms=5, mec="white", mew=0.8,
-                        zorder=4)
-                if show_estimate and tr["est_pose"] is not None:
-                    e = tr["est_pose"][i, w]
-                    ax.plot(e[:, 0], e[:, 1], "--", color=col, lw=0.8, alpha=0.65,
-                            zorder=1, dashes=(3, 2))
-                    any_est = True
-                if tr["collided"] is not None:
-                    c = np.flatnonzero(tr["collided"][i, w])
-                    if c.size:
-                        after = np.minimum(c + 1, len(p) - 1)  # pose after the stopped step
-                        ax.plot(p[after, 0], p[after, 1], "x", color=_COLLISION_COLOR, ms=4.0,
-                                mew=1.1, zorder=3)
-                        any_coll = True
-        ax.set_xlim(ext[0], ext[1])
-        ax.set_ylim(ext[2], ext[3])
-        ax.set_aspect("equal")
-        ax.set_xlabel("x (m)", fontsize=9)
-        if i == 0:
-            ax.set_ylabel("y (m)", fontsize=9)
-        ax.tick_params(labelsize=8)
-        if titles is not None:
-            ax.set_title(str(titles[i]), fontsize=10)
-    handles = [Line2D([], [], color="#444444", lw=1.2, label="true path"),
-               Line2D([], [], color="#444444", marker="o", ls="", ms=5, label="start")]
-    if any_est:
-        handles.append(Line2D([], [], color="#444444", lw=0.9, ls="--", dashes=(3, 2),
-                              label="dead-reckoned estimate"))
-    if any_coll:
-        handles.append(Line2D([], [], color=_COLLISION_COLOR, marker="x", ls="", ms=5,
-                              mew=1.2, label="collision"))
-    import matplotlib.patches as mpatches
-
-    handles += [mpatches.Patch(color=(0.22, 0.24, 0.28), label="wall"),
-                mpatches.Patch(color=(0.55, 0.42, 0.30), label="furniture (darker = taller)")]
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8,
-                   frameon=False, bbox_to_anchor=(0.5, 0.0))
+            est, coll = _draw_walks(ax, tr, i, max_walks, show_estimate)
+            any_est, any_coll = any_est or est, any_coll or coll
+        _finish_axes(ax, ext, i == 0, title)
+    _topdown_legend(fig, any_est, any_coll)
     return save_png(fig, path, dpi)
 
 
