@@ -8,8 +8,11 @@ import numpy as np
 import pytest
 from helpers import eval_data
 
-from crjax.evaluate.run import (DEPTH_REL_TOLS, PREDICTED_DEPTH_METHOD, depth_decode,
-                                depthmap_frame, eval_frames, evaluate_run, load_split_data)
+from crjax.evaluate.calibrate import DEPTH_REL_TOLS
+from crjax.evaluate.depthmap import depthmap_frame
+from crjax.evaluate.frames import eval_frames, load_split_data
+from crjax.evaluate.run import PREDICTED_DEPTH_METHOD, evaluate_run
+from crjax.evaluate.score import depth_decode
 from crjax.models import init_params, make_model
 from crjax.models.config import ModelConfig
 from crjax.models.losses import depth_l1

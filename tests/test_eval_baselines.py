@@ -15,9 +15,12 @@ from crjax.config import CameraConfig
 from crjax.evaluate import baselines as BL
 from crjax.datasets import grid as G
 from crjax.evaluate.metrics import Accumulator, batch_sums
-from crjax.evaluate.run import (CALIBRATION_FILE, EVAL_DIR, P_THRESHOLDS, EvalError,
-                                depthmap_frame, eval_frames, evaluate_depthmap, evaluate_run,
-                                format_table, load_run)
+from crjax.evaluate.calibrate import P_THRESHOLDS
+from crjax.evaluate.depthmap import depthmap_frame, evaluate_depthmap
+from crjax.evaluate.frames import eval_frames
+from crjax.evaluate.run import evaluate_run
+from crjax.evaluate.runs import CALIBRATION_FILE, EVAL_DIR, EvalError, load_run
+from crjax.evaluate.tables import format_table
 from crjax.render import make_renderer
 from crjax.datasets.replay import ReplayConfig
 from crjax.scene.core import index_scene, make_scene

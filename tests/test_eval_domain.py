@@ -9,7 +9,8 @@ import pytest
 from helpers import eval_data, shared_remote_run
 from crjax.datasets import dataset
 from crjax.config import AgentConfig, WalkConfig
-from crjax.evaluate.run import EvalError, evaluate_run
+from crjax.evaluate.run import evaluate_run
+from crjax.evaluate.runs import EvalError
 
 EVAL = dict(frames=4, grid=8, headings=2, progress=False)
 

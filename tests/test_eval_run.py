@@ -13,9 +13,12 @@ from helpers import eval_data, shared_ego_run, shared_remote_run, tiny
 
 from crjax import cli
 from crjax.datasets import grid as G
-from crjax.evaluate import run as run_mod
-from crjax.evaluate.run import (CALIBRATION_FILE, EVAL_DIR, EvalError, eval_frames,
-                                evaluate_run, format_table, load_run)
+from crjax.evaluate import runs
+from crjax.evaluate.calibrate import EPS_CANDIDATES
+from crjax.evaluate.frames import eval_frames, load_split_data
+from crjax.evaluate.run import evaluate_run
+from crjax.evaluate.runs import CALIBRATION_FILE, EVAL_DIR, EvalError, load_run
+from crjax.evaluate.tables import format_table
 from crjax.scene.core import DEFAULT_AGENT_RADIUS, distance_at, index_scene
 from crjax.train.data import load_walk_data
 
@@ -124,13 +127,13 @@ def _oracle(data, camera, K, loss):
 def _with_loss(monkeypatch, loss):
     """Evaluate the trained run as if it had been trained with `loss` (the remote model
     has all three heads, so the parameters fit any remote loss)."""
-    real = run_mod.load_run
+    real = runs.load_run
 
     def load(wd):
         cfg, state, record = real(wd)
         return dataclasses.replace(cfg, loss=loss), state, record
 
-    monkeypatch.setattr(run_mod, "load_run", load)
+    monkeypatch.setattr(runs, "load_run", load)
 
 
 @pytest.mark.parametrize("loss", ["classification", "regression_l1", "regression_l2",
@@ -279,7 +282,7 @@ def test_cli_eval_prints_a_table_and_errors_in_one_line(remote_run, data_dir, tm
 
 def test_heading_information_compares_true_and_random_headings(shared_run, data_dir,
                                                                monkeypatch):
-    from crjax.evaluate.heading import _random_headings, heading_information
+    from crjax.evaluate.heading import heading_information, random_headings
     from crjax.train.data import make_batch_fn, step_key
 
     r = heading_information(shared_run, data_dir)
@@ -293,15 +296,15 @@ def test_heading_information_compares_true_and_random_headings(shared_run, data_
     cfg, _, _ = load_run(shared_run)
     val = load_walk_data(data_dir, "val", cfg)
     fn = make_batch_fn(cfg, train=False)
-    a, b = fn(val, step_key(0, 0)), _random_headings(fn)(val, step_key(0, 0))
+    a, b = fn(val, step_key(0, 0)), random_headings(fn)(val, step_key(0, 0))
     for k in a:
         if k != "heading":
             np.testing.assert_array_equal(np.asarray(a[k]), np.asarray(b[k]))
     h = np.asarray(b["heading"])
     assert (h >= -np.pi).all() and (h < np.pi).all()
     assert not np.allclose(h, np.asarray(a["heading"]))
-    real = run_mod.load_run
-    monkeypatch.setattr(run_mod, "load_run", lambda wd: (
+    real = runs.load_run
+    monkeypatch.setattr(runs, "load_run", lambda wd: (
         dataclasses.replace(real(wd)[0], loss="regression_l1"),) + real(wd)[1:])
     with pytest.raises(EvalError, match="remote classification"):
         heading_information(shared_run, data_dir)
@@ -322,7 +325,7 @@ def test_decode_rules_match_a_numpy_decoding(remote_run, data_dir):
     d = decode_rules(remote_run, data_dir, frames=8, grid=16, headings=8)
     assert d["headings"] == 8 and d["frames"] == 8 and d["step"] == 6
     preds = {s: predict_remote(remote_run, data_dir, eval_frames(
-        run_mod.load_split_data(data_dir, s).shape, 8, 0, s), split=s, grid=16, headings=8)
+        load_split_data(data_dir, s).shape, 8, 0, s), split=s, grid=16, headings=8)
         for s in ("val", "test")}
 
     def mae(p, eps, pred):
@@ -332,7 +335,7 @@ def test_decode_rules_match_a_numpy_decoding(remote_run, data_dir):
                          ("mean over headings", lambda p: p.mean(-2, keepdims=True))):
         r = d["rules"][name]
         val = [mae(reduce(preds["val"]["probs"]), e, preds["val"])
-               for e in run_mod.EPS_CANDIDATES]
+               for e in EPS_CANDIDATES]
         assert r["val_mae"] == pytest.approx(min(val), abs=1e-6)
         assert mae(reduce(preds["val"]["probs"]), r["epsilon"], preds["val"]) == \
             pytest.approx(min(val), abs=1e-6)

@@ -209,7 +209,7 @@ def test_compare_states_the_verdict_and_its_interval():
 
 
 def test_current_result_checks_rules_frames_and_grid():
-    from crjax.evaluate.run import CALIBRATION_VERSION
+    from crjax.evaluate.calibrate import CALIBRATION_VERSION
 
     good = {"calibration": {"settings": {"version": CALIBRATION_VERSION}},
             "per_frame": {"zero_abs_err": [0.1]}, "frames": 256, "grid": 64}

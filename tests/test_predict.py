@@ -12,9 +12,11 @@ from helpers import eval_data, once, shared_ego_run, shared_remote_run, shared_r
 from crjax.evaluate import topography as topo
 from crjax.evaluate import decode as dec
 from crjax.datasets import grid as G
-from crjax.evaluate import run as run_mod
+from crjax.evaluate import calibrate, runs
+from crjax.evaluate.frames import eval_frames, load_split_data
 from crjax.evaluate.predict import predict_egocentric, predict_remote
-from crjax.evaluate.run import CALIBRATION_FILE, EVAL_DIR, EvalError, eval_frames, evaluate_run
+from crjax.evaluate.run import evaluate_run
+from crjax.evaluate.runs import CALIBRATION_FILE, EVAL_DIR, EvalError
 from crjax.evaluate.topo_eval import scene_types, topography
 from crjax.scene.core import distance_at, index_scene, make_scene, navigable
 
@@ -36,7 +38,7 @@ def shared_run(tmp_path_factory, data_dir):
     def make(wd):
         shutil.copytree(shared_remote_run(tmp_path_factory), wd)
         with pytest.MonkeyPatch.context() as mp:
-            mp.setattr(run_mod, "CHANCE_FRAMES", CHANCE_FRAMES)
+            mp.setattr(calibrate, "CHANCE_FRAMES", CHANCE_FRAMES)
             evaluate_run(wd, data_dir, **EVAL)
     return once(shared_root(tmp_path_factory, "predict_shared"), "remote", make)
 
@@ -49,7 +51,7 @@ def remote_run(shared_run, tmp_path):
 
 
 def _frames(data_dir, k=2):
-    return eval_frames(run_mod.load_split_data(data_dir, "test").shape, k, 0, "test")
+    return eval_frames(load_split_data(data_dir, "test").shape, k, 0, "test")
 
 
 def _df_numpy(probs, eps, K):
@@ -65,7 +67,7 @@ def _df_numpy(probs, eps, K):
 def test_predict_remote_classification(remote_run, data_dir):
     frames = _frames(data_dir)
     p = predict_remote(remote_run, data_dir, frames, grid=N, headings=A)
-    cfg = run_mod.load_run(remote_run)[0]
+    cfg = runs.load_run(remote_run)[0]
     K = cfg.replay_config().num_classes
     F = len(frames)
     H, W = cfg.camera.height, cfg.camera.width
@@ -94,7 +96,7 @@ def test_predict_remote_classification(remote_run, data_dir):
     assert p["floorplan_epsilon"] == cal["floorplan_epsilon"]
     np.testing.assert_array_equal(p["free"], _df_numpy(p["probs"], p["floorplan_epsilon"], K) > thr)
     # ground truth and geometry: grid.frame_targets of each frame, computed here
-    data = run_mod.load_split_data(data_dir, "test")
+    data = load_split_data(data_dir, "test")
     grid = G.eval_grid(N, cfg.replay_config())
     for j, (s, n, i) in enumerate(frames):
         t = G.frame_targets(index_scene(data.scenes, s), data.pose[s, n, i], cfg.camera, grid)
@@ -129,13 +131,13 @@ def test_predict_remote_needs_a_calibration(remote_run, data_dir):
 
 
 def _with_loss(monkeypatch, loss):
-    real = run_mod.load_run
+    real = runs.load_run
 
     def load(wd):
         cfg, state, record = real(wd)
         return dataclasses.replace(cfg, loss=loss), state, record
 
-    monkeypatch.setattr(run_mod, "load_run", load)
+    monkeypatch.setattr(runs, "load_run", load)
 
 
 def test_predict_remote_regression(remote_run, data_dir, monkeypatch):
@@ -167,13 +169,13 @@ def test_predict_remote_free_space_decodes_as_calibrated(remote_run, data_dir, m
     of P(free) > df_threshold (or not covered), both thresholds from calibration.json."""
     from scipy.ndimage import distance_transform_edt
 
-    real = run_mod.load_run
+    real = runs.load_run
 
     def load(wd):
         cfg, state, record = real(wd)
         return dataclasses.replace(cfg, loss="free_space"), state, record
 
-    monkeypatch.setattr(run_mod, "load_run", load)
+    monkeypatch.setattr(runs, "load_run", load)
     frames = _frames(data_dir)
     p = predict_remote(remote_run, data_dir, frames, grid=N, headings=A, calibrate=True)
     cal = json.loads((remote_run / EVAL_DIR / CALIBRATION_FILE).read_text())
@@ -182,7 +184,7 @@ def test_predict_remote_free_space_decodes_as_calibrated(remote_run, data_dir, m
     cov = p["covered"]
     pf = 1.0 - p["p_occupied"]
     np.testing.assert_array_equal(p["free"], (pf > cal["threshold"]) | ~cov)
-    cell = G.grid_cell(N, run_mod.load_run(remote_run)[0].replay_config())
+    cell = G.grid_cell(N, runs.load_run(remote_run)[0].replay_config())
     checked = 0
     for j in range(len(frames)):
         free = (pf[j] > cal["df_threshold"]) | ~cov
@@ -196,7 +198,7 @@ def test_predict_remote_free_space_decodes_as_calibrated(remote_run, data_dir, m
 
 # ------------------------------------------------------------------ egocentric
 def test_predict_egocentric(data_dir, tmp_path, tmp_path_factory, monkeypatch):
-    monkeypatch.setattr(run_mod, "CHANCE_FRAMES", CHANCE_FRAMES)
+    monkeypatch.setattr(calibrate, "CHANCE_FRAMES", CHANCE_FRAMES)
     wd = tmp_path / "ego"
     shutil.copytree(shared_ego_run(tmp_path_factory), wd)
     frames = _frames(data_dir, 3)
@@ -204,13 +206,13 @@ def test_predict_egocentric(data_dir, tmp_path, tmp_path_factory, monkeypatch):
         predict_egocentric(wd, data_dir, frames)
     evaluate_run(wd, data_dir, **EVAL)
     p = predict_egocentric(wd, data_dir, frames)
-    cfg = run_mod.load_run(wd)[0]
+    cfg = runs.load_run(wd)[0]
     K = cfg.replay_config().num_classes
     assert p["image"].shape == (3, 32, 32, 3) and p["image"].dtype == np.uint8
     assert p["probs"].shape == (3, 3, K) and p["df_pred"].shape == (3,) and p["gt"].shape == (3,)
     np.testing.assert_allclose(p["probs"].sum(-1), 1.0, atol=1e-5)
     np.testing.assert_allclose(p["df_pred"], _df_numpy(p["probs"], p["epsilon"], K), atol=1e-6)
-    data = run_mod.load_split_data(data_dir, "test")
+    data = load_split_data(data_dir, "test")
     for j, (s, n, i) in enumerate(frames):
         gt = distance_at(index_scene(data.scenes, s), data.pose[s, n, i, :2])
         assert p["gt"][j] == pytest.approx(float(gt), abs=1e-6)
@@ -232,7 +234,7 @@ def test_topography_on_the_tiny_run(shared_run, data_dir):
         tf = pd["types"][pd["frame_index"] == f]
         assert len(np.unique(tf)) == len(tf)
     # the stored types are the scene geometry's, recomputed here point by point
-    data = run_mod.load_split_data(data_dir, "test")
+    data = load_split_data(data_dir, "test")
     for s in np.unique(pd["scene"]):
         sel = pd["scene"] == s
         np.testing.assert_array_equal(
@@ -338,7 +340,7 @@ def test_error_breakdown_of_the_tiny_run(remote_run, data_dir, capsys):
     assert own["epsilon"] == ev["calibration"]["epsilon"]
     # the oracle's epsilon is the best on val, decoded here independently
     val = predict_remote(remote_run, data_dir, eval_frames(
-        run_mod.load_split_data(data_dir, "val").shape, 8, 0, "val"), split="val",
+        load_split_data(data_dir, "val").shape, 8, 0, "val"), split="val",
         grid=N, headings=A)
     K = val["probs"].shape[-1]
     cov = np.broadcast_to(val["covered"], val["gt"].shape)
@@ -347,7 +349,7 @@ def test_error_breakdown_of_the_tiny_run(remote_run, data_dir, capsys):
         df = np.where(val["gt_free"], _df_numpy(val["probs"], eps, K), 0.0)
         return np.abs(df - val["gt"])[cov].mean()
 
-    assert val_mae(oracle["epsilon"]) <= min(val_mae(e) for e in run_mod.EPS_CANDIDATES) + 1e-9
+    assert val_mae(oracle["epsilon"]) <= min(val_mae(e) for e in calibrate.EPS_CANDIDATES) + 1e-9
     # the AUROCs, against scipy's Mann-Whitney U on predictions made here
     from scipy.stats import mannwhitneyu
 

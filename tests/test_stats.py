@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from crjax.report import stats
-from crjax.evaluate.run import SplitData
+from crjax.evaluate.frames import SplitData
 from crjax.datasets.replay import ReplayConfig
 from crjax.scene.core import make_scene, stack_scenes
 from crjax.train.config import REMOTE_CAMERA, REMOTE_REPLAY
@@ -143,7 +143,7 @@ def tiny_data(tmp_path_factory):
 def test_dataset_stats_agree_with_eval_baselines(tiny_data):
     """The test split's all-zero MAE, chance MAE, occluded-and-free share and depthmap
     MAE are the ones `crjax eval` reports for the same frames (its depthmap evaluation)."""
-    from crjax.evaluate.run import evaluate_depthmap
+    from crjax.evaluate.depthmap import evaluate_depthmap
 
     s = stats.dataset_stats(tiny_data, frames=24, progress=False)
     assert list(s) == ["train", "val", "test"]

@@ -35,7 +35,7 @@ class CLIError(Exception):
 def _expected_errors() -> tuple[type[BaseException], ...]:
     from .config import ConfigError
     from crjax.datasets.dataset import DatasetError
-    from .evaluate.run import EvalError
+    from .evaluate.runs import EvalError
     from .scene.core import SceneError
     from .train.loop import TrainError
 
@@ -411,7 +411,8 @@ def cmd_train(args) -> int:
 
 
 def cmd_eval(args) -> int:
-    from .evaluate.run import evaluate_run, format_table
+    from .evaluate.run import evaluate_run
+    from .evaluate.tables import format_table
 
     res = evaluate_run(args.workdir, args.data, split=args.split, frames=args.frames,
                        grid=args.grid, headings=args.headings, seed=args.seed,
@@ -430,7 +431,7 @@ def cmd_breakdown(args) -> int:
 
     from .atomic import atomic_write_bytes
     from .evaluate.breakdown import error_breakdown, format_breakdown
-    from .evaluate.run import EVAL_DIR
+    from .evaluate.runs import EVAL_DIR
 
     if args.split not in ("train", "val", "test"):
         raise CLIError(f"unknown split {args.split!r}; expected train, val or test")
@@ -569,7 +570,8 @@ def cmd_demo(args) -> int:
         print(f"wrote {p}")
     if args.train_steps > 0:
         from crjax.report import plots
-        from .evaluate.run import evaluate_run, format_table, val_probe
+        from .evaluate.run import evaluate_run, val_probe
+        from .evaluate.tables import format_table
         from .train import train_and_evaluate
         from .train.config import demo_config
         from .train.loop import METRICS_FILE

@@ -79,7 +79,7 @@ def prediction_figure(run: Path, data: Path, path: Path, frames: int) -> Path:
     evaluated test frames (`eval_frames` subsets are prefixes of one order) with at least
     MIN_FREE_SHARE of the covered square free."""
     from .evaluate.predict import predict_remote
-    from .evaluate.run import eval_frames, load_split_data
+    from .evaluate.frames import eval_frames, load_split_data
     from crjax.report.figures import prediction_panels
 
     shape = load_split_data(data, "test").shape

@@ -28,7 +28,8 @@ def bench_eval(headings=(8, 32), repeats: int = 5) -> list[dict]:
     import jax.numpy as jnp
     import numpy as np
 
-    from crjax.evaluate.run import EVAL_BATCH, QUERY_CHUNK
+    from crjax.evaluate.frames import EVAL_BATCH
+    from crjax.evaluate.infer import QUERY_CHUNK
     from crjax.models import ModelConfig, RemoteModel, init_params, make_model
     from crjax.models.pifu import decode_at_headings
 

@@ -34,9 +34,12 @@ from __future__ import annotations
 import numpy as np
 
 from crjax.evaluate.topography import auroc
-from . import run as _run
+from . import runs
+from .calibrate import EPS_CANDIDATES
 from .decode import choose_epsilon, df_from_distribution
+from .frames import eval_frames, load_split_data
 from .predict import predict_remote
+from .runs import EvalError
 
 __all__ = ["CLASSES", "point_classes", "class_parts", "error_breakdown", "format_breakdown"]
 
@@ -58,7 +61,7 @@ def class_parts(pred, gt, classes: dict) -> dict:
     err = np.abs(np.asarray(pred, np.float64) - np.asarray(gt, np.float64))
     total = sum(int(m.sum()) for m in classes.values())
     if total == 0:
-        raise _run.EvalError("no covered points to break the error down over")
+        raise EvalError("no covered points to break the error down over")
     parts = {k: float(err[m].sum() / total) for k, m in classes.items()}
     return {"mae": float(sum(parts.values())), "parts": parts}
 
@@ -69,12 +72,12 @@ def _oracle_epsilon(val: dict) -> float:
     over a fixed count: the same argmin as the MAE over the free points alone."""
     cov = np.broadcast_to(np.asarray(val["covered"], bool), np.shape(val["gt_free"]))
     _, maes = choose_epsilon(val["probs"], val["gt"], cov & val["gt_free"],
-                             _run.EPS_CANDIDATES)
-    return _run.EPS_CANDIDATES[int(np.argmin(maes))]  # the candidate, not its float32 image
+                             EPS_CANDIDATES)
+    return EPS_CANDIDATES[int(np.argmin(maes))]  # the candidate, not its float32 image
 
 
 def _predict(workdir, data_dir, split, frames, grid, headings, seed) -> dict:
-    f = _run.eval_frames(_run.load_split_data(data_dir, split).shape, frames, seed, split)
+    f = eval_frames(load_split_data(data_dir, split).shape, frames, seed, split)
     return predict_remote(workdir, data_dir, f, split=split, grid=grid, headings=headings,
                           calibrate=True)
 
@@ -89,10 +92,10 @@ def error_breakdown(workdir, data_dir, *, split: str = "test", frames: int = 48,
     grid and headings, as `predict_remote(calibrate=True)` does). `EvalError` for runs
     that are not remote classification or regression."""
     if not (isinstance(frames, (int, np.integer)) and frames >= 1):
-        raise _run.EvalError(f"frames must be a positive integer (got {frames!r})")
-    cfg = _run.load_run(workdir)[0]
+        raise EvalError(f"frames must be a positive integer (got {frames!r})")
+    cfg = runs.load_run(workdir)[0]
     if cfg.task != "remote" or cfg.loss == "free_space":
-        raise _run.EvalError(f"the breakdown needs a remote classification or regression "
+        raise EvalError(f"the breakdown needs a remote classification or regression "
                              f"run (got task {cfg.task!r}, loss {cfg.loss!r})")
     test = _predict(workdir, data_dir, split, frames, grid, headings, seed)
     classes = point_classes(test["gt_free"], test["occluded"], test["covered"])

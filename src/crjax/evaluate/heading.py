@@ -15,7 +15,7 @@ measurement behind the paper suite's "angle helps" statement (`crjax.report.pape
 
 `decode_rules` decodes the run's per-heading distributions on `frames` val and test
 frames two ways, each with its own epsilon chosen on val (`decode.choose_epsilon` over
-`run.EPS_CANDIDATES`, as calibration chooses it): "paper", the DF is
+`calibrate.EPS_CANDIDATES`, as calibration chooses it): "paper", the DF is
 the first t at which the max over headings of the cumulative P reaches epsilon
 (`decode.df_from_distribution`, what `crjax eval` reports), and "mean over headings",
 the headings' distributions averaged first and then the same rule (what a model
@@ -33,7 +33,7 @@ HEADING_KEY = 0x4EAD  # folds the batch key into the random headings' key
 RULES = {"paper": lambda p: p, "mean over headings": lambda p: p.mean(-2, keepdims=True)}
 
 
-def _random_headings(batch_fn):
+def random_headings(batch_fn):
     """batch_fn with every point's heading replaced by one uniform in [-pi, pi)."""
 
     def fn(data, key):
@@ -52,9 +52,10 @@ def heading_information(workdir: str | Path, data_dir: str | Path) -> dict:
     `data_dir`. `EvalError` for any other kind of run."""
     from ..train.data import load_walk_data, make_batch_fn
     from ..train.loop import evaluate
-    from .run import EvalError, load_run
+    from . import runs
+    from .runs import EvalError
 
-    config, state, _ = load_run(workdir)
+    config, state, _ = runs.load_run(workdir)
     if config.task != "remote" or config.loss != "classification":
         raise EvalError(f"{workdir}: heading information needs a remote classification "
                         f"run (this one is {config.task} / {config.loss})")
@@ -62,7 +63,7 @@ def heading_information(workdir: str | Path, data_dir: str | Path) -> dict:
     prior = jnp.zeros((config.replay_config().cap + 1,), jnp.float32)  # unused here
     base = make_batch_fn(config, train=False)
     true = evaluate(config, state, val, prior, batch_fn=base)
-    rand = evaluate(config, state, val, prior, batch_fn=_random_headings(base))
+    rand = evaluate(config, state, val, prior, batch_fn=random_headings(base))
     return {"nll_true": true["nll"], "nll_random": rand["nll"],
             "gain": rand["nll"] - true["nll"], "samples": true["samples"],
             "use_angle": bool(config.model_config().use_angle), "step": int(state.step)}
@@ -70,7 +71,7 @@ def heading_information(workdir: str | Path, data_dir: str | Path) -> dict:
 
 def _split_probs(workdir, data_dir, split, frames, grid, headings, seed) -> dict:
     from .predict import predict_remote
-    from .run import eval_frames, load_split_data
+    from .frames import eval_frames, load_split_data
 
     f = eval_frames(load_split_data(data_dir, split).shape, frames, seed, split)
     return predict_remote(workdir, data_dir, f, split=split, grid=grid, headings=headings,
@@ -90,7 +91,8 @@ def decode_rules(workdir: str | Path, data_dir: str | Path, *, frames: int = 256
     "headings" (used), "step"} of the remote classification run in `workdir` (module
     docstring); `EvalError` for other runs."""
     from .decode import choose_epsilon
-    from .run import EPS_CANDIDATES, EvalError
+    from .calibrate import EPS_CANDIDATES
+    from .runs import EvalError
 
     val = _split_probs(workdir, data_dir, "val", frames, grid, headings, seed)
     test = _split_probs(workdir, data_dir, "test", frames, grid, headings, seed)

@@ -2,26 +2,27 @@
 (Figs. 3, 4, 5, 7) and for the topography analysis (`crjax.evaluate.topo_eval`).
 
     from crjax.evaluate.predict import predict_remote, predict_egocentric
-    from crjax.evaluate.run import eval_frames, load_split_data
+    from crjax.evaluate.frames import eval_frames, load_split_data
     frames = eval_frames(load_split_data("data", "test").shape, 4, seed=0)
     p = predict_remote("out/train/remote_classification", "data", frames)
     fig3_collision_maps(p["first_step"][0, ::8], p["headings"][::8], p["free"][0],
                         p["covered"], "fig3.png", image=p["image"][0])
 
-Frames are (scene, walk, step) triples of a split (e.g. `run.eval_frames`); each is
+Frames are (scene, walk, step) triples of a split (e.g. `frames.eval_frames`); each is
 rendered with the run's camera at the true pose, encoded once and decoded at the
 `grid.eval_grid(grid, config.replay_config())` points x `decode.headings(headings)` (A = 1,
 heading 0, for models without angle conditioning and for free-space models), exactly as
-`run.evaluate_run` does (same pixel / depth inputs from `grid.project_grid`, same coverage,
-same ground truth from `grid.frame_targets`) but keeping every heading's output instead of
-the per-point summary. Frames go through fixed batches of `run.EVAL_BATCH` and decoder
-queries through chunks of at most `run.QUERY_CHUNK`, so device memory stays bounded; the
+`run.evaluate_run` does (the same compiled `infer.remote_fn`, with `per_heading=True`:
+the same pixel / depth inputs from `grid.project_grid`, coverage and ground truth from
+`grid.frame_targets`) but keeping every heading's output instead of the per-point
+summary. Frames go through fixed batches of `frames.EVAL_BATCH` and decoder queries
+through chunks of at most `infer.QUERY_CHUNK`, so device memory stays bounded; the
 returned host arrays grow with the number of frames (probs: F x n x n x A x K float32).
 
 Decoding uses the run's stored validation choices (workdir/eval/calibration.json, written
 by `evaluate_run`): epsilon and floorplan_epsilon (classification), the floorplan
 threshold and df_threshold (free space). A calibration made for another checkpoint, task,
-loss or `run.CALIBRATION_VERSION` does not count. Without a usable calibration
+loss or `calibrate.CALIBRATION_VERSION` does not count. Without a usable calibration
 `EvalError` is raised, or with `calibrate=True` `evaluate_run` is run first (on the test
 split with its default frames and the given grid / headings) to make one.
 """
@@ -31,14 +32,20 @@ import json
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
+from crjax.datasets.grid import grid_cell
 from ..scene.core import index_scene
-from . import run as _run
+from ..train.step import cached
+from . import runs
+from .calibrate import CALIBRATION_VERSION
 from .decode import df_from_distribution, df_from_regression, first_step, floorplan_from_df
 from .decode import headings as heading_grid
-from crjax.datasets.grid import grid_cell
+from .frames import EVAL_BATCH, batches, load_split_data
+from .infer import ego_fn, grid_inputs, model_outputs, num_headings, remote_fn
+from .run import evaluate_run
+from .runs import CALIBRATION_FILE, EVAL_DIR, EvalError, check_positive, run_variables
+from .score import binary_decode
 
 __all__ = ["predict_remote", "predict_egocentric", "load_calibration"]
 
@@ -51,7 +58,7 @@ def load_calibration(workdir, config, step: int, data_dir=None, *, calibrate: bo
     is given and both record one, the dataset fingerprint). Otherwise `EvalError`, or with
     `calibrate` (needs data_dir) `evaluate_run(workdir, data_dir, grid=, headings=)` makes
     one first."""
-    path = Path(workdir) / _run.EVAL_DIR / _run.CALIBRATION_FILE
+    path = Path(workdir) / EVAL_DIR / CALIBRATION_FILE
     fp = None
     if data_dir is not None:
         from crjax.datasets.dataset import load_manifest
@@ -66,7 +73,7 @@ def load_calibration(workdir, config, step: int, data_dir=None, *, calibrate: bo
             s = cal["settings"]
         except (json.JSONDecodeError, KeyError, TypeError):
             return None, f"{path} is not a crjax calibration"
-        for k, want in (("version", _run.CALIBRATION_VERSION), ("step", step),
+        for k, want in (("version", CALIBRATION_VERSION), ("step", step),
                         ("task", config.task), ("loss", config.loss)):
             if s.get(k) != want:
                 return None, f"{path} was made for {k}={s.get(k)!r}, not {want!r}"
@@ -78,93 +85,45 @@ def load_calibration(workdir, config, step: int, data_dir=None, *, calibrate: bo
     cal, why = usable()
     if cal is None and calibrate:
         if data_dir is None:
-            raise _run.EvalError("calibrating needs data_dir")
-        _run.evaluate_run(workdir, data_dir, grid=int(grid), headings=int(headings),
-                          progress=False)
+            raise EvalError("calibrating needs data_dir")
+        evaluate_run(workdir, data_dir, grid=int(grid), headings=int(headings),
+                     progress=False)
         cal, why = usable()
     if cal is None:
-        raise _run.EvalError(f"no usable calibration for the run in {workdir}: {why}; run "
-                             f"`crjax eval` (evaluate_run) on it first, or pass "
-                             f"calibrate=True")
+        raise EvalError(f"no usable calibration for the run in {workdir}: {why}; run "
+                        f"`crjax eval` (evaluate_run) on it first, or pass "
+                        f"calibrate=True")
     return cal
 
 
 # ------------------------------------------------------------------ remote
-def _build_remote_full(config, n: int, A: int, B: int):
-    """jit fn(variables, scenes, pose, frames (B,3)) -> dict(image (B,H,W,3) uint8,
-    out (B, n*n, A, K) probabilities / (B, n*n, A) steps / (B, n*n) P(occupied),
-    gt_distance, gt_free, occluded (B, n*n), world_xy (B, n*n, 2))."""
-    su = _run.RemoteSetup(config, n, A, B)
-    Q, pc, nc = su.Q, su.pc, su.nc
-    g_pix, g_depth = su.pixel, su.depth
-
-    def per_query(out):
-        if config.loss == "classification":
-            return jax.nn.softmax(out["logits"].astype(jnp.float32), -1)
-        if config.loss == "free_space":
-            return jax.nn.sigmoid(out["free_logit"].astype(jnp.float32))
-        return _run._steps(config, out["regression"])
-
-    def fn(variables, scenes, pose, frames):
-        rgb, t = jax.vmap(lambda f: su.frame(scenes, pose, f))(frames)
-        feats = su.encode(variables, rgb)
-        pad = nc * pc - Q
-        pix = jnp.pad(g_pix, [(0, pad), (0, 0)]).reshape(nc, pc, 2)
-        dep = jnp.pad(g_depth, [(0, pad)]).reshape(nc, pc)
-
-        def chunk(c):
-            px, dp = c                                          # (pc, 2), (pc,)
-            # (B, pc) points x A headings -> (B, pc * A) queries, heading fastest
-            out = su.decode_headings(variables, feats, jnp.broadcast_to(px, (B, pc, 2)),
-                                     jnp.broadcast_to(dp, (B, pc)))
-            v = per_query(out)
-            return v.reshape((B, pc, A) + v.shape[2:])
-
-        s = jax.lax.map(chunk, (pix, dep))                       # (nc, B, pc, A, ...)
-        s = jnp.moveaxis(s, 0, 1).reshape((B, nc * pc) + s.shape[3:])[:, :Q]
-        if config.loss == "free_space":
-            s = s[:, :, 0]
-        return dict(image=rgb, out=s, gt_distance=t["gt_distance"], gt_free=t["gt_free"],
-                    occluded=t["occluded"], world_xy=t["world_xy"])
-
-    return jax.jit(fn)
-
-
-_FULL: dict = {}
-
-
-def _remote_fn(config, n, A, B):
-    k = (config.key(), n, A, B)
-    if k not in _FULL:
-        _FULL[k] = _build_remote_full(config, n, A, B)
-    return _FULL[k]
-
-
 def _check_frames(frames, shape) -> np.ndarray:
     f = np.asarray(frames)
     if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
-        raise _run.EvalError(f"frames must be an (F, 3) integer array of (scene, walk, step), "
-                             f"got {f.shape} {f.dtype}")
+        raise EvalError(f"frames must be an (F, 3) integer array of (scene, walk, step), "
+                        f"got {f.shape} {f.dtype}")
     if len(f) == 0:
-        raise _run.EvalError("no frames given")
+        raise EvalError("no frames given")
     hi = np.asarray(shape)
     if np.any(f < 0) or np.any(f >= hi):
-        raise _run.EvalError(f"frames out of range for a split of shape {tuple(shape)}")
+        raise EvalError(f"frames out of range for a split of shape {tuple(shape)}")
     return f.astype(np.int32)
 
 
 def _load(workdir, task):
-    config, state, record = _run.load_run(workdir)
+    config, state, record = runs.load_run(workdir)
     if config.task != task:
-        raise _run.EvalError(f"{workdir} holds a {config.task!r} run, not a {task!r} one")
-    return config, _run._variables(state), int(jax.device_get(state.step))
+        raise EvalError(f"{workdir} holds a {config.task!r} run, not a {task!r} one")
+    return config, run_variables(state), int(jax.device_get(state.step))
 
 
 def iter_remote(config, variables, data, frames: np.ndarray, n: int, A: int):
-    """Host dicts of `_build_remote_full`'s outputs for consecutive batches of `frames`
-    (padding removed; per-point arrays reshaped to (b, n, n, ...))."""
-    fn = _remote_fn(config, n, A, _run.EVAL_BATCH)
-    for f, valid in _run._batches(frames, _run.EVAL_BATCH):
+    """Host dicts of `infer.remote_fn(..., per_heading=True)`'s outputs (image, out,
+    gt_distance, gt_free, covered, occluded, world_xy) for consecutive batches of
+    `frames` of the split `data` (padding removed; per-point arrays reshaped to
+    (b, n, n, ...))."""
+    fn = remote_fn(config, n, A, EVAL_BATCH, model_outputs, per_heading=True)
+    for f, valid in batches(frames, EVAL_BATCH):
         out = jax.device_get(fn(variables, data.scenes, data.pose, f))
         b = int(np.asarray(valid).sum())
         d = {}
@@ -179,11 +138,9 @@ def iter_remote(config, variables, data, frames: np.ndarray, n: int, A: int):
 def remote_setup(workdir, data_dir, split: str, grid: int, headings: int):
     """(config, variables, step, split data, n, A) of a remote run."""
     config, variables, step = _load(workdir, "remote")
-    for name, v in (("grid", grid), ("headings", headings)):
-        if not (isinstance(v, (int, np.integer)) and v >= 1):
-            raise _run.EvalError(f"{name} must be a positive integer (got {v!r})")
-    data = _run.load_split_data(data_dir, split)
-    return config, variables, step, data, int(grid), _run._num_headings(config, headings)
+    check_positive(grid=grid, headings=headings)
+    data = load_split_data(data_dir, split)
+    return config, variables, step, data, int(grid), num_headings(config, headings)
 
 
 def predict_remote(workdir, data_dir, frames, *, split: str = "test", grid: int = 64,
@@ -197,7 +154,7 @@ def predict_remote(workdir, data_dir, frames, *, split: str = "test", grid: int 
       p_occupied (F, n, n) float32 (free_space; else None);
       df (F, n, n) float32 m, decoded as `evaluate_run` does (classification:
         `df_from_distribution(probs, epsilon)`; regression: `df_from_regression(steps)`;
-        free space: `run.binary_decode`'s, the uncovered points unknown);
+        free space: `score.binary_decode`'s, the uncovered points unknown);
       first_step (F, A, n, n) int32 (classification; else None): per heading the first t
         with cumulative P >= epsilon (`decode.first_step` of that heading alone), so
         df == STEP * min over headings of first_step (Fig. 3);
@@ -226,7 +183,7 @@ def predict_remote(workdir, data_dir, frames, *, split: str = "test", grid: int 
         for k, v in d.items():
             parts.setdefault(k, []).append(v)
     d = {k: np.concatenate(v) for k, v in parts.items()}
-    g_pix, _, g_cov = _run.grid_inputs(config, n)
+    g_pix, _, g_cov = grid_inputs(config, n)
     covered = np.asarray(g_cov).reshape(n, n)
     out = d["out"]
     res = dict(image=d["image"], probs=None, steps=None, p_occupied=None, first_step=None,
@@ -248,8 +205,8 @@ def predict_remote(workdir, data_dir, frames, *, split: str = "test", grid: int 
                    free=np.asarray(floorplan_from_df(df_fp, thr)))
     elif config.loss == "free_space":
         p = out.astype(np.float32)
-        free, df = _run.binary_decode(1.0 - p, ~covered, thr, float(cal.get("df_threshold", thr)),
-                                      grid_cell(n, config.replay_config()))
+        free, df = binary_decode(1.0 - p, ~covered, thr, float(cal.get("df_threshold", thr)),
+                                 grid_cell(n, config.replay_config()))
         res.update(p_occupied=p, df=np.asarray(df, np.float32), free=np.asarray(free))
     else:
         steps = out.astype(np.float32)
@@ -259,7 +216,9 @@ def predict_remote(workdir, data_dir, frames, *, split: str = "test", grid: int 
 
 
 # ------------------------------------------------------------------ egocentric
-def _build_ego_images(config, B: int):
+@cached
+def _ego_images_fn(config, B: int):
+    """jit fn(scenes, pose, frames (B, 3)) -> the frames' images (B, h, w, 3) uint8."""
     from ..render import cached_renderer
 
     render = cached_renderer(config.camera)
@@ -282,20 +241,17 @@ def predict_egocentric(workdir, data_dir, frames, split: str = "test", *,
     regression: `df_from_regression(steps)`); gt (F,) m the DF at the camera
     (`distance_at`); frames, epsilon, step, loss."""
     config, variables, step = _load(workdir, "egocentric")
-    data = _run.load_split_data(data_dir, split)
+    data = load_split_data(data_dir, split)
     frames = _check_frames(frames, data.shape)
     eps = None
     if config.loss == "classification":
         eps = float(load_calibration(workdir, config, step, data_dir,
                                      calibrate=calibrate)["epsilon"])
-    B = _run.EVAL_BATCH
-    fn = _run._cached("ego", config, B, _run.model_outputs)
-    k = ("ego_images", config.key(), B)
-    if k not in _FULL:
-        _FULL[k] = _build_ego_images(config, B)
-    imgs_fn = _FULL[k]
+    B = EVAL_BATCH
+    fn = ego_fn(config, B, model_outputs)
+    imgs_fn = _ego_images_fn(config, B)
     summ, gts, imgs = [], [], []
-    for f, valid in _run._batches(frames, B):
+    for f, valid in batches(frames, B):
         b = int(np.asarray(valid).sum())
         out = jax.device_get(fn(variables, data.scenes, data.pose, f))
         summ.append(np.asarray(out["summary"])[:b])

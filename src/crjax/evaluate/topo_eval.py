@@ -6,7 +6,7 @@
     figures.fig6_neighbours(r["queries"], "fig6.png")
 
 Protocol (`topography`):
-1. frames: `run.eval_frames(shape, frames, seed, split)` (the same seeded frames as
+1. frames: `frames.eval_frames(shape, frames, seed, split)` (the same seeded frames as
    `evaluate_run`); each is predicted as in `predict.predict_remote` (all A headings of
    `decode.headings(headings)`, every grid point of `grid.eval_grid(grid)`);
 2. location types: `topography.location_types` of the world position of every covered
@@ -44,9 +44,10 @@ import numpy as np
 
 from crjax.evaluate import topography as topo
 from ..scene.core import DEFAULT_AGENT_RADIUS, index_scene, navigable
-from . import run as _run
+from .frames import eval_frames
+from .infer import grid_inputs
 from .predict import iter_remote, remote_setup
-from .run import grid_inputs
+from .runs import EvalError
 
 __all__ = ["topography", "scene_types", "TYPED"]
 
@@ -99,107 +100,144 @@ def topography(workdir, data_dir, *, split: str = "test", frames: int = 32,
     config, variables, step, data, n, A = remote_setup(workdir, data_dir, split, grid,
                                                        headings)
     if config.loss != "classification":
-        raise _run.EvalError(f"topography needs a classification run (P(t | alpha)); "
-                             f"{workdir} was trained with {config.loss!r}")
-    topo._check_kind(kind)
-    fr = _run.eval_frames(data.shape, frames, seed, split)
+        raise EvalError(f"topography needs a classification run (P(t | alpha)); "
+                        f"{workdir} was trained with {config.loss!r}")
+    topo.check_kind(kind)
+    fr = eval_frames(data.shape, frames, seed, split)
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, zlib.crc32(b"topography")])
     g_pix, _, g_cov = grid_inputs(config, n)
     pixel = np.asarray(g_pix, np.float32).reshape(n, n, 2)
     covered = np.asarray(g_cov).reshape(n, n)
 
-    per_type = max(1, int(points_per_frame) // len(TYPED))
-    P, xy, cells, fidx, gt, images, types = [], [], [], [], [], [], []
-    f0 = 0
-    for d in iter_remote(config, variables, data, fr, n, A):
-        for j in range(len(d["image"])):
-            cand = np.flatnonzero((covered & d["gt_free"][j]).ravel())
-            scene = index_scene(data.scenes, int(fr[f0 + j, 0]))
-            if balanced:
-                r, c = np.divmod(cand, n)
-                ct = scene_types(scene, d["world_xy"][j][r, c])
-                sel = [rng.choice(cand[ct == ty], min(per_type, int(np.sum(ct == ty))),
-                                  replace=False) for ty in TYPED]
-                sel = np.sort(np.concatenate(sel)).astype(np.int64)
-                types.append(ct[np.searchsorted(cand, sel)])
-            else:
-                m = min(int(points_per_frame), len(cand))
-                sel = np.sort(rng.choice(cand, m, replace=False)) if m else cand[:0]
-                r, c = np.divmod(sel, n)
-                types.append(scene_types(scene, d["world_xy"][j][r, c]) if m else
-                             np.zeros(0, np.int64))
-            m = len(sel)
-            r, c = np.divmod(sel, n)
-            P.append(d["out"][j][r, c])
-            xy.append(d["world_xy"][j][r, c])
-            gt.append(d["gt_distance"][j][r, c])
-            cells.append(np.stack([r, c], -1))
-            fidx.append(np.full(m, f0 + j, np.int64))
-            images.append(d["image"][j])
-        f0 += len(d["image"])
-    P = np.concatenate(P).astype(np.float64)
-    xy, gt = np.concatenate(xy), np.concatenate(gt)
-    cells, fidx = np.concatenate(cells), np.concatenate(fidx)
-    N = len(P)
-    scene_of = fr[fidx, 0].astype(np.int64)
+    pts = _sample_points(iter_remote(config, variables, data, fr, n, A), data, fr, n,
+                         covered, rng, points_per_frame, balanced)
+    N = len(pts["probs"])
     res = {"run": str(workdir), "step": step, "split": split, "kind": kind, "grid": n,
            "headings": A, "frames": int(len(fr)), "points": int(N), "seed": int(seed),
            "k": int(k)}
     if N < 2:
-        raise _run.EvalError(f"only {N} covered free points in {len(fr)} frames: nothing "
-                             f"to compare")
-
-    types = np.concatenate(types).astype(np.int64)
+        raise EvalError(f"only {N} covered free points in {len(fr)} frames: nothing "
+                        f"to compare")
+    types = pts["types"]
     res["balanced"] = bool(balanced)
     res["type_counts"] = {topo.TYPE_NAMES[t]: int((types == t).sum())
                           for t in TYPED + (topo.NONE,)}
+    D = topo.pairwise_divergence(pts["probs"], kind)
+    res.update(_aurocs(D, types, pts["frame_index"]))
+    res.update(_neighbours(D, pts, fr, pixel, k, rng))
+    if return_points:
+        res["point_data"] = dict(probs=pts["probs"].astype(np.float32), types=types,
+                                 frame_index=pts["frame_index"], scene=pts["scene"],
+                                 cell=pts["cell"], world_xy=pts["world_xy"], gt=pts["gt"],
+                                 D=D)
+    return res
 
-    D = topo.pairwise_divergence(P, kind)
+
+def _frame_choice(scene, world_xy, cand, n: int, rng, points_per_frame: int,
+                  balanced: bool):
+    """(flat grid indices, location types) of the points drawn from one frame's
+    candidates `cand` (covered free flat indices; world_xy (n, n, 2)): protocol step 3."""
+    if balanced:
+        per_type = max(1, int(points_per_frame) // len(TYPED))
+        r, c = np.divmod(cand, n)
+        ct = scene_types(scene, world_xy[r, c])
+        sel = [rng.choice(cand[ct == ty], min(per_type, int(np.sum(ct == ty))),
+                          replace=False) for ty in TYPED]
+        sel = np.sort(np.concatenate(sel)).astype(np.int64)
+        return sel, ct[np.searchsorted(cand, sel)]
+    m = min(int(points_per_frame), len(cand))
+    sel = np.sort(rng.choice(cand, m, replace=False)) if m else cand[:0]
+    r, c = np.divmod(sel, n)
+    return sel, (scene_types(scene, world_xy[r, c]) if m else np.zeros(0, np.int64))
+
+
+def _sample_points(batches, data, fr, n: int, covered, rng, points_per_frame: int,
+                   balanced: bool) -> dict:
+    """The sampled points of the frames `fr` of the split `data` from `batches` (the
+    `predict.iter_remote` dicts of those frames): dict(probs (N, A, K) float64, world_xy,
+    gt, cell (N, 2) (row, col), frame_index, scene, types (N,) int64) and images (one per
+    frame)."""
+    parts: dict[str, list] = {k: [] for k in ("probs", "world_xy", "gt", "cell",
+                                              "frame_index", "types")}
+    images, f0 = [], 0
+    for d in batches:
+        for j in range(len(d["image"])):
+            cand = np.flatnonzero((covered & d["gt_free"][j]).ravel())
+            scene = index_scene(data.scenes, int(fr[f0 + j, 0]))
+            sel, types = _frame_choice(scene, d["world_xy"][j], cand, n, rng,
+                                       points_per_frame, balanced)
+            r, c = np.divmod(sel, n)
+            parts["types"].append(types)
+            parts["probs"].append(d["out"][j][r, c])
+            parts["world_xy"].append(d["world_xy"][j][r, c])
+            parts["gt"].append(d["gt_distance"][j][r, c])
+            parts["cell"].append(np.stack([r, c], -1))
+            parts["frame_index"].append(np.full(len(sel), f0 + j, np.int64))
+            images.append(d["image"][j])
+        f0 += len(d["image"])
+    pts = {k: np.concatenate(v) for k, v in parts.items()}
+    pts["probs"] = pts["probs"].astype(np.float64)
+    pts["types"] = pts["types"].astype(np.int64)
+    pts["scene"] = fr[pts["frame_index"], 0].astype(np.int64)
+    pts["images"] = images
+    return pts
+
+
+def _aurocs(D, types, fidx) -> dict:
+    """auroc, auroc_four and pairs of the result (protocol step 5)."""
     pair_mask = fidx[:, None] != fidx[None, :]
-    res["auroc"] = _pair_table(D, types, pair_mask, (topo.NONE,))
-    res["auroc_four"] = _pair_table(D, types, pair_mask, (topo.NONE, topo.CORNER))
     keep = types != topo.NONE
-    iu, ju = np.triu_indices(N, 1)
-    res["pairs"] = int(np.sum(keep[iu] & keep[ju] & pair_mask[iu, ju]))
+    iu, ju = np.triu_indices(len(types), 1)
+    return {"auroc": _pair_table(D, types, pair_mask, (topo.NONE,)),
+            "auroc_four": _pair_table(D, types, pair_mask, (topo.NONE, topo.CORNER)),
+            "pairs": int(np.sum(keep[iu] & keep[ju] & pair_mask[iu, ju]))}
 
-    # nearest neighbours: other scenes, else other frames
-    groups, gname = scene_of, "scene"
+
+def _neighbours(D, pts: dict, fr, pixel, k: int, rng) -> dict:
+    """neighbour_groups, k (used), nn_same_type, nn_same_type_chance and queries of the
+    result (protocol step 6): neighbours from other scenes, else other frames."""
+    types = pts["types"]
+    groups, gname = pts["scene"], "scene"
     allowed = lambda g: (g[:, None] != g[None, :])  # noqa: E731
     if allowed(groups).sum(1).min() < k:
-        groups, gname = fidx, "frame"
+        groups, gname = pts["frame_index"], "frame"
     kk = int(min(k, allowed(groups).sum(1).min()))
-    res["neighbour_groups"] = gname
-    res["k"] = kk
-    queries = []
-    if kk >= 1:
-        nn = topo.nearest_neighbours(D, kk, groups)
-        ok = allowed(groups)
-        same, chance = [], []
-        for i in np.flatnonzero(keep):
-            same.append(np.mean(types[nn[i]] == types[i]))
-            chance.append(np.sum(ok[i] & (types == types[i])) / max(np.sum(ok[i]), 1))
-        res["nn_same_type"] = float(np.mean(same)) if same else float("nan")
-        res["nn_same_type_chance"] = float(np.mean(chance)) if chance else float("nan")
-
-        def item(i):
-            r, c = cells[i]
-            return dict(image=images[fidx[i]], pixel=pixel[r, c].copy(),
-                        label=topo.TYPE_NAMES[types[i]], type=int(types[i]),
-                        scene=int(scene_of[i]), frame=fr[fidx[i]].copy(),
-                        world_xy=xy[i].copy(), probs=P[i].astype(np.float32))
-
-        for t in TYPED:
-            idx = np.flatnonzero(types == t)
-            if len(idx) == 0:
-                continue
-            i = int(rng.choice(idx))
-            q = item(i)
-            q["neighbours"] = [dict(item(j), divergence=float(D[i, j])) for j in nn[i]]
-            queries.append(q)
-    else:
+    res = {"neighbour_groups": gname, "k": kk}
+    if kk < 1:
         res["nn_same_type"] = res["nn_same_type_chance"] = float("nan")
-    res["queries"] = queries
-    if return_points:
-        res["point_data"] = dict(probs=P.astype(np.float32), types=types, frame_index=fidx,
-                                 scene=scene_of, cell=cells, world_xy=xy, gt=gt, D=D)
+        res["queries"] = []
+        return res
+    nn = topo.nearest_neighbours(D, kk, groups)
+    ok = allowed(groups)
+    same, chance = [], []
+    for i in np.flatnonzero(types != topo.NONE):
+        same.append(np.mean(types[nn[i]] == types[i]))
+        chance.append(np.sum(ok[i] & (types == types[i])) / max(np.sum(ok[i]), 1))
+    res["nn_same_type"] = float(np.mean(same)) if same else float("nan")
+    res["nn_same_type_chance"] = float(np.mean(chance)) if chance else float("nan")
+    res["queries"] = _queries(D, nn, pts, fr, pixel, rng)
     return res
+
+
+def _queries(D, nn, pts: dict, fr, pixel, rng) -> list:
+    """One seeded query point per location type present, with its neighbours `nn`."""
+    types, fidx = pts["types"], pts["frame_index"]
+
+    def item(i):
+        r, c = pts["cell"][i]
+        return dict(image=pts["images"][fidx[i]], pixel=pixel[r, c].copy(),
+                    label=topo.TYPE_NAMES[types[i]], type=int(types[i]),
+                    scene=int(pts["scene"][i]), frame=fr[fidx[i]].copy(),
+                    world_xy=pts["world_xy"][i].copy(),
+                    probs=pts["probs"][i].astype(np.float32))
+
+    queries = []
+    for t in TYPED:
+        idx = np.flatnonzero(types == t)
+        if len(idx) == 0:
+            continue
+        i = int(rng.choice(idx))
+        q = item(i)
+        q["neighbours"] = [dict(item(j), divergence=float(D[i, j])) for j in nn[i]]
+        queries.append(q)
+    return queries

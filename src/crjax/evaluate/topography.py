@@ -35,8 +35,8 @@ import numpy as np
 
 __all__ = [
     "TYPE_NAMES", "OPEN", "HALLWAY", "WALL", "CORNER", "CROWDED", "NONE", "KINDS",
-    "smooth", "divergence", "aligned_divergence", "pairwise_divergence", "ray_profile",
-    "obstacle_directions", "location_types", "auroc", "same_type_auroc",
+    "check_kind", "smooth", "divergence", "aligned_divergence", "pairwise_divergence",
+    "ray_profile", "obstacle_directions", "location_types", "auroc", "same_type_auroc",
     "nearest_neighbours",
 ]
 
@@ -60,7 +60,8 @@ def smooth(p, eps: float = DEFAULT_EPS) -> np.ndarray:
     return (p / s + eps) / (1 + K * eps)
 
 
-def _check_kind(kind: str) -> str:
+def check_kind(kind: str) -> str:
+    """`kind` if it is one of KINDS (the divergences), else ValueError."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
     return kind
@@ -78,7 +79,7 @@ def _div(p, q, kind):
 def divergence(p, q, kind: str = "js", eps: float = DEFAULT_EPS) -> np.ndarray:
     """Divergence between distributions over the last axis (broadcasting), after
     `smooth`: "js" (nats) or "skl" (KL(p||q) + KL(q||p))."""
-    kind = _check_kind(kind)
+    kind = check_kind(kind)
     return np.maximum(_div(smooth(p, eps), smooth(q, eps), kind), 0.0)
 
 
@@ -89,7 +90,7 @@ def aligned_divergence(p1, p2, kind: str = "js", eps: float = DEFAULT_EPS,
     of p2's heading axis, i.e. over rotations theta = s * 360 / A degrees:
     min_s mean_a div(p1[a], p2[(a + s) mod A]). Returns (...) float64, and the
     minimising s (the smallest one on ties) if return_shift."""
-    kind = _check_kind(kind)
+    kind = check_kind(kind)
     a, b = smooth(p1, eps), smooth(p2, eps)
     if a.shape[-2] != b.shape[-2] or a.shape[-1] != b.shape[-1]:
         raise ValueError(f"heading/class axes differ: {a.shape} vs {b.shape}")
@@ -108,7 +109,7 @@ def pairwise_divergence(P, kind: str = "js", eps: float = DEFAULT_EPS,
     non-negative. "skl" is separable (sum p log p terms and cross terms as one matrix
     product per shift); "js" uses JS = H(m) - (H(p) + H(q)) / 2 with the mixture entropy
     computed for chunks of rows (at most max_chunk_elems values at once)."""
-    kind = _check_kind(kind)
+    kind = check_kind(kind)
     P = smooth(P, eps)
     if P.ndim != 3:
         raise ValueError(f"P must be (N, A, K), got {P.shape}")

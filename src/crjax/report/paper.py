@@ -261,7 +261,7 @@ def collect(out: Path) -> dict:
 
 def stage_depthmap(out: Path, scale: str, data: dict, frames: int, grid: int,
                    progress: bool) -> dict:
-    from crjax.evaluate.run import evaluate_depthmap
+    from crjax.evaluate.depthmap import evaluate_depthmap
 
     f = out / "report" / "depthmap_metrics.json"
     if f.is_file():

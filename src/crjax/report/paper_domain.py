@@ -57,7 +57,8 @@ def stage(out: Path, runs, res: dict, data: dict, other: Path, frames: int, grid
     """{run name: result on other's test split} for the runs of `runs` that have an
     in-domain result in `res`, plus "depthmap"."""
     from crjax.datasets.dataset import load_manifest
-    from crjax.evaluate.run import evaluate_depthmap, evaluate_run
+    from crjax.evaluate.depthmap import evaluate_depthmap
+    from crjax.evaluate.run import evaluate_run
 
     fp = load_manifest(other)["fingerprint"]
     nf = test_frames(other, frames)

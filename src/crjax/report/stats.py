@@ -65,7 +65,7 @@ def _frame_fn(camera, replay, n: int):
     """jit fn(scenes, pose, frames (B, 3)) -> per-frame (covered, gt_distance, gt_free,
     occluded, depthmap df), each (B, n, n); covered is pose independent, as `crjax eval`
     scores."""
-    from crjax.evaluate.run import depthmap_frame
+    from crjax.evaluate.depthmap import depthmap_frame
     from crjax.render import cached_renderer
     from crjax.scene.core import index_scene
 
@@ -131,7 +131,8 @@ def dataset_stats(data_dir, *, splits=None, frames: int = DEFAULT_FRAMES, seed: 
     `CameraConfig` and a `ReplayConfig` (default the remote models' camera and square);
     n: the grid side. Raises `DatasetError` for a missing dataset or split."""
     from crjax.datasets.dataset import DatasetError, load_manifest
-    from crjax.evaluate.run import CHANCE_FRAMES, eval_frames, load_split_data
+    from crjax.evaluate.calibrate import CHANCE_FRAMES
+    from crjax.evaluate.frames import eval_frames, load_split_data
     from crjax.datasets.replay import ReplayConfig
     from crjax.train.config import REMOTE_CAMERA, REMOTE_REPLAY
 

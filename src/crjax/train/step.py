@@ -84,18 +84,28 @@ def _init(config: TrainConfig, key: jax.Array) -> TrainState:
 
 
 def cached(build):
-    """Memoise a factory of compiled functions on the config's canonical key, so runs
-    with equal configs in one process (resumes, tests, sweeps) share compilations."""
+    """Memoise a factory of compiled functions on its arguments, so calls with equal
+    arguments in one process (resumes, tests, sweeps, evaluations) share one build and
+    its compilations. A `TrainConfig` argument counts by its canonical `key()` (equal
+    configs, not only the same object); every other argument, positional or keyword,
+    must be hashable (ints, bools, frozen configs such as `CameraConfig`, functions by
+    identity). Positional and keyword spellings of one call are distinct entries. The
+    one memoiser of crjax's compiled functions (`crjax.train`, `crjax.evaluate`)."""
     cache: dict = {}
 
     @functools.wraps(build)
-    def get(config: TrainConfig, *args, **kw):
-        k = (config.key(), args, tuple(sorted(kw.items())))
+    def get(*args, **kw):
+        k = (tuple(_cache_key(a) for a in args),
+             tuple(sorted((name, _cache_key(v)) for name, v in kw.items())))
         if k not in cache:
-            cache[k] = build(config, *args, **kw)
+            cache[k] = build(*args, **kw)
         return cache[k]
 
     return get
+
+
+def _cache_key(x):
+    return ("TrainConfig", x.key()) if isinstance(x, TrainConfig) else x
 
 
 def init_state(config: TrainConfig, key: jax.Array) -> TrainState:

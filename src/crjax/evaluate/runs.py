@@ -1,0 +1,104 @@
+"""A trained run on disk, as the evaluations see it: `load_run` (its config, the latest
+checkpoint's state and its run record), `run_variables` (the model variables of a
+state), the run's eval directory (`EVAL_DIR`, `CALIBRATION_FILE`) and `write_json`, the
+atomic JSON writer of what is stored there; `EvalError` and the argument checks every
+evaluation shares (`check_split`, `check_positive`).
+
+Callers look `load_run` up on this module when they run (`runs.load_run(...)`), so a
+test can replace it in one place."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import atomic_write_bytes
+
+EVAL_DIR = "eval"
+"""The run's subdirectory evaluations write to (workdir/eval)."""
+CALIBRATION_FILE = "calibration.json"
+"""The stored validation choices, in EVAL_DIR."""
+SPLITS = ("train", "val", "test")
+
+
+class EvalError(ValueError):
+    """An evaluation cannot run: no run or no checkpoint in the workdir, a bad split, a
+    grid that does not match a supervised model's output."""
+
+
+def load_run(workdir):
+    """(TrainConfig, TrainState, record) of the latest checkpoint of the run in `workdir`
+    (record: the run's {"config", "dataset_fingerprint"} from workdir/config.json).
+    `EvalError` if the directory holds no run or no checkpoint; `TrainError` if the
+    checkpoint is unreadable or belongs to another run."""
+    from ..config import ConfigError
+    from ..train.config import TrainConfig
+    from ..train.loop import CKPT_DIR, CONFIG_FILE, checkpoint_manager, restore_checkpoint
+
+    workdir = Path(workdir)
+    cfg_file = workdir / CONFIG_FILE
+    if not cfg_file.is_file():
+        raise EvalError(f"{workdir} holds no crjax training run (no {CONFIG_FILE})")
+    try:
+        record = json.loads(cfg_file.read_text())
+        config = TrainConfig.from_dict(record["config"])
+    except (json.JSONDecodeError, KeyError, TypeError, ConfigError) as e:
+        raise EvalError(f"{cfg_file} is not a crjax run record: {e}") from None
+    ckpt = workdir / CKPT_DIR
+    if not ckpt.is_dir() or not any(p.name.isdigit() for p in ckpt.iterdir()):
+        raise EvalError(f"{workdir} holds no checkpoint yet (train first)")
+    mngr = checkpoint_manager(workdir, config)
+    try:
+        step = mngr.latest_step()
+        if step is None:
+            raise EvalError(f"{workdir} holds no checkpoint yet (train first)")
+        state = restore_checkpoint(mngr, config, record, step)
+    finally:
+        mngr.close()
+    return config, state, record
+
+
+def run_variables(state) -> dict:
+    """The model variables of a `TrainState`: {"params"} and, for models with BatchNorm,
+    "batch_stats"."""
+    v = {"params": state.params}
+    if state.batch_stats:
+        v["batch_stats"] = state.batch_stats
+    return v
+
+
+def check_split(split: str) -> None:
+    """`EvalError` unless `split` is one of train, val, test."""
+    if split not in SPLITS:
+        raise EvalError(f"unknown split {split!r}; expected train, val or test")
+
+
+def check_positive(**values) -> None:
+    """`EvalError` naming the first of `values` (name=value) that is not a positive
+    integer."""
+    for name, v in values.items():
+        if not (isinstance(v, (int, np.integer)) and v >= 1):
+            raise EvalError(f"{name} must be a positive integer (got {v!r})")
+
+
+def _clean(x):
+    """JSON-safe copy: NaN / inf -> None, numpy scalars -> Python."""
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return float(x) if math.isfinite(float(x)) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def write_json(path: Path, obj) -> None:
+    """Write `obj` to `path` (parents made) atomically as indented, key-sorted JSON, NaN
+    and infinities as null and numpy scalars as Python numbers."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, (json.dumps(_clean(obj), indent=1, sort_keys=True) + "\n").encode())
