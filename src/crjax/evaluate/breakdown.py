@@ -24,7 +24,7 @@ knew visibility would reach).
     from crjax.evaluate.breakdown import error_breakdown, format_breakdown
     print(format_breakdown(error_breakdown("out/paper/runs/cls", "out/paper/data/noise")))
 
-Classification and regression remote runs only. Frames are `run.eval_frames` of each
+Classification and regression remote runs only. Frames are `frames.eval_frames` of each
 split (the same seeded subsets `evaluate_run` starts from); the defaults (48 frames, a
 32 x 32 grid, 8 headings) keep the per-heading distributions in memory (F x n x n x A x
 K floats).

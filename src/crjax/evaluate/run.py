@@ -52,9 +52,11 @@ frames.
 
 `val_probe` is the training-time version: the same decoding on a fixed set of val
 frames. The simulated-depthmap baseline is `depthmap.evaluate_depthmap`, tables
-`tables.format_table`; the other public names of the modules above are importable
-from here as well (their home before the split), except `load_run`, which callers and
-tests reach as `runs.load_run`.
+`tables.format_table`. The names callers imported from this module before it was split
+(the calibration constants, `eval_frames`, `load_split_data`, `SplitData`, `EvalError`,
+`EVAL_DIR`, `evaluate_depthmap`, `format_table`, ...: `__all__`) are importable from
+here still, except `load_run`: callers and tests reach it as `runs.load_run`, the one
+place to replace it.
 """
 from __future__ import annotations
 

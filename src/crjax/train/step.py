@@ -9,6 +9,10 @@
 supervised ones a dense floorplan target and mask per frame.
 The step logs the loss and the l2 norms of gradients, parameters and updates; the loop
 stops with a clear error when any of them is non-finite.
+
+`cached` memoises factories of compiled functions (the train and eval steps, the batch
+functions of `crjax.train.data`, the inference and scoring functions of
+`crjax.evaluate`), so equal arguments share one compilation per process.
 """
 from __future__ import annotations
 
