@@ -140,6 +140,8 @@ class Floor:
     """Obstacle cells of a heightfield: height (H, W), row iy covering y in
     [origin_y + iy cell, origin_y + (iy + 1) cell), column ix likewise in x."""
 
+    PAD = 2
+
     def __init__(self, height, cell, origin=(0.0, 0.0), floor_clearance=0.05):
         occ = np.asarray(height, np.float64) > float(floor_clearance)
         self.cell = float(cell)
@@ -155,26 +157,39 @@ class Floor:
         near_free[:-1, :] |= free[1:, :]
         near_free[:, 1:] |= free[:, :-1]
         near_free[:, :-1] |= free[:, 1:]
-        self.edge = pad & near_free  # (H + 2, W + 2), cell (iy, ix) at [iy + 1, ix + 1]
+        # (H + 2 + 2 P, W + 2 + 2 P), cell (iy, ix) at [iy + 1 + P, ix + 1 + P]: beyond the
+        # blocked ring nothing is an edge cell, so window indices may be clipped to the array
+        self.edge = np.pad(pad & near_free, self.PAD, constant_values=False)
 
     def _candidates(self, lo, hi):
-        """Edge cells meeting the boxes [lo, hi] (N, 2): (walk index (M,), x0 (M,), y0 (M,)),
-        sorted by walk."""
+        """Edge cells meeting the boxes [lo, hi] (N, 2): (walk index (M,), x0 (M,), y0 (M,))
+        of each such cell's lower corner, grouped by walk."""
         c = self.cell
         i0 = np.floor((lo - self.origin) / c).astype(np.int64)
-        i1 = np.floor((hi - self.origin) / c).astype(np.int64)
-        k = (i1 - i0).max(0) + 1  # window size (x, y), the same for every walk
-        h, w = self.edge.shape
-        ix = i0[:, 0:1] + np.arange(k[0])  # (N, kx)
-        iy = i0[:, 1:2] + np.arange(k[1])  # (N, ky)
-        # window cells off the padded grid are interior (never nearest to a free point)
-        okx, oky = (ix >= -1) & (ix <= w - 2), (iy >= -1) & (iy <= h - 2)
-        e = self.edge[np.clip(iy + 1, 0, h - 1)[:, :, None], np.clip(ix + 1, 0, w - 1)[:, None, :]]
-        e &= oky[:, :, None] & okx[:, None, :]
-        n, jy, jx = np.nonzero(e)
-        x0 = self.origin[0] + ix[n, jx] * c
-        y0 = self.origin[1] + iy[n, jy] * c
+        k = np.floor((hi - self.origin) / c).astype(np.int64) - i0 + 1  # (N, 2) box sizes
+        out = []
+        # walks with small boxes (turns) apart from the others: each group's window is
+        # its largest box
+        small = (k <= 10).all(1)
+        for sel in (np.flatnonzero(small), np.flatnonzero(~small)):
+            if len(sel):
+                out.append(self._window(sel, i0[sel], k[sel].max(0)))
+        n, x0, y0 = (np.concatenate(v) for v in zip(*out)) if out else (np.zeros(0, np.int64),) * 3
         return n, x0, y0
+
+    def _window(self, walks, i0, k):
+        h, w = self.edge.shape
+        off = 1 + self.PAD
+        ix = np.clip(i0[:, 0:1] + np.arange(k[0]) + off, 0, w - 1)  # columns of self.edge (n, kx)
+        iy = np.clip(i0[:, 1:2] + np.arange(k[1]) + off, 0, h - 1)
+        flat = (iy * w)[:, :, None] + ix[:, None, :]
+        f = np.flatnonzero(self.edge.ravel()[flat.reshape(-1)])
+        per = k[0] * k[1]
+        n, j = np.divmod(f, per)
+        jy, jx = np.divmod(j, k[0])
+        x0 = self.origin[0] + (i0[n, 0] + jx) * self.cell
+        y0 = self.origin[1] + (i0[n, 1] + jy) * self.cell
+        return walks[n], x0, y0
 
     def clearance(self, xy, reach=1.0):
         """Exact distance (N,) from points (N, 2) outside obstacles to the obstacle set
@@ -186,11 +201,12 @@ class Floor:
         np.minimum.at(out, n, d)
         return np.minimum(out, reach)
 
-    def sweep(self, p0, delta, radius, band=0.02):
+    def sweep(self, p0, delta, radius, band=0.02, with_margin=True):
         """Segments p0 (N, 2) -> p0 + delta. Returns (contact (N,), margin (N,)):
         contact: the first fraction s in [0, 1) of the segment where the cylinder of
         `radius` touches an obstacle (inf if it never does); margin: the least clearance
-        along the segment minus the radius (exact up to `band`, reported as `band` above it)."""
+        along the segment minus the radius (exact up to `band`, reported as `band` above it;
+        None without `with_margin`)."""
         p0 = np.asarray(p0, np.float64)
         delta = np.asarray(delta, np.float64)
         p1 = p0 + delta
@@ -201,6 +217,8 @@ class Floor:
         t = _enter_grown_square(px, py, dx, dy, x0, y0, c, radius)
         contact = np.full(len(p0), np.inf)
         np.minimum.at(contact, n, t)
+        if not with_margin:
+            return contact, None
         dist = _segment_square(px, py, dx, dy, x0, y0, c)
         margin = np.full(len(p0), band + radius)
         np.minimum.at(margin, n, dist)
@@ -272,14 +290,14 @@ def _segment_square(px, py, dx, dy, x0, y0, c):
 
 
 # ------------------------------------------------------------------ one step, a walk
-def execute(floor, pose, motion, radius, backoff=0.005, band=0.02):
+def execute(floor, pose, motion, radius, backoff=0.005, band=0.02, with_margin=True):
     """Execute motions (N, 3) from poses (N, 3). Returns (new pose (N, 3), stopped (N,),
     info {'contact': first-contact fraction (inf: none), 'margin': least clearance along
     the segment minus the radius, 'length': segment length})."""
     pose = np.asarray(pose, np.float64)
     target = compose(pose, np.asarray(motion, np.float64))
     delta = target[:, :2] - pose[:, :2]
-    contact, margin = floor.sweep(pose[:, :2], delta, radius, band)
+    contact, margin = floor.sweep(pose[:, :2], delta, radius, band, with_margin)
     length = np.hypot(delta[:, 0], delta[:, 1])
     stopped = np.isfinite(contact)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -332,7 +350,8 @@ def reference_walks(height, cell, origin, starts, steps, *, floor_clearance=0.05
             u = rng.random(n) if uniforms is None else np.asarray(uniforms)[:, t]
             action = policy(u, bumped, probs)
         motion = cmd[action] if mixtures is None else sample_motion(rng, action, mixtures)
-        pose_new, stopped, info = execute(floor, pose, motion, radius, backoff)
+        pose_new, stopped, info = execute(floor, pose, motion, radius, backoff,
+                                          with_margin=record_margin)
         bumped = stopped & (action == FORWARD)
         moved = np.where(bumped, 0.0, 1.0)
         est = compose(est, cmd[action] * np.stack([moved, moved, np.ones(n)], 1))

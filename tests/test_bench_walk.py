@@ -1,55 +1,93 @@
-"""The NumPy reference of `crjax.bench.walk` does the same walk as crjax."""
+"""`crjax.bench.walk`: its figures are the measured work over the measured times, its NumPy
+side is tests/reference_walk.py (crjax's walks are checked against that reference in
+tests/test_reference_walk.py), and it reports crjax alone where the reference is absent."""
+import time
+import types
+
 import jax
 import numpy as np
+import pytest
 
-from crjax.sim import walk
-from crjax.bench.walk import bench_walk, numpy_walks
-from crjax.config import AgentConfig, WalkConfig
+import reference_walk as R
+from crjax.bench import walk as bench
 from crjax.scene import make_scene
+from crjax.sim import walk
 from helpers import room_scene_arrays
 
 
-def test_numpy_reference_matches_crjax_without_noise():
-    scene = make_scene(room_scene_arrays(), cell=0.05)
-    n, steps = 48, 80
-    cfg = WalkConfig(steps=steps, walks_per_scene=n, agent=AgentConfig(noise="none"))
-    key = jax.random.key(5)
-    tr = walk.rollout(key, scene, cfg)
-    u = np.asarray(walk.policy_uniforms(key, steps, [0], np.arange(n)))[0, :, :, 0]
-    ref = numpy_walks(scene, cfg, np.asarray(tr.pose[:, 0]), uniforms=u)
-    assert np.asarray(tr.collided).any(), "the walks should bump into things"
-    np.testing.assert_array_equal(np.asarray(tr.action), ref["action"])
-    np.testing.assert_array_equal(np.asarray(tr.collided), ref["collided"])
-    for name in ("pose", "est_pose"):
-        a, b = np.asarray(getattr(tr, name), np.float64), ref[name]
-        np.testing.assert_allclose(a[..., :2], b[..., :2], atol=1e-4)
-        dyaw = (a[..., 2] - b[..., 2] + np.pi) % (2 * np.pi) - np.pi
-        assert np.abs(dyaw).max() < 1e-4
-    np.testing.assert_allclose(np.asarray(tr.final_pose)[:, :2], ref["final_pose"][:, :2], atol=1e-4)
+@pytest.fixture(scope="module")
+def room():
+    return make_scene(room_scene_arrays(), cell=0.05)
 
 
-def test_numpy_reference_ans_noise_runs_and_never_overlaps():
-    from helpers import exact_clearance
+def test_bench_rows_are_the_measured_work_over_the_measured_times(room, monkeypatch):
+    """Every call of either side is timed here on its own (a wrapper around
+    `walk.rollout` and around the reference's `reference_walks`, which also records the
+    walks and steps it was asked for): each row's steps/s must be walks x steps over the
+    median of those times, the NumPy side's steps capped by numpy_steps, and its ratio
+    the ratio of the two."""
+    times = {"crjax": [], "numpy": []}
+    asked = []
+    real_rollout = walk.rollout
 
-    h = room_scene_arrays()
-    scene = make_scene(h, cell=0.05)
-    cfg = WalkConfig(steps=100, walks_per_scene=64)
-    tr = walk.rollout(jax.random.key(1), scene, cfg)
-    ref = numpy_walks(scene, cfg, np.asarray(tr.pose[:, 0]), rng=np.random.default_rng(1))
-    clear = exact_clearance(h, 0.05, (0, 0), ref["pose"].reshape(-1, 3)[:, :2], window=5)
-    assert clear.min() >= 0.18 - 1e-6
-    # similar bump rates (same policy, noise model and collision rule)
-    assert abs(ref["collided"].mean() - np.asarray(tr.collided).mean()) < 0.05
+    def timed_rollout(*a, **kw):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(real_rollout(*a, **kw))
+        times["crjax"].append(time.perf_counter() - t0)
+        return out
+
+    def timed_reference(height, cell, origin, starts, steps, **kw):
+        asked.append((len(starts), steps, kw["noise"], np.asarray(height).shape))
+        t0 = time.perf_counter()
+        out = R.reference_walks(height, cell, origin, starts, steps, **kw)
+        times["numpy"].append(time.perf_counter() - t0)
+        assert out["pose"].shape == (len(starts), steps, 3)
+        return out
+
+    ref = types.SimpleNamespace(reference_walks=timed_reference, scene_arrays=R.scene_arrays,
+                                load_noise=R.load_noise)
+    monkeypatch.setattr(walk, "rollout", timed_rollout)
+    rows = bench.bench_walk(walks=(1, 8), steps=20, repeats=3, numpy_repeats=3, numpy_steps=12,
+                            scene=room, reference=ref)
+    assert [r["walks"] for r in rows] == [1, 8] and all(r["steps"] == 20 for r in rows)
+    assert asked == [(1, 12, "ans", (64, 64))] * 3 + [(8, 12, "ans", (64, 64))] * 3
+    for i, r in enumerate(rows):
+        t_c = np.median(times["crjax"][4 * i + 1:4 * i + 4])  # the first call warms up
+        t_n = np.median(times["numpy"][3 * i:3 * i + 3])
+        # (the bench's own clock also holds the wrapper's few microseconds)
+        assert r["crjax_steps_per_s"] == pytest.approx(r["walks"] * 20 / t_c, rel=0.05)
+        assert r["numpy_steps_per_s"] == pytest.approx(r["walks"] * 12 / t_n, rel=0.05)
+        assert r["ratio"] == pytest.approx((20 / t_c) / (12 / t_n), rel=0.1)
 
 
-def test_bench_walk_rows():
-    scene = make_scene(room_scene_arrays(), cell=0.05)
-    rows = bench_walk(walks=(1, 8), steps=20, repeats=1, numpy_repeats=1, scene=scene)
-    assert [r["walks"] for r in rows] == [1, 8]
-    for r in rows:
-        assert set(r) >= {"walks", "steps", "devices", "crjax_steps_per_s", "numpy_steps_per_s", "ratio"}
-        assert r["crjax_steps_per_s"] > 0 and r["numpy_steps_per_s"] > 0
-        assert abs(r["ratio"] - r["crjax_steps_per_s"] / r["numpy_steps_per_s"]) < 1e-9
+def test_bench_cli_prints_the_table_and_without_the_reference_crjax_alone(room, monkeypatch, capsys):
+    monkeypatch.setattr(bench, "bench_scene", lambda seed=0: (room, "the test room"))
+    assert bench.main(["--walks", "1", "8", "--steps", "20", "--repeats", "1"]) == 0
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    head = lines.index(next(x for x in lines if x.split()[:1] == ["walks"]))
+    cols = lines[head].split()
+    assert cols == ["walks", "steps", "devices", "crjax_steps_per_s", "numpy_steps_per_s", "ratio"]
+    for line in lines[head + 2:head + 4]:
+        v = dict(zip(cols, line.split()))
+        ratio = float(v["crjax_steps_per_s"].replace(",", "")) / float(v["numpy_steps_per_s"].replace(",", ""))
+        assert float(v["ratio"]) == pytest.approx(ratio, rel=0.01)  # 3 significant digits printed
+    assert "the test room" in out and "not in this installation" not in out
+    # an installation without tests/: the crjax figures alone, and a note
+    monkeypatch.setattr(bench, "REFERENCE_FILE", bench.REFERENCE_FILE.parent / "no_such_reference.py")
+    assert bench.load_reference() is None
+    assert bench.main(["--walks", "1", "8", "--steps", "20", "--repeats", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "no_such_reference.py is not in this installation: crjax figures alone" in out
+    cols = next(x for x in out.splitlines() if x.split()[:1] == ["walks"]).split()
+    assert cols == ["walks", "steps", "devices", "crjax_steps_per_s"]
+
+
+def test_the_bench_loads_the_repositorys_reference():
+    mod = bench.load_reference()
+    assert mod is not None and mod.__file__ == str(bench.REFERENCE_FILE)
+    assert bench.REFERENCE_FILE.samefile(R.__file__)
+    assert not hasattr(bench, "numpy_walks")
 
 
 # ------------------------------------------------ building blocks of the fast rollout
