@@ -142,7 +142,7 @@ def test_million_noisy_steps_never_overlap():
 
 def test_step_traces_once():
     s1 = make_scene(room_scene_arrays(), cell=0.05)
-    s2 = make_scene(corridor()[:, :64] if False else np.pad(corridor(), ((12, 12), (2, 2))), cell=0.05)
+    s2 = make_scene(np.pad(corridor(), ((12, 12), (2, 2))), cell=0.05)
     cfg = WalkConfig()
     spec, params = dynamics.step_spec(cfg), dynamics.walk_params(cfg)
 

@@ -1,6 +1,7 @@
 """A smoke run of the whole reproduction suite (`crjax paper --scale tiny`), and resume."""
 import csv
 import json
+import re
 
 import pytest
 
@@ -40,7 +41,8 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
         assert (rep / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", f
     # every goal is stated with its verdict; the trends name what was not run
     goals = md.split("## The main method against the trivial baselines")[1].split("##")[0]
-    assert goals.count("hold") == 3 and "interval" in goals
+    _check_goal_verdicts(goals, json.loads((out / "runs" / "cls" / "eval" /
+                                            "test_metrics.json").read_text())["per_frame"])
     assert "Why (`crjax breakdown`" in goals and "with the occupancy known" in goals
     assert "Encoder or labels (`cls_occupied`" in goals
     assert "Predicted depthmap" in md and "gibson" in md
@@ -113,6 +115,51 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     (empty / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(DatasetError, match="has no test scenes"):
         paper.run_paper(out, **kw, figures=False, other_test=empty)
+
+
+GOAL_RATIO = re.compile(
+    r"DF MAE of cls / MAE of (chance \(training-set mean\)|predicting 0) = (\d+\.\d+) \(95 % "
+    r"interval \[(\d+\.\d+), (\d+\.\d+)\] over (\d+) frames\); goal <= (\d+\.\d+): "
+    r"(holds|does NOT hold)\.")
+GOAL_IOU = re.compile(
+    r"Floor IoU of cls minus the all-free IoU \(per frame\) = ([+-]\d+\.\d+) \(95 % interval "
+    r"\[(-?\d+\.\d+), (-?\d+\.\d+)\] over (\d+) frames\); goal >= \+(\d+\.\d+): "
+    r"(holds|does NOT hold)\.")
+
+
+def _verdict(value: float, op: str, goal: float):
+    """'holds' / 'does NOT hold' for `value op goal` from a figure printed to 3
+    decimals; None where the rounding leaves it open (the figure prints as the goal)."""
+    if round(value, 3) == round(goal, 3):
+        return None
+    return "holds" if (value < goal if op == "<=" else value > goal) else "does NOT hold"
+
+
+def _check_goal_verdicts(text: str, pf: dict):
+    """The three goals of issue 10 (DF MAE <= 0.5 x chance and <= 0.8 x predicting 0,
+    floor IoU >= the all-free IoU + 0.10, each decided by its whole 95 % interval) as the
+    report states them: each verdict follows from the report's own interval, and each
+    figure is the cls run's, recomputed here from its per-frame results."""
+    ratios = GOAL_RATIO.findall(text)
+    ious = GOAL_IOU.findall(text)
+    assert len(ratios) == 2 and len(ious) == 1, text
+    frames = len(pf["count"])
+    want = {"chance (training-set mean)": (0.5, sum(pf["chance_abs_err"])),
+            "predicting 0": (0.8, sum(pf["zero_abs_err"]))}
+    for label, value, lo, hi, n, goal, said in ratios:
+        goal_want, baseline = want.pop(label)
+        assert float(goal) == goal_want and int(n) == frames
+        assert float(lo) <= float(value) <= float(hi)
+        assert float(value) == pytest.approx(sum(pf["abs_err"]) / baseline, abs=5e-4)
+        v = _verdict(float(hi), "<=", goal_want)
+        assert v in (None, said), (label, hi, said)
+    [(value, lo, hi, n, goal, said)] = ious
+    pairs = [(a, b) for a, b in zip(pf["iou"], pf["all_free_iou"]) if a is not None and b is not None]
+    assert float(goal) == 0.10 and int(n) == len(pairs)
+    assert float(value) == pytest.approx(sum(a - b for a, b in pairs) / len(pairs), abs=5e-4)
+    assert float(lo) <= float(value) <= float(hi)
+    v = _verdict(float(lo), ">=", 0.10)
+    assert v in (None, said), (lo, said)
 
 
 def _imported_test_set(tmp_path):

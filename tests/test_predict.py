@@ -61,6 +61,28 @@ def _df_numpy(probs, eps, K):
     return 0.25 * t
 
 
+def test_df_from_distribution_hand_worked():
+    """The published rule on two points with two headings and K = 4 classes, worked by
+    hand. Point 0: heading 0 P = (0.05, 0.10, 0.50, 0.35), cumulative (0.05, 0.15, 0.65,
+    1); heading 1 P = (0.02, 0.20, 0.30, 0.48), cumulative (0.02, 0.22, 0.52, 1); their
+    maximum (0.05, 0.22, 0.65, 1). Point 1: heading 0 P = (0.30, 0.10, 0.10, 0.50),
+    cumulative (0.30, 0.40, 0.50, 1); heading 1 P = (0, 0, 0.90, 0.10), cumulative (0, 0,
+    0.90, 1); maximum (0.30, 0.40, 0.90, 1). DF = 0.25 m x the first t whose maximum
+    reaches epsilon."""
+    probs = np.array([[[0.05, 0.10, 0.50, 0.35], [0.02, 0.20, 0.30, 0.48]],
+                      [[0.30, 0.10, 0.10, 0.50], [0.00, 0.00, 0.90, 0.10]]], np.float32)
+    for eps, want in ((0.04, [0.0, 0.0]), (0.21, [0.25, 0.0]), (0.35, [0.5, 0.25]),
+                      (0.6, [0.5, 0.5]), (0.95, [0.75, 0.75])):
+        np.testing.assert_array_equal(np.asarray(dec.df_from_distribution(probs, eps)), want)
+    # one epsilon per point
+    np.testing.assert_array_equal(np.asarray(dec.df_from_distribution(probs, np.array([0.21, 0.95]))),
+                                  [0.25, 0.75])
+    # the draft's rule (max over headings of the point probability, no cumulative sum):
+    # maxima (0.05, 0.20, 0.50, 0.48) and (0.30, 0.10, 0.90, 0.50)
+    np.testing.assert_array_equal(
+        np.asarray(dec.df_from_distribution(probs, 0.25, cumulative=False)), [0.5, 0.0])
+
+
 # ------------------------------------------------------------------ remote
 def test_predict_remote_classification(remote_run, data_dir):
     frames = _frames(data_dir)
@@ -83,9 +105,9 @@ def test_predict_remote_classification(remote_run, data_dir):
     eps, thr = p["epsilon"], p["threshold"]
     cal = json.loads((remote_run / EVAL_DIR / CALIBRATION_FILE).read_text())
     assert eps == cal["epsilon"] and thr == cal["threshold"]
-    # the DF: the published rule, recomputed here, and decode's own function
+    # the DF: the published rule, recomputed here (decode's function on a hand-worked
+    # distribution: test_df_from_distribution_hand_worked)
     np.testing.assert_allclose(p["df"], _df_numpy(p["probs"], eps, K), atol=1e-6)
-    np.testing.assert_allclose(p["df"], np.asarray(dec.df_from_distribution(p["probs"], eps)))
     # Fig. 3's per-heading first steps: their minimum over headings is the DF
     cov = p["covered"]
     assert p["first_step"].min() >= 0 and p["first_step"].max() <= K - 1
@@ -231,12 +253,37 @@ def test_topography_on_the_tiny_run(shared_run, data_dir):
     for f in np.unique(pd["frame_index"]):
         tf = pd["types"][pd["frame_index"] == f]
         assert len(np.unique(tf)) == len(tf)
-    # the stored types are the scene geometry's, recomputed here point by point
+    # the stored types against the scene's geometry, computed here: the navigable cells
+    # (centre at least the radius from every obstacle cell, by exact point-to-square
+    # distances) and the points' map coordinates (world minus the scene's origin) give
+    # the types of `location_types` (its rules: tests/test_topography.py's hand-made
+    # maps); and, without it, each point's distance to the nearest non-navigable cell:
+    # every typed point lies in a navigable cell; "open" means no ray meets a
+    # non-navigable cell within open_radius (1.25 m; blobs of non-navigable cells are at
+    # least twice the radius across, so none fits between two rays 5 degrees apart
+    # nearer than 1.25 - 0.05 m); wall, hallway, corner and crowded need an obstacle
+    # direction within near (0.75 m), so a non-navigable cell nearer than that.
     data = run_mod.load_split_data(data_dir, "test")
+    checked = set()
     for s in np.unique(pd["scene"]):
-        sel = pd["scene"] == s
-        np.testing.assert_array_equal(
-            pd["types"][sel], scene_types(index_scene(data.scenes, int(s)), pd["world_xy"][sel]))
+        sc = index_scene(data.scenes, int(s))
+        xy = pd["world_xy"][pd["scene"] == s]
+        types = pd["types"][pd["scene"] == s]
+        nav, d = _navigable_and_distance(sc, xy)
+        cell, origin = float(np.asarray(sc.cell)), np.asarray(sc.origin, np.float64)
+        np.testing.assert_array_equal(types, topo.location_types(nav, cell, xy - origin))
+        ij = np.floor((xy - origin) / cell).astype(int)
+        assert nav[ij[:, 1], ij[:, 0]].all()
+        for t, dist in zip(types, d):
+            name = topo.TYPE_NAMES[t]
+            if name == "open":
+                assert dist > 1.25 - 0.05, (name, dist)
+            else:
+                assert name in ("wall", "hallway", "corner", "crowded") and dist < 0.75, (name, dist)
+            checked.add(name)
+    # (the tiny homes' rooms leave no point 1.25 m from everything: no "open" point
+    # here; test_scene_types_converts_world_coordinates has one)
+    assert len(checked) >= 2, checked
     u = topography(shared_run, data_dir, frames=F, points_per_frame=8, grid=N, headings=A,
                    balanced=False)
     assert not u["balanced"] and 0 < u["points"] <= F * 8
@@ -277,6 +324,27 @@ def test_topography_on_the_tiny_run(shared_run, data_dir):
     if r["queries"]:
         from crjax.report.figures import fig6_neighbours
         fig6_neighbours(r["queries"], shared_run.parent / "fig6_test.png")
+
+
+def _navigable_and_distance(scene, xy, radius=0.18):
+    """(navigable (H, W): cell centres at least `radius` from every obstacle cell, and
+    the distance (N,) from points xy (N, 2) world m to the nearest non-navigable cell),
+    both by exact point-to-square distances (tests/reference_walk.py, tests/helpers.py)."""
+    import reference_walk as R
+    from helpers import exact_clearance
+
+    a = R.scene_arrays(scene)
+    h, w = a["height"].shape
+    occ = a["height"] > a["floor_clearance"]
+    floor = R.Floor(a["height"], a["cell"], a["origin"], a["floor_clearance"])
+    iy, ix = np.nonzero(~occ)
+    centres = a["origin"] + (np.c_[ix, iy] + 0.5) * a["cell"]
+    nav = np.zeros((h, w), bool)
+    nav[iy, ix] = floor.clearance(centres, reach=radius + 0.01) >= radius
+    window = int(np.ceil(1.3 / a["cell"]))
+    d = exact_clearance(np.where(nav, 0.0, 1.0), a["cell"], a["origin"], xy, clearance=0.5,
+                        window=window)
+    return nav, d
 
 
 def test_scene_types_converts_world_coordinates():
