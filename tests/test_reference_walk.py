@@ -108,9 +108,13 @@ def test_noiseless_walks_step_for_step(room):
     est = pose.copy()
     bumped = np.zeros(n, bool)
     gaps, band = [], []
+    worst = np.zeros(3)  # largest position, heading and estimate differences seen
     for t in range(steps + 1):
         # poses and dead-reckoned estimates at the start of step t (t = steps: the end)
         want = next_c[:, t - 1] if t == steps else pose_c[:, t]
+        worst = np.maximum(worst, [np.abs(pose[:, :2] - want[:, :2]).max(),
+                                   np.abs(R.wrap(pose[:, 2] - want[:, 2])).max(),
+                                   np.abs(est[:, :2] - est_c[:, t, :2]).max()])
         np.testing.assert_allclose(pose[:, :2], want[:, :2], atol=1e-5, rtol=0)
         assert np.abs(R.wrap(pose[:, 2] - want[:, 2])).max() < 1e-5
         np.testing.assert_allclose(est[:, :2], est_c[:, t, :2], atol=1e-4, rtol=0)
@@ -154,7 +158,9 @@ def test_noiseless_walks_step_for_step(room):
     gaps = np.array(gaps)
     print(f"{n * steps} steps, {len(gaps)} bumps (gap to the exact contact: median "
           f"{1000 * np.median(gaps):.2f} mm, mean {1000 * gaps.mean():.2f} mm), {len(band)} bump "
-          f"flags differing in the band, margins up to {1000 * max(band, default=0):.2f} mm")
+          f"flags differing in the band, margins up to {1000 * max(band, default=0):.2f} mm; "
+          f"largest differences: position {worst[0]:.1e} m, heading {worst[1]:.1e} rad, "
+          f"estimate {worst[2]:.1e} m")
     assert len(gaps) > 2000 and len(band) < 0.01 * (act_c == R.FORWARD).sum()
     assert np.median(gaps) < RESOLUTION
 
