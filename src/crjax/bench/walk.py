@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from crjax.bench.util import median_time, steady_malloc
+from crjax.bench.util import bench_scene, median_time, steady_malloc, table
 
 _CACHE_DIR = os.path.join(".cache", "jax")
 DEFAULT_STEPS = {1: 2000, 1024: 500, 16384: 200}
@@ -50,30 +50,6 @@ def load_reference(path: Path | str | None = None):
 
 
 # ------------------------------------------------------------------------ benchmark
-def bench_scene(seed: int = 0, grid: tuple[int, int] = (256, 256)):
-    """A procedural home (`crjax.scene.procedural`) if available, else hand-made rooms."""
-    try:
-        from crjax.scene.procedural import procedural_scene
-
-        return procedural_scene(seed, grid=grid), f"procedural home seed {seed} {grid}"
-    except ImportError:
-        from crjax.scene import make_scene
-
-        h = np.zeros(grid)
-        gy, gx = grid
-        for r in range(1, 4):  # a 4 x 4 grid of rooms with doorways
-            h[r * gy // 4, :] = h[:, r * gx // 4] = 2.6
-            for c in range(4):
-                y0, x0 = r * gy // 4, c * gx // 4 + gx // 8
-                h[y0, x0 - 10:x0 + 10] = 0.0
-                h[c * gy // 4 + gy // 8 - 10:c * gy // 4 + gy // 8 + 10, r * gx // 4] = 0.0
-        rng = np.random.default_rng(seed)
-        for _ in range(40):  # furniture
-            y, x = rng.integers(10, gy - 30), rng.integers(10, gx - 30)
-            h[y:y + rng.integers(4, 20), x:x + rng.integers(4, 20)] = rng.uniform(0.3, 2.0)
-        return make_scene(h), f"hand-made rooms {grid}"
-
-
 def bench_walk(walks=(1, 1024, 16384), steps: int | dict | None = None, seed: int = 0, *,
                repeats: int = 3, numpy_repeats: int = 3, numpy_steps: int | None = None,
                scene=None, noise: str = "ans", steady: bool = True, verbose: bool = False,
@@ -159,20 +135,6 @@ def bench_walk(walks=(1, 1024, 16384), steps: int | dict | None = None, seed: in
     return rows
 
 
-def _table(rows: list[dict]) -> str:
-    cols = list(rows[0].keys())
-
-    def fmt(v):
-        if isinstance(v, float):
-            return f"{v:,.3g}" if abs(v) < 1000 else f"{v:,.0f}"
-        return str(v)
-
-    cells = [[fmt(r[c]) for c in cols] for r in rows]
-    w = [max(len(c), *(len(x[i]) for x in cells)) for i, c in enumerate(cols)]
-    line = lambda xs: "  ".join(x.rjust(k) for x, k in zip(xs, w))  # noqa: E731
-    return "\n".join([line(cols), line(["-" * k for k in w])] + [line(x) for x in cells])
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m crjax.bench.walk", description=__doc__.splitlines()[0])
     ap.add_argument("--host-devices", type=int, default=0,
@@ -197,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
           f"device(s), {os.cpu_count()} CPUs; medians of {args.repeats} runs", flush=True)
     rows = bench_walk(walks=tuple(args.walks), steps=args.steps, seed=args.seed, repeats=args.repeats,
                       numpy_steps=args.numpy_steps, scene=scene, steady=not args.no_steady_malloc)
-    print(_table(rows))
+    print(table(rows))
     return 0
 
 
