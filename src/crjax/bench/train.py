@@ -10,11 +10,15 @@ as medians of repeats after a warm-up:
 - `step_ms`: one jitted train step alone on a ready batch;
 - rows `...@paper_width` use the paper's ResNet-18 width (64, FPN 256) at the same
   image size and batch, to show the input share at a realistic model cost;
-- the training loop exactly as `crjax.train` runs it (batches are dispatched 2 steps
-  ahead of the step, and the time the step waits for its batch is summed):
+- the training loop as `crjax.train` runs it (batches are dispatched 2 steps ahead of
+  the step, the time the step waits for its batch is summed, and the steps' metrics
+  reach the host every `log_every` steps of the config and at the last step):
   `frames_per_s`, `points_per_s` (remote: valid floor points trained on) and
-  `input_wait_frac` = waiting time / loop time; `wait_frac_prefetch1` is the same loop
-  with one batch in flight, for reference.
+  `input_wait_frac` = waiting time / loop time;
+- the same loop fetching the metrics after every step (log_every = 1, which the loop
+  did for every log_every before): `frames_per_s_fetch1`, and `fetch_speedup` =
+  frames_per_s / frames_per_s_fetch1 (the loops alternate, medians of `repeats` each);
+- `wait_frac_prefetch1`: the input wait share with one batch in flight, for reference.
 """
 from __future__ import annotations
 
@@ -22,6 +26,8 @@ import argparse
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 from crjax.bench.util import median_time, table
 
@@ -41,27 +47,45 @@ def _dataset(root: Path, scenes: int, egocentric: bool) -> Path:
                     progress=False)
 
 
-def _loop(step_fn, batch_fn, state, data, steps: int, depth: int):
+def _loop(step_fn, batch_fn, state, data, steps: int, depth: int, fetch_every: int):
+    """`steps` train steps as `crjax.train` runs them: `depth` batches in flight, the
+    metrics fetched every `fetch_every` steps and after the last. (state, input wait s,
+    valid points, loop s)."""
     import collections
 
-    import jax
-
     from crjax.train.data import step_key
+    from crjax.train.loop import StepMetrics
 
+    metrics = StepMetrics()
     q = collections.deque(batch_fn(data, step_key(0, 100 + k)) for k in range(depth))
-    wait, points = 0.0, 0.0
-    t0 = time.perf_counter()
+    points = 0.0
     for s in range(steps):
         b = q.popleft()
-        tw = time.perf_counter()
-        jax.block_until_ready(b)
-        wait += time.perf_counter() - tw
+        metrics.wait_for(b)
         state, mm = step_fn(state, b)
         if s + depth < steps:
             q.append(batch_fn(data, step_key(0, 100 + s + depth)))
-        mm = jax.device_get(mm)
-        points += float(mm["count"])
-    return state, wait, points, time.perf_counter() - t0
+        metrics.add(s + 1, mm)
+        if (s + 1) % fetch_every == 0 or s + 1 == steps:
+            points += sum(float(m["count"]) for _, m in metrics.fetch())
+    _, loop_s, wait = metrics.lap()
+    return state, wait, points, loop_s
+
+
+def _loops(step_fn, batch_fn, state, data, config, steps: int, repeats: int,
+           prefetch: int) -> dict:
+    """Medians of the loop variants of the row: {name: (wait frac, points/s, frames/s)}:
+    "log" fetches every config.log_every steps, "fetch1" every step (the two alternate,
+    `repeats` times), "prefetch1" has one batch in flight (run once)."""
+    runs: dict[str, list] = {"log": [], "fetch1": [], "prefetch1": []}
+    plan = [("log", prefetch, config.log_every), ("fetch1", prefetch, 1)] * repeats
+    for name, depth, every in plan + [("prefetch1", 1, config.log_every)]:
+        state, wait, points, loop_s = _loop(step_fn, batch_fn, state, data, steps, depth,
+                                            every)
+        runs[name].append((wait / loop_s, points / loop_s,
+                           steps * config.batch_frames / loop_s))
+    return {k: tuple(float(x) for x in np.median(np.array(v), axis=0))
+            for k, v in runs.items()}
 
 
 def bench_one(config, data_dir: Path, *, steps: int = 12, repeats: int = 5,
@@ -77,6 +101,7 @@ def bench_one(config, data_dir: Path, *, steps: int = 12, repeats: int = 5,
     batch_fn = make_batch_fn(config, train=True, sharded=sharded)
     step_fn = make_train_step(config)
     state = init_state(config, jax.random.key(0))
+    n_params = int(sum(x.size for x in jax.tree.leaves(state.params)))
     batch = jax.block_until_ready(batch_fn(data, step_key(0, 0)))
     state, m = step_fn(state, batch)  # compile
     jax.block_until_ready(m)
@@ -90,24 +115,22 @@ def bench_one(config, data_dir: Path, *, steps: int = 12, repeats: int = 5,
         jax.block_until_ready(mm)
 
     step_s = median_time(one_step, repeats)
-    # the loop as crjax.train runs it (batches dispatched `prefetch` steps ahead)
-    state = holder["state"]
-    out = {}
-    for depth in (prefetch, 1):
-        state, wait, points, loop_s = _loop(step_fn, batch_fn, state, data, steps, depth)
-        out[depth] = (wait, points, loop_s)
-    wait, points, loop_s = out[prefetch]
+    loops = _loops(step_fn, batch_fn, holder["state"], data, config, steps, repeats,
+                   prefetch)
     row = {"model": config.task + "/" + config.loss,
-           "params": int(sum(x.size for x in jax.tree.leaves(state.params))),
+           "params": n_params,
            "image": f"{config.camera.height}x{config.camera.width}",
            "batch": config.batch_frames, "devices": ndev,
            "batch_ms": 1e3 * batch_s, "step_ms": 1e3 * step_s,
-           "loop_ms": 1e3 * loop_s / steps,
-           "frames_per_s": steps * config.batch_frames / loop_s,
-           "input_wait_frac": wait / loop_s,
-           "wait_frac_prefetch1": out[1][0] / out[1][2]}
+           "log_every": config.log_every,
+           "loop_ms": 1e3 * config.batch_frames / loops["log"][2],
+           "frames_per_s": loops["log"][2],
+           "frames_per_s_fetch1": loops["fetch1"][2],
+           "fetch_speedup": loops["log"][2] / loops["fetch1"][2],
+           "input_wait_frac": loops["log"][0],
+           "wait_frac_prefetch1": loops["prefetch1"][0]}
     if config.task == "remote":
-        row["points_per_s"] = points / loop_s
+        row["points_per_s"] = loops["log"][1]
     return row
 
 
@@ -137,9 +160,13 @@ def main(argv=None) -> int:
                                  description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=12)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--scenes", type=int, default=8, help="training scenes of the dataset")
+    ap.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=CONFIGS,
+                    metavar="CONFIG", help=f"any of {', '.join(CONFIGS)}")
     args = ap.parse_args(argv)
 
-    rows = bench_train(steps=args.steps, repeats=args.repeats)
+    rows = bench_train(args.configs, scenes=args.scenes, steps=args.steps,
+                       repeats=args.repeats)
     print(table(rows, list(rows[0].keys())))
     return 0
 

@@ -16,6 +16,7 @@ last good checkpoint stays.
 from __future__ import annotations
 
 import collections
+import dataclasses
 import json
 import math
 import shutil
@@ -154,6 +155,47 @@ class _Log:
             self.tb.close()
 
 
+# ------------------------------------------------------------------ step metrics
+class StepMetrics:
+    """The train steps' metrics, kept on the device until `fetch` brings all of them to
+    the host in one transfer (the one device sync of the steps in between), and the
+    host's timing of those steps: how many, how long, and how long they waited for
+    their input batches (`wait_for`)."""
+
+    def __init__(self):
+        self._pending: list[tuple[int, dict]] = []
+        self._steps, self._wait, self._t0 = 0, 0.0, time.perf_counter()
+
+    def wait_for(self, batch) -> None:
+        """Block until `batch` is ready, counting the time as input wait."""
+        t = time.perf_counter()
+        jax.block_until_ready(batch)
+        self._wait += time.perf_counter() - t
+
+    def add(self, step: int, metrics: dict) -> None:
+        """The (device) metrics of step `step` (1-based: the steps done after it)."""
+        self._pending.append((step, metrics))
+        self._steps += 1
+
+    def fetch(self) -> list[tuple[int, dict]]:
+        """[(step, metrics on the host)] of the steps added since the last fetch, in
+        order ([] if none)."""
+        if not self._pending:
+            return []
+        steps = [s for s, _ in self._pending]
+        host = jax.device_get([m for _, m in self._pending])
+        self._pending = []
+        return list(zip(steps, host))
+
+    def lap(self) -> tuple[int, float, float]:
+        """(steps added, seconds, seconds waiting for input) since the last lap (or the
+        start), and start the next lap now."""
+        now = time.perf_counter()
+        out = (self._steps, now - self._t0, self._wait)
+        self._steps, self._wait, self._t0 = 0, 0.0, now
+        return out
+
+
 # ------------------------------------------------------------------ evaluation
 def evaluate(config: TrainConfig, state: TrainState, val: WalkData, prior_logp,
              eval_step: Callable | None = None, batch_fn: Callable | None = None) -> dict:
@@ -208,6 +250,148 @@ def _mesh():
     return Mesh(np.array(jax.devices()), ("data",))
 
 
+@dataclasses.dataclass
+class _Run:
+    """What the steps of one training run share."""
+
+    config: TrainConfig
+    workdir: Path
+    record: dict
+    train: WalkData
+    val: WalkData
+    prior: np.ndarray
+    load_seconds: float
+    mngr: object
+    log: _Log
+    probe: Callable | None
+
+    def __post_init__(self):
+        self.eval_step = make_eval_step(self.config)
+        self.eval_batch = make_batch_fn(self.config, train=False)
+
+
+def _load_data(config: TrainConfig, data_dir: str | Path, max_scenes: int | None):
+    """(train, val, label prior, seconds): the walks of both splits, replicated onto the
+    devices, and the training split's label prior."""
+    t0 = time.perf_counter()
+    train = load_walk_data(data_dir, "train", config, max_scenes=max_scenes)
+    val = load_walk_data(data_dir, "val", config, max_scenes=max_scenes)
+    prior = label_prior(train, config)
+    load_s = time.perf_counter() - t0
+    replicated = NamedSharding(_mesh(), PS())
+    return jax.device_put(train, replicated), jax.device_put(val, replicated), prior, load_s
+
+
+def _start_state(mngr, config: TrainConfig, record: dict) -> TrainState:
+    """The latest checkpoint's state, or a fresh one; replicated onto the devices."""
+    latest = mngr.latest_step()
+    if latest is not None:
+        state = restore_checkpoint(mngr, config, record, latest)
+    else:
+        state = init_state(config, jax.random.fold_in(jax.random.key(config.seed),
+                                                      -1 & 0x7FFFFFFF))
+    return jax.device_put(state, NamedSharding(_mesh(), PS()))
+
+
+def _validate(run: _Run, state: TrainState, step: int) -> dict:
+    """Evaluate `state` on the validation frames (+ the probe's numbers) and log it."""
+    out = evaluate(run.config, state, run.val, run.prior, run.eval_step, run.eval_batch)
+    out.update(run.probe(state) if run.probe is not None else {})
+    run.log.write(step, "val", out)
+    return out
+
+
+def _log_train(run: _Run, metrics: StepMetrics, step: int, bar) -> None:
+    """The train log line of `step`: its own metrics (fetched here) and the frames/s and
+    input-wait share of the steps since the last line."""
+    last = _fetch_finite(run, metrics)[-1][1]
+    steps, seconds, wait = metrics.lap()
+    seconds = max(seconds, 1e-9)
+    rate = steps * run.config.batch_frames / seconds
+    run.log.write(step, "train", {**last, "frames_per_s": rate,
+                                  "input_wait_frac": wait / seconds})
+    if bar is not None:
+        bar.set_postfix(loss=f"{float(last['loss']):.3f}", fps=f"{rate:.0f}")
+
+
+def _fetch_finite(run: _Run, metrics: StepMetrics) -> list[tuple[int, dict]]:
+    """`metrics.fetch()`, raising `TrainError` at the first step with a non-finite loss,
+    gradient, parameter or update norm."""
+    fetched = metrics.fetch()
+    for step, m in fetched:
+        bad = [k for k in _FINITE_KEYS if not math.isfinite(float(m[k]))]
+        if bad:
+            raise TrainError(f"non-finite {', '.join(bad)} at step {step} (loss "
+                             f"{float(m['loss'])}); stopped; the last good checkpoint "
+                             f"in {run.workdir / CKPT_DIR} is kept")
+    return fetched
+
+
+def _after_step(run: _Run, state: TrainState, metrics: StepMetrics, done: int, end: int,
+                bar) -> None:
+    """Log, evaluate and checkpoint after step `done` where the config says so. Each of
+    them first fetches the metrics of the steps before it and checks them, so nothing
+    is logged, evaluated or saved past a non-finite step."""
+    cfg = run.config
+    if done % cfg.log_every == 0 or done == end:
+        _log_train(run, metrics, done, bar)
+    if done % cfg.eval_every == 0 and done != cfg.steps:
+        _fetch_finite(run, metrics)
+        _validate(run, state, done)
+    if done % cfg.checkpoint_every == 0 or done == end:
+        _fetch_finite(run, metrics)
+        save_checkpoint(run.mngr, state, run.record)
+    if bar is not None:
+        bar.update(1)
+
+
+def _train_steps(run: _Run, state: TrainState, start: int, end: int, prefetch: int,
+                 bar) -> TrainState:
+    """Steps start+1 .. end. Batches are dispatched `prefetch` steps ahead, so one is
+    always being made while the step runs (the data of step s is a function of
+    (seed, s) only); the steps' metrics stay on the device until `_after_step` needs
+    them."""
+    cfg = run.config
+    batch_fn = make_batch_fn(cfg, train=True,
+                             sharded=cfg.batch_frames % len(jax.devices()) == 0)
+    step_fn = make_train_step(cfg)
+    metrics = StepMetrics()
+    queue = collections.deque(batch_fn(run.train, step_key(cfg.seed, s))
+                              for s in range(start, min(start + prefetch, end)))
+    for s in range(start, end):
+        batch = queue.popleft()
+        metrics.wait_for(batch)
+        state, m = step_fn(state, batch)
+        if s + prefetch < end:
+            queue.append(batch_fn(run.train, step_key(cfg.seed, s + prefetch)))
+        metrics.add(s + 1, m)
+        _after_step(run, state, metrics, s + 1, end, bar)
+    return state
+
+
+def _finish(run: _Run, state: TrainState, train_s: float) -> dict:
+    """The run's summary; once all steps are done, also the final evaluation and
+    workdir/final.json."""
+    cfg = run.config
+    summary = {"step": int(jax.device_get(state.step)), "steps": cfg.steps,
+               "train_seconds": train_s, "load_seconds": run.load_seconds,
+               "devices": len(jax.devices()), "prior_logp": [float(x) for x in run.prior]}
+    if summary["step"] >= cfg.steps:
+        last_eval = _validate(run, state, summary["step"])
+        summary["val"] = last_eval
+        if "nll" in last_eval:
+            summary["beats_prior"] = bool(last_eval["nll"] < last_eval["prior_nll"])
+        atomic_write_bytes(run.workdir / FINAL_FILE, _json(summary))
+    return summary
+
+
+def _progress_bar(config: TrainConfig, start: int):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=config.steps, initial=start, desc=f"train {config.task}/{config.loss}",
+                unit="step", dynamic_ncols=True)
+
+
 def train_and_evaluate(config: TrainConfig, data_dir: str | Path, workdir: str | Path, *,
                        force: bool = False, progress: bool = True,
                        stop_after: int | None = None, tensorboard: bool = True,
@@ -221,6 +405,8 @@ def train_and_evaluate(config: TrainConfig, data_dir: str | Path, workdir: str |
     (`crjax.evaluate.run.val_probe`: the decoded val DF MAE; the CLI passes it).
     prefetch: batches in flight ahead of the step (>= 1; 2 keeps the step from ever
     waiting for its input on a 2-core CPU; results do not depend on it).
+    The steps' metrics reach the host only at log lines, evaluations, checkpoints and
+    the last step (a non-finite step is reported there, before anything is written).
     Returns the final summary (also written to workdir/final.json)."""
     workdir = Path(workdir)
     if not (isinstance(prefetch, int) and prefetch >= 1):
@@ -229,100 +415,22 @@ def train_and_evaluate(config: TrainConfig, data_dir: str | Path, workdir: str |
     _check_workdir(workdir, record, force)
     atomic_write_bytes(workdir / TRAINED_ON_FILE,
                        _json({"data_dir": str(Path(data_dir).resolve())}))
-    t_load = time.perf_counter()
-    train = load_walk_data(data_dir, "train", config, max_scenes=max_scenes)
-    val = load_walk_data(data_dir, "val", config, max_scenes=max_scenes)
-    prior = label_prior(train, config)
-    load_s = time.perf_counter() - t_load
-
-    mesh = _mesh()
-    ndev = mesh.devices.size
-    B = config.batch_frames
-    batch_sharding = NamedSharding(mesh, PS("data")) if B % ndev == 0 else None
-    replicated = NamedSharding(mesh, PS())
-    train = jax.device_put(train, replicated)
-    val = jax.device_put(val, replicated)
-
+    train, val, prior, load_s = _load_data(config, data_dir, max_scenes)
     mngr = checkpoint_manager(workdir, config)
-    latest = mngr.latest_step()
-    if latest is not None:
-        state = restore_checkpoint(mngr, config, record, latest)
-    else:
-        state = init_state(config, jax.random.fold_in(jax.random.key(config.seed), -1 & 0x7FFFFFFF))
-    state = jax.device_put(state, replicated)
+    state = _start_state(mngr, config, record)
     start = int(jax.device_get(state.step))
-    log = _Log(workdir, start, tensorboard)
-
-    batch_fn = make_batch_fn(config, train=True, sharded=batch_sharding is not None)
-    step_fn = make_train_step(config)
-    eval_step = make_eval_step(config)
-    eval_batch = make_batch_fn(config, train=False)
+    run = _Run(config, workdir, record, train, val, prior, load_s, mngr,
+               _Log(workdir, start, tensorboard), probe)
     end = config.steps if stop_after is None else min(config.steps, stop_after)
-
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=config.steps, initial=start, desc=f"train {config.task}/{config.loss}",
-                   unit="step", dynamic_ncols=True)
-    t0 = time.perf_counter()
-    t_log, n_log = t0, 0
-    last_eval: dict = {}
+    bar = _progress_bar(config, start) if progress else None
     try:
-        # batches are dispatched `prefetch` steps ahead, so one is always being made
-        # while the step runs (the data of step s is a function of (seed, s) only)
-        queue = collections.deque(batch_fn(train, step_key(config.seed, s))
-                                  for s in range(start, min(start + prefetch, end)))
-        wait = 0.0
-        for s in range(start, end):
-            batch = queue.popleft()
-            tw = time.perf_counter()  # time the step waits for its input batch
-            jax.block_until_ready(batch)
-            wait += time.perf_counter() - tw
-            state, metrics = step_fn(state, batch)
-            if s + prefetch < end:
-                queue.append(batch_fn(train, step_key(config.seed, s + prefetch)))
-            m = jax.device_get(metrics)
-            bad = [k for k in _FINITE_KEYS if not math.isfinite(float(m[k]))]
-            if bad:
-                raise TrainError(f"non-finite {', '.join(bad)} at step {s + 1} (loss "
-                                 f"{float(m['loss'])}); stopped; the last good checkpoint "
-                                 f"in {workdir / CKPT_DIR} is kept")
-            n_log += 1
-            done = s + 1
-            if done % config.log_every == 0 or done == end:
-                now = time.perf_counter()
-                rate = n_log * B / max(now - t_log, 1e-9)
-                log.write(done, "train", {**m, "frames_per_s": rate,
-                                          "input_wait_frac": wait / max(now - t_log, 1e-9)})
-                wait = 0.0
-                if bar is not None:
-                    bar.set_postfix(loss=f"{float(m['loss']):.3f}", fps=f"{rate:.0f}")
-                t_log, n_log = now, 0
-            if done % config.eval_every == 0 and done != config.steps:
-                last_eval = evaluate(config, state, val, prior, eval_step, eval_batch)
-                last_eval.update(probe(state) if probe is not None else {})
-                log.write(done, "val", last_eval)
-            if done % config.checkpoint_every == 0 or done == end:
-                save_checkpoint(mngr, state, record)
-            if bar is not None:
-                bar.update(1)
-        train_s = time.perf_counter() - t0
-        summary = {"step": int(jax.device_get(state.step)), "steps": config.steps,
-                   "train_seconds": train_s, "load_seconds": load_s, "devices": ndev,
-                   "prior_logp": [float(x) for x in prior]}
-        if summary["step"] >= config.steps:
-            last_eval = evaluate(config, state, val, prior, eval_step, eval_batch)
-            last_eval.update(probe(state) if probe is not None else {})
-            log.write(summary["step"], "val", last_eval)
-            summary["val"] = last_eval
-            if "nll" in last_eval:
-                summary["beats_prior"] = bool(last_eval["nll"] < last_eval["prior_nll"])
-            atomic_write_bytes(workdir / FINAL_FILE, _json(summary))
+        t0 = time.perf_counter()
+        state = _train_steps(run, state, start, end, prefetch, bar)
+        summary = _finish(run, state, time.perf_counter() - t0)
     finally:
         if bar is not None:
             bar.close()
-        log.close()
+        run.log.close()
         mngr.close()
     summary["state"] = state
     return summary
