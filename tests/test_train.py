@@ -1,5 +1,6 @@
 """Training: schedule, one step per head, overfitting, checkpoints, resume, bad input."""
 import json
+import re
 
 import jax
 import numpy as np
@@ -10,7 +11,7 @@ from crjax.datasets import dataset
 from crjax.config import ConfigError
 from crjax.train import TrainConfig, TrainError, train_and_evaluate
 from crjax.train.data import load_walk_data, make_batch_fn, step_key
-from crjax.train.loop import CKPT_DIR, METRICS_FILE
+from crjax.train.loop import CKPT_DIR, METRICS_FILE, StepMetrics
 from crjax.train.step import init_state, make_train_step, schedule
 
 TINY_MODEL = {"base_width": 4, "stage_sizes": [1, 1, 1, 1], "fpn_dim": 8, "mlp": [16, 16]}
@@ -219,10 +220,38 @@ def _params(state):
     return jax.tree.map(np.asarray, jax.device_get(state.params))
 
 
-def test_resume_equals_uninterrupted_and_checkpoints_round_trip(data_dir, tmp_path):
+def test_step_metrics_fetch_in_order_and_time_laps():
+    m = StepMetrics()
+    assert m.fetch() == []
+    m.add(1, {"loss": jax.numpy.float32(1.5)})
+    m.add(2, {"loss": jax.numpy.float32(2.5)})
+    m.wait_for({"x": jax.numpy.zeros(3)})
+    got = m.fetch()
+    assert [s for s, _ in got] == [1, 2] and [float(x["loss"]) for _, x in got] == [1.5, 2.5]
+    assert isinstance(got[0][1]["loss"], np.ndarray | np.generic)  # on the host
+    assert m.fetch() == []
+    steps, seconds, wait = m.lap()
+    assert steps == 2 and seconds >= wait >= 0
+    assert m.lap()[0] == 0
+
+
+def test_resume_equals_uninterrupted_and_checkpoints_round_trip(data_dir, tmp_path,
+                                                                monkeypatch):
     cfg = tiny()
+    fetched = []  # the steps whose metrics each fetch brought to the host
+    fetch = StepMetrics.fetch
+
+    def counted(self):
+        out = fetch(self)
+        fetched.append([s for s, _ in out])
+        return out
+
+    monkeypatch.setattr(StepMetrics, "fetch", counted)
     full = train_and_evaluate(cfg, data_dir, tmp_path / "full", progress=False,
                               tensorboard=False)
+    monkeypatch.undo()
+    # once per log line (every 2 steps, and the last), checkpoint (3) or evaluation
+    assert [f for f in fetched if f] == [[1, 2], [3], [4], [5, 6]]
     part = train_and_evaluate(cfg, data_dir, tmp_path / "part", progress=False,
                               stop_after=3, tensorboard=False)
     assert int(part["state"].step) == 3 and "val" not in part
@@ -277,12 +306,18 @@ def test_refuses_other_runs_and_bad_checkpoints(data_dir, tmp_path):
 
 
 def test_non_finite_loss_stops_and_keeps_last_good_checkpoint(data_dir, tmp_path):
-    cfg = tiny(steps=40, lr_init=1e6, lr_peak=1e6, lr_end=1e6, checkpoint_every=1)
+    # metrics are checked where they are fetched (here every 2 steps): a blow-up between
+    # two fetches is found at the next, before it logs or saves anything
+    cfg = tiny(steps=40, lr_init=1e6, lr_peak=1e6, lr_end=1e6, checkpoint_every=2)
     wd = tmp_path / "nan"
-    with pytest.raises(TrainError, match="non-finite"):
+    with pytest.raises(TrainError, match=r"non-finite .* at step (\d+)") as e:
         train_and_evaluate(cfg, data_dir, wd, progress=False, tensorboard=False)
+    bad = int(re.search(r"at step (\d+)", str(e.value)).group(1))
     saved = sorted(int(p.name) for p in (wd / CKPT_DIR).iterdir() if p.name.isdigit())
     assert saved, "the good steps before the blow-up were checkpointed"
+    assert saved[-1] == 2 * ((bad - 1) // 2)  # the last checkpoint before the bad step
+    logged = [json.loads(x)["step"] for x in (wd / METRICS_FILE).read_text().splitlines()]
+    assert logged == list(range(2, bad, 2))
     from crjax.train.loop import checkpoint_manager, restore_checkpoint, run_record
 
     mngr = checkpoint_manager(wd, cfg)
@@ -314,29 +349,67 @@ def test_cli_train_trains_resumes_and_reports(data_dir, tmp_path, capsys):
     assert "train.loss" in capsys.readouterr().err
 
 
+_TWO_DEVICE_RUNS = """
+import json, shutil, sys
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from crjax.train import TrainConfig, train_and_evaluate
+
+assert len(jax.devices()) == 2
+cfg = TrainConfig.from_dict(json.load(open(sys.argv[1])))
+data, out = sys.argv[2], Path(sys.argv[3])
+leaves = lambda state: [np.asarray(x) for x in jax.tree.leaves(jax.device_get(state))]
+part = train_and_evaluate(cfg, data, out / "two", progress=False, stop_after=3)
+np.savez(out / "saved.npz", *leaves(part["state"]))
+shutil.copytree(out / "two", out / "resumed")
+for name in ("resumed", "full"):
+    run = train_and_evaluate(cfg, data, out / name, progress=False, tensorboard=False)
+    np.savez(out / f"{name}.npz", *leaves(run["state"].params))
+"""
+
+
+def _npz_leaves(path):
+    z = np.load(path)
+    return [z[f"arr_{i}"] for i in range(len(z.files))]
+
+
 def test_checkpoint_from_two_devices_resumes_on_one(data_dir, tmp_path):
-    """A run saved by a process with 2 XLA host devices (batch sharded) resumes in a
-    process with 1 device (restored replicated onto the devices at hand)."""
+    """With 2 XLA host devices (batch sharded), a run resumed from its checkpoint ends with
+    the parameters of an uninterrupted run, bit for bit; the checkpoint restores exactly
+    (replicated onto the devices at hand) in a process with 1 device, which resumes it to
+    the parameters of the uninterrupted 2-device run (to within 1e-6)."""
     import os
     import subprocess
     import sys
 
+    from crjax.train.loop import checkpoint_manager, restore_checkpoint, run_record
+
     cfg = tiny()
     cfg_file = tmp_path / "tiny.json"
     cfg_file.write_text(json.dumps(cfg.to_dict()))
-    wd = tmp_path / "two"
-    code = ("import json, sys; from crjax.train import TrainConfig, train_and_evaluate; "
-            "import jax; assert len(jax.devices()) == 2; "
-            "cfg = TrainConfig.from_dict(json.load(open(sys.argv[1]))); "
-            "train_and_evaluate(cfg, sys.argv[2], sys.argv[3], progress=False, stop_after=3)")
     flags = os.environ.get("XLA_FLAGS", "")  # the suite's compiler flags, two host devices
     env = dict(os.environ, XLA_FLAGS=f"{flags} --xla_force_host_platform_device_count=2",
                JAX_PLATFORMS="cpu")
-    r = subprocess.run([sys.executable, "-c", code, str(cfg_file), str(data_dir), str(wd)],
-                       env=env, capture_output=True, text=True, timeout=600)
+    r = subprocess.run([sys.executable, "-c", _TWO_DEVICE_RUNS, str(cfg_file), str(data_dir),
+                        str(tmp_path)], env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
+    for x, y in zip(_npz_leaves(tmp_path / "full.npz"), _npz_leaves(tmp_path / "resumed.npz"),
+                    strict=True):
+        np.testing.assert_array_equal(x, y)  # resumed on 2 devices == uninterrupted on 2
     assert len(jax.devices()) == 1
-    out = train_and_evaluate(TrainConfig.from_dict(json.loads(cfg_file.read_text())), data_dir,
-                             wd, progress=False, tensorboard=False)
+    wd = tmp_path / "two"
+    mngr = checkpoint_manager(wd, cfg)
+    restored = restore_checkpoint(mngr, cfg, run_record(cfg, data_dir), 3)
+    mngr.close()
+    for x, y in zip(_npz_leaves(tmp_path / "saved.npz"), jax.tree.leaves(restored), strict=True):
+        np.testing.assert_array_equal(x, np.asarray(y))  # step, params and optimiser state
+    out = train_and_evaluate(cfg, data_dir, wd, progress=False, tensorboard=False)
     assert int(out["state"].step) == cfg.steps
-    assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(_params(out["state"])))
+    # steps 4-6 on 1 device: its unsharded batch reductions differ from the 2 devices' in
+    # the last bits (6e-8 measured), while those 3 steps move the parameters by 3e-4
+    for x, y in zip(_npz_leaves(tmp_path / "full.npz"), jax.tree.leaves(_params(out["state"])),
+                    strict=True):
+        np.testing.assert_allclose(y, x, rtol=0, atol=1e-6)
