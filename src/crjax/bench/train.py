@@ -15,16 +15,16 @@ as medians of repeats after a warm-up:
   reach the host every `log_every` steps of the config and at the last step):
   `frames_per_s`, `points_per_s` (remote: valid floor points trained on) and
   `input_wait_frac` = waiting time / loop time;
-- the same loop fetching the metrics after every step (log_every = 1, which the loop
-  did for every log_every before): `frames_per_s_fetch1`, and `fetch_speedup` =
-  frames_per_s / frames_per_s_fetch1 (the loops alternate, medians of `repeats` each);
+- the same loop fetching the metrics after every step (as with log_every = 1; what the
+  loop did at any log_every before they stayed on the device): `frames_per_s_fetch1`,
+  and `fetch_speedup` = frames_per_s / frames_per_s_fetch1 (the two loops alternate;
+  medians of `repeats` runs each);
 - `wait_frac_prefetch1`: the input wait share with one batch in flight, for reference.
 """
 from __future__ import annotations
 
 import argparse
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np

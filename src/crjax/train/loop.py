@@ -11,7 +11,9 @@ A run restores the latest checkpoint if there is one (after a kill it continues 
 it stopped and ends with the same parameters as an uninterrupted run, since the data of
 step s is a function of (seed, s)); a workdir holding a different run is refused unless
 `force`. A non-finite loss, gradient or update stops training with `TrainError`; the
-last good checkpoint stays.
+last good checkpoint stays. The steps' metrics stay on the device until a log line
+(every `log_every` steps), an evaluation, a checkpoint or the last step needs them, and
+are checked there, before anything past a non-finite step is logged or saved.
 """
 from __future__ import annotations
 
@@ -173,7 +175,8 @@ class StepMetrics:
         self._wait += time.perf_counter() - t
 
     def add(self, step: int, metrics: dict) -> None:
-        """The (device) metrics of step `step` (1-based: the steps done after it)."""
+        """The (device) metrics of step `step` (counted from 1: the steps done once it
+        has run)."""
         self._pending.append((step, metrics))
         self._steps += 1
 
