@@ -165,9 +165,6 @@ def test_occupied_points_label_only_truly_occupied_points(walks, data_dir):
                                   "free_space"])
 def test_one_remote_step_per_head(walks, loss):
     cfg = tiny(loss=loss, model={**TINY_MODEL, "use_angle": loss != "free_space"})
-    if loss == "free_space":
-        w = load_walk_data  # free-space uses the same walks, a different validity mask
-        del w
     # a regression head starts at 0 steps: a batch whose labels are all 0 rightly has no
     # gradient, so take the first batch with a positive label
     make = make_batch_fn(cfg)
