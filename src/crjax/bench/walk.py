@@ -61,7 +61,7 @@ def bench_walk(walks=(1, 1024, 16384), steps: int | dict | None = None, seed: in
     {walks: steps} dict, or None for `DEFAULT_STEPS`). numpy_steps: cap on the NumPy
     side's steps (its per-step cost does not depend on the walk length; default: the
     same steps). repeats: timed runs after a warm-up (median, >= 3 recommended).
-    steady: keep freed memory in glibc (`benchutil.steady_malloc`) so that neither
+    steady: keep freed memory in glibc (`crjax.bench.util.steady_malloc`) so that neither
     side pays page faults for fresh large output buffers on every call.
     reference: the reference module, a path to it, or None for none ('default':
     `load_reference()`); without one (or for a noise model it does not have, 'pyrobot')
@@ -78,31 +78,12 @@ def bench_walk(walks=(1, 1024, 16384), steps: int | dict | None = None, seed: in
     from crjax.sim import walk
     from crjax.config import AgentConfig, WalkConfig
 
-    if reference is None:
-        print("(no NumPy reference walk asked for: crjax figures alone)", flush=True)
-    elif isinstance(reference, (str, Path)):
-        path = REFERENCE_FILE if reference == "default" else Path(reference)
-        reference = load_reference(path)
-        if reference is None:
-            print(f"(the NumPy reference walk {path} is not in this installation: crjax "
-                  "figures alone)", flush=True)
-    elif noise not in ("ans", "none"):
-        print(f"(the NumPy reference walk has no {noise!r} noise model: crjax figures alone)", flush=True)
-        reference = None
+    reference = _resolve_reference(reference, noise)
     if scene is None:
         scene, _ = bench_scene(seed)
-    reach_iy, reach_ix = np.nonzero(np.asarray(scene.reachable))
-    if reference is not None:
-        arrays = reference.scene_arrays(scene)
-        noise_data = reference.load_noise()
     rows = []
     for n in walks:
-        if steps is None:
-            t = DEFAULT_STEPS.get(n, 200)
-        elif isinstance(steps, dict):
-            t = int(steps.get(n, DEFAULT_STEPS.get(n, 200)))
-        else:
-            t = int(steps)
+        t = _steps_for(int(n), steps)
         cfg = WalkConfig(steps=t, walks_per_scene=int(n), agent=AgentConfig(noise=noise))
         key = jax.random.key(seed)
         run = lambda: jax.block_until_ready(walk.rollout(key, scene, cfg))  # noqa: E731
@@ -112,27 +93,63 @@ def bench_walk(walks=(1, 1024, 16384), steps: int | dict | None = None, seed: in
                "crjax_steps_per_s": n * t / t_jax}
         if reference is not None:
             tn = t if numpy_steps is None else min(t, int(numpy_steps))
-            rng = np.random.default_rng(seed)
-            sel = rng.integers(0, len(reach_iy), n)
-            c, o = float(scene.cell), np.asarray(scene.origin, np.float64)
-            starts = np.stack([o[0] + (reach_ix[sel] + 0.5) * c, o[1] + (reach_iy[sel] + 0.5) * c,
-                               rng.uniform(-np.pi, np.pi, n)], 1)
-            a = cfg.agent
-
-            def ref_run():
-                return reference.reference_walks(
-                    arrays["height"], arrays["cell"], arrays["origin"], starts, tn,
-                    floor_clearance=arrays["floor_clearance"], radius=a.radius,
-                    forward_m=a.forward_m, turn_deg=a.turn_deg, around_deg=a.around_deg,
-                    probs=cfg.probs, noise=a.noise, rng=rng, noise_data=noise_data)
-
-            t_np = median_time(ref_run, numpy_repeats)
+            t_np = median_time(_reference_run(reference, scene, cfg, tn, seed), numpy_repeats)
             row["numpy_steps_per_s"] = n * tn / t_np
             row["ratio"] = row["crjax_steps_per_s"] / row["numpy_steps_per_s"]
         rows.append(row)
         if verbose:
             print(row, flush=True)
     return rows
+
+
+def _steps_for(n: int, steps) -> int:
+    if steps is None:
+        return DEFAULT_STEPS.get(n, 200)
+    if isinstance(steps, dict):
+        return int(steps.get(n, DEFAULT_STEPS.get(n, 200)))
+    return int(steps)
+
+
+def _resolve_reference(reference, noise: str):
+    """The reference module to time against, or None (with a note saying why)."""
+    if reference is None:
+        print("(no NumPy reference walk asked for: crjax figures alone)", flush=True)
+        return None
+    if isinstance(reference, (str, Path)):
+        path = REFERENCE_FILE if reference == "default" else Path(reference)
+        reference = load_reference(path)
+        if reference is None:
+            print(f"(the NumPy reference walk {path} is not in this installation: crjax "
+                  "figures alone)", flush=True)
+            return None
+    if noise not in ("ans", "none"):
+        print(f"(the NumPy reference walk has no {noise!r} noise model: crjax figures alone)",
+              flush=True)
+        return None
+    return reference
+
+
+def _reference_run(reference, scene, cfg, steps: int, seed: int):
+    """A call of the reference walk: cfg.walks_per_scene walks of `steps` steps from
+    random reachable cells of `scene`, with cfg's agent and policy."""
+    arrays, noise_data = reference.scene_arrays(scene), reference.load_noise()
+    n = cfg.walks_per_scene
+    reach_iy, reach_ix = np.nonzero(np.asarray(scene.reachable))
+    rng = np.random.default_rng(seed)
+    sel = rng.integers(0, len(reach_iy), n)
+    c, o = float(scene.cell), np.asarray(scene.origin, np.float64)
+    starts = np.stack([o[0] + (reach_ix[sel] + 0.5) * c, o[1] + (reach_iy[sel] + 0.5) * c,
+                       rng.uniform(-np.pi, np.pi, n)], 1)
+    a = cfg.agent
+
+    def run():
+        return reference.reference_walks(
+            arrays["height"], arrays["cell"], arrays["origin"], starts, steps,
+            floor_clearance=arrays["floor_clearance"], radius=a.radius,
+            forward_m=a.forward_m, turn_deg=a.turn_deg, around_deg=a.around_deg,
+            probs=cfg.probs, noise=a.noise, rng=rng, noise_data=noise_data)
+
+    return run
 
 
 def main(argv: list[str] | None = None) -> int:
