@@ -1,15 +1,15 @@
-"""Validation helpers shared by the config modules (`crjax.train.config`,
-`crjax.models.config`): every failure is a `crjax.config.ConfigError` naming the field.
-
-(`crjax.config` keeps its own copy of `_check`, from when the datasets' identity was a
-hash of its source; it is now `crjax.datasets.dataset.SIMULATOR_VERSION`.)
-"""
+"""Validation helpers shared by the config modules (`crjax.config`, `crjax.train.config`,
+`crjax.models.config`): every failure is a `ConfigError` naming the field (also
+importable as `crjax.config.ConfigError`)."""
 from __future__ import annotations
 
 import dataclasses
 from typing import Any
 
-from .config import ConfigError
+
+
+class ConfigError(ValueError):
+    """An invalid configuration value; the message names the field."""
 
 
 def checker(prefix: str = ""):

@@ -11,7 +11,8 @@ import functools
 import json
 import math
 from importlib import resources
-from typing import Any
+
+from crjax.checks import ConfigError, checker
 
 
 @functools.lru_cache(maxsize=1)
@@ -26,6 +27,7 @@ def pyrobot_models() -> dict:
     """{robot: {controller: model}} of the habitat-sim PyRobot noise models."""
     return noise_data()["habitat_pyrobot"]["models"]
 
+
 ACTION_NAMES = ("forward", "turn_left", "turn_right", "turn_around")
 FORWARD, TURN_LEFT, TURN_RIGHT, TURN_AROUND = range(4)
 NOISE_MODELS = ("ans", "pyrobot", "none")
@@ -33,13 +35,7 @@ ODOMETRY_MODELS = ("commanded", "ans")
 POLICIES = ("random", "rotation_heavy", "laser")
 
 
-class ConfigError(ValueError):
-    """An invalid configuration value; the message names the field."""
-
-
-def _check(cond: bool, field: str, msg: str, value: Any) -> None:
-    if not cond:
-        raise ConfigError(f"{field}: {msg} (got {value!r})")
+_check = checker()
 
 
 def _positive(field: str, value: float) -> None:
