@@ -16,7 +16,7 @@ import os
 import platform
 import sys
 
-from crjax.bench.util import table
+from crjax.bench.util import cpu_model, table
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -36,9 +36,12 @@ def main(argv: list[str] | None = None) -> int:
     from crjax.bench.walk import bench_walk
     from crjax.bench.render import bench_render
 
-    result = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
+    result = {"machine": {"cpu": cpu_model(), "platform": platform.platform(),
+                          "cpus": os.cpu_count(),
                           "jax": jax.__version__, "devices": [str(d) for d in jax.devices()]}}
     walks = (1, 1024) if args.quick else (1, 1024, 16384)
+    print(f"CPU: {result['machine']['cpu']} ({os.cpu_count()} cores), devices: "
+          f"{len(jax.devices())} x {jax.devices()[0].platform}", flush=True)
     print("agent steps per second without rendering (median of repeats)", flush=True)
     result["walk"] = bench_walk(walks=walks)
     print(table(result["walk"]), flush=True)

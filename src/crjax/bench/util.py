@@ -1,10 +1,25 @@
-"""Shared benchmark helpers: median wall time of repeats, steady allocator settings,
-the scene benchmarks run in (`bench_scene`) and the printed table (`table`)."""
+"""Shared benchmark helpers: the CPU model, median wall time of repeats, steady allocator
+settings, the scene benchmarks run in (`bench_scene`) and the printed table (`table`)."""
 from __future__ import annotations
 
+import platform
 import time
 
 import numpy as np
+
+
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo on Linux, else `platform.processor()`), which
+    every speed figure should be quoted beside: the same code runs at different speeds
+    on different CPUs."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.lower().startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
 
 
 def median_time(fn, repeats: int) -> float:
