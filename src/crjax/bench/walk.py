@@ -81,6 +81,7 @@ def bench_walk(walks=(1, 1024, 16384), steps: int | dict | None = None, seed: in
     reference = _resolve_reference(reference, noise)
     if scene is None:
         scene, _ = bench_scene(seed)
+    ref_inputs = None if reference is None else _reference_inputs(reference, scene)
     rows = []
     for n in walks:
         t = _steps_for(int(n), steps)
@@ -93,7 +94,8 @@ def bench_walk(walks=(1, 1024, 16384), steps: int | dict | None = None, seed: in
                "crjax_steps_per_s": n * t / t_jax}
         if reference is not None:
             tn = t if numpy_steps is None else min(t, int(numpy_steps))
-            t_np = median_time(_reference_run(reference, scene, cfg, tn, seed), numpy_repeats)
+            t_np = median_time(_reference_run(reference, ref_inputs, cfg, tn, seed),
+                               numpy_repeats)
             row["numpy_steps_per_s"] = n * tn / t_np
             row["ratio"] = row["crjax_steps_per_s"] / row["numpy_steps_per_s"]
         rows.append(row)
@@ -129,15 +131,24 @@ def _resolve_reference(reference, noise: str):
     return reference
 
 
-def _reference_run(reference, scene, cfg, steps: int, seed: int):
-    """A call of the reference walk: cfg.walks_per_scene walks of `steps` steps from
-    random reachable cells of `scene`, with cfg's agent and policy."""
-    arrays, noise_data = reference.scene_arrays(scene), reference.load_noise()
-    n = cfg.walks_per_scene
+def _reference_inputs(reference, scene) -> dict:
+    """What every reference call on `scene` shares: its plain arrays, the noise models
+    and its reachable cells, read once per benchmark."""
     reach_iy, reach_ix = np.nonzero(np.asarray(scene.reachable))
+    return {"arrays": reference.scene_arrays(scene), "noise": reference.load_noise(),
+            "reach": (reach_iy, reach_ix)}
+
+
+def _reference_run(reference, inputs: dict, cfg, steps: int, seed: int):
+    """A call of the reference walk: cfg.walks_per_scene walks of `steps` steps from
+    random reachable cells of the scene of `inputs` (`_reference_inputs`), with cfg's
+    agent and policy."""
+    arrays, noise_data = inputs["arrays"], inputs["noise"]
+    reach_iy, reach_ix = inputs["reach"]
+    n = cfg.walks_per_scene
     rng = np.random.default_rng(seed)
     sel = rng.integers(0, len(reach_iy), n)
-    c, o = float(scene.cell), np.asarray(scene.origin, np.float64)
+    c, o = arrays["cell"], arrays["origin"]
     starts = np.stack([o[0] + (reach_ix[sel] + 0.5) * c, o[1] + (reach_iy[sel] + 0.5) * c,
                        rng.uniform(-np.pi, np.pi, n)], 1)
     a = cfg.agent
