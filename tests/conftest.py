@@ -11,17 +11,48 @@ never rerun.
 The suite compiles far more than it runs (tiny shapes, many distinct programs): XLA's
 backend optimisation level 0 and no expensive LLVM passes halve the compile time of a
 tiny train step (10.4 -> 4.9 s on this project's 2-core Xeon) and cut a cold suite from
-766 to 593 s (545-565 s once the tiny runs of several modules shared one train step). Tests that compare two processes bitwise pass these flags on to the child
-(results may differ in the last bit between optimisation levels, never between runs)."""
+766 to 593 s (545-565 s once the tiny runs of several modules shared one train step).
+XLA's older (non-MLIR) CPU fusion emitters halve it again (7.8-8.2 -> 3.7-4.0 s on the
+2-core AMD EPYC, the step itself as fast) and cut a cold suite there from 998 to 674 s;
+that flag is used only where this jaxlib knows it (an unknown XLA flag aborts the
+process), asked once per jaxlib version of a child process and remembered in .cache/.
+Tests that compare two processes bitwise pass these flags on to the child (results may
+differ in the last bit between optimisation levels, never between runs)."""
+import importlib.metadata
+import json
 import os
+import subprocess
+import sys
+
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _xla_knows(flag: str) -> bool:
+    """Whether this jaxlib's XLA accepts `flag` (a child process starts JAX with it)."""
+    f = os.path.join(_ROOT, ".cache", f"xla_flags-{importlib.metadata.version('jaxlib')}.json")
+    known = json.load(open(f)) if os.path.isfile(f) else {}
+    if flag not in known:
+        env = dict(os.environ, XLA_FLAGS=flag, JAX_PLATFORMS="cpu")
+        r = subprocess.run([sys.executable, "-c", "import jax; jax.numpy.zeros(1).block_until_ready()"],
+                           env=env, capture_output=True, timeout=300)
+        known[flag] = r.returncode == 0
+        os.makedirs(os.path.dirname(f), exist_ok=True)
+        tmp = f"{f}.{os.getpid()}"
+        with open(tmp, "w") as fh:
+            json.dump(known, fh)
+        os.replace(tmp, f)  # concurrent workers write the same answer
+    return known[flag]
+
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 _FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+if _xla_knows("--xla_cpu_use_fusion_emitters=false"):
+    _FAST_COMPILE += " --xla_cpu_use_fusion_emitters=false"
 os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_FAST_COMPILE}".strip()
 
 import jax  # noqa: E402
 
-_CACHE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".cache", "jax")
+_CACHE = os.path.join(_ROOT, ".cache", "jax")
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 

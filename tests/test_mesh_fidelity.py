@@ -120,8 +120,11 @@ def _band_points(home, fc, top, step=0.005):
     seg = np.repeat(np.arange(len(segs)), k)
     u = (np.arange(seg.size) - np.repeat(np.cumsum(k) - k, k)) / (k[seg] - 1)
     pts = segs[seg, 0] + u[:, None] * (segs[seg, 1] - segs[seg, 0])
-    # vertical faces give the same points at every height: keep one per 1 mm
-    _, first = np.unique(np.round(pts / 1e-3).astype(np.int64), axis=0, return_index=True)
+    # vertical faces give the same points at every height: keep one per 1 mm (one int64
+    # key per point, as np.unique over rows sorts ~20x slower)
+    mm = np.round(pts / 1e-3).astype(np.int64)
+    mm -= mm.min(axis=0)
+    _, first = np.unique(mm[:, 0] * (mm[:, 1].max() + 1) + mm[:, 1], return_index=True)
     return pts[first]
 
 
@@ -161,14 +164,15 @@ def _walk_poses(tmp_path, scenes: dict) -> np.ndarray:
     return np.load(tmp_path / "poses.npy")
 
 
-def clearances(names, scenes: dict, tmp_path) -> dict:
-    """{name: (10^5,) distance (m) of each walk pose to the original geometry's band}."""
+def clearances(names, scenes: dict, tmp_path, near: float = 0.5) -> dict:
+    """{name: (10^5,) distance (m) of each walk pose to the original geometry's band},
+    exact up to `near` m (inf beyond: a k-d tree search bounded there runs ~10x faster)."""
     pose = _walk_poses(tmp_path, {n: scenes[n] for n in names})
     out = {}
     for i, name in enumerate(names):
         scene = scenes[name]
         tree = cKDTree(_band_points(HOMES[name], float(scene.floor_clearance), BODY))  # corpus
-        out[name] = tree.query(pose[i].reshape(-1, 3)[:, :2])[0]
+        out[name] = tree.query(pose[i].reshape(-1, 3)[:, :2], distance_upper_bound=near)[0]
     return out
 
 
