@@ -118,8 +118,10 @@ def init_state(config: TrainConfig, key: jax.Array) -> TrainState:
     return _init(config, key)
 
 
+@cached
 def abstract_state(config: TrainConfig) -> TrainState:
-    """Shapes and dtypes of `init_state` without computing it (for restoring)."""
+    """Shapes and dtypes of `init_state` without computing it (for restoring); memoised,
+    as tracing the model's init takes ~0.5 s and every load of a run needs it."""
     return jax.eval_shape(lambda k: _init(config, k), jax.random.key(0))
 
 
