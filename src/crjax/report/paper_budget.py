@@ -44,19 +44,33 @@ def budget_dirs(out: Path, main_steps: int, budgets) -> dict[int, Path]:
     return {n: out / "runs" / ("cls" if n == main_steps else f"budget_{n}") for n in budgets}
 
 
+PROBE_FRAMES, PROBE_GRID = 64, 32
+"""The learning-curve probe's val frames and grid (`val_probe`'s defaults), or the
+suite's own evaluation frames and grid where those are smaller (the tiny scale), so a
+smoke run probes no more than it evaluates and shares the evaluation's compiled
+functions."""
+
+
+def suite_probe(cfg, data_dir: Path, frames: int, grid: int):
+    """The learning-curve probe of a suite run (`val_probe`, `PROBE_FRAMES`)."""
+    from crjax.evaluate.run import val_probe
+
+    return val_probe(cfg, data_dir, frames=min(frames, PROBE_FRAMES), grid=min(grid, PROBE_GRID))
+
+
 def trained_result(wd: Path, cfg, data_dir: Path, frames: int, grid: int, progress: bool,
                    say, what: str, test_dir: Path | None = None) -> dict:
     """Train (or resume, with the learning-curve probe) the run `cfg` on `data_dir` in
     `wd` unless it is finished, then its result on the test split of `test_dir`
     (default `data_dir`): the kept evaluation if it was made under the current rules on
     these frames and grid, else a new one. `what` is said before training."""
-    from crjax.evaluate.run import current_result, evaluate_run, val_probe
+    from crjax.evaluate.run import current_result, evaluate_run
     from crjax.train import train_and_evaluate
 
     if not (wd / "final.json").is_file():
         say(what)
         train_and_evaluate(cfg, data_dir, wd, progress=progress,
-                           probe=val_probe(cfg, data_dir))
+                           probe=suite_probe(cfg, data_dir, frames, grid))
     f = wd / "eval" / "test_metrics.json"
     old = json.loads(f.read_text()) if f.is_file() else None
     if old and current_result(old, frames, grid):

@@ -56,7 +56,8 @@ def stage_stats(out: Path, data: dict, frames: int, progress: bool) -> dict:
 def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
                progress: bool, timing: dict, save_timing) -> dict:
     """Train (or resume) and evaluate each run in turn, so partial results accumulate."""
-    from crjax.evaluate.run import current_result, evaluate_run, val_probe
+    from crjax.evaluate.run import current_result, evaluate_run
+    from crjax.report.paper_budget import suite_probe
     from crjax.train import train_and_evaluate
 
     res = {}
@@ -67,7 +68,7 @@ def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
             t0 = time.perf_counter()
             cfg = load_config(r, scale)
             train_and_evaluate(cfg, data[r.data], wd, progress=progress,
-                               probe=val_probe(cfg, data[r.data]))
+                               probe=suite_probe(cfg, data[r.data], frames, grid))
             timing[f"train {r.name}"] = timing.get(f"train {r.name}", 0.0) + time.perf_counter() - t0
             save_timing()
         f = wd / "eval" / "test_metrics.json"
