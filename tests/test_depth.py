@@ -45,7 +45,7 @@ def test_depth_l1_hand_worked():
 def test_fresh_model_predicts_its_prior_depth_at_image_size():
     cfg = ModelConfig(**MODEL)
     v = init_params(cfg, jax.random.key(0))
-    out = make_model(cfg).apply(v, jnp.zeros((2, 64, 64, 3), jnp.uint8))
+    out = jax.jit(make_model(cfg).apply)(v, jnp.zeros((2, 64, 64, 3), jnp.uint8))
     assert out["log_depth"].shape == (2, 64, 64)
     np.testing.assert_allclose(np.asarray(out["log_depth"]), math.log(3.0), rtol=1e-6)
 
@@ -72,11 +72,13 @@ def test_depth_decode_of_true_depth_is_the_simulated_depthmap(data_dir):
     data = load_split_data(data_dir, "test")
     fr = eval_frames(data.shape, 3, 0, "test")
     rc = cfg.replay_config()
+    baseline = jax.jit(lambda scene, pose: depthmap_frame(scene, pose, cfg.camera, rc, 16))
+    decode = jax.jit(lambda depth: depth_decode(cfg, depth, 16, 1e-3))  # one program each
     for f in fr:
         scene, pose = index_scene(data.scenes, int(f[0])), data.pose[f[0], f[1], f[2]]
-        want = depthmap_frame(scene, pose, cfg.camera, rc, 16)
+        want = baseline(scene, pose)
         depth = render(scene, pose, cfg.camera).depth
-        free, df = depth_decode(cfg, depth[None], 16, 1e-3)
+        free, df = decode(depth[None])
         np.testing.assert_array_equal(np.asarray(free[0]), np.asarray(want["free"]))
         np.testing.assert_allclose(np.asarray(df[0]), np.asarray(want["df"]), atol=1e-6)
 

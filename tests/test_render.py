@@ -355,3 +355,19 @@ def test_one_renderer_cache(scenes):
     np.testing.assert_array_equal(np.asarray(depth), np.asarray(full.depth))
     one = jitted_renderer(cam)(s, poses[1])
     np.testing.assert_array_equal(np.asarray(one.depth), np.asarray(full.depth[1]))
+
+
+def test_renderer_first_made_inside_a_jit_holds_no_tracer(scenes):
+    """A camera's renderer made first inside someone's jit (its constants would be
+    tracers of that trace) still renders afterwards, outside it, as a fresh one does."""
+    from crjax.render import cached_renderer
+
+    cam = CameraConfig(width=32, height=40, hfov_deg=77.0)  # no other test's camera
+    s = scenes["walls"]
+    pose = jnp.asarray(_poses(s, 1, np.random.default_rng(3))[0])
+    inside = jax.jit(lambda scene, p: cached_renderer(cam)(scene, p).depth)(s, pose)
+    after = render(s, pose, cam).depth  # raised UnexpectedTracerError before the fix
+    # one program and another may round the last bit differently
+    np.testing.assert_allclose(np.asarray(after), np.asarray(inside), rtol=1e-6)
+    fresh = jax.jit(make_renderer(cam))(s, pose).depth
+    np.testing.assert_array_equal(np.asarray(after), np.asarray(fresh))

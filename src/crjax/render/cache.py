@@ -22,7 +22,10 @@ from .renderer import RenderOutput, make_renderer
 
 @functools.lru_cache(maxsize=16)
 def _renderer(camera: CameraConfig, march_cells: int | None):
-    return make_renderer(camera, march_cells=march_cells)
+    # its constant arrays are computed now even when the first call comes from inside a
+    # trace (a user's jit of `depthmap_frame`), so the cache never holds a tracer
+    with jax.ensure_compile_time_eval():
+        return make_renderer(camera, march_cells=march_cells)
 
 
 def cached_renderer(camera: CameraConfig, march_cells: int | None = None):
