@@ -51,7 +51,7 @@ def test_depthmap_marks_visible_floor_free_and_matches_gt_df(wall_scene, res):
     cam = _camera(res)
     grid = eval_grid(N, RC)
     out = render(wall_scene, POSE, cam)
-    tg = frame_targets(wall_scene, POSE, cam, grid, depth_image=out.depth)
+    tg = jax.jit(frame_targets, static_argnums=(2,))(wall_scene, POSE, cam, grid, out.depth)
     r = jax.jit(lambda d, p, z: depthmap_free(d, cam, p, z, cell=CELL))(
         out.depth, tg["pixel"], tg["depth"])
     g = np.asarray(grid)
@@ -152,8 +152,9 @@ def test_config_and_batch_target_is_ground_truth(room_walks):
     assert batch["mask"].all()
     grid = supervised_grid(cfg)
     scene = jax.tree.map(lambda x: x[0], room_walks.scenes)
+    targets = jax.jit(frame_targets, static_argnums=(2,))  # one program, not op by op
     for b, (s, n, i) in enumerate(np.asarray(batch["frame"])):
-        tg = frame_targets(scene, room_walks.pose[s, n, i], cfg.camera, grid)
+        tg = targets(scene, room_walks.pose[s, n, i], cfg.camera, grid)
         np.testing.assert_array_equal(np.asarray(batch["free"][b]), np.asarray(tg["gt_free"]))
         np.testing.assert_array_equal(np.asarray(batch["target"][b]),
                                       1.0 - np.asarray(tg["gt_free"], np.float32))

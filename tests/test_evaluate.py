@@ -267,7 +267,8 @@ def test_frame_targets_distance_free_and_occlusion(cam):
     pose = jnp.asarray([0.5, 3.0, 0.0], jnp.float32)            # facing +x, the wall 3.5 m ahead
     out = render(scene, pose, cam)
     g = eval_grid(64, rp.ReplayConfig(square_near=NEAR[cam]))
-    tg = jax.jit(frame_targets, static_argnums=(2,))(scene, pose, cam, g, out.depth)
+    targets = jax.jit(frame_targets, static_argnums=(2,))  # one program, not op by op
+    tg = targets(scene, pose, cam, g, out.depth)
     assert {k: v.shape for k, v in tg.items()} == {
         "world_xy": (64, 64, 2), "pixel": (64, 64, 2), "depth": (64, 64), "covered": (64, 64),
         "gt_distance": (64, 64), "gt_free": (64, 64), "occluded": (64, 64)}
@@ -288,7 +289,7 @@ def test_frame_targets_distance_free_and_occlusion(cam):
     # a few points by hand (custom points work too)
     # ground frame (forward, left): world x = 0.5 + forward, y = 3 + left
     pts = jnp.asarray([[2.0, 0.0], [3.0, 0.0], [3.4, 0.0], [3.55, 0.0], [4.4, 0.5]], jnp.float32)
-    tp = frame_targets(scene, pose, cam, pts)
+    tp = targets(scene, pose, cam, pts)
     np.testing.assert_allclose(tp["world_xy"][-1], [4.9, 3.5], atol=1e-6)
     np.testing.assert_allclose(tp["gt_distance"], [1.32, 0.32, 0.0, 0.0, 0.62], atol=1e-4)
     np.testing.assert_array_equal(tp["gt_free"], [True, True, False, False, True])
