@@ -13,9 +13,12 @@ backend optimisation level 0 and no expensive LLVM passes halve the compile time
 tiny train step (10.4 -> 4.9 s on this project's 2-core Xeon) and cut a cold suite from
 766 to 593 s (545-565 s once the tiny runs of several modules shared one train step).
 XLA's older (non-MLIR) CPU fusion emitters halve it again (7.8-8.2 -> 3.7-4.0 s on the
-2-core AMD EPYC, the step itself as fast) and cut a cold suite there from 998 to 674 s;
-that flag is used only where this jaxlib knows it (an unknown XLA flag aborts the
-process), asked once per jaxlib version of a child process and remembered in .cache/.
+2-core AMD EPYC, the step itself as fast) and cut a cold suite there from 998-1018 to 656-657 s;
+and single-threaded Eigen kernels (each of the two workers on its own core, not
+both spreading over both) cut it further to 603 s (user CPU 1230 -> 1087 s). Each
+of these two flags is used only where this jaxlib knows it (an unknown XLA flag aborts
+the process), asked once per jaxlib version of a child process and remembered in
+.cache/.
 Tests that compare two processes bitwise pass these flags on to the child (results may
 differ in the last bit between optimisation levels, never between runs)."""
 import importlib.metadata
@@ -46,8 +49,9 @@ def _xla_knows(flag: str) -> bool:
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 _FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
-if _xla_knows("--xla_cpu_use_fusion_emitters=false"):
-    _FAST_COMPILE += " --xla_cpu_use_fusion_emitters=false"
+for _flag in ("--xla_cpu_use_fusion_emitters=false", "--xla_cpu_multi_thread_eigen=false"):
+    if _xla_knows(_flag):
+        _FAST_COMPILE += f" {_flag}"
 os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_FAST_COMPILE}".strip()
 
 import jax  # noqa: E402
@@ -57,7 +61,7 @@ jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 _FIRST = ("tests/test_paper.py::test_tiny_paper_suite_runs_end_to_end_and_resumes",)
-"""The longest test (about a third of a cold run's wall time on one worker): started
+"""The longest test (about 190 s of a cold run's 600 s on one worker): started
 first, so that the other pytest-xdist worker runs the rest of the suite beside it instead
 of idling while it finishes last."""
 
