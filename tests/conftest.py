@@ -33,11 +33,15 @@ _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def _xla_knows(flag: str) -> bool:
     """Whether this jaxlib's XLA accepts `flag` (a child process starts JAX with it)."""
     f = os.path.join(_ROOT, ".cache", f"xla_flags-{importlib.metadata.version('jaxlib')}.json")
-    known = json.load(open(f)) if os.path.isfile(f) else {}
+    known = {}
+    if os.path.isfile(f):
+        with open(f) as fh:
+            known = json.load(fh)
     if flag not in known:
         env = dict(os.environ, XLA_FLAGS=flag, JAX_PLATFORMS="cpu")
-        r = subprocess.run([sys.executable, "-c", "import jax; jax.numpy.zeros(1).block_until_ready()"],
-                           env=env, capture_output=True, timeout=300)
+        start = "import jax; jax.numpy.zeros(1).block_until_ready()"
+        r = subprocess.run([sys.executable, "-c", start], env=env, capture_output=True,
+                           timeout=300)
         known[flag] = r.returncode == 0
         os.makedirs(os.path.dirname(f), exist_ok=True)
         tmp = f"{f}.{os.getpid()}"
