@@ -227,3 +227,13 @@ def test_sharded_over_two_host_devices_gives_the_same_walks(scenes, tmp_path):
     subprocess.run([sys.executable, "-c", script], check=True, env=env, timeout=300)
     here = walk.rollout(jax.random.key(3), scenes, WalkConfig(steps=64, walks_per_scene=128))
     assert np.array_equal(np.load(tmp_path / "pose.npy"), np.asarray(here.pose))
+
+
+def test_first_rollout_of_a_config_inside_a_jit_holds_no_tracer():
+    """A config's walk parameters made first inside a user's jit (its constants would be
+    tracers of that trace) still serve the next rollout, outside it, unchanged."""
+    scene = make_scene(room_scene_arrays())
+    cfg = WalkConfig(steps=5, walks_per_scene=3, agent=AgentConfig(radius=0.171))  # no other test's
+    inside = jax.jit(lambda k: walk.rollout(k, scene, cfg).pose)(jax.random.key(0))
+    after = walk.rollout(jax.random.key(0), scene, cfg).pose  # raised UnexpectedTracerError
+    np.testing.assert_allclose(np.asarray(after), np.asarray(inside), atol=1e-5)

@@ -230,7 +230,10 @@ def _local_mesh():
 
 @functools.lru_cache(maxsize=32)
 def _default_params(config: WalkConfig) -> WalkParams:
-    return walk_params(config)
+    # computed now even when the first rollout of `config` is traced by a user's jit, so
+    # the cache never holds a tracer (as `render.cache` does for its renderers)
+    with jax.ensure_compile_time_eval():
+        return walk_params(config)
 
 
 @functools.lru_cache(maxsize=32)
