@@ -81,7 +81,8 @@ from .score import Totals, binary_decode, depth_decode, ego_score_fn, score_fn, 
 from .tables import format_table
 
 __all__ = [
-    "evaluate_run", "current_result", "val_probe", "SUPERVISED_METHOD",
+    "evaluate_run", "current_result", "val_probe", "PROBE_FRAMES", "PROBE_GRID",
+    "SUPERVISED_METHOD",
     "PREDICTED_DEPTH_METHOD",
     # at home in the modules of the steps (module docstring)
     "CALIBRATION_VERSION", "CHANCE_FRAMES", "DEPTH_REL_TOLS", "DF_THRESHOLDS",
@@ -258,8 +259,12 @@ def current_result(res: dict, frames: int | None = None, grid: int | None = None
             and "zero_abs_err" in (res.get("per_frame") or {}))
 
 
-def val_probe(config, data_dir, *, frames: int = 64, grid: int = 32, headings: int = 32,
-              seed: int = 0) -> Callable:
+PROBE_FRAMES, PROBE_GRID = 64, 32
+"""`val_probe`'s default val frames and evaluation grid."""
+
+
+def val_probe(config, data_dir, *, frames: int = PROBE_FRAMES, grid: int = PROBE_GRID,
+              headings: int = 32, seed: int = 0) -> Callable:
     """A learning-curve probe for `train.train_and_evaluate(..., probe=...)`: fn(state) ->
     {"df_mae", "df_zero_mae"} (+ "iou" for grid models) of the model in `state` on a
     fixed set of `frames` val frames (`eval_frames(..., seed, "val")`), decoded on a

@@ -44,16 +44,12 @@ def budget_dirs(out: Path, main_steps: int, budgets) -> dict[int, Path]:
     return {n: out / "runs" / ("cls" if n == main_steps else f"budget_{n}") for n in budgets}
 
 
-PROBE_FRAMES, PROBE_GRID = 64, 32
-"""The learning-curve probe's val frames and grid (`val_probe`'s defaults), or the
-suite's own evaluation frames and grid where those are smaller (the tiny scale), so a
-smoke run probes no more than it evaluates and shares the evaluation's compiled
-functions."""
-
-
 def suite_probe(cfg, data_dir: Path, frames: int, grid: int):
-    """The learning-curve probe of a suite run (`val_probe`, `PROBE_FRAMES`)."""
-    from crjax.evaluate.run import val_probe
+    """The learning-curve probe of a suite run: `val_probe` on its default val frames and
+    grid, or on the suite's own evaluation frames and grid where those are smaller (the
+    tiny scale), so a smoke run probes no more than it evaluates and shares the
+    evaluation's compiled functions."""
+    from crjax.evaluate.run import PROBE_FRAMES, PROBE_GRID, val_probe
 
     return val_probe(cfg, data_dir, frames=min(frames, PROBE_FRAMES), grid=min(grid, PROBE_GRID))
 
