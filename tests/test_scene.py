@@ -24,6 +24,32 @@ def test_lattice_edt_matches_scipy():
     np.testing.assert_allclose(ours, ref, atol=1e-5)
 
 
+def test_host_transform_is_the_device_transform_bit_for_bit():
+    """make_scene's host transform (scipy's nearest points) equals the compiled one on
+    random masks (empty, sparse, dense; clipped and not) and on a scene's vertices, and
+    both match scipy's distances."""
+    from crjax.scene.core import host_lattice_edt
+
+    rng = np.random.default_rng(1)
+    masks = [rng.random((61, 83)) < f for f in (0.0, 0.002, 0.05, 0.5)]
+    masks.append(obstacle_vertices(room_scene_arrays() > 0.05))
+    for mask in masks:
+        for spacing, max_dist in ((0.025, 4.0), (0.1, 0.35), (0.025, 10.0)):
+            host = host_lattice_edt(mask, spacing, max_dist)
+            dev = np.asarray(lattice_edt(mask, spacing, max_dist))
+            assert host.dtype == dev.dtype == np.float32
+            np.testing.assert_array_equal(host.view(np.uint32), dev.view(np.uint32))
+            if mask.any():
+                ref = np.minimum(ndimage.distance_transform_edt(~mask, sampling=spacing),
+                                 max_dist)
+                np.testing.assert_allclose(host, ref, atol=1e-5)
+            else:
+                assert np.all(host == np.float32(max_dist))
+    s = make_scene(room_scene_arrays(), cell=0.05)
+    np.testing.assert_array_equal(np.asarray(s.obstacle_dist), np.asarray(lattice_edt(
+        obstacle_vertices(room_scene_arrays() > 0.05), 0.025, 4.0)))
+
+
 def test_distance_function_matches_scipy_and_brute_force():
     h = room_scene_arrays()
     s = make_scene(h, cell=0.05)

@@ -12,8 +12,9 @@ Euclidean distance (m) from each vertex of the half-cell lattice to the nearest 
 any obstacle cell (a cell taller than `floor_clearance`). Because obstacle cells are
 lattice-aligned squares, the nearest point of an obstacle to a half-lattice vertex is
 itself a half-lattice vertex, so this distance is an exact Euclidean distance transform of
-the lattice's obstacle vertices (computed here by our own separable transform; the tests
-compare it with scipy). Half-lattice vertex (a, b) lies at
+the lattice's obstacle vertices (`make_scene` computes it on the host from scipy's
+nearest points, `lattice_edt` inside compiled code by our own separable transform; the
+tests compare both with scipy's distances and with each other, bit for bit). Half-lattice vertex (a, b) lies at
 (origin_x + b * cell / 2, origin_y + a * cell / 2); cell centres are the odd vertices.
 """
 from __future__ import annotations
@@ -121,6 +122,30 @@ def lattice_edt(mask: np.ndarray | jax.Array, spacing: float, max_dist: float) -
     return _edt_jit(jnp.asarray(mask, bool), float(spacing), float(max_dist))
 
 
+def host_lattice_edt(mask: np.ndarray, spacing: float, max_dist: float) -> np.ndarray:
+    """`lattice_edt` on the host, bit for bit: (A, B) float32.
+
+    scipy's exact transform names each lattice point's nearest True point; their
+    squared distance in lattice units is an integer (exact in float32), rooted and
+    scaled in float32 as the device transform does, with its cap: points farther than
+    `max_dist` get `max_dist`. `make_scene` uses it (one scipy call instead of a
+    compiled loop, 25-40x faster on the suite's scenes at XLA's optimisation level 0);
+    the device transform stays for batches of masks inside compiled code."""
+    from scipy import ndimage
+
+    mask = np.asarray(mask, bool)
+    kmax = int(np.ceil(max_dist / spacing)) + 1
+    if not mask.any():
+        d2 = np.full(mask.shape, kmax * kmax, np.int64)
+    else:
+        near = ndimage.distance_transform_edt(~mask, return_distances=False,
+                                              return_indices=True)
+        rows, cols = np.indices(mask.shape)
+        d2 = np.minimum((near[0] - rows) ** 2 + (near[1] - cols) ** 2, kmax * kmax)
+    d = np.sqrt(d2.astype(np.float32)) * np.float32(spacing)
+    return np.minimum(d, np.float32(max_dist))
+
+
 def obstacle_vertices(obstacle: np.ndarray) -> np.ndarray:
     """(2H+1, 2W+1) bool: half-lattice vertices that touch an obstacle cell."""
     h, w = obstacle.shape
@@ -196,7 +221,7 @@ def make_scene(
     height[border] = ceiling  # full height, so no ray leaves the grid over low border cells
 
     obstacle = height > floor_clearance
-    dist = np.asarray(lattice_edt(obstacle_vertices(obstacle), cell / 2.0, max_dist))
+    dist = host_lattice_edt(obstacle_vertices(obstacle), cell / 2.0, max_dist)
     nav = dist[1::2, 1::2] >= agent_radius
     reach = _largest_component(nav)
     if require_start and not reach.any():
