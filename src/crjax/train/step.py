@@ -7,6 +7,10 @@
 `batch` is a dict of arrays (see `crjax.train.data`): remote batches carry floor points
 (pixel, heading, depth, label, collided, mask), egocentric ones a next action per frame,
 supervised ones a dense floorplan target and mask per frame.
+The compiled steps are built from the fields `STEP_FIELDS` alone (`step_config`); the
+learning-rate schedule is an operand, so runs that differ in schedule, length, seed or
+bookkeeping share one compilation (and compute what a program of their own would, bit
+for bit).
 The step logs the loss and the l2 norms of gradients, parameters and updates; the loop
 stops with a clear error when any of them is non-finite.
 
@@ -21,6 +25,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from flax import struct
 
@@ -30,29 +35,58 @@ from .config import TrainConfig
 
 
 # ------------------------------------------------------------------ schedule
+def schedule_params(config: TrainConfig) -> np.ndarray:
+    """The schedule of `config` as the (7,) float32 operand of the compiled steps:
+    lr_init, half the rise, lr_end, half the fall, the warmup step and the lengths of
+    the rise and the fall (at least 1). The halves are computed in Python floats, as
+    the schedule always was, so a step given them computes the same lr bit for bit."""
+    total, warm = config.steps, max(config.warmup_steps, 0)
+    a, b, c = config.lr_init, config.lr_peak, config.lr_end
+    return np.array([a, (b - a) * 0.5, c, (b - c) * 0.5, warm, max(warm, 1),
+                     max(total - warm, 1)], np.float32)
+
+
+def _lr(step, p):
+    """lr at `step` of the schedule `p` (`schedule_params`; traced or constant)."""
+    a, rise_half, c, fall_half, warm, rise_len, fall_len = (p[i] for i in range(7))
+    s = jnp.asarray(step, jnp.float32)
+    up = jnp.clip(s / rise_len, 0.0, 1.0)
+    down = jnp.clip((s - warm) / fall_len, 0.0, 1.0)
+    rise = a + rise_half * (1.0 - jnp.cos(jnp.pi * up))
+    fall = c + fall_half * (1.0 + jnp.cos(jnp.pi * down))
+    return jnp.where(s < warm, rise, fall)
+
+
 def schedule(config: TrainConfig):
     """lr(step): `lr_init` rising along a half cosine to `lr_peak` at `warmup_frac` of
     training, then a half cosine down to `lr_end` at the last step (the paper: 2e-5,
     2e-4 at 30 %, 1e-5)."""
-    total = config.steps
-    warm = max(config.warmup_steps, 0)
-    a, b, c = config.lr_init, config.lr_peak, config.lr_end
+    p = jnp.asarray(schedule_params(config))
+    return lambda step: _lr(step, p)
 
-    def lr(step):
-        s = jnp.asarray(step, jnp.float32)
-        up = jnp.clip(s / max(warm, 1), 0.0, 1.0)
-        down = jnp.clip((s - warm) / max(total - warm, 1), 0.0, 1.0)
-        rise = a + (b - a) * 0.5 * (1.0 - jnp.cos(jnp.pi * up))
-        fall = c + (b - c) * 0.5 * (1.0 + jnp.cos(jnp.pi * down))
-        return jnp.where(s < warm, rise, fall)
 
-    return lr
+def _adam(grad_clip: float, lr) -> optax.GradientTransformation:
+    parts = [optax.clip_by_global_norm(grad_clip)] if grad_clip > 0 else []
+    return optax.chain(*parts, optax.adam(lr))
 
 
 def optimizer(config: TrainConfig) -> optax.GradientTransformation:
     """Adam with `schedule(config)`, after an optional global-norm clip."""
-    parts = [optax.clip_by_global_norm(config.grad_clip)] if config.grad_clip > 0 else []
-    return optax.chain(*parts, optax.adam(schedule(config)))
+    return _adam(config.grad_clip, schedule(config))
+
+
+STEP_FIELDS = ("task", "loss", "model", "camera", "grad_clip")
+"""The `TrainConfig` fields the compiled train and eval steps are built from; the
+schedule enters them as an operand (`schedule_params`), the batch by its shapes."""
+
+
+def step_config(config: TrainConfig) -> TrainConfig:
+    """`config` with every field but `STEP_FIELDS` at its default: the key of the
+    compiled steps, so runs that differ only in their schedule, seed, length,
+    bookkeeping or batch share one compilation. A field the steps start to read must be
+    added to `STEP_FIELDS` (`test_train` checks that the steps of configs differing in
+    every other field agree with steps built for each alone)."""
+    return TrainConfig(**{f: getattr(config, f) for f in STEP_FIELDS})
 
 
 # ------------------------------------------------------------------ state
@@ -118,10 +152,15 @@ def init_state(config: TrainConfig, key: jax.Array) -> TrainState:
     return _init(config, key)
 
 
-@cached
 def abstract_state(config: TrainConfig) -> TrainState:
-    """Shapes and dtypes of `init_state` without computing it (for restoring); memoised,
-    as tracing the model's init takes ~0.5 s and every load of a run needs it."""
+    """Shapes and dtypes of `init_state` without computing it (for restoring); memoised
+    on `step_config`, as tracing the model's init takes ~0.5 s and every load of a run
+    needs it."""
+    return _abstract_state(step_config(config))
+
+
+@cached
+def _abstract_state(config: TrainConfig) -> TrainState:
     return jax.eval_shape(lambda k: _init(config, k), jax.random.key(0))
 
 
@@ -172,15 +211,27 @@ def _norm(tree) -> jax.Array:
 
 @cached
 def make_train_step(config: TrainConfig):
-    """`train_step(state, batch) -> (state, metrics)`, jitted with the state donated.
+    """`train_step(state, batch) -> (state, metrics)`: the compiled `train_program` of
+    `step_config(config)`, given this config's `schedule_params`.
 
     metrics: loss, count (valid samples), lr, grad_norm, param_norm, update_norm (all
     () float32)."""
-    model = make_model(config.model_config())
-    tx = optimizer(config)
-    lr_fn = schedule(config)
+    program = train_program(step_config(config))
+    sched = jnp.asarray(schedule_params(config))
 
     def train_step(state: TrainState, batch: dict):
+        return program(state, batch, sched)
+
+    return train_step
+
+
+@cached
+def train_program(config: TrainConfig):
+    """The jitted `(state, batch, schedule_params) -> (state, metrics)` of a
+    `step_config`, the state donated. One compilation per step config and batch shapes."""
+    model = make_model(config.model_config())
+
+    def train_step(state: TrainState, batch: dict, sched: jax.Array):
         def loss_fn(params):
             variables = {"params": params}
             if state.batch_stats:
@@ -189,11 +240,12 @@ def make_train_step(config: TrainConfig):
             loss, count = task_loss(config, out, batch)
             return loss, (count, new_bs)
 
+        tx = _adam(config.grad_clip, lambda count: _lr(count, sched))
         (loss, (count, new_bs)), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
         updates, opt_state = tx.update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, updates)
         metrics = {"loss": loss, "count": count.astype(jnp.float32),
-                   "lr": lr_fn(state.step), "grad_norm": _norm(grads),
+                   "lr": _lr(state.step, sched), "grad_norm": _norm(grads),
                    "param_norm": _norm(params), "update_norm": _norm(updates)}
         new = TrainState(step=state.step + 1, params=params,
                          batch_stats=new_bs if new_bs is not None else state.batch_stats,
@@ -203,12 +255,17 @@ def make_train_step(config: TrainConfig):
     return jax.jit(train_step, donate_argnums=0)
 
 
-@cached
 def make_eval_step(config: TrainConfig):
     """`eval_step(state, batch) -> dict(loss_sum, count, nll_sum, prior_nll_sum)`:
     sums over the valid samples of `batch` (no augmentation, no state change).
     `batch["prior_logp"]` ((K,) log label frequencies) gives the prior's NLL on the
-    same samples (classification only; the supervised task gives the loss alone)."""
+    same samples (classification only; the supervised task gives the loss alone).
+    Compiled once per `step_config`."""
+    return _eval_step(step_config(config))
+
+
+@cached
+def _eval_step(config: TrainConfig):
     model = make_model(config.model_config())
 
     @jax.jit
