@@ -192,7 +192,7 @@ def test_runs_differing_outside_the_step_fields_share_one_compiled_step(walks):
     from crjax.train.step import make_eval_step, schedule_params, step_config, train_program
 
     a = tiny()
-    b = tiny(steps=40, lr_init=1e-3, lr_peak=5e-3, lr_end=1e-4, warmup_frac=0.25, seed=3,
+    b = tiny(steps=8, lr_init=1e-3, lr_peak=5e-3, lr_end=1e-4, warmup_frac=0.25, seed=3,
              checkpoint_every=7, keep_checkpoints=3, log_every=5, eval_every=9, val_frames=8,
              flip=False, shift_frac=0.0, jitter_m=0.0)
     assert step_config(a) == step_config(b) and make_eval_step(a) is make_eval_step(b)
@@ -201,12 +201,12 @@ def test_runs_differing_outside_the_step_fields_share_one_compiled_step(walks):
     sched = jax.numpy.asarray(schedule_params(b))
     s1 = init_state(b, jax.random.key(0))
     s2 = jax.tree.map(jax.numpy.copy, s1)  # each program donates its own copy
-    for k in range(12):
+    for k in range(4):
         s1, m1 = shared(s1, batch)
         s2, m2 = alone(s2, batch, sched)
-        # the paper's schedule, by hand: a half cosine up over 10 steps, down over 30
-        up, down = min(k / 10, 1.0), min(max(k - 10, 0) / 30, 1.0)
-        want = (1e-3 + (5e-3 - 1e-3) * (1 - np.cos(np.pi * up)) / 2 if k < 10
+        # the paper's schedule, by hand: a half cosine up over 2 steps, down over 6
+        up, down = k / 2, max(k - 2, 0) / 6
+        want = (1e-3 + (5e-3 - 1e-3) * (1 - np.cos(np.pi * up)) / 2 if k < 2
                 else 1e-4 + (5e-3 - 1e-4) * (1 + np.cos(np.pi * down)) / 2)
         assert float(m1["lr"]) == pytest.approx(want, rel=1e-6)
     for x, y in zip(jax.tree.leaves((s1, m1)), jax.tree.leaves((s2, m2)), strict=True):
@@ -393,8 +393,9 @@ leaves = lambda state: [np.asarray(x) for x in jax.tree.leaves(jax.device_get(st
 part = train_and_evaluate(cfg, data, out / "two", progress=False, stop_after=3)
 np.savez(out / "saved.npz", *leaves(part["state"]))
 shutil.copytree(out / "two", out / "resumed")
-for name in ("resumed", "full"):
-    run = train_and_evaluate(cfg, data, out / name, progress=False, tensorboard=False)
+for name in ("resumed", "full"):  # stop_after: the parameters, not the final evaluation
+    run = train_and_evaluate(cfg, data, out / name, progress=False, tensorboard=False,
+                             stop_after=cfg.steps)
     np.savez(out / f"{name}.npz", *leaves(run["state"].params))
 """
 
@@ -434,7 +435,8 @@ def test_checkpoint_from_two_devices_resumes_on_one(data_dir, tmp_path):
     mngr.close()
     for x, y in zip(_npz_leaves(tmp_path / "saved.npz"), jax.tree.leaves(restored), strict=True):
         np.testing.assert_array_equal(x, np.asarray(y))  # step, params and optimiser state
-    out = train_and_evaluate(cfg, data_dir, wd, progress=False, tensorboard=False)
+    out = train_and_evaluate(cfg, data_dir, wd, progress=False, tensorboard=False,
+                             stop_after=cfg.steps)
     assert int(out["state"].step) == cfg.steps
     # steps 4-6 on 1 device: its unsharded batch reductions differ from the 2 devices' in
     # the last bits (6e-8 measured), while those 3 steps move the parameters by 3e-4
