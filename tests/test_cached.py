@@ -39,3 +39,38 @@ def test_cached_keys_other_arguments_by_value():
     assert build(CameraConfig(), 4) is f and len(calls) == 1
     assert build(dataclasses.replace(cam, width=cam.width * 2), 4) is not f
     assert len(calls) == 2
+
+
+def test_cached_on_fields_shares_builds_and_refuses_other_fields():
+    import pytest
+
+    @cached(fields=("task", "model", "batch_frames"))
+    def build(config, read=None):
+        if read:
+            getattr(config, read)
+        return (config.batch_frames, config.model_config().kind)
+
+    a = TrainConfig(batch_frames=8)
+    b = dataclasses.replace(a, steps=10, lr_peak=1e-3, seed=5, log_every=3)
+    assert build(a) is build(b) == (8, "remote")           # differ outside the fields
+    assert build(dataclasses.replace(a, batch_frames=4)) == (4, "remote")
+    with pytest.raises(AttributeError, match="'seed'"):
+        build(a, read="seed")
+    with pytest.raises(AttributeError, match="'replay_config'"):  # needs the replay field
+        build(a, read="replay_config")
+
+    @cached(fields=("task", "steps"))
+    def outer(config):
+        return inner(config)
+
+    @cached(fields=("task",))
+    def inner(config):
+        return config.task
+
+    @cached(fields=("task", "seed"))
+    def wider(config):
+        return config.seed
+
+    assert outer(a) == "remote"                                # a view of a narrower view
+    with pytest.raises(AttributeError, match="'seed'"):
+        cached(fields=("task",))(lambda c: wider(c))(a)        # it cannot widen it

@@ -12,7 +12,7 @@ from crjax.config import ConfigError
 from crjax.train import TrainConfig, TrainError, train_and_evaluate
 from crjax.train.data import load_walk_data, make_batch_fn, step_key
 from crjax.train.loop import CKPT_DIR, METRICS_FILE, StepMetrics
-from crjax.train.step import init_state, make_train_step, schedule, step_config, train_program
+from crjax.train.step import init_state, make_train_step, schedule, train_program
 
 TINY_MODEL = {"base_width": 4, "stage_sizes": [1, 1, 1, 1], "fpn_dim": 8, "mlp": [16, 16]}
 TINY_EGO = {"kind": "egocentric", "base_width": 4, "stage_sizes": [1, 1]}
@@ -189,13 +189,13 @@ def test_runs_differing_outside_the_step_fields_share_one_compiled_step(walks):
     """Configs that differ in everything but the step's own fields (schedule, length,
     seed, bookkeeping) share one compiled train and eval step, and each steps as a
     program built from its whole config would, bit for bit, at its own learning rate."""
-    from crjax.train.step import make_eval_step, schedule_params, step_config, train_program
+    from crjax.train.step import make_eval_step, schedule_params
 
     a = tiny()
     b = tiny(steps=8, lr_init=1e-3, lr_peak=5e-3, lr_end=1e-4, warmup_frac=0.25, seed=3,
              checkpoint_every=7, keep_checkpoints=3, log_every=5, eval_every=9, val_frames=8,
              flip=False, shift_frac=0.0, jitter_m=0.0)
-    assert step_config(a) == step_config(b) and make_eval_step(a) is make_eval_step(b)
+    assert make_eval_step(a) is make_eval_step(b)
     batch = make_batch_fn(a)(walks, step_key(0, 0))
     shared, alone = make_train_step(b), train_program.__wrapped__(b)  # b's full config
     sched = jax.numpy.asarray(schedule_params(b))
@@ -211,7 +211,7 @@ def test_runs_differing_outside_the_step_fields_share_one_compiled_step(walks):
         assert float(m1["lr"]) == pytest.approx(want, rel=1e-6)
     for x, y in zip(jax.tree.leaves((s1, m1)), jax.tree.leaves((s2, m2)), strict=True):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-    assert train_program(step_config(a)) is train_program(step_config(b))
+    assert train_program(a) is train_program(b)
 
 
 @pytest.mark.parametrize("loss", ["classification", "regression_l1"])
@@ -232,7 +232,7 @@ def test_tiny_batch_overfits_and_traces_once(walks):
     batch = make_batch_fn(cfg, train=False)(walks, step_key(0, 0))
     state = init_state(cfg, jax.random.key(0))
     step = make_train_step(cfg)
-    program = train_program(step_config(cfg))
+    program = train_program(cfg)
     state, m = step(state, batch)
     losses, traces = [float(m["loss"])], program._cache_size()
     for _ in range(149):

@@ -48,7 +48,7 @@ import jax.numpy as jnp
 
 from crjax.datasets.grid import eval_grid, frame_targets, project_grid
 from ..scene.core import distance_at, index_scene
-from ..train.step import cached
+from ..train.step import EVAL_FIELDS, cached
 from .baselines import supervised_prob_free
 from .decode import headings as heading_grid
 from .frames import EVAL_BATCH, batches, progress_bar
@@ -215,7 +215,7 @@ class RemoteSetup:
         return outputs_fn(decode, query)
 
 
-@cached
+@cached(fields=EVAL_FIELDS)
 def remote_fn(config, n: int, A: int, B: int, outputs_fn: Callable = model_outputs,
               per_heading: bool = False):
     """jit fn(variables, scenes, pose, frames (B, 3)) -> dict(gt_distance, gt_free,
@@ -248,7 +248,7 @@ def remote_fn(config, n: int, A: int, B: int, outputs_fn: Callable = model_outpu
     return jax.jit(fn)
 
 
-@cached
+@cached(fields=EVAL_FIELDS)
 def ego_fn(config, B: int, outputs_fn: Callable = model_outputs):
     """jit fn(variables, scenes, pose, frames) -> dict(summary: probs (B, 3, K) or steps
     (B, 3), gt_distance (B,)) of an egocentric model."""
@@ -303,7 +303,7 @@ def _image_model_fn(config, n: int, B: int, outputs_fn, summarize: Callable):
     return jax.jit(fn)
 
 
-@cached
+@cached(fields=EVAL_FIELDS)
 def supervised_fn(config, n: int, B: int, outputs_fn: Callable = model_outputs):
     """`_image_model_fn` of a supervised model: summary (B, n*n) P(free)."""
     def summarize(out):
@@ -316,7 +316,7 @@ def supervised_fn(config, n: int, B: int, outputs_fn: Callable = model_outputs):
     return _image_model_fn(config, n, B, outputs_fn, summarize)
 
 
-@cached
+@cached(fields=EVAL_FIELDS)
 def depth_fn(config, n: int, B: int, outputs_fn: Callable = model_outputs):
     """`_image_model_fn` of a depth network: summary (B, H, W) predicted z-depth m."""
     return _image_model_fn(config, n, B, outputs_fn,

@@ -36,7 +36,7 @@ import numpy as np
 
 from crjax.datasets.grid import grid_cell
 from ..scene.core import index_scene
-from ..train.step import cached
+from ..train.step import EVAL_FIELDS, cached
 from . import runs
 from .calibrate import CALIBRATION_VERSION
 from .decode import df_from_distribution, df_from_regression, first_step, floorplan_from_df
@@ -216,7 +216,7 @@ def predict_remote(workdir, data_dir, frames, *, split: str = "test", grid: int 
 
 
 # ------------------------------------------------------------------ egocentric
-@cached
+@cached(fields=EVAL_FIELDS)
 def _ego_images_fn(config, B: int):
     """jit fn(scenes, pose, frames (B, 3)) -> the frames' images (B, h, w, 3) uint8."""
     from ..render import cached_renderer

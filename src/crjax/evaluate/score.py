@@ -31,7 +31,7 @@ import numpy as np
 
 from crjax.datasets.grid import eval_grid, grid_cell
 from ..scene.core import DEFAULT_AGENT_RADIUS
-from ..train.step import cached
+from ..train.step import EVAL_FIELDS, cached
 from .baselines import depthmap_free, floorplan_df
 from .decode import df_from_distribution, df_from_regression, floorplan_from_df
 from .infer import project
@@ -80,7 +80,7 @@ def depth_decode(config, depth, n: int, rel_tol):
     return d["free"], d["df"]
 
 
-@cached
+@cached(fields=EVAL_FIELDS)
 def depth_decode_fn(config, n: int):
     """jit fn(depth (B, H, W), rel_tol) -> `depth_decode(config, depth, n, rel_tol)`."""
     return jax.jit(lambda depth, tol: depth_decode(config, depth, n, tol))
@@ -109,7 +109,7 @@ def grid_sums(df, free, gt, gt_free, covered, occluded, valid, chance, n: int):
     return main, occ, ch, trivial, frame
 
 
-@cached
+@cached(fields=EVAL_FIELDS)
 def score_fn(config, n: int):
     """jit fn(summary, gt_distance, gt_free, covered, occluded, valid, cp, chance) ->
     `grid_sums` of the decoded batch of a grid model (module docstring); cp =
@@ -139,7 +139,7 @@ def score_fn(config, n: int):
     return jax.jit(fn)
 
 
-@cached
+@cached(fields=EVAL_FIELDS)
 def ego_score_fn(config):
     """jit fn(summary, gt_distance, valid, epsilon, chance) -> (the method's DF sums, the
     chance constant's, predicting 0's, per-frame {abs_err, count, zero_abs_err,

@@ -52,7 +52,7 @@ from crjax.datasets.grid import eval_grid, frame_targets
 from ..render import cached_renderer
 from ..scene.core import Scene, index_scene
 from .config import TrainConfig
-from .step import cached
+from .step import BATCH_FIELDS, cached
 
 _KEYS = ("pose", "est_pose", "action", "collided")
 
@@ -281,7 +281,7 @@ _FRAME_FNS = {"remote": _remote_frame, "egocentric": _ego_frame,
               "supervised": _supervised_frame, "depth": _depth_frame}
 
 
-@cached
+@cached(fields=BATCH_FIELDS)
 def make_batch_fn(config: TrainConfig, *, train: bool = True, batch: int | None = None,
                   sharded: bool = False):
     """A jitted `batch_fn(data: WalkData, key) -> batch dict` of `batch` (default
@@ -338,7 +338,7 @@ def label_prior(data: WalkData, config: TrainConfig, *, batches: int = 64,
     return np.log(p).astype(np.float32)
 
 
-@cached
+@cached(fields=BATCH_FIELDS)
 def _label_sampler(config: TrainConfig):
     B, P = config.batch_frames, config.points_per_frame
 

@@ -7,8 +7,8 @@
 `batch` is a dict of arrays (see `crjax.train.data`): remote batches carry floor points
 (pixel, heading, depth, label, collided, mask), egocentric ones a next action per frame,
 supervised ones a dense floorplan target and mask per frame.
-The compiled steps are built from the fields `STEP_FIELDS` alone (`step_config`); the
-learning-rate schedule is an operand, so runs that differ in schedule, length, seed or
+The compiled steps are built from the fields `STEP_FIELDS` alone; the learning-rate
+schedule is an operand, so runs that differ in schedule, length, seed or
 bookkeeping share one compilation (and compute what a program of their own would, bit
 for bit).
 The step logs the loss and the l2 norms of gradients, parameters and updates; the loop
@@ -21,6 +21,7 @@ functions of `crjax.train.data`, the inference and scoring functions of
 from __future__ import annotations
 
 import functools
+import json
 from typing import Any
 
 import jax
@@ -76,17 +77,15 @@ def optimizer(config: TrainConfig) -> optax.GradientTransformation:
 
 
 STEP_FIELDS = ("task", "loss", "model", "camera", "grad_clip")
-"""The `TrainConfig` fields the compiled train and eval steps are built from; the
-schedule enters them as an operand (`schedule_params`), the batch by its shapes."""
-
-
-def step_config(config: TrainConfig) -> TrainConfig:
-    """`config` with every field but `STEP_FIELDS` at its default: the key of the
-    compiled steps, so runs that differ only in their schedule, seed, length,
-    bookkeeping or batch share one compilation. A field the steps start to read must be
-    added to `STEP_FIELDS` (`test_train` checks that the steps of configs differing in
-    every other field agree with steps built for each alone)."""
-    return TrainConfig(**{f: getattr(config, f) for f in STEP_FIELDS})
+EVAL_FIELDS = ("task", "loss", "model", "camera", "replay")
+"""The fields the evaluation's compiled functions read (`crjax.evaluate`)."""
+BATCH_FIELDS = EVAL_FIELDS + ("batch_frames", "points_per_frame", "flip", "shift_frac",
+                              "jitter_m", "occupied_points")
+"""The fields the batch functions read (`crjax.train.data`)."""
+"""The `TrainConfig` fields the compiled train and eval steps (and the state's shapes)
+are built from (`cached(fields=...)`); the schedule enters the train step as an operand
+(`schedule_params`), the batch by its shapes. So runs that differ only in schedule,
+length, seed, bookkeeping or batch share one compilation."""
 
 
 # ------------------------------------------------------------------ state
@@ -116,23 +115,35 @@ def _init(config: TrainConfig, key: jax.Array) -> TrainState:
     variables = init_params(mc, key, (1, config.camera.height, config.camera.width, 3))
     params = variables["params"]
     batch_stats = variables.get("batch_stats", {})
-    opt_state = optimizer(config).init(params)
+    # the optimiser state's structure and initial values do not depend on the schedule
+    opt_state = _adam(config.grad_clip, lambda count: 0.0).init(params)
     return TrainState(step=jnp.zeros((), jnp.int32), params=params,
                       batch_stats=batch_stats, opt_state=opt_state)
 
 
-def cached(build):
+def cached(build=None, *, fields: tuple[str, ...] | None = None):
     """Memoise a factory of compiled functions on its arguments, so calls with equal
     arguments in one process (resumes, tests, sweeps, evaluations) share one build and
     its compilations. A `TrainConfig` argument counts by its canonical `key()` (equal
     configs, not only the same object); every other argument, positional or keyword,
     must be hashable (ints, bools, frozen configs such as `CameraConfig`, functions by
     identity). Positional and keyword spellings of one call are distinct entries. The
-    one memoiser of crjax's compiled functions (`crjax.train`, `crjax.evaluate`)."""
+    one memoiser of crjax's compiled functions (`crjax.train`, `crjax.evaluate`).
+
+    `@cached(fields=(...))`: the factory reads only these fields of its configs. It is
+    keyed on them and given a `ConfigView` of them, so configs that differ elsewhere
+    (schedule, seed, bookkeeping) share one build, and a read of any other field fails
+    loudly instead of sharing a build it should not."""
+    if build is None:
+        return lambda b: cached(b, fields=fields)
     cache: dict = {}
+
+    def arg(x):
+        return ConfigView(x, fields) if fields is not None and _is_config(x) else x
 
     @functools.wraps(build)
     def get(*args, **kw):
+        args, kw = tuple(arg(a) for a in args), {n: arg(v) for n, v in kw.items()}
         k = (tuple(_cache_key(a) for a in args),
              tuple(sorted((name, _cache_key(v)) for name, v in kw.items())))
         if k not in cache:
@@ -142,8 +153,41 @@ def cached(build):
     return get
 
 
+class ConfigView:
+    """A `TrainConfig` seen through the fields a memoised factory is keyed on
+    (`cached(fields=...)`): those fields, and the typed views made of them
+    (`model_config` needs task and model, `replay_config` replay). Any other attribute
+    raises `AttributeError` naming it. A view of a view must ask for fields it has."""
+
+    _DERIVED = {"model_config": ("task", "model"), "replay_config": ("replay",)}
+
+    def __init__(self, config, fields: tuple[str, ...]):
+        for f in fields:
+            getattr(config, f)  # a view of a view: raises for a field it lacks
+        base = config.base if isinstance(config, ConfigView) else config
+        object.__setattr__(self, "base", base)
+        object.__setattr__(self, "fields", tuple(sorted(fields)))
+
+    def __getattr__(self, name):
+        if name in self.fields or all(f in self.fields for f in self._DERIVED.get(name, ("",))):
+            return getattr(self.base, name)
+        raise AttributeError(f"train config field {name!r} is read by a function compiled "
+                             f"once per {self.fields}: add it to those fields")
+
+    def __setattr__(self, name, value):
+        raise AttributeError("a ConfigView is read-only")
+
+    def key(self) -> str:
+        d = self.base.to_dict()
+        return json.dumps({f: d.get(f) for f in self.fields}, sort_keys=True)
+
+
+def _is_config(x) -> bool:
+    return isinstance(x, (TrainConfig, ConfigView))
+
+
 def _cache_key(x):
-    return ("TrainConfig", x.key()) if isinstance(x, TrainConfig) else x
+    return ("TrainConfig", x.key()) if _is_config(x) else x
 
 
 def init_state(config: TrainConfig, key: jax.Array) -> TrainState:
@@ -152,15 +196,10 @@ def init_state(config: TrainConfig, key: jax.Array) -> TrainState:
     return _init(config, key)
 
 
+@cached(fields=STEP_FIELDS)
 def abstract_state(config: TrainConfig) -> TrainState:
-    """Shapes and dtypes of `init_state` without computing it (for restoring); memoised
-    on `step_config`, as tracing the model's init takes ~0.5 s and every load of a run
-    needs it."""
-    return _abstract_state(step_config(config))
-
-
-@cached
-def _abstract_state(config: TrainConfig) -> TrainState:
+    """Shapes and dtypes of `init_state` without computing it (for restoring); memoised,
+    as tracing the model's init takes ~0.5 s and every load of a run needs it."""
     return jax.eval_shape(lambda k: _init(config, k), jax.random.key(0))
 
 
@@ -212,11 +251,12 @@ def _norm(tree) -> jax.Array:
 @cached
 def make_train_step(config: TrainConfig):
     """`train_step(state, batch) -> (state, metrics)`: the compiled `train_program` of
-    `step_config(config)`, given this config's `schedule_params`.
+    the config, shared by every config of the same `STEP_FIELDS`, given this config's
+    `schedule_params`.
 
     metrics: loss, count (valid samples), lr, grad_norm, param_norm, update_norm (all
     () float32)."""
-    program = train_program(step_config(config))
+    program = train_program(config)
     sched = jnp.asarray(schedule_params(config))
 
     def train_step(state: TrainState, batch: dict):
@@ -225,10 +265,10 @@ def make_train_step(config: TrainConfig):
     return train_step
 
 
-@cached
+@cached(fields=STEP_FIELDS)
 def train_program(config: TrainConfig):
-    """The jitted `(state, batch, schedule_params) -> (state, metrics)` of a
-    `step_config`, the state donated. One compilation per step config and batch shapes."""
+    """The jitted `(state, batch, schedule_params) -> (state, metrics)`, the state
+    donated. One compilation per `STEP_FIELDS` and batch shapes."""
     model = make_model(config.model_config())
 
     def train_step(state: TrainState, batch: dict, sched: jax.Array):
@@ -255,17 +295,13 @@ def train_program(config: TrainConfig):
     return jax.jit(train_step, donate_argnums=0)
 
 
+@cached(fields=STEP_FIELDS)
 def make_eval_step(config: TrainConfig):
     """`eval_step(state, batch) -> dict(loss_sum, count, nll_sum, prior_nll_sum)`:
     sums over the valid samples of `batch` (no augmentation, no state change).
     `batch["prior_logp"]` ((K,) log label frequencies) gives the prior's NLL on the
     same samples (classification only; the supervised task gives the loss alone).
-    Compiled once per `step_config`."""
-    return _eval_step(step_config(config))
-
-
-@cached
-def _eval_step(config: TrainConfig):
+    Compiled once per `STEP_FIELDS`."""
     model = make_model(config.model_config())
 
     @jax.jit
