@@ -1,10 +1,10 @@
-"""crjax.train.step.cached, the one memoiser of compiled-function factories (train and
+"""crjax.train.memo.cached, the one memoiser of compiled-function factories (train and
 evaluate): one build per set of equal arguments, a TrainConfig by its canonical key."""
 import dataclasses
 
 from crjax.config import CameraConfig
 from crjax.train.config import TrainConfig
-from crjax.train.step import cached
+from crjax.train.memo import cached
 
 
 def test_cached_builds_once_per_equal_config_and_arguments():

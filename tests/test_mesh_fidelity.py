@@ -164,9 +164,10 @@ def _walk_poses(tmp_path, scenes: dict) -> np.ndarray:
     return np.load(tmp_path / "poses.npy")
 
 
-def clearances(names, scenes: dict, tmp_path, near: float = 0.5) -> dict:
+def clearances(names, scenes: dict, tmp_path, near: float = 0.25) -> dict:
     """{name: (10^5,) distance (m) of each walk pose to the original geometry's band},
-    exact up to `near` m (inf beyond: a k-d tree search bounded there runs ~10x faster)."""
+    exact up to `near` m (inf beyond: the tests need the least clearance, about the
+    agent radius, and a k-d tree search bounded at 0.25 m runs ~20x faster)."""
     pose = _walk_poses(tmp_path, {n: scenes[n] for n in names})
     out = {}
     for i, name in enumerate(names):

@@ -41,7 +41,7 @@ import numpy as np
 
 from crjax.datasets.grid import eval_grid, frame_targets, grid_cell
 from ..scene.core import distance_at, index_scene
-from ..train.step import cached
+from ..train.memo import cached
 from .decode import choose_epsilon, choose_threshold, df_from_distribution, df_from_regression
 from .frames import EVAL_BATCH, SplitData, batches, eval_frames, load_split_data, progress_bar
 from .infer import infer_batches, project

@@ -18,7 +18,7 @@ import jax
 
 from crjax.datasets.grid import eval_grid, frame_targets, grid_cell
 from ..scene.core import DEFAULT_AGENT_RADIUS, index_scene
-from ..train.step import cached
+from ..train.memo import cached
 from .baselines import depthmap_free
 from .calibrate import chance_mean
 from .decode import STEP

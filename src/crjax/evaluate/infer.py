@@ -33,8 +33,8 @@ queried through `models.pifu.decode_at_headings`: the same outputs (to float rou
 in the same layout, with each point's heading-independent terms computed once for all
 its headings.
 
-The compiled functions are memoised (`train.step.cached`) per (config, grid, headings,
-batch, outputs hook); frames go through them in fixed batches of `frames.EVAL_BATCH`
+The compiled functions are memoised (`train.memo.cached`, on `EVAL_FIELDS`) per
+(config, grid, headings, batch, outputs hook); frames go through them in fixed batches of `frames.EVAL_BATCH`
 (the last batch padded and masked) and remote decoder queries in chunks of at most
 QUERY_CHUNK, so memory stays bounded whatever the number of frames and the grid are.
 """
@@ -48,7 +48,8 @@ import jax.numpy as jnp
 
 from crjax.datasets.grid import eval_grid, frame_targets, project_grid
 from ..scene.core import distance_at, index_scene
-from ..train.step import EVAL_FIELDS, cached
+from ..train.config import EVAL_FIELDS
+from ..train.memo import cached
 from .baselines import supervised_prob_free
 from .decode import headings as heading_grid
 from .frames import EVAL_BATCH, batches, progress_bar

@@ -36,7 +36,8 @@ import numpy as np
 
 from crjax.datasets.grid import grid_cell
 from ..scene.core import index_scene
-from ..train.step import EVAL_FIELDS, cached
+from ..train.config import EVAL_FIELDS
+from ..train.memo import cached
 from . import runs
 from .calibrate import CALIBRATION_VERSION
 from .decode import df_from_distribution, df_from_regression, first_step, floorplan_from_df

@@ -31,7 +31,8 @@ import numpy as np
 
 from crjax.datasets.grid import eval_grid, grid_cell
 from ..scene.core import DEFAULT_AGENT_RADIUS
-from ..train.step import EVAL_FIELDS, cached
+from ..train.config import EVAL_FIELDS
+from ..train.memo import cached
 from .baselines import depthmap_free, floorplan_df
 from .decode import df_from_distribution, df_from_regression, floorplan_from_df
 from .infer import project

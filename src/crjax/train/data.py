@@ -51,8 +51,8 @@ from crjax.datasets.dataset import load_split, scenes_from_chunk
 from crjax.datasets.grid import eval_grid, frame_targets
 from ..render import cached_renderer
 from ..scene.core import Scene, index_scene
-from .config import TrainConfig
-from .step import BATCH_FIELDS, cached
+from .config import BATCH_FIELDS, TrainConfig
+from .memo import cached
 
 _KEYS = ("pose", "est_pose", "action", "collided")
 

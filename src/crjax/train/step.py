@@ -14,14 +14,10 @@ for bit).
 The step logs the loss and the l2 norms of gradients, parameters and updates; the loop
 stops with a clear error when any of them is non-finite.
 
-`cached` memoises factories of compiled functions (the train and eval steps, the batch
-functions of `crjax.train.data`, the inference and scoring functions of
-`crjax.evaluate`), so equal arguments share one compilation per process.
+The steps are memoised with `crjax.train.memo.cached` on `STEP_FIELDS`.
 """
 from __future__ import annotations
 
-import functools
-import json
 from typing import Any
 
 import jax
@@ -32,7 +28,8 @@ from flax import struct
 
 from ..models import losses as L
 from ..models import init_params, make_model
-from .config import TrainConfig
+from .config import STEP_FIELDS, TrainConfig
+from .memo import cached
 
 
 # ------------------------------------------------------------------ schedule
@@ -76,18 +73,6 @@ def optimizer(config: TrainConfig) -> optax.GradientTransformation:
     return _adam(config.grad_clip, schedule(config))
 
 
-STEP_FIELDS = ("task", "loss", "model", "camera", "grad_clip")
-EVAL_FIELDS = ("task", "loss", "model", "camera", "replay")
-"""The fields the evaluation's compiled functions read (`crjax.evaluate`)."""
-BATCH_FIELDS = EVAL_FIELDS + ("batch_frames", "points_per_frame", "flip", "shift_frac",
-                              "jitter_m", "occupied_points")
-"""The fields the batch functions read (`crjax.train.data`)."""
-"""The `TrainConfig` fields the compiled train and eval steps (and the state's shapes)
-are built from (`cached(fields=...)`); the schedule enters the train step as an operand
-(`schedule_params`), the batch by its shapes. So runs that differ only in schedule,
-length, seed, bookkeeping or batch share one compilation."""
-
-
 # ------------------------------------------------------------------ state
 @struct.dataclass
 class TrainState:
@@ -119,75 +104,6 @@ def _init(config: TrainConfig, key: jax.Array) -> TrainState:
     opt_state = _adam(config.grad_clip, lambda count: 0.0).init(params)
     return TrainState(step=jnp.zeros((), jnp.int32), params=params,
                       batch_stats=batch_stats, opt_state=opt_state)
-
-
-def cached(build=None, *, fields: tuple[str, ...] | None = None):
-    """Memoise a factory of compiled functions on its arguments, so calls with equal
-    arguments in one process (resumes, tests, sweeps, evaluations) share one build and
-    its compilations. A `TrainConfig` argument counts by its canonical `key()` (equal
-    configs, not only the same object); every other argument, positional or keyword,
-    must be hashable (ints, bools, frozen configs such as `CameraConfig`, functions by
-    identity). Positional and keyword spellings of one call are distinct entries. The
-    one memoiser of crjax's compiled functions (`crjax.train`, `crjax.evaluate`).
-
-    `@cached(fields=(...))`: the factory reads only these fields of its configs. It is
-    keyed on them and given a `ConfigView` of them, so configs that differ elsewhere
-    (schedule, seed, bookkeeping) share one build, and a read of any other field fails
-    loudly instead of sharing a build it should not."""
-    if build is None:
-        return lambda b: cached(b, fields=fields)
-    cache: dict = {}
-
-    def arg(x):
-        return ConfigView(x, fields) if fields is not None and _is_config(x) else x
-
-    @functools.wraps(build)
-    def get(*args, **kw):
-        args, kw = tuple(arg(a) for a in args), {n: arg(v) for n, v in kw.items()}
-        k = (tuple(_cache_key(a) for a in args),
-             tuple(sorted((name, _cache_key(v)) for name, v in kw.items())))
-        if k not in cache:
-            cache[k] = build(*args, **kw)
-        return cache[k]
-
-    return get
-
-
-class ConfigView:
-    """A `TrainConfig` seen through the fields a memoised factory is keyed on
-    (`cached(fields=...)`): those fields, and the typed views made of them
-    (`model_config` needs task and model, `replay_config` replay). Any other attribute
-    raises `AttributeError` naming it. A view of a view must ask for fields it has."""
-
-    _DERIVED = {"model_config": ("task", "model"), "replay_config": ("replay",)}
-
-    def __init__(self, config, fields: tuple[str, ...]):
-        for f in fields:
-            getattr(config, f)  # a view of a view: raises for a field it lacks
-        base = config.base if isinstance(config, ConfigView) else config
-        object.__setattr__(self, "base", base)
-        object.__setattr__(self, "fields", tuple(sorted(fields)))
-
-    def __getattr__(self, name):
-        if name in self.fields or all(f in self.fields for f in self._DERIVED.get(name, ("",))):
-            return getattr(self.base, name)
-        raise AttributeError(f"train config field {name!r} is read by a function compiled "
-                             f"once per {self.fields}: add it to those fields")
-
-    def __setattr__(self, name, value):
-        raise AttributeError("a ConfigView is read-only")
-
-    def key(self) -> str:
-        d = self.base.to_dict()
-        return json.dumps({f: d.get(f) for f in self.fields}, sort_keys=True)
-
-
-def _is_config(x) -> bool:
-    return isinstance(x, (TrainConfig, ConfigView))
-
-
-def _cache_key(x):
-    return ("TrainConfig", x.key()) if _is_config(x) else x
 
 
 def init_state(config: TrainConfig, key: jax.Array) -> TrainState:
