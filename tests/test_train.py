@@ -214,6 +214,27 @@ def test_runs_differing_outside_the_step_fields_share_one_compiled_step(walks):
     assert train_program(a) is train_program(b)
 
 
+def test_init_state_is_the_eager_model_init_bit_for_bit():
+    """The compiled init gives the parameters (and BatchNorm statistics) that the
+    model's init run eagerly gives, and an optimiser state of zeros at step 0, for a
+    GroupNorm remote and a BatchNorm egocentric model."""
+    from crjax.models import init_params
+
+    for cfg in (tiny(), TrainConfig(task="egocentric", model={**TINY_EGO, "norm": "batch"},
+                                    grad_clip=1.0)):
+        state = init_state(cfg, jax.random.key(5))
+        shape = (1, cfg.camera.height, cfg.camera.width, 3)
+        ref = init_params(cfg.model_config(), jax.random.key(5), shape)
+        ours = {"params": state.params, **({"batch_stats": state.batch_stats}
+                                           if state.batch_stats else {})}
+        assert jax.tree.structure(ours) == jax.tree.structure(dict(ref))
+        for x, y in zip(jax.tree.leaves(ours), jax.tree.leaves(dict(ref)), strict=True):
+            assert np.asarray(x).dtype == np.asarray(y).dtype
+            assert np.asarray(x).tobytes() == np.asarray(y).tobytes()
+        assert int(state.step) == 0
+        assert all(not np.asarray(x).any() for x in jax.tree.leaves(state.opt_state))
+
+
 @pytest.mark.parametrize("loss", ["classification", "regression_l1"])
 def test_one_egocentric_step(walks, data_dir, loss):
     cfg = TrainConfig(task="egocentric", loss=loss, model=TINY_EGO, steps=4, batch_frames=4)

@@ -108,15 +108,22 @@ def _init(config: TrainConfig, key: jax.Array) -> TrainState:
 
 def init_state(config: TrainConfig, key: jax.Array) -> TrainState:
     """A fresh state: parameters from `key` (`crjax.models.init_params`), Adam moments
-    at zero."""
-    return _init(config, key)
+    at zero. One compiled program per `STEP_FIELDS` (bit-identical to running the init
+    op by op, checked on every model kind at the default and the suite's XLA flags; a
+    repeated init takes milliseconds instead of 0.2-2.8 s)."""
+    return _init_program(config)(key)
+
+
+@cached(fields=STEP_FIELDS)
+def _init_program(config: TrainConfig):
+    return jax.jit(lambda key: _init(config, key))
 
 
 @cached(fields=STEP_FIELDS)
 def abstract_state(config: TrainConfig) -> TrainState:
     """Shapes and dtypes of `init_state` without computing it (for restoring); memoised,
     as tracing the model's init takes ~0.5 s and every load of a run needs it."""
-    return jax.eval_shape(lambda k: _init(config, k), jax.random.key(0))
+    return jax.eval_shape(_init_program(config), jax.random.key(0))
 
 
 def param_count(params) -> int:
