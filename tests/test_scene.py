@@ -45,9 +45,9 @@ def test_host_transform_is_the_device_transform_bit_for_bit():
                 np.testing.assert_allclose(host, ref, atol=1e-5)
             else:
                 assert np.all(host == np.float32(max_dist))
-    s = make_scene(room_scene_arrays(), cell=0.05)
-    np.testing.assert_array_equal(np.asarray(s.obstacle_dist), np.asarray(lattice_edt(
-        obstacle_vertices(room_scene_arrays() > 0.05), 0.025, 4.0)))
+    s = make_scene(room_scene_arrays(), cell=0.05)  # its vertices: masks[-1]
+    np.testing.assert_array_equal(np.asarray(s.obstacle_dist),
+                                  np.asarray(lattice_edt(masks[-1], 0.025, 4.0)))
 
 
 def test_distance_function_matches_scipy_and_brute_force():

@@ -35,8 +35,9 @@ its headings.
 
 The compiled functions are memoised (`train.memo.cached`, on `EVAL_FIELDS`) per
 (config, grid, headings, batch, outputs hook); frames go through them in fixed batches
-of `frames.EVAL_BATCH` (the last batch padded and masked) and remote decoder queries in chunks of at most
-QUERY_CHUNK, so memory stays bounded whatever the number of frames and the grid are.
+of `frames.EVAL_BATCH` (the last batch padded and masked) and remote decoder queries in
+chunks of at most QUERY_CHUNK, so memory stays bounded whatever the number of frames and
+the grid are.
 """
 from __future__ import annotations
 

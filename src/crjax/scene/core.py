@@ -14,8 +14,9 @@ lattice-aligned squares, the nearest point of an obstacle to a half-lattice vert
 itself a half-lattice vertex, so this distance is an exact Euclidean distance transform of
 the lattice's obstacle vertices (`make_scene` computes it on the host from scipy's
 nearest points, `lattice_edt` inside compiled code by our own separable transform; the
-tests compare both with scipy's distances and with each other, bit for bit). Half-lattice vertex (a, b) lies at
-(origin_x + b * cell / 2, origin_y + a * cell / 2); cell centres are the odd vertices.
+tests compare both with scipy's distances and with each other, bit for bit).
+Half-lattice vertex (a, b) lies at (origin_x + b * cell / 2, origin_y + a * cell / 2);
+cell centres are the odd vertices.
 """
 from __future__ import annotations
 

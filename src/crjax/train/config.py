@@ -50,8 +50,9 @@ EGOCENTRIC_CAMERA = CameraConfig(width=32, height=32, hfov_deg=90.0, height_m=1.
 STEP_FIELDS = ("task", "loss", "model", "camera", "grad_clip")
 """The `TrainConfig` fields the compiled train and eval steps (and the state's shapes)
 are built from (`crjax.train.memo.cached(fields=...)`); the schedule enters the train
-step as an operand (`crjax.train.step.schedule_params`), the batch by its shapes. So runs that differ only in schedule,
-length, seed, bookkeeping or batch share one compilation."""
+step as an operand (`crjax.train.step.schedule_params`), the batch by its shapes. So
+runs that differ only in schedule, length, seed, bookkeeping or batch share one
+compilation."""
 EVAL_FIELDS = ("task", "loss", "model", "camera", "replay")
 """The fields the evaluation's compiled functions read (`crjax.evaluate`)."""
 BATCH_FIELDS = EVAL_FIELDS + ("batch_frames", "points_per_frame", "flip", "shift_frac",

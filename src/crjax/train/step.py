@@ -64,13 +64,9 @@ def schedule(config: TrainConfig):
 
 
 def _adam(grad_clip: float, lr) -> optax.GradientTransformation:
+    """Adam with the learning rate `lr(count)`, after an optional global-norm clip."""
     parts = [optax.clip_by_global_norm(grad_clip)] if grad_clip > 0 else []
     return optax.chain(*parts, optax.adam(lr))
-
-
-def optimizer(config: TrainConfig) -> optax.GradientTransformation:
-    """Adam with `schedule(config)`, after an optional global-norm clip."""
-    return _adam(config.grad_clip, schedule(config))
 
 
 # ------------------------------------------------------------------ state
@@ -108,9 +104,9 @@ def _init(config: TrainConfig, key: jax.Array) -> TrainState:
 
 def init_state(config: TrainConfig, key: jax.Array) -> TrainState:
     """A fresh state: parameters from `key` (`crjax.models.init_params`), Adam moments
-    at zero. One compiled program per `STEP_FIELDS` (bit-identical to running the init
-    op by op, checked on every model kind at the default and the suite's XLA flags; a
-    repeated init takes milliseconds instead of 0.2-2.8 s)."""
+    at zero. One compiled program per `STEP_FIELDS` (bit-identical to the eager init,
+    checked on every model kind at the default and the suite's XLA flags; a repeated
+    init takes milliseconds instead of 0.2-2.8 s)."""
     return _init_program(config)(key)
 
 
