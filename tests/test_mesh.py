@@ -378,3 +378,18 @@ def test_bad_band_and_material():
     r = from_mesh(room, material=mat.FLOOR_TILE)
     m = np.asarray(r.material)
     assert np.sum(m == mat.FLOOR_TILE) > 1000 and not np.any(m == mat.FLOOR_WOOD)
+
+
+@pytest.mark.parametrize("ncell", [1, 300, 1 << 16, (1 << 16) + 1, 5_000_000])
+def test_samples_are_ordered_as_numpy_lexsort_orders_them(ncell):
+    """The rasteriser's sample order (by cell, then z, ties in input order) is
+    `np.lexsort((z, cell))`'s, with repeated cells and heights, over one or two 16-bit
+    digits of the cell id."""
+    from crjax.scene.raster import cell_then_z_order
+
+    rng = np.random.default_rng(ncell)
+    n = 20_000
+    cid = rng.integers(0, ncell, n)
+    cid[rng.random(n) < 0.3] = ncell - 1  # many samples in one cell
+    z = rng.choice(rng.uniform(0.05, 2.5, 50), n)  # equal heights in a cell: ties
+    np.testing.assert_array_equal(cell_then_z_order(cid, z, ncell), np.lexsort((z, cid)))

@@ -112,8 +112,14 @@ def _chunked_map(inner, scene, pose, any_scene: bool, axis_size: int, cs: int):
 
 def chunked_vmap(core, chunk: int):
     """`core(scene, pose)` whose vmap runs `lax.map` over vmapped chunks of `chunk`
-    elements (one plain vmap when the batch fits one chunk)."""
-    fn = jax.custom_batching.custom_vmap(core)
+    elements (one plain vmap when the batch fits one chunk).
+
+    `core` and its two vmaps (over poses; over poses and scenes) are traced through
+    `jax.jit`s made once here, so every program that renders with the same shapes reuses
+    their traces instead of tracing the renderer again (XLA inlines them: the compiled
+    code is the same)."""
+    inners = {axes: jax.jit(jax.vmap(core, in_axes=(axes, 0))) for axes in (0, None)}
+    fn = jax.custom_batching.custom_vmap(jax.jit(core))
 
     @fn.def_vmap
     def _rule(axis_size, in_batched, scene, pose):
@@ -123,7 +129,7 @@ def chunked_vmap(core, chunk: int):
         any_scene = any(jax.tree.leaves(scene_b))
         if any_scene:  # batch every scene leaf so the chunks can slice them
             scene = _batch_leaves(scene, scene_b, axis_size)
-        inner = jax.vmap(core, in_axes=(0 if any_scene else None, 0))
+        inner = inners[0 if any_scene else None]
         cs = min(chunk, axis_size)
         if cs >= axis_size:
             out = inner(scene, pose)

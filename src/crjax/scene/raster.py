@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 NONVERTICAL = 0.3  # |normal z| above this: a top (up) or a bottom (down) surface
-CHUNK_POINTS = 2_000_000  # samples binned at a time
+CHUNK_POINTS = 1 << 18  # samples binned at a time (a few MB of float64 per array: cache-sized)
 
 
 def segments(tris: np.ndarray, step: float):
@@ -45,12 +45,14 @@ def segments(tris: np.ndarray, step: float):
 
 
 def sample_points(start, end, count, sel):
-    """Points along the selected segments (sel: index array into the segment arrays)."""
+    """(x, y, z, seg): the points along the selected segments (sel: index array into the
+    segment arrays), one 1-D array per coordinate, and the segment of each."""
     cnt = count[sel]
     seg = np.repeat(sel, cnt)
     j = np.arange(seg.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-    u = (j / np.maximum(count[seg] - 1, 1))[:, None]
-    return start[seg] + u * (end[seg] - start[seg]), seg
+    u = j / np.repeat(np.maximum(cnt - 1, 1), cnt)
+    s, d = start[sel], (end - start)[sel]
+    return tuple(np.repeat(s[:, i], cnt) + u * np.repeat(d[:, i], cnt) for i in range(3)) + (seg,)
 
 
 def rasterise(tris, normals, origin, cell, shape, fc, band_top, ceiling, sub: int = 1):
@@ -94,13 +96,12 @@ def _binned_samples(tris, normals, origin, cell, shape, fc):
     cells with an upward sample on the floor (`has_floor`, flat). Each sample is nudged
     against its face normal and towards the triangle's centroid before binning."""
     h, w = shape
-    step = cell / 2.0
     nudge = 1e-3 * cell
     floor_tol = max(fc, 0.02)
     nz_tri = normals[:, 2].astype(np.float32)
-    n_xy = normals[:, :2]
-    centroid = tris.mean(axis=1)
-    start, end, count, seg_tri = segments(tris, step)
+    nx, ny = normals[:, 0] * nudge, normals[:, 1] * nudge
+    cx, cy, cz = (np.ascontiguousarray(c) for c in tris.mean(axis=1).T)
+    start, end, count, seg_tri = segments(tris, cell / 2.0)
     bounds = np.concatenate([[0], np.cumsum(count)])
     has_floor = np.zeros(h * w, bool)
     keep_cell, keep_z, keep_nz = [], [], []
@@ -109,17 +110,17 @@ def _binned_samples(tris, normals, origin, cell, shape, fc):
     while s0 < nseg:
         s1 = int(np.searchsorted(bounds, bounds[s0] + CHUNK_POINTS, side="right")) - 1
         s1 = min(max(s1, s0 + 1), nseg)
-        p, seg = sample_points(start, end, count, np.arange(s0, s1))
+        px, py, z, seg = sample_points(start, end, count, np.arange(s0, s1))
         s0 = s1
         tri = seg_tri[seg]
-        to_c = centroid[tri] - p
-        dist = np.linalg.norm(to_c, axis=1, keepdims=True)
-        xy = p[:, :2] - nudge * n_xy[tri] + np.where(dist > 0, to_c / np.maximum(dist, 1e-300),
-                                                     0.0)[:, :2] * np.minimum(nudge, dist)
-        ix = np.clip(np.floor((xy[:, 0] - origin[0]) / cell), 0, w - 1).astype(np.int64)
-        iy = np.clip(np.floor((xy[:, 1] - origin[1]) / cell), 0, h - 1).astype(np.int64)
+        tx, ty, tz = cx[tri] - px, cy[tri] - py, cz[tri] - z
+        dist = np.sqrt(tx * tx + ty * ty + tz * tz)  # the norm of (tx, ty, tz), summed in order
+        pos, inv, m = dist > 0, np.maximum(dist, 1e-300), np.minimum(nudge, dist)
+        x = px - nx[tri] + np.where(pos, tx / inv, 0.0) * m
+        y = py - ny[tri] + np.where(pos, ty / inv, 0.0) * m
+        ix = np.clip(np.floor((x - origin[0]) / cell), 0, w - 1).astype(np.int64)
+        iy = np.clip(np.floor((y - origin[1]) / cell), 0, h - 1).astype(np.int64)
         cid = iy * w + ix
-        z = p[:, 2]
         nz = nz_tri[tri]
         has_floor[cid[(nz > 0.5) & (np.abs(z) <= floor_tol)]] = True
         up = z > fc
@@ -128,9 +129,18 @@ def _binned_samples(tris, normals, origin, cell, shape, fc):
         keep_nz.append(nz[up])
     cid = np.concatenate(keep_cell)
     z = np.concatenate(keep_z)
-    nz = np.concatenate(keep_nz)
-    order = np.lexsort((z, cid))
-    return cid[order], z[order], nz[order], has_floor
+    order = cell_then_z_order(cid, z, h * w)
+    return cid[order], z[order], np.concatenate(keep_nz)[order], has_floor
+
+
+def cell_then_z_order(cid, z, ncell: int):
+    """`np.lexsort((z, cid))` (stable: by cell, then z, then index), twice as fast: a
+    stable sort by z, then stable radix passes over the cell id's 16-bit digits."""
+    order = np.argsort(z, kind="stable")
+    for shift in range(0, max(int(ncell - 1).bit_length(), 1), 16):
+        digit = ((cid[order] >> shift) & 0xFFFF).astype(np.uint16)
+        order = order[np.argsort(digit, kind="stable")]
+    return order
 
 
 def _solid_above(cid, z, nz, in_band, ncell: int) -> np.ndarray:
