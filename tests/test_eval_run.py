@@ -262,6 +262,42 @@ def test_missing_run_or_checkpoint_is_a_clear_error(tmp_path, data_dir):
         evaluate_run(wd, data_dir, **EVAL)
 
 
+def test_a_run_is_restored_once_and_again_when_its_checkpoint_changes(remote_run,
+                                                                      monkeypatch):
+    """`load_run` restores a checkpoint once and serves it again, but restores again (or
+    fails as the checkpoint now says) once a checkpoint file, the run record or the
+    arrays (donated to a train step) changed."""
+    from crjax.train import TrainError, loop
+
+    calls = []
+    real = loop.restore_checkpoint
+    monkeypatch.setattr(loop, "restore_checkpoint", lambda *a: calls.append(a[3]) or real(*a))
+    leaves = lambda wd: jax.tree.leaves(load_run(wd)[1])  # noqa: E731
+    first = leaves(remote_run)
+    assert all(x is y for x, y in zip(leaves(remote_run), first, strict=True))
+    assert len(calls) == 1
+    ck = remote_run / "checkpoints" / str(calls[0]) / "state"
+    data = max((p for p in ck.rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
+    data.write_bytes(data.read_bytes())  # the same bytes, written again
+    again = leaves(remote_run)
+    assert len(calls) == 2 and not any(x is y for x, y in zip(again, first))
+    for x, y in zip(again, first, strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    for x in again:
+        x.delete()  # as a train step's donation would
+    assert all(not x.is_deleted() for x in leaves(remote_run)) and len(calls) == 3
+    cfg = remote_run / "config.json"
+    text = cfg.read_text()
+    cfg.write_text(json.dumps(dict(json.loads(text), dataset_fingerprint="another")))
+    with pytest.raises(TrainError, match="different run"):
+        load_run(remote_run)
+    cfg.write_text(text)
+    assert len(leaves(remote_run)) == len(first) and len(calls) == 4  # served again
+    data.write_bytes(b"garbage")
+    with pytest.raises(TrainError, match="corrupt"):
+        load_run(remote_run)
+
+
 def test_cli_eval_prints_a_table_and_errors_in_one_line(remote_run, data_dir, tmp_path,
                                                         capsys):
     wd = remote_run

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -30,9 +31,12 @@ class EvalError(ValueError):
 
 def load_run(workdir):
     """(TrainConfig, TrainState, record) of the latest checkpoint of the run in `workdir`
-    (record: the run's {"config", "dataset_fingerprint"} from workdir/config.json).
+    (record: the run's {"config", "dataset_fingerprint"} from workdir/config.json); the
+    state is restored once and kept while unchanged (`RECENT_RUNS`).
     `EvalError` if the directory holds no run or no checkpoint; `TrainError` if the
     checkpoint is unreadable or belongs to another run."""
+    import jax
+
     from ..config import ConfigError
     from ..train.config import TrainConfig
     from ..train.loop import CKPT_DIR, CONFIG_FILE, checkpoint_manager, restore_checkpoint
@@ -54,10 +58,37 @@ def load_run(workdir):
         step = mngr.latest_step()
         if step is None:
             raise EvalError(f"{workdir} holds no checkpoint yet (train first)")
-        state = restore_checkpoint(mngr, config, record, step)
+        key = (str(workdir.resolve()), step, json.dumps(record, sort_keys=True),
+               _files_of(Path(mngr.directory) / str(step)))
+        state = _RECENT.pop(key, None)
+        if state is None or any(x.is_deleted() for x in jax.tree.leaves(state)):
+            state = restore_checkpoint(mngr, config, record, step)
     finally:
         mngr.close()
+    _RECENT[key] = state
+    while len(_RECENT) > RECENT_RUNS:
+        del _RECENT[next(iter(_RECENT))]
     return config, state, record
+
+
+RECENT_RUNS = 2
+"""How many restored states `load_run` keeps (the most recently loaded), so that the
+evaluations of one run (calibration, test metrics, breakdown, figures) restore its
+checkpoint once. A kept state is reused only while its run record and every file of its
+checkpoint (path, size, modification time, inode) are unchanged and none of its arrays
+was deleted (donated to a train step)."""
+_RECENT: dict = {}
+
+
+def _files_of(step_dir: Path) -> tuple:
+    """(relative path, size, mtime_ns, inode) of every file under `step_dir`, sorted."""
+    out = []
+    for root, _, files in os.walk(step_dir):
+        for name in files:
+            st = os.stat(os.path.join(root, name))
+            out.append((os.path.relpath(os.path.join(root, name), step_dir), st.st_size,
+                        st.st_mtime_ns, st.st_ino))
+    return tuple(sorted(out))
 
 
 def run_variables(state) -> dict:
