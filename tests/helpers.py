@@ -18,16 +18,16 @@ def exact_clearance(height, cell, origin, xy, clearance=0.05, window=6):
         for dx in range(-window, window + 1):
             ix, iy = ix0 + dx, iy0 + dy
             inside = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
-            occ = np.zeros(len(xy), bool)
+            occ = ~inside  # outside the grid counts as occupied
             occ[inside] = obst[iy[inside], ix[inside]]
-            occ |= ~inside  # outside the grid counts as occupied
+            k = np.flatnonzero(occ)  # only the points with this neighbour occupied
             # point-to-square distance
-            x0 = origin[0] + ix * cell
-            y0 = origin[1] + iy * cell
-            ddx = np.maximum(np.maximum(x0 - xy[:, 0], 0), xy[:, 0] - (x0 + cell))
-            ddy = np.maximum(np.maximum(y0 - xy[:, 1], 0), xy[:, 1] - (y0 + cell))
-            d = np.hypot(ddx, ddy)
-            best = np.where(occ, np.minimum(best, d), best)
+            x0 = origin[0] + ix[k] * cell
+            y0 = origin[1] + iy[k] * cell
+            px, py = xy[k, 0], xy[k, 1]
+            ddx = np.maximum(np.maximum(x0 - px, 0), px - (x0 + cell))
+            ddy = np.maximum(np.maximum(y0 - py, 0), py - (y0 + cell))
+            best[k] = np.minimum(best[k], np.hypot(ddx, ddy))
     return best
 
 
