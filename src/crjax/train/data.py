@@ -328,18 +328,17 @@ def label_prior(data: WalkData, config: TrainConfig, *, batches: int = 64,
         lab = np.asarray(data.label).reshape(-1)[np.asarray(data.ego_index)]
         counts = np.bincount(np.clip(lab, 0, K - 1), minlength=K).astype(np.float64)
     else:
-        fn = _label_sampler(config)
-        counts = np.zeros(K, np.float64)
-        for b in range(batches):
-            lab, m = fn(data, jax.random.fold_in(key, b))
-            lab, m = np.asarray(lab), np.asarray(m)
-            counts += np.bincount(np.clip(lab[m], 0, K - 1), minlength=K)
+        lab, m = (np.asarray(x) for x in _label_sampler(config, batches)(data, key))
+        counts = np.bincount(np.clip(lab[m], 0, K - 1), minlength=K).astype(np.float64)
     p = (counts + 1.0) / (counts.sum() + K)
     return np.log(p).astype(np.float32)
 
 
 @cached(fields=BATCH_FIELDS)
-def _label_sampler(config: TrainConfig):
+def _label_sampler(config: TrainConfig, batches: int):
+    """jit fn(data, key) -> (labels, mask), each (batches, B, P): the labels of batch b
+    drawn from `fold_in(key, b)` as a training batch draws them, the batches in one
+    program (`lax.map`, one batch's memory at a time) instead of one call each."""
     B, P = config.batch_frames, config.points_per_frame
 
     def one(key, data):
@@ -348,4 +347,8 @@ def _label_sampler(config: TrainConfig):
         smp = _sample(k_pts, cand, P)
         return smp.label, smp.mask
 
-    return jax.jit(lambda data, key: jax.vmap(lambda k: one(k, data))(jax.random.split(key, B)))
+    def batch(data, key):
+        return jax.vmap(lambda k: one(k, data))(jax.random.split(key, B))
+
+    return jax.jit(lambda data, key: jax.lax.map(
+        lambda b: batch(data, jax.random.fold_in(key, b)), jnp.arange(batches)))
