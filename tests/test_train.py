@@ -414,7 +414,7 @@ leaves = lambda state: [np.asarray(x) for x in jax.tree.leaves(jax.device_get(st
 part = train_and_evaluate(cfg, data, out / "two", progress=False, stop_after=3)
 np.savez(out / "saved.npz", *leaves(part["state"]))
 shutil.copytree(out / "two", out / "resumed")
-for name in ("resumed", "full"):  # stop_after: the parameters, not the final evaluation
+for name in ("resumed", "full"):  # stop_after: the parameters, no final evaluation
     run = train_and_evaluate(cfg, data, out / name, progress=False, tensorboard=False,
                              stop_after=cfg.steps)
     np.savez(out / f"{name}.npz", *leaves(run["state"].params))
@@ -459,6 +459,7 @@ def test_checkpoint_from_two_devices_resumes_on_one(data_dir, tmp_path):
     out = train_and_evaluate(cfg, data_dir, wd, progress=False, tensorboard=False,
                              stop_after=cfg.steps)
     assert int(out["state"].step) == cfg.steps
+    assert "val" not in out and not (wd / "final.json").exists()  # stop_after: no final eval
     # steps 4-6 on 1 device: its unsharded batch reductions differ from the 2 devices' in
     # the last bits (6e-8 measured), while those 3 steps move the parameters by 3e-4
     for x, y in zip(_npz_leaves(tmp_path / "full.npz"), jax.tree.leaves(_params(out["state"])),

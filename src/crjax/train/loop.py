@@ -372,14 +372,14 @@ def _train_steps(run: _Run, state: TrainState, start: int, end: int, prefetch: i
     return state
 
 
-def _finish(run: _Run, state: TrainState, train_s: float) -> dict:
-    """The run's summary; once all steps are done, also the final evaluation and
-    workdir/final.json."""
+def _finish(run: _Run, state: TrainState, train_s: float, final: bool) -> dict:
+    """The run's summary; once all steps are done (and `final`), also the final
+    evaluation and workdir/final.json."""
     cfg = run.config
     summary = {"step": int(jax.device_get(state.step)), "steps": cfg.steps,
                "train_seconds": train_s, "load_seconds": run.load_seconds,
                "devices": len(jax.devices()), "prior_logp": [float(x) for x in run.prior]}
-    if summary["step"] >= cfg.steps:
+    if final and summary["step"] >= cfg.steps:
         last_eval = _validate(run, state, summary["step"])
         summary["val"] = last_eval
         if "nll" in last_eval:
@@ -403,14 +403,15 @@ def train_and_evaluate(config: TrainConfig, data_dir: str | Path, workdir: str |
     """Train `config` on the dataset at `data_dir`, checkpointing into `workdir`.
 
     Resumes from the latest checkpoint. stop_after: return after this many optimiser
-    steps in total (for tests and time-boxed runs; the final evaluation is skipped).
+    steps in total (for tests and time-boxed runs), without the final evaluation and
+    final.json even when that is the last step (a later call without it makes them).
     probe: fn(state) -> dict of extra validation numbers recorded with every evaluation
     (`crjax.evaluate.run.val_probe`: the decoded val DF MAE; the CLI passes it).
     prefetch: batches in flight ahead of the step (>= 1; 2 keeps the step from ever
     waiting for its input on a 2-core CPU; results do not depend on it).
     The steps' metrics reach the host only at log lines, evaluations, checkpoints and
     the last step (a non-finite step is reported there, before anything is written).
-    Returns the final summary (also written to workdir/final.json)."""
+    Returns the summary (the final one is also written to workdir/final.json)."""
     workdir = Path(workdir)
     if not (isinstance(prefetch, int) and prefetch >= 1):
         raise ValueError(f"prefetch must be a positive integer (got {prefetch!r})")
@@ -429,7 +430,7 @@ def train_and_evaluate(config: TrainConfig, data_dir: str | Path, workdir: str |
     try:
         t0 = time.perf_counter()
         state = _train_steps(run, state, start, end, prefetch, bar)
-        summary = _finish(run, state, time.perf_counter() - t0)
+        summary = _finish(run, state, time.perf_counter() - t0, final=stop_after is None)
     finally:
         if bar is not None:
             bar.close()
