@@ -17,7 +17,7 @@ XLA's older (non-MLIR) CPU fusion emitters halve it again (7.8-8.2 -> 3.7-4.0 s 
 and single-threaded Eigen kernels (each of the two workers on its own core, not
 both spreading over both) cut it further to 603 s (user CPU 1230 -> 1087 s). Each
 of these two flags is used only where this jaxlib knows it (an unknown XLA flag aborts
-the process), asked once per jaxlib version of a child process and remembered in
+the process), asked once per jaxlib version of one child process (both flags together) and remembered in
 .cache/.
 Tests that compare two processes bitwise pass these flags on to the child (results may
 differ in the last bit between optimisation levels, never between runs)."""
@@ -30,31 +30,39 @@ import sys
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def _xla_knows(flag: str) -> bool:
-    """Whether this jaxlib's XLA accepts `flag` (a child process starts JAX with it)."""
+def _starts_with(flags: str) -> bool:
+    """Whether a child process starts JAX with XLA_FLAGS=`flags`."""
+    env = dict(os.environ, XLA_FLAGS=flags, JAX_PLATFORMS="cpu")
+    start = "import jax; jax.numpy.zeros(1).block_until_ready()"
+    return subprocess.run([sys.executable, "-c", start], env=env, capture_output=True,
+                          timeout=300).returncode == 0
+
+
+def _xla_knows(flags: tuple[str, ...]) -> dict[str, bool]:
+    """{flag: whether this jaxlib's XLA accepts it}: the flags not yet remembered are
+    tried together in one child process, and one by one only if that fails."""
     f = os.path.join(_ROOT, ".cache", f"xla_flags-{importlib.metadata.version('jaxlib')}.json")
     known = {}
     if os.path.isfile(f):
         with open(f) as fh:
             known = json.load(fh)
-    if flag not in known:
-        env = dict(os.environ, XLA_FLAGS=flag, JAX_PLATFORMS="cpu")
-        start = "import jax; jax.numpy.zeros(1).block_until_ready()"
-        r = subprocess.run([sys.executable, "-c", start], env=env, capture_output=True,
-                           timeout=300)
-        known[flag] = r.returncode == 0
+    new = [flag for flag in flags if flag not in known]
+    if new:
+        together = _starts_with(" ".join(new))
+        known.update({flag: together or _starts_with(flag) for flag in new})
         os.makedirs(os.path.dirname(f), exist_ok=True)
         tmp = f"{f}.{os.getpid()}"
         with open(tmp, "w") as fh:
             json.dump(known, fh)
         os.replace(tmp, f)  # concurrent workers write the same answer
-    return known[flag]
+    return {flag: known[flag] for flag in flags}
 
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 _FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
-for _flag in ("--xla_cpu_use_fusion_emitters=false", "--xla_cpu_multi_thread_eigen=false"):
-    if _xla_knows(_flag):
+for _flag, _ok in _xla_knows(("--xla_cpu_use_fusion_emitters=false",
+                              "--xla_cpu_multi_thread_eigen=false")).items():
+    if _ok:
         _FAST_COMPILE += f" {_flag}"
 os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_FAST_COMPILE}".strip()
 
