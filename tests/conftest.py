@@ -17,8 +17,8 @@ XLA's older (non-MLIR) CPU fusion emitters halve it again (7.8-8.2 -> 3.7-4.0 s 
 and single-threaded Eigen kernels (each of the two workers on its own core, not
 both spreading over both) cut it further to 603 s (user CPU 1230 -> 1087 s). Each
 of these two flags is used only where this jaxlib knows it (an unknown XLA flag aborts
-the process), asked once per jaxlib version of one child process (both flags together) and remembered in
-.cache/.
+the process), asked once per jaxlib version of one child process (both flags together)
+and remembered in .cache/.
 Tests that compare two processes bitwise pass these flags on to the child (results may
 differ in the last bit between optimisation levels, never between runs)."""
 import importlib.metadata
