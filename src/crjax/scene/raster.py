@@ -51,7 +51,8 @@ def sample_points(start, end, count, sel):
     seg = np.repeat(sel, cnt)
     j = np.arange(seg.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
     u = j / np.repeat(np.maximum(cnt - 1, 1), cnt)
-    s, d = start[sel], (end - start)[sel]
+    s = start[sel]
+    d = end[sel] - s
     return tuple(np.repeat(s[:, i], cnt) + u * np.repeat(d[:, i], cnt) for i in range(3)) + (seg,)
 
 
