@@ -60,7 +60,7 @@ class ConfigView:
         object.__setattr__(self, "fields", tuple(sorted(fields)))
 
     def __getattr__(self, name):
-        if name in self.fields or all(f in self.fields for f in self._DERIVED.get(name, ("",))):
+        if all(f in self.fields for f in self._DERIVED.get(name, (name,))):
             return getattr(self.base, name)
         raise AttributeError(f"train config field {name!r} is read by a function compiled "
                              f"once per {self.fields}: add it to those fields")
