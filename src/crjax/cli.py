@@ -8,6 +8,9 @@
     crjax scene export --seed S [--split train] [--homes gibson] [--grid 288] [--force] OUT.glb
     crjax scene import MESH OUT.npz [--cell 0.05] [--up-axis z] [--grid H[xW]] [--force]
     crjax train --config CFG.json [--data DATA] [--workdir DIR] [--steps N] [--force]
+                [--stop-after STEP]
+    (data, train and paper also take --coordinator HOST:PORT --num-processes N
+     --process-id I: one process of a multi-process run, `crjax.cluster`)
     crjax eval --workdir DIR [--data DATA] [--split test] [--frames 256] [--grid 64]
                [--headings 32] [--seed 0] [--recalibrate]
     crjax paper [OUT] [--scale cpu|paper|tiny]
@@ -23,7 +26,6 @@ commands themselves are in `crjax.cli_commands`.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from typing import Sequence
 
@@ -76,6 +78,25 @@ def _add_walk_args(p: argparse.ArgumentParser, *, hidden: bool = False) -> None:
     p.add_argument("--scenes-per-chunk", type=int, default=8,
                    help=h("scenes per .npz chunk (default 8)"))
     p.add_argument("--no-progress", action="store_true", help=h("no progress bar"))
+
+
+def _add_cluster_args(p: argparse.ArgumentParser) -> None:
+    """The flags that make this process one of a multi-process run (`crjax.cluster`; the
+    CRJAX_* or SLURM / Open MPI environment gives them too)."""
+    from .cluster import HEARTBEAT_S
+
+    g = p.add_argument_group("more than one process (README: More than one machine)")
+    g.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                   help="address of process 0's coordinator (env CRJAX_COORDINATOR)")
+    g.add_argument("--num-processes", type=int, default=None, metavar="N",
+                   help="processes in the run (env CRJAX_NUM_PROCESSES; under srun or "
+                        "mpirun all three come from the launcher)")
+    g.add_argument("--process-id", type=int, default=None, metavar="I",
+                   help="this process's id, 0..N-1 (env CRJAX_PROCESS_ID)")
+    g.add_argument("--heartbeat-timeout", type=int, default=HEARTBEAT_S, metavar="S",
+                   help=f"seconds without news from a process before the others count it "
+                        f"as lost and stop (default {HEARTBEAT_S}; a killed process is "
+                        f"noticed at once)")
 
 
 def _add_run_args(p: argparse.ArgumentParser, split_help: str) -> None:
@@ -135,6 +156,7 @@ def _data_parser(sub) -> None:
                         "re-rendered exactly from scene + pose instead)")
     p.add_argument("--force", action="store_true",
                    help="replace a different dataset in OUT / write into a non-empty directory")
+    _add_cluster_args(p)
     p.set_defaults(func=cmd_data)
 
 
@@ -211,7 +233,12 @@ def _train_parser(sub) -> None:
     p.add_argument("--steps", type=int, default=None, help="override config steps")
     p.add_argument("--force", action="store_true",
                    help="replace a different run in WORKDIR")
+    p.add_argument("--stop-after", type=int, default=None, metavar="STEP",
+                   help="stop once STEP steps are done, checkpointed, without the final "
+                        "evaluation (for time-limited jobs: the same command without it "
+                        "resumes and finishes)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_cluster_args(p)
     p.set_defaults(func=cmd_train)
 
 
@@ -268,6 +295,7 @@ def _paper_parser(sub) -> None:
                         "of your own scenes, `crjax data --scenes`), with the decoding "
                         "choices of its own training data: two more Table 1 columns")
     p.add_argument("--no-progress", action="store_true")
+    _add_cluster_args(p)
     p.set_defaults(func=cmd_paper)
 
 
@@ -306,29 +334,54 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # ------------------------------------------------------------------ entry point
-def use_all_cores() -> None:
+def use_all_cores(settings=None) -> None:
     """Split the CPU into one XLA host device per core (before JAX starts), so rollouts
     shard their batch axis over every core, and set crjax's CPU flags
-    (`crjax.hostflags`). Leaves explicit XLA_FLAGS settings alone."""
+    (`crjax.hostflags`); in a multi-process run (`settings`) the cores are shared among
+    the processes on this machine. Leaves explicit XLA_FLAGS settings alone."""
+    from .cluster import host_devices
     from .hostflags import set_xla_flags
 
-    set_xla_flags(host_devices=os.cpu_count() or 1)
+    set_xla_flags(host_devices=host_devices(settings))
+
+
+def _cluster_settings(args):
+    """The multi-process settings of a command that takes them, else None."""
+    from . import cluster
+
+    if not hasattr(args, "num_processes"):
+        return None
+    return cluster.settings(args.coordinator, args.num_processes, args.process_id)
+
+
+def _run(argv: list[str]) -> int:
+    from . import cluster
+
+    if argv and argv[0] == "bench":
+        use_all_cores()
+        return cmd_bench(argv[1:])
+    args = build_parser().parse_args(argv)
+    settings = _cluster_settings(args)
+    use_all_cores(settings)
+    cluster.join(settings, heartbeat_s=getattr(args, "heartbeat_timeout", cluster.HEARTBEAT_S))
+    return int(args.func(args) or 0)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit status (0 ok, 2 invalid input)."""
+    """Run the command line; returns the exit status (0 ok, 2 invalid input). A process
+    of a multi-process run that fails exits at once (`crjax.cluster.leave`)."""
+    from . import cluster
+
     argv = list(sys.argv[1:] if argv is None else argv)
-    use_all_cores()
-    expected = expected_errors()
     try:
-        if argv and argv[0] == "bench":
-            return cmd_bench(argv[1:])
-        args = build_parser().parse_args(argv)
-        return int(args.func(args) or 0)
-    except expected as e:
+        status = _run(argv)
+    except (cluster.ClusterError, *expected_errors()) as e:
         msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         print(f"error: {msg}", file=sys.stderr)
-        return EXIT_USAGE
+        status = EXIT_USAGE
+    if status != 0 and cluster.joined() is not None:
+        cluster.leave(status)
+    return status
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -136,16 +136,22 @@ def cmd_train(args) -> int:
     from .evaluate.run import val_probe
 
     try:
+        if args.stop_after is not None and args.stop_after < 1:
+            raise CLIError(f"--stop-after must be >= 1, got {args.stop_after}")
         summary = train_and_evaluate(cfg, args.data, workdir, force=args.force,
                                      progress=not args.no_progress,
+                                     stop_after=args.stop_after,
                                      probe=val_probe(cfg, args.data))
     except KeyboardInterrupt:
         print(f"interrupted; run the same command again to resume from the latest "
               f"checkpoint in {workdir}", file=sys.stderr)
         return 130
     from crjax.report import plots
+    from . import cluster
     from .train.loop import METRICS_FILE
 
+    if not cluster.is_main():  # process 0 reports for all
+        return 0
     png = plots.training_curves(Path(workdir) / METRICS_FILE, Path(workdir) / "training.png",
                                 title=f"{Path(args.config).stem}")
     print(_train_summary(summary, workdir))

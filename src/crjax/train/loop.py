@@ -7,6 +7,12 @@
       events.out.tfevents.*  TensorBoard scalars (same numbers)
       final.json             written atomically when training has finished
 
+In a multi-process run (`crjax.cluster`) every process runs this loop on the global mesh
+of all processes' devices and makes its own part of each global batch (so the run is
+the one-process run with as many devices); orbax reads and writes the checkpoints from
+all of them, process 0 alone writes the other files and logs, and a lost process stops
+the others with `TrainError` at their next collective.
+
 A run restores the latest checkpoint if there is one (after a kill it continues where
 it stopped and ends with the same parameters as an uninterrupted run, since the data of
 step s is a function of (seed, s)); a workdir holding a different run is refused unless
@@ -31,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as PS
 
+from .. import cluster
 from ..atomic import atomic_write_bytes
 from crjax.datasets.dataset import load_manifest
 from .config import TrainConfig
@@ -124,8 +131,16 @@ def restore_checkpoint(mngr, config: TrainConfig, record: dict, step: int) -> Tr
 
 # ------------------------------------------------------------------ logging
 class _Log:
-    def __init__(self, workdir: Path, restored_step: int, tensorboard: bool = True):
-        self.path = workdir / METRICS_FILE
+    """metrics.jsonl and TensorBoard; with `enabled` False (a process other than 0) it
+    writes nothing."""
+
+    def __init__(self, workdir: Path, restored_step: int, tensorboard: bool = True,
+                 enabled: bool = True):
+        self.path, self.f, self.tb = workdir / METRICS_FILE, None, None
+        if enabled:
+            self._open(workdir, restored_step, tensorboard)
+
+    def _open(self, workdir: Path, restored_step: int, tensorboard: bool) -> None:
         keep = []
         if self.path.exists():  # drop what a killed run logged after its last checkpoint
             for line in self.path.read_text().splitlines():
@@ -137,13 +152,14 @@ class _Log:
                     keep.append(line)
         atomic_write_bytes(self.path, "".join(x + "\n" for x in keep).encode())
         self.f = open(self.path, "a")
-        self.tb = None
         if tensorboard:
             from tensorboardX import SummaryWriter
 
             self.tb = SummaryWriter(str(workdir), purge_step=restored_step + 1)
 
     def write(self, step: int, kind: str, values: dict) -> None:
+        if self.f is None:
+            return
         rec = {"step": step, "kind": kind, **{k: float(v) for k, v in values.items()}}
         self.f.write(json.dumps(rec) + "\n")
         self.f.flush()
@@ -152,7 +168,8 @@ class _Log:
                 self.tb.add_scalar(f"{kind}/{k}", float(v), step)
 
     def close(self) -> None:
-        self.f.close()
+        if self.f is not None:
+            self.f.close()
         if self.tb is not None:
             self.tb.close()
 
@@ -378,13 +395,15 @@ def _finish(run: _Run, state: TrainState, train_s: float, final: bool) -> dict:
     cfg = run.config
     summary = {"step": int(jax.device_get(state.step)), "steps": cfg.steps,
                "train_seconds": train_s, "load_seconds": run.load_seconds,
-               "devices": len(jax.devices()), "prior_logp": [float(x) for x in run.prior]}
+               "devices": len(jax.devices()), "processes": cluster.process_count(),
+               "prior_logp": [float(x) for x in run.prior]}
     if final and summary["step"] >= cfg.steps:
         last_eval = _validate(run, state, summary["step"])
         summary["val"] = last_eval
         if "nll" in last_eval:
             summary["beats_prior"] = bool(last_eval["nll"] < last_eval["prior_nll"])
-        atomic_write_bytes(run.workdir / FINAL_FILE, _json(summary))
+        if cluster.is_main():
+            atomic_write_bytes(run.workdir / FINAL_FILE, _json(summary))
     return summary
 
 
@@ -415,18 +434,44 @@ def train_and_evaluate(config: TrainConfig, data_dir: str | Path, workdir: str |
     workdir = Path(workdir)
     if not (isinstance(prefetch, int) and prefetch >= 1):
         raise ValueError(f"prefetch must be a positive integer (got {prefetch!r})")
+    try:
+        return _train(config, data_dir, workdir, force=force, progress=progress,
+                      stop_after=stop_after, tensorboard=tensorboard,
+                      max_scenes=max_scenes, prefetch=prefetch, probe=probe)
+    except Exception as e:
+        if not cluster.lost_peer(e):
+            raise
+        c = cluster.joined()
+        raise TrainError(f"process {c.process_id} of {c.num_processes} lost the others "
+                         f"({type(e).__name__}: {str(e).strip().splitlines()[0][:200]}); "
+                         f"the checkpoints in {workdir / CKPT_DIR} are kept: start every "
+                         f"process again to resume") from None
+
+
+def _claim_workdir(workdir: Path, record: dict, data_dir, force: bool) -> None:
+    """Check (and with `force` clear) the workdir and record the run and its data, on
+    process 0; every process stops if that fails."""
+    def claim():
+        _check_workdir(workdir, record, force)
+        atomic_write_bytes(workdir / TRAINED_ON_FILE,
+                           _json({"data_dir": str(Path(data_dir).resolve())}))
+
+    cluster.on_main(claim, TrainError)
+
+
+def _train(config: TrainConfig, data_dir, workdir: Path, *, force, progress, stop_after,
+           tensorboard, max_scenes, prefetch, probe) -> dict:
     record = run_record(config, data_dir)
-    _check_workdir(workdir, record, force)
-    atomic_write_bytes(workdir / TRAINED_ON_FILE,
-                       _json({"data_dir": str(Path(data_dir).resolve())}))
+    _claim_workdir(workdir, record, data_dir, force)
     train, val, prior, load_s = _load_data(config, data_dir, max_scenes)
     mngr = checkpoint_manager(workdir, config)
     state = _start_state(mngr, config, record)
     start = int(jax.device_get(state.step))
+    main = cluster.is_main()
     run = _Run(config, workdir, record, train, val, prior, load_s, mngr,
-               _Log(workdir, start, tensorboard), probe)
+               _Log(workdir, start, tensorboard, enabled=main), probe)
     end = config.steps if stop_after is None else min(config.steps, stop_after)
-    bar = _progress_bar(config, start) if progress else None
+    bar = _progress_bar(config, start) if progress and main else None
     try:
         t0 = time.perf_counter()
         state = _train_steps(run, state, start, end, prefetch, bar)
