@@ -351,7 +351,14 @@ def _cluster_settings(args):
 
     if not hasattr(args, "num_processes"):
         return None
-    return cluster.settings(args.coordinator, args.num_processes, args.process_id)
+    found = cluster.settings(args.coordinator, args.num_processes, args.process_id)
+    if found is not None and args.command == "paper":
+        raise cluster.ClusterError(
+            f"crjax paper runs as one process (its evaluation stages are not split over "
+            f"processes), but the settings ({found.source}) name {found.num_processes}; run "
+            f"its datasets and training runs with `crjax data` and `crjax train` over "
+            f"several processes, or the paper in one")
+    return found
 
 
 def _run(argv: list[str]) -> int:

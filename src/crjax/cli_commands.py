@@ -106,7 +106,10 @@ def cmd_data(args) -> int:
         print(f"interrupted; run the same command again to resume ({args.out})",
               file=sys.stderr)
         return 130
-    _data_summary(out, time.perf_counter() - t0)
+    from . import cluster
+
+    if cluster.is_main():  # process 0 reports for all
+        _data_summary(out, time.perf_counter() - t0)
     return 0
 
 

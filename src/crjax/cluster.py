@@ -176,13 +176,14 @@ def process_count() -> int:
     return 1 if _joined is None else _joined.num_processes
 
 
+def process_index() -> int:
+    """This process's id (0 for the only process)."""
+    return 0 if _joined is None else _joined.process_id
+
+
 def is_main() -> bool:
     """Whether this is process 0 (or the only process)."""
-    if _joined is None:
-        return True
-    import jax
-
-    return jax.process_index() == 0
+    return process_index() == 0
 
 
 def barrier(name: str) -> None:
@@ -192,6 +193,18 @@ def barrier(name: str) -> None:
     from jax.experimental import multihost_utils
 
     multihost_utils.sync_global_devices(name)
+
+
+def gather(x):
+    """(processes, *x.shape): every process's NumPy array `x` (the same shape on all), in
+    process order, on every process."""
+    import numpy as np
+
+    if _joined is None:
+        return np.asarray(x)[None]
+    from jax.experimental import multihost_utils
+
+    return np.asarray(multihost_utils.process_allgather(np.asarray(x), tiled=False))
 
 
 def _broadcast_message(msg: str) -> str:
@@ -236,6 +249,14 @@ def lost_peer(e: BaseException) -> bool:
     import jax
 
     return isinstance(e, jax.errors.JaxRuntimeError)
+
+
+def lost_message(e: BaseException, kept: str) -> str:
+    """The error a process gives when it has lost the others (`lost_peer(e)`): which
+    process, what JAX said, what is `kept` and how to go on."""
+    said = str(e).strip().splitlines()[0][:200] if str(e).strip() else ""
+    return (f"process {process_index()} of {process_count()} lost the others "
+            f"({type(e).__name__}: {said}); {kept}: start every process again to resume")
 
 
 def leave(status: int) -> None:

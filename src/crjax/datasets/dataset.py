@@ -121,6 +121,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from crjax import cluster
 from crjax.atomic import atomic_write as _atomic_write
 from crjax.atomic import sha256_file, write_npz  # noqa: F401 (sha256_file re-exported)
 from crjax.config import WalkConfig
@@ -329,81 +330,160 @@ def generate(out_dir: str | os.PathLike, *, splits: Mapping[str, int] | None = N
     dataset's files are removed; in a foreign directory nothing but files named like a
     dataset's is touched). Raises `DatasetError`/`ConfigError`/`SceneError` naming the
     problem for invalid arguments.
+
+    In a multi-process run (`crjax.cluster.join`) every process calls this with the same
+    arguments: process 0 claims `out_dir`, each process writes every P-th chunk, and
+    process 0 checks the others' files against their SHA-256 and writes the final
+    manifest; the files are byte-identical to a one-process run's.
     """
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise DatasetError(f"{out} exists and is not a directory")
+    args = dict(splits=splits, grid=grid, cell=cell, config=config, seed=seed, images=images,
+                scenes_per_chunk=scenes_per_chunk, homes=homes, scenes=scenes,
+                val_frac=val_frac, test_frac=test_frac)
+    try:
+        return _generate(out, args, force, progress)
+    except Exception as e:
+        if not cluster.lost_peer(e):
+            raise
+        raise DatasetError(cluster.lost_message(e, "the chunks written so far are kept")
+                           ) from None
+
+
+def _generate(out: Path, args: dict, force: bool, progress: bool) -> Path:
+    """`generate` on every process of the run: process 0 claims the directory and writes
+    the manifest, each process writes its share of the chunks (`_write_chunks`), and
+    process 0 verifies the others' and marks the dataset complete."""
     old = read_manifest(out) if out.is_dir() else None
-    plan = make_plan(splits=splits, grid=grid, cell=cell, config=config, seed=seed,
-                     images=images, scenes_per_chunk=scenes_per_chunk, homes=homes,
-                     scenes=scenes, val_frac=val_frac, test_frac=test_frac, old=old,
-                     progress=progress, simulator=SIMULATOR_VERSION)
-    manifest = claim(out, old, plan, fingerprint(plan.spec), force)
-    _write_chunks(out, manifest, plan, progress)
+    plan = make_plan(**args, old=old, progress=progress and cluster.is_main(),
+                     simulator=SIMULATOR_VERSION)
+    cluster.barrier("crjax-data-plan")  # every process has read the old manifest
+    manifest = cluster.on_main(lambda: _start(out, claim(out, old, plan, fingerprint(plan.spec),
+                                                         force)), DatasetError)
+    if manifest is None:  # another process: the manifest process 0 has just written
+        manifest = load_manifest(out)
+    mine = _write_chunks(out, manifest, plan, progress)
+    every = _gathered(mine, manifest)
+    cluster.on_main(lambda: _complete(out, manifest, every, mine), DatasetError)
     return out
 
 
-def _write_chunks(out: Path, manifest: dict, plan: Plan, progress: bool) -> None:
-    """Write every chunk the manifest names that is not already there and verified; the
-    manifest is saved after each, "complete" at the end."""
-    spec = plan.spec
+def _save_manifest(out: Path, manifest: dict) -> None:
+    manifest["files"] = dict(sorted(manifest["files"].items()))
+    _write_text(out / MANIFEST, _json_text(manifest))
+
+
+def _file_record(path: Path) -> dict:
+    return {"sha256": sha256_file(path), "bytes": path.stat().st_size}
+
+
+def _kept(out: Path, manifest: Mapping, rel: str) -> bool:
+    """Whether `rel` is recorded in the manifest and the file matches its record."""
+    rec = manifest["files"].get(rel)
+    p = out / rel
+    return bool(rec) and p.is_file() and p.stat().st_size == rec.get("bytes") \
+        and sha256_file(p) == rec.get("sha256")
+
+
+def _chunk_files(manifest: Mapping) -> list[str]:
+    return [c["file"] for k in SPLIT_NAMES if k in manifest["splits"]
+            for c in manifest["splits"][k]["chunks"]]
+
+
+def _start(out: Path, manifest: dict) -> dict:
+    """Save the claimed manifest ("incomplete", holding only the records of this
+    dataset's files) and FORMAT.md; returns the manifest."""
     # records of files written earlier stay in the manifest until they fail verification,
     # so a crash during verification or generation never forgets a finished chunk
-    expected = {FORMAT_FILE} | {c["file"] for s in manifest["splits"].values()
-                                for c in s["chunks"]}
-    recorded = {k: v for k, v in manifest.get("files", {}).items() if k in expected}
-    manifest["files"] = dict(recorded)
-
-    def keep(rel: str) -> bool:
-        rec = recorded.get(rel)
-        p = out / rel
-        return bool(rec) and p.is_file() and p.stat().st_size == rec.get("bytes") \
-            and sha256_file(p) == rec.get("sha256")
-
-    def record(rel: str) -> None:
-        p = out / rel
-        manifest["files"][rel] = {"sha256": sha256_file(p), "bytes": p.stat().st_size}
-
-    def save_manifest() -> None:
-        manifest["files"] = dict(sorted(manifest["files"].items()))
-        _write_text(out / MANIFEST, _json_text(manifest))
-
-    save_manifest()  # first: claims the directory, status "incomplete"
-    if not keep(FORMAT_FILE):
+    expected = {FORMAT_FILE} | set(_chunk_files(manifest))
+    manifest["files"] = {k: v for k, v in manifest.get("files", {}).items() if k in expected}
+    _save_manifest(out, manifest)  # first: claims the directory, status "incomplete"
+    if not _kept(out, manifest, FORMAT_FILE):
         manifest["files"].pop(FORMAT_FILE, None)
         _write_text(out / FORMAT_FILE, _format_text(manifest))
-        record(FORMAT_FILE)
-        save_manifest()
+        manifest["files"][FORMAT_FILE] = _file_record(out / FORMAT_FILE)
+        _save_manifest(out, manifest)
+    return manifest
 
+
+def _write_chunks(out: Path, manifest: dict, plan: Plan, progress: bool) -> dict[str, dict]:
+    """Write this process's chunks (chunk j of all splits in order is process j mod the
+    process count's) that are not already there and verified; returns {file: record} of
+    all of them. Process 0 saves the manifest after each chunk it writes."""
     from tqdm.auto import tqdm
 
-    total = sum(s["num_scenes"] for s in manifest["splits"].values())
+    spec, main, me, count = plan.spec, cluster.is_main(), cluster.process_index(), \
+        cluster.process_count()
     grid = tuple(spec["grid"])
-    with tqdm(total=total, unit="scene", desc="crjax data", disable=not progress,
-              file=sys.stderr, dynamic_ncols=True) as bar:
-        for name in [k for k in SPLIT_NAMES if k in manifest["splits"]]:
-            info = manifest["splits"][name]
-            members = _members(info)
-            key = None
-            for c in info["chunks"]:
-                rel = c["file"]
-                bar.set_postfix_str(f"{name} {rel.rsplit('/', 1)[-1]}")
-                if keep(rel):
-                    bar.update(c["count"])
-                    continue
-                manifest["files"].pop(rel, None)
-                if key is None:
-                    key = split_key(spec["seed"], name)
-                arrays = _chunk_arrays(members[c["first"]:c["first"] + c["count"]], key,
-                                       plan.config, grid, spec["cell"],
-                                       spec["scenes_per_chunk"], spec["images"],
-                                       spec["homes"], plan.own)
-                write_npz(out / rel, arrays)
-                record(rel)
-                save_manifest()
+    jobs = [(name, c) for name in SPLIT_NAMES if name in manifest["splits"]
+            for c in manifest["splits"][name]["chunks"]]
+    jobs = jobs[me::count]
+    mine: dict[str, dict] = {}
+    desc = "crjax data" + (f" (process {me} of {count})" if count > 1 else "")
+    with tqdm(total=sum(c["count"] for _, c in jobs), unit="scene", desc=desc,
+              disable=not (progress and main), file=sys.stderr, dynamic_ncols=True) as bar:
+        keys: dict[str, Any] = {}
+        for name, c in jobs:
+            rel = c["file"]
+            bar.set_postfix_str(f"{name} {rel.rsplit('/', 1)[-1]}")
+            if _kept(out, manifest, rel):
+                mine[rel] = manifest["files"][rel]
                 bar.update(c["count"])
+                continue
+            if main:
+                manifest["files"].pop(rel, None)
+            if name not in keys:
+                keys[name] = split_key(spec["seed"], name)
+            members = _members(manifest["splits"][name])
+            arrays = _chunk_arrays(members[c["first"]:c["first"] + c["count"]], keys[name],
+                                   plan.config, grid, spec["cell"], spec["scenes_per_chunk"],
+                                   spec["images"], spec["homes"], plan.own)
+            write_npz(out / rel, arrays)
+            mine[rel] = _file_record(out / rel)
+            if main:
+                manifest["files"][rel] = mine[rel]
+                _save_manifest(out, manifest)
+            bar.update(c["count"])
+    return mine
+
+
+def _gathered(mine: dict[str, dict], manifest: Mapping) -> dict[str, dict]:
+    """{file: record} of every chunk, from the processes that wrote them (one process:
+    `mine`). Each process's SHA-256 and size of its own files reach process 0 as
+    (chunks, 40) bytes: 32 of digest, 8 of size."""
+    files = _chunk_files(manifest)
+    if cluster.process_count() == 1:
+        return mine
+    import numpy as np
+
+    rows = np.zeros((len(files), 40), np.uint8)
+    for j, rel in enumerate(files):
+        if rel in mine:
+            rows[j, :32] = np.frombuffer(bytes.fromhex(mine[rel]["sha256"]), np.uint8)
+            rows[j, 32:] = np.frombuffer(int(mine[rel]["bytes"]).to_bytes(8, "little"),
+                                         np.uint8)
+    every = cluster.gather(rows).max(axis=0)  # each row is nonzero on one process only
+    return {rel: {"sha256": bytes(every[j, :32].tolist()).hex(),
+                  "bytes": int.from_bytes(bytes(every[j, 32:].tolist()), "little")}
+            for j, rel in enumerate(files)}
+
+
+def _complete(out: Path, manifest: dict, records: Mapping[str, dict],
+              own: Mapping[str, dict]) -> None:
+    """Verify every chunk another process wrote against its record (on the file system
+    process 0 sees; process 0's `own` chunks were verified as it wrote or kept them) and
+    mark the dataset complete."""
+    for rel in _chunk_files(manifest):
+        rec = records.get(rel)
+        p = out / rel
+        if rec is None or (rel not in own and (not p.is_file() or _file_record(p) != rec)):
+            raise DatasetError(f"{p} is missing or differs from what its process wrote "
+                               f"(is {out} on a file system every process shares?); run the "
+                               f"same command again to redo it")
+        manifest["files"][rel] = dict(rec)
     manifest["status"] = "complete"
-    save_manifest()
+    _save_manifest(out, manifest)
 
 
 # ------------------------------------------------------------------ loading

@@ -430,7 +430,9 @@ def train_and_evaluate(config: TrainConfig, data_dir: str | Path, workdir: str |
     waiting for its input on a 2-core CPU; results do not depend on it).
     The steps' metrics reach the host only at log lines, evaluations, checkpoints and
     the last step (a non-finite step is reported there, before anything is written).
-    Returns the summary (the final one is also written to workdir/final.json)."""
+    Returns the summary (the final one is also written to workdir/final.json).
+    In a multi-process run (`crjax.cluster.join`) every process calls this with the same
+    arguments; `TrainError` when another process is lost."""
     workdir = Path(workdir)
     if not (isinstance(prefetch, int) and prefetch >= 1):
         raise ValueError(f"prefetch must be a positive integer (got {prefetch!r})")
@@ -441,11 +443,8 @@ def train_and_evaluate(config: TrainConfig, data_dir: str | Path, workdir: str |
     except Exception as e:
         if not cluster.lost_peer(e):
             raise
-        c = cluster.joined()
-        raise TrainError(f"process {c.process_id} of {c.num_processes} lost the others "
-                         f"({type(e).__name__}: {str(e).strip().splitlines()[0][:200]}); "
-                         f"the checkpoints in {workdir / CKPT_DIR} are kept: start every "
-                         f"process again to resume") from None
+        raise TrainError(cluster.lost_message(
+            e, f"the checkpoints in {workdir / CKPT_DIR} are kept")) from None
 
 
 def _claim_workdir(workdir: Path, record: dict, data_dir, force: bool) -> None:
