@@ -7,7 +7,6 @@ Every process still running when the block ends is killed (its whole process gro
 """
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -15,13 +14,6 @@ import time
 
 _CACHE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".cache",
                       "jax")
-
-
-def free_port() -> int:
-    """A TCP port on localhost nothing listens on now."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def child_env(devices: int, **extra: str) -> dict:

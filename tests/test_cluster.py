@@ -9,10 +9,10 @@ import jax
 import numpy as np
 import pytest
 from helpers import eval_data, tiny
-from multiproc import Procs, crjax, free_port
+from multiproc import Procs, crjax
 
 from crjax import cluster
-from crjax.cluster import ClusterError, Settings, host_devices, settings
+from crjax.cluster import ClusterError, Settings, free_port, host_devices, settings
 
 PYTHON_RUNS = """
 import json, shutil, sys

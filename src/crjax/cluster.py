@@ -128,6 +128,14 @@ def settings(coordinator: str | None = None, num_processes: int | None = None,
     return _launcher(env)
 
 
+def free_port() -> int:
+    """A TCP port on localhost that nothing listens on now: a coordinator port for a
+    run of several processes on this machine."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def host_devices(c: Settings | None, cpus: int | None = None) -> int:
     """XLA CPU devices for this process: its CPUs shared among the processes on its
     machine (at least 1)."""

@@ -1,7 +1,8 @@
 """`make bench`: agent steps/s and RGB-D frames/s, each beside a reference measured in the
 same run (a NumPy loop doing the same walk; trimesh + embree ray casting of the same mesh),
-training throughput per model with the share of time spent waiting for input, and the
-evaluation's point decoding in its factored form against the plain one.
+training throughput per model with the share of time spent waiting for input, the
+multi-process training path against one process, and the evaluation's point decoding in
+its factored form against the plain one.
 
     python -m crjax.bench [--out out/bench.json] [--quick]
 
@@ -54,6 +55,13 @@ def main(argv: list[str] | None = None) -> int:
 
     result["train"] = bench_train(steps=6 if args.quick else 12, repeats=3 if args.quick else 5)
     print(table(result["train"]), flush=True)
+    print("\nmulti-process training: `crjax train` as two processes joined on localhost "
+          "against one process with every core as a device (goal: ratio >= 0.8)", flush=True)
+    from crjax.bench.processes import bench_processes
+
+    result["processes"] = bench_processes(steps=40 if args.quick else 60,
+                                          rounds=1 if args.quick else 2)
+    print(table(result["processes"]), flush=True)
     print("\nevaluation decoding, queries (point x heading) per second: every hidden layer "
           "per query against the heading-independent terms once per point", flush=True)
     from crjax.bench.eval import bench_eval

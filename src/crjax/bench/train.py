@@ -96,10 +96,10 @@ def bench_one(config, data_dir: Path, *, steps: int = 12, repeats: int = 5,
     from crjax.train.step import init_state, make_train_step
 
     ndev = len(jax.devices())
-    sharded = config.batch_frames % ndev == 0
+    sharded = ndev > 1 and config.batch_frames % ndev == 0
     data = load_walk_data(data_dir, "train", config)
     batch_fn = make_batch_fn(config, train=True, sharded=sharded)
-    step_fn = make_train_step(config)
+    step_fn = make_train_step(config, sharded=sharded)
     state = init_state(config, jax.random.key(0))
     n_params = int(sum(x.size for x in jax.tree.leaves(state.params)))
     batch = jax.block_until_ready(batch_fn(data, step_key(0, 0)))

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from crjax.bench.util import bench_scene, median_time, steady_malloc, table
+from crjax.bench.util import bench_scene, cpu_model, median_time, steady_malloc, table
 
 _CACHE_DIR = os.path.join(".cache", "jax")
 DEFAULT_STEPS = {1: 2000, 1024: 500, 16384: 200}
@@ -184,7 +184,8 @@ def main(argv: list[str] | None = None) -> int:
     jax.config.update("jax_compilation_cache_dir", _CACHE_DIR)
     scene, desc = bench_scene(args.seed)
     print(f"agent steps per second without rendering, {desc}, {len(jax.local_devices())} JAX "
-          f"device(s), {os.cpu_count()} CPUs; medians of {args.repeats} runs", flush=True)
+          f"device(s), {os.cpu_count()} CPUs ({cpu_model()}); medians of {args.repeats} runs",
+          flush=True)
     rows = bench_walk(walks=tuple(args.walks), steps=args.steps, seed=args.seed, repeats=args.repeats,
                       numpy_steps=args.numpy_steps, scene=scene, steady=not args.no_steady_malloc)
     print(table(rows))

@@ -291,16 +291,20 @@ def make_batch_fn(config: TrainConfig, *, train: bool = True, batch: int | None 
     render_fn = cached_renderer(config.camera)
     frame = _FRAME_FNS[config.task]
 
-    def batch_fn(data: WalkData, key: jax.Array) -> dict:
-        keys = jax.random.split(key, B)
+    def frames(keys: jax.Array, data: WalkData) -> dict:
         return jax.vmap(lambda k: frame(k, data, config, render_fn, train))(keys)
 
-    if sharded:
-        from jax.sharding import Mesh, NamedSharding, PartitionSpec
+    if not sharded:
+        return jax.jit(lambda data, key: frames(jax.random.split(key, B), data))
+    from jax.sharding import Mesh, PartitionSpec
 
-        mesh = Mesh(np.array(jax.devices()), ("data",))
-        return jax.jit(batch_fn, out_shardings=NamedSharding(mesh, PartitionSpec("data")))
-    return jax.jit(batch_fn)
+    # each device makes the frames of its keys from its own copy of the data: a program
+    # without collectives (XLA's partitioning of the plain vmap inserted an all-gather
+    # and 8 scalar all-reduces, which cost a round trip each between processes)
+    mesh = Mesh(np.array(jax.devices()), ("data",))
+    local = jax.shard_map(frames, mesh=mesh, in_specs=(PartitionSpec("data"), PartitionSpec()),
+                          out_specs=PartitionSpec("data"))
+    return jax.jit(lambda data, key: local(jax.random.split(key, B), data))
 
 
 def step_key(seed: int, step) -> jax.Array:

@@ -372,9 +372,10 @@ def _train_steps(run: _Run, state: TrainState, start: int, end: int, prefetch: i
     (seed, s) only); the steps' metrics stay on the device until `_after_step` needs
     them."""
     cfg = run.config
-    batch_fn = make_batch_fn(cfg, train=True,
-                             sharded=cfg.batch_frames % len(jax.devices()) == 0)
-    step_fn = make_train_step(cfg)
+    ndev = len(jax.devices())
+    sharded = ndev > 1 and cfg.batch_frames % ndev == 0
+    batch_fn = make_batch_fn(cfg, train=True, sharded=sharded)
+    step_fn = make_train_step(cfg, sharded=sharded)
     metrics = StepMetrics()
     queue = collections.deque(batch_fn(run.train, step_key(cfg.seed, s))
                               for s in range(start, min(start + prefetch, end)))

@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 from flax import struct
+from jax.flatten_util import ravel_pytree
 
 from ..models import losses as L
 from ..models import init_params, make_model
@@ -139,12 +140,13 @@ def apply_model(config: TrainConfig, model, variables, batch: dict, train: bool)
     return model.apply(variables, *args, train=train), None
 
 
-def task_loss(config: TrainConfig, out: dict, batch: dict):
-    """(mean loss over valid samples, number of valid samples) for the config's loss."""
+def task_loss(config: TrainConfig, out: dict, batch: dict, denom=None):
+    """(mean loss over valid samples, number of valid samples) for the config's loss;
+    with `denom`, the sum over the valid samples divided by it (`crjax.models.losses`)."""
     if config.task == "supervised":  # one sample per grid cell
-        return L.floorplan_bce(out["floorplan_logits"], batch["target"], batch["mask"])
+        return L.floorplan_bce(out["floorplan_logits"], batch["target"], batch["mask"], denom)
     if config.task == "depth":  # one sample per pixel
-        return L.depth_l1(out["log_depth"], batch["depth"], batch["mask"])
+        return L.depth_l1(out["log_depth"], batch["depth"], batch["mask"], denom)
     if config.task == "egocentric":  # pick the output of the frame's next action
         a = batch["action"]
         logits = jnp.take_along_axis(out["logits"], a[:, None, None], axis=1)[:, 0]
@@ -153,13 +155,13 @@ def task_loss(config: TrainConfig, out: dict, batch: dict):
         logits, reg = out["logits"], out["regression"]
     label, mask = batch["label"], batch["mask"]
     if config.loss == "classification":
-        return L.classification_nll(logits, label, mask)
+        return L.classification_nll(logits, label, mask, denom)
     if config.loss == "regression_l1":
-        return L.regression_l1(reg, label, mask)
+        return L.regression_l1(reg, label, mask, denom)
     if config.loss == "regression_l2":
-        return L.regression_l2(reg, label, mask)
+        return L.regression_l2(reg, label, mask, denom)
     if config.loss == "free_space":
-        return L.free_space_bce(out["free_logit"], batch["collided"], batch["free_mask"])
+        return L.free_space_bce(out["free_logit"], batch["collided"], batch["free_mask"], denom)
     raise ValueError(f"unknown loss {config.loss!r}")
 
 
@@ -168,14 +170,16 @@ def _norm(tree) -> jax.Array:
 
 
 @cached
-def make_train_step(config: TrainConfig):
+def make_train_step(config: TrainConfig, *, sharded: bool = False):
     """`train_step(state, batch) -> (state, metrics)`: the compiled `train_program` of
     the config, shared by every config of the same `STEP_FIELDS`, given this config's
-    `schedule_params`.
+    `schedule_params`. sharded: the batch is split over all devices (`make_batch_fn(...,
+    sharded=True)`): each device takes the gradient of its part and they are summed in
+    one all-reduce (`train_program`).
 
     metrics: loss, count (valid samples), lr, grad_norm, param_norm, update_norm (all
     () float32)."""
-    program = train_program(config)
+    program = train_program(config, sharded=sharded)
     sched = jnp.asarray(schedule_params(config))
 
     def train_step(state: TrainState, batch: dict):
@@ -184,26 +188,77 @@ def make_train_step(config: TrainConfig):
     return train_step
 
 
+def _grads(config: TrainConfig, model, unravel, batch_stats, axis: str | None = None):
+    """fn(flat params, batch) -> (loss, count, flat gradient, new batch_stats or None):
+    the config's loss, the mean over the batch's valid samples, and its gradient. With
+    `axis` (inside `shard_map`, the batch split over that mesh axis), each device divides
+    the sum over its part by the count of the whole batch, so the samples get the same
+    weights as one device would give them, and the devices' gradients are summed in one
+    all-reduce of one buffer, the flat gradient. (XLA's own partitioning of the step sums each
+    parameter's gradient in a buffer of its own, which costs a round trip each between
+    processes: 90 buffers took 126 ms against 6 ms for one of the same size, two
+    processes on one 2-core machine.)"""
+    def grads(flat: jax.Array, batch: dict):
+        def loss_fn(flat_params):
+            variables = {"params": unravel(flat_params)}
+            if batch_stats:
+                variables["batch_stats"] = batch_stats
+            out, new_bs = apply_model(config, model, variables, batch, train=True)
+            loss, count = task_loss(config, out, batch)
+            if axis is not None:
+                count = jax.lax.psum(jax.lax.stop_gradient(count), axis)
+                loss, _ = task_loss(config, out, batch, denom=jnp.maximum(count, 1.0))
+            return loss, (count, new_bs)
+
+        if axis is not None:  # this device's own gradient, not JAX's implicit sum
+            flat = jax.lax.pcast(flat, axis, to="varying")
+        (loss, (count, new_bs)), g = jax.value_and_grad(loss_fn, has_aux=True)(flat)
+        if axis is not None:
+            # the barrier keeps XLA from splitting the sum back into one per parameter
+            both = jax.lax.optimization_barrier(jnp.concatenate([g, loss[None]]))
+            both = jax.lax.psum(both, axis)
+            g, loss = both[:-1], both[-1]
+        return loss, count.astype(jnp.float32), g, new_bs
+
+    return grads
+
+
+def _data_parallel(grads, mesh):
+    """`grads` (made with axis "data") on each device's part of the batch."""
+    from jax.sharding import PartitionSpec as PS
+
+    def per_device(flat, batch):
+        loss, count, g, _ = grads(flat, batch)
+        return loss, count, g, None
+
+    return jax.shard_map(per_device, mesh=mesh, in_specs=(PS(), PS("data")),
+                         out_specs=(PS(), PS(), PS(), None))
+
+
 @cached(fields=STEP_FIELDS)
-def train_program(config: TrainConfig):
+def train_program(config: TrainConfig, *, sharded: bool = False):
     """The jitted `(state, batch, schedule_params) -> (state, metrics)`, the state
-    donated. One compilation per `STEP_FIELDS` and batch shapes."""
+    donated. One compilation per `STEP_FIELDS` and batch shapes. sharded (and a model
+    without BatchNorm, whose statistics span the whole batch): the gradient is summed
+    over the devices explicitly (`_grads`, `_data_parallel`); else XLA partitions the step
+    as the batch is sharded."""
     model = make_model(config.model_config())
 
     def train_step(state: TrainState, batch: dict, sched: jax.Array):
-        def loss_fn(params):
-            variables = {"params": params}
-            if state.batch_stats:
-                variables["batch_stats"] = state.batch_stats
-            out, new_bs = apply_model(config, model, variables, batch, train=True)
-            loss, count = task_loss(config, out, batch)
-            return loss, (count, new_bs)
+        flat, unravel = ravel_pytree(state.params)
+        if sharded and not state.batch_stats:
+            from jax.sharding import Mesh
 
+            grads = _data_parallel(_grads(config, model, unravel, {}, axis="data"),
+                                   Mesh(np.array(jax.devices()), ("data",)))
+        else:
+            grads = _grads(config, model, unravel, state.batch_stats)
+        loss, count, flat_grads, new_bs = grads(flat, batch)
+        grads = unravel(flat_grads)
         tx = _adam(config.grad_clip, lambda count: _lr(count, sched))
-        (loss, (count, new_bs)), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
         updates, opt_state = tx.update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, updates)
-        metrics = {"loss": loss, "count": count.astype(jnp.float32),
+        metrics = {"loss": loss, "count": count,
                    "lr": _lr(state.step, sched), "grad_norm": _norm(grads),
                    "param_norm": _norm(params), "update_norm": _norm(updates)}
         new = TrainState(step=state.step + 1, params=params,
