@@ -286,7 +286,8 @@ def make_batch_fn(config: TrainConfig, *, train: bool = True, batch: int | None 
                   sharded: bool = False):
     """A jitted `batch_fn(data: WalkData, key) -> batch dict` of `batch` (default
     `config.batch_frames`) frames. With `train`, augmentations are applied. sharded:
-    the batch axis of the outputs is split over all local devices (data parallel)."""
+    the batch axis of the outputs is split over all devices, of every process of a
+    multi-process run (data parallel; each device makes its own frames)."""
     B = int(batch or config.batch_frames)
     render_fn = cached_renderer(config.camera)
     frame = _FRAME_FNS[config.task]
