@@ -73,7 +73,8 @@ jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 _FIRST = ("tests/test_paper.py::test_tiny_paper_suite_runs_end_to_end_and_resumes",
-          "tests/test_cluster.py::test_two_processes_train_as_one_process_with_two_devices")
+          "tests/test_cluster.py::"
+          "test_two_processes_train_as_one_process_with_two_devices_and_write_its_dataset")
 """The two longest tests (the paper suite, 100-150 s, and the multi-process training,
 70-75 s, whose compiled programs the later multi-process tests find in the cache), started
 first, so that the pytest-xdist workers run the rest of the suite beside them instead

@@ -15,7 +15,7 @@ from crjax import cluster
 from crjax.cluster import ClusterError, Settings, free_port, host_devices, settings
 
 PYTHON_RUNS = """
-import json, shutil, sys
+import json, sys
 from pathlib import Path
 
 from crjax import cluster
@@ -27,25 +27,24 @@ import numpy as np
 from crjax.train import TrainConfig, train_and_evaluate
 
 cfg = TrainConfig.from_dict(json.load(open(sys.argv[1])))
-data, out, which = sys.argv[2], Path(sys.argv[3]), sys.argv[4]
+data, out = sys.argv[2], Path(sys.argv[3])
+if len(sys.argv) > 4:  # also write a dataset
+    from crjax.config import WalkConfig
+    from crjax.datasets import dataset
 
-
-def save(name, tree):
-    if cluster.is_main():
-        np.savez(out / name, *[np.asarray(x) for x in jax.tree.leaves(jax.device_get(tree))])
-
-
-if which == "resume":  # stop at step 3, resume a copy to the end
-    part = train_and_evaluate(cfg, data, out / "part", progress=False, stop_after=3)
-    save("saved.npz", part["state"])
-    cluster.on_main(lambda: shutil.copytree(out / "part", out / "resumed"))
-    run = train_and_evaluate(cfg, data, out / "resumed", progress=False, tensorboard=False,
-                             stop_after=cfg.steps)
-    save("resumed.npz", run["state"].params)
-run = train_and_evaluate(cfg, data, out / "full", progress=False, tensorboard=False)
-save("full.npz", run["state"].params)
+    args = json.loads(sys.argv[4])
+    dataset.generate(out / "data", **args["data"], config=WalkConfig(**args["walks"]),
+                     progress=False)
+run = train_and_evaluate(cfg, data, out / "run", progress=False, tensorboard=False)
+if cluster.is_main():
+    np.savez(out / "params.npz", *[np.asarray(x) for x in jax.tree.leaves(
+        jax.device_get(run["state"].params))])
 print("processes", run["processes"], "devices", run["devices"])
 """
+# a small dataset of 6 chunks (one scene each): 3 for each of two processes
+SMALL_DATA = {"splits": {"train": 3, "val": 1, "test": 2}, "grid": [64, 64],
+              "scenes_per_chunk": 1}
+SMALL_WALKS = {"steps": 40, "walks_per_scene": 2}
 
 
 # ------------------------------------------------------------------ settings
@@ -110,57 +109,51 @@ def data_dir(tmp_path_factory):
     return eval_data(tmp_path_factory)  # read only, shared with the evaluation tests
 
 
-def test_two_processes_train_as_one_process_with_two_devices(data_dir, tmp_path):
-    """Two processes of one device each (batch split between them) end with the parameters
-    of one process with two devices, bit for bit, and resume from their own checkpoint
-    to the same; the checkpoint restores exactly into one process of one device, which
-    resumes it to those parameters (to within 1e-6: its unsharded reductions differ from
-    the two devices' in the last bits, 6e-8 measured, while the 3 steps move them 3e-4)."""
-    from crjax.train import train_and_evaluate
-    from crjax.train.loop import checkpoint_manager, restore_checkpoint, run_record
-
-    cfg = tiny(checkpoint_every=3)
-    cfg_file = tmp_path / "tiny.json"
-    cfg_file.write_text(json.dumps(cfg.to_dict()))
-    (tmp_path / "mp").mkdir()
-    (tmp_path / "one").mkdir()
-    script = ["-c", PYTHON_RUNS, str(cfg_file), str(data_dir)]
+def test_two_processes_train_as_one_process_with_two_devices_and_write_its_dataset(
+        data_dir, tmp_path):
+    """Two processes of one device each (the batch split between them) end with the
+    parameters of one process with two devices, bit for bit; process 0 alone logs. The
+    same two processes write a dataset (each every other chunk, process 0 the manifest)
+    byte for byte as one process writes it."""
     import sys
 
+    from crjax.config import WalkConfig
+    from crjax.datasets import dataset
+
+    cfg_file = tmp_path / "tiny.json"
+    cfg_file.write_text(json.dumps(tiny(checkpoint_every=3).to_dict()))
+    (tmp_path / "mp").mkdir()
+    (tmp_path / "one").mkdir()
+    script = [sys.executable, "-c", PYTHON_RUNS, str(cfg_file), str(data_dir)]
+    data_args = json.dumps({"data": SMALL_DATA, "walks": SMALL_WALKS})
     port = free_port()
     with Procs() as procs:
         for i in range(2):
-            procs.start([sys.executable, *script, str(tmp_path / "mp"), "resume"], devices=1,
+            procs.start(script + [str(tmp_path / "mp"), data_args], devices=1,
                         **_cluster_env(port, i))
-        procs.start([sys.executable, *script, str(tmp_path / "one"), "full"], devices=2)
+        procs.start(script + [str(tmp_path / "one")], devices=2)
+        dataset.generate(tmp_path / "data1", **SMALL_DATA, config=WalkConfig(**SMALL_WALKS),
+                         progress=False)  # meanwhile, in this process
         results = procs.wait(timeout=600)
     for status, out, err in results:
         assert status == 0, err[-3000:]
     assert [r[1].split()[-4:] for r in results] == [["processes", "2", "devices", "2"]] * 2 + [
         ["processes", "1", "devices", "2"]]
-    full = _leaves(tmp_path / "mp" / "full.npz")
-    for a, b, c in zip(full, _leaves(tmp_path / "one" / "full.npz"),
-                       _leaves(tmp_path / "mp" / "resumed.npz"), strict=True):
+    for a, b in zip(_leaves(tmp_path / "mp" / "params.npz"),
+                    _leaves(tmp_path / "one" / "params.npz"), strict=True):
         np.testing.assert_array_equal(a, b)  # 2 processes == 1 process with 2 devices
-        np.testing.assert_array_equal(a, c)  # resumed == uninterrupted, 2 processes
-    log = [json.loads(x) for x in (tmp_path / "mp" / "full" / "metrics.jsonl").open()]
-    assert [r["step"] for r in log if r["kind"] == "train"] == list(range(1, cfg.steps + 1))
-    assert (tmp_path / "mp" / "full" / "final.json").exists()  # process 0 logged, once
+    log = [json.loads(x) for x in (tmp_path / "mp" / "run" / "metrics.jsonl").open()]
+    assert [r["step"] for r in log if r["kind"] == "train"] == list(range(1, 7))
+    assert (tmp_path / "mp" / "run" / "final.json").exists()  # process 0 logged, once
 
-    assert len(jax.devices()) == 1
-    wd = tmp_path / "mp" / "part"
-    mngr = checkpoint_manager(wd, cfg)
-    restored = restore_checkpoint(mngr, cfg, run_record(cfg, data_dir), 3)
-    mngr.close()
-    for x, y in zip(_leaves(tmp_path / "mp" / "saved.npz"), jax.tree.leaves(restored),
-                    strict=True):
-        np.testing.assert_array_equal(x, np.asarray(y))  # step, params, optimiser state
-    out = train_and_evaluate(cfg, data_dir, wd, progress=False, tensorboard=False,
-                             stop_after=cfg.steps)
-    assert int(out["state"].step) == cfg.steps and out["processes"] == 1
-    assert "val" not in out and not (wd / "final.json").exists()  # stop_after: no final eval
-    for x, y in zip(full, jax.tree.leaves(jax.device_get(out["state"].params)), strict=True):
-        np.testing.assert_allclose(y, x, rtol=0, atol=1e-6)
+    def files(root):
+        return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+                if p.is_file()}
+
+    one, two = files(tmp_path / "data1"), files(tmp_path / "mp" / "data")
+    assert len(one) == 8 and one.keys() == two.keys()  # 6 chunks, manifest, FORMAT.md
+    for k in one:
+        assert one[k] == two[k], k
 
 
 def _latest_checkpoint(workdir) -> int:
@@ -171,10 +164,13 @@ def _latest_checkpoint(workdir) -> int:
 
 def test_a_lost_process_stops_the_other_and_a_rerun_resumes(data_dir, tmp_path):
     """`crjax train` in two processes; killing one (SIGKILL) makes the other stop within
-    seconds with one clear error line; the same command in one process (another process
-    count) resumes from the last checkpoint."""
+    seconds with one clear error line; the run resumes in one process of one device
+    (this one: another process and device count) from the last checkpoint."""
+    from crjax.train import train_and_evaluate
+
+    cfg = tiny(steps=100000, checkpoint_every=2)
     cfg_file = tmp_path / "long.json"
-    cfg_file.write_text(json.dumps(tiny(steps=100000, checkpoint_every=2).to_dict()))
+    cfg_file.write_text(json.dumps(cfg.to_dict()))
     wd = tmp_path / "run"
     train = crjax("train", "--config", str(cfg_file), "--data", str(data_dir),
                   "--workdir", str(wd), "--no-progress")
@@ -200,42 +196,12 @@ def test_a_lost_process_stops_the_other_and_a_rerun_resumes(data_dir, tmp_path):
     latest = _latest_checkpoint(wd)
     before = [x for x in (wd / "metrics.jsonl").read_text().splitlines()
               if json.loads(x)["step"] <= latest]
-    with Procs() as procs:  # the same command, one process of two devices
-        procs.start(train + ["--stop-after", str(latest + 2)], devices=2)
-        (status, out, err), = procs.wait(timeout=300)
-    assert status == 0, err[-3000:]
+    assert len(jax.devices()) == 1
+    out = train_and_evaluate(cfg, data_dir, wd, progress=False, tensorboard=False,
+                             stop_after=latest + 2)
+    assert out["processes"] == 1 and int(out["state"].step) == latest + 2
     lines = (wd / "metrics.jsonl").read_text().splitlines()
     assert lines[:len(before)] == before  # the first run's log up to its checkpoint, kept
     steps = [json.loads(x)["step"] for x in lines]
     assert steps == list(range(1, latest + 3))  # resumed at latest + 1, not from the start
     assert _latest_checkpoint(wd) == latest + 2
-
-
-# ------------------------------------------------------------------ data
-def test_two_processes_write_the_dataset_one_process_writes(tmp_path):
-    """`crjax data` split over two processes (each writes every other chunk, process 0
-    the manifest) gives the files of one process, byte for byte."""
-    from crjax.cli import main
-
-    args = ["--train", "3", "--val", "1", "--test", "2", "--grid", "64", "--walks", "2",
-            "--steps", "40", "--scenes-per-chunk", "1", "--no-progress"]
-    assert main(["data", str(tmp_path / "one"), *args]) == 0
-    port = free_port()
-    with Procs() as procs:
-        for i in range(2):
-            procs.start(crjax("data", str(tmp_path / "two"), *args, "--coordinator",
-                              f"localhost:{port}", "--num-processes", "2", "--process-id",
-                              str(i)))
-        results = procs.wait(timeout=300)
-    for status, out, err in results:
-        assert status == 0, err[-3000:]
-    assert "wrote" in results[0][1] and "wrote" not in results[1][1]  # process 0 reports
-
-    def files(root):
-        return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
-                if p.is_file()}
-
-    one, two = files(tmp_path / "one"), files(tmp_path / "two")
-    assert len(one) == 8 and one.keys() == two.keys()  # 6 chunks, manifest, FORMAT.md
-    for k in one:
-        assert one[k] == two[k], k

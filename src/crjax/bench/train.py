@@ -19,7 +19,12 @@ as medians of repeats after a warm-up:
   loop did at any log_every before they stayed on the device): `frames_per_s_fetch1`,
   and `fetch_speedup` = frames_per_s / frames_per_s_fetch1 (the two loops alternate;
   medians of `repeats` runs each);
-- `wait_frac_prefetch1`: the input wait share with one batch in flight, for reference.
+- `wait_frac_prefetch1`: the input wait share with one batch in flight, for reference;
+- `input_share` = 1 - step_ms / loop_ms: the share of the loop's time beyond the train
+  step alone, i.e. what making the batches costs the loop (the goal's measure).
+  `input_wait_frac` is not: it is how long the host blocks on a batch, and on a device
+  that runs programs in the order they were dispatched that batch queues behind the
+  step before it, so the wait mostly covers steps while the device is never idle.
 """
 from __future__ import annotations
 
@@ -128,6 +133,7 @@ def bench_one(config, data_dir: Path, *, steps: int = 12, repeats: int = 5,
            "frames_per_s_fetch1": loops["fetch1"][2],
            "fetch_speedup": loops["log"][2] / loops["fetch1"][2],
            "input_wait_frac": loops["log"][0],
+           "input_share": max(0.0, 1.0 - step_s * loops["log"][2] / config.batch_frames),
            "wait_frac_prefetch1": loops["prefetch1"][0]}
     if config.task == "remote":
         row["points_per_s"] = loops["log"][1]
