@@ -20,7 +20,7 @@ from pathlib import Path
 
 from crjax import cluster
 
-cluster.join(cluster.settings(), heartbeat_s=30)   # CRJAX_* from the environment, if any
+cluster.join(cluster.settings(), heartbeat_s=20)   # CRJAX_* from the environment, if any
 import jax
 import numpy as np
 
@@ -39,7 +39,12 @@ run = train_and_evaluate(cfg, data, out / "run", progress=False, tensorboard=Fal
 if cluster.is_main():
     np.savez(out / "params.npz", *[np.asarray(x) for x in jax.tree.leaves(
         jax.device_get(run["state"].params))])
-print("processes", run["processes"], "devices", run["devices"])
+print("processes", run["processes"], "devices", run["devices"], flush=True)
+if len(sys.argv) > 5:  # then `crjax train` of a run too long to finish (killed)
+    from crjax.cli import main
+
+    sys.exit(main(["train", "--config", sys.argv[5], "--data", data, "--workdir",
+                   str(out / "long"), "--no-progress"]))
 """
 # a small dataset of 6 chunks (one scene each): 3 for each of two processes
 SMALL_DATA = {"splits": {"train": 3, "val": 1, "test": 2}, "grid": [64, 64],
@@ -109,97 +114,92 @@ def data_dir(tmp_path_factory):
     return eval_data(tmp_path_factory)  # read only, shared with the evaluation tests
 
 
-def test_two_processes_train_as_one_process_with_two_devices_and_write_its_dataset(
-        data_dir, tmp_path):
-    """Two processes of one device each (the batch split between them) end with the
-    parameters of one process with two devices, bit for bit; process 0 alone logs. The
-    same two processes write a dataset (each every other chunk, process 0 the manifest)
-    byte for byte as one process writes it."""
-    import sys
-
-    from crjax.config import WalkConfig
-    from crjax.datasets import dataset
-
-    cfg_file = tmp_path / "tiny.json"
-    cfg_file.write_text(json.dumps(tiny(checkpoint_every=3).to_dict()))
-    (tmp_path / "mp").mkdir()
-    (tmp_path / "one").mkdir()
-    script = [sys.executable, "-c", PYTHON_RUNS, str(cfg_file), str(data_dir)]
-    data_args = json.dumps({"data": SMALL_DATA, "walks": SMALL_WALKS})
-    port = free_port()
-    with Procs() as procs:
-        for i in range(2):
-            procs.start(script + [str(tmp_path / "mp"), data_args], devices=1,
-                        **_cluster_env(port, i))
-        procs.start(script + [str(tmp_path / "one")], devices=2)
-        dataset.generate(tmp_path / "data1", **SMALL_DATA, config=WalkConfig(**SMALL_WALKS),
-                         progress=False)  # meanwhile, in this process
-        results = procs.wait(timeout=600)
-    for status, out, err in results:
-        assert status == 0, err[-3000:]
-    assert [r[1].split()[-4:] for r in results] == [["processes", "2", "devices", "2"]] * 2 + [
-        ["processes", "1", "devices", "2"]]
-    for a, b in zip(_leaves(tmp_path / "mp" / "params.npz"),
-                    _leaves(tmp_path / "one" / "params.npz"), strict=True):
-        np.testing.assert_array_equal(a, b)  # 2 processes == 1 process with 2 devices
-    log = [json.loads(x) for x in (tmp_path / "mp" / "run" / "metrics.jsonl").open()]
-    assert [r["step"] for r in log if r["kind"] == "train"] == list(range(1, 7))
-    assert (tmp_path / "mp" / "run" / "final.json").exists()  # process 0 logged, once
-
-    def files(root):
-        return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
-                if p.is_file()}
-
-    one, two = files(tmp_path / "data1"), files(tmp_path / "mp" / "data")
-    assert len(one) == 8 and one.keys() == two.keys()  # 6 chunks, manifest, FORMAT.md
-    for k in one:
-        assert one[k] == two[k], k
-
-
 def _latest_checkpoint(workdir) -> int:
     d = workdir / "checkpoints"
     return max((int(p.name) for p in d.iterdir() if p.name.isdigit()), default=0) \
         if d.is_dir() else 0
 
 
-def test_a_lost_process_stops_the_other_and_a_rerun_resumes(data_dir, tmp_path):
-    """`crjax train` in two processes; killing one (SIGKILL) makes the other stop within
-    seconds with one clear error line; the run resumes in one process of one device
-    (this one: another process and device count) from the last checkpoint."""
+def _files(root) -> dict:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file()}
+
+
+def _kill_when_checkpointed(procs, ps, workdir, step: int) -> tuple[int, str, float]:
+    """Wait for checkpoint `step` of `workdir`, SIGKILL process 1; (process 0's status,
+    its stderr, seconds it took to stop)."""
+    end = time.monotonic() + 400
+    while _latest_checkpoint(workdir) < step and time.monotonic() < end \
+            and ps[0].poll() is None:
+        time.sleep(0.2)
+    assert _latest_checkpoint(workdir) >= step, procs.output(ps[0])[1][-3000:]
+    os.killpg(ps[1].pid, signal.SIGKILL)
+    t0 = time.monotonic()
+    (status, _, err), = procs.wait(timeout=60, procs=[ps[0]])
+    return status, err, time.monotonic() - t0
+
+
+def test_two_processes_train_as_one_write_its_dataset_and_stop_when_one_is_lost(
+        data_dir, tmp_path):
+    """Two processes of one device each, on a localhost coordinator:
+    1. write a dataset (each every other chunk, process 0 the manifest) byte for byte as
+       one process writes it;
+    2. train to the parameters of one process with two devices, bit for bit (the batch
+       split between them); process 0 alone logs;
+    3. then run `crjax train`; killing process 1 (SIGKILL) makes process 0 stop within
+       seconds with one clear error line, and the run resumes in one process of one
+       device (this one: another process and device count) from the last checkpoint."""
+    import sys
+
+    from crjax.config import WalkConfig
+    from crjax.datasets import dataset
     from crjax.train import train_and_evaluate
 
-    cfg = tiny(steps=100000, checkpoint_every=2)
-    cfg_file = tmp_path / "long.json"
-    cfg_file.write_text(json.dumps(cfg.to_dict()))
-    wd = tmp_path / "run"
-    train = crjax("train", "--config", str(cfg_file), "--data", str(data_dir),
-                  "--workdir", str(wd), "--no-progress")
+    cfg_file, long_file = tmp_path / "tiny.json", tmp_path / "long.json"
+    cfg_file.write_text(json.dumps(tiny(checkpoint_every=3).to_dict()))
+    long = tiny(steps=100000, checkpoint_every=2)
+    long_file.write_text(json.dumps(long.to_dict()))
+    mp, one = tmp_path / "mp", tmp_path / "one"
+    mp.mkdir()
+    one.mkdir()
+    script = [sys.executable, "-c", PYTHON_RUNS, str(cfg_file), str(data_dir)]
+    data_args = json.dumps({"data": SMALL_DATA, "walks": SMALL_WALKS})
     port = free_port()
     with Procs() as procs:
-        ps = [procs.start(train + ["--coordinator", f"localhost:{port}", "--num-processes",
-                                   "2", "--process-id", str(i), "--heartbeat-timeout", "20"])
-              for i in range(2)]
-        end = time.monotonic() + 400
-        while _latest_checkpoint(wd) < 4 and time.monotonic() < end and ps[0].poll() is None:
-            time.sleep(0.2)
-        assert _latest_checkpoint(wd) >= 4, procs.output(ps[0])[1][-3000:]
-        os.killpg(ps[1].pid, signal.SIGKILL)
-        t0 = time.monotonic()
-        (status, out, err), = procs.wait(timeout=60, procs=[ps[0]])
-        waited = time.monotonic() - t0
-    assert status == 2, err[-3000:]
-    assert waited < 30
+        ps = [procs.start(script + [str(mp), data_args, str(long_file)], devices=1,
+                          **_cluster_env(port, i)) for i in range(2)]
+        ref = procs.start(script + [str(one)], devices=2)
+        dataset.generate(tmp_path / "data1", **SMALL_DATA, config=WalkConfig(**SMALL_WALKS),
+                         progress=False)  # meanwhile, in this process
+        (status, out, err), = procs.wait(timeout=600, procs=[ref])
+        assert status == 0, err[-3000:]
+        assert out.split()[-4:] == ["processes", "1", "devices", "2"]
+        status, err, waited = _kill_when_checkpointed(procs, ps, mp / "long", 4)
+        out0 = procs.output(ps[0])[0]
+    # 1. the dataset
+    a, b = _files(tmp_path / "data1"), _files(mp / "data")
+    assert len(a) == 8 and a.keys() == b.keys()  # 6 chunks, manifest, FORMAT.md
+    for k in a:
+        assert a[k] == b[k], k
+    # 2. the training
+    assert "processes 2 devices 2" in out0
+    for x, y in zip(_leaves(mp / "params.npz"), _leaves(one / "params.npz"), strict=True):
+        np.testing.assert_array_equal(x, y)  # 2 processes == 1 process with 2 devices
+    log = [json.loads(x) for x in (mp / "run" / "metrics.jsonl").open()]
+    assert [r["step"] for r in log if r["kind"] == "train"] == list(range(1, 7))
+    assert (mp / "run" / "final.json").exists()  # process 0 logged, once
+    # 3. the lost process
+    assert status == 2 and waited < 30, err[-3000:]
     last = [x for x in err.splitlines() if x.startswith("error:")]
     assert len(last) == 1 and "process 0 of 2 lost the others" in last[0], err[-3000:]
     assert "start every process again to resume" in last[0]
-
-    latest = _latest_checkpoint(wd)
+    wd, latest = mp / "long", _latest_checkpoint(mp / "long")
     before = [x for x in (wd / "metrics.jsonl").read_text().splitlines()
               if json.loads(x)["step"] <= latest]
     assert len(jax.devices()) == 1
-    out = train_and_evaluate(cfg, data_dir, wd, progress=False, tensorboard=False,
+    res = train_and_evaluate(long, data_dir, wd, progress=False, tensorboard=False,
                              stop_after=latest + 2)
-    assert out["processes"] == 1 and int(out["state"].step) == latest + 2
+    assert res["processes"] == 1 and int(res["state"].step) == latest + 2
     lines = (wd / "metrics.jsonl").read_text().splitlines()
     assert lines[:len(before)] == before  # the first run's log up to its checkpoint, kept
     steps = [json.loads(x)["step"] for x in lines]

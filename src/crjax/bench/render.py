@@ -126,9 +126,10 @@ def _time_embree(intersector, raw_scene, cam, poses, repeats: int) -> tuple[floa
     return t_embree, median_time(cast_raw, repeats)
 
 
-def bench_render(resolutions=((32, 32), (64, 64), (128, 128), (160, 120)), n_poses: int = 256,
-                 seed: int = 0, repeats: int = 7, embree_repeats: int = 3, raw: bool = True,
-                 scene=None, steady: bool = True) -> list[dict]:
+def bench_render(resolutions=((32, 32), (64, 64), (128, 128), (160, 120), (256, 256)),
+                 n_poses: int = 256, seed: int = 0, repeats: int = 7,
+                 embree_repeats: int = 3, raw: bool = True, scene=None,
+                 steady: bool = True) -> list[dict]:
     """RGB-D frames per second of the jitted, vmapped renderer and of embree depth ray
     casting, per (width, height) in `resolutions`, for `n_poses` poses of one scene.
 
@@ -177,7 +178,8 @@ def main(argv=None):
     ap.add_argument("--poses", type=int, default=256)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=7)
-    ap.add_argument("--res", nargs="*", default=["32x32", "64x64", "128x128", "160x120"],
+    ap.add_argument("--res", nargs="*",
+                    default=["32x32", "64x64", "128x128", "160x120", "256x256"],
                     help="resolutions as WIDTHxHEIGHT")
     ap.add_argument("--devices", type=int, default=None,
                     help="XLA host devices to start (default: one per CPU core); only "

@@ -194,10 +194,10 @@ def _grads(config: TrainConfig, model, unravel, batch_stats, axis: str | None = 
     `axis` (inside `shard_map`, the batch split over that mesh axis), each device divides
     the sum over its part by the count of the whole batch, so the samples get the same
     weights as one device would give them, and the devices' gradients are summed in one
-    all-reduce of one buffer, the flat gradient. (XLA's own partitioning of the step sums each
-    parameter's gradient in a buffer of its own, which costs a round trip each between
-    processes: 90 buffers took 126 ms against 6 ms for one of the same size, two
-    processes on one 2-core machine.)"""
+    all-reduce of one buffer, the flat gradient. (XLA's own partitioning of the step
+    sums each parameter's gradient in a buffer of its own, which costs a round trip
+    each between processes: 90 buffers took 126 ms against 6 ms for one of the same
+    size, two processes on one 2-core machine.)"""
     def grads(flat: jax.Array, batch: dict):
         def loss_fn(flat_params):
             variables = {"params": unravel(flat_params)}
@@ -224,14 +224,11 @@ def _grads(config: TrainConfig, model, unravel, batch_stats, axis: str | None = 
 
 
 def _data_parallel(grads, mesh):
-    """`grads` (made with axis "data") on each device's part of the batch."""
+    """`grads` (made with axis "data", for a model without BatchNorm) on each device's
+    part of the batch."""
     from jax.sharding import PartitionSpec as PS
 
-    def per_device(flat, batch):
-        loss, count, g, _ = grads(flat, batch)
-        return loss, count, g, None
-
-    return jax.shard_map(per_device, mesh=mesh, in_specs=(PS(), PS("data")),
+    return jax.shard_map(grads, mesh=mesh, in_specs=(PS(), PS("data")),
                          out_specs=(PS(), PS(), PS(), None))
 
 
