@@ -95,8 +95,10 @@ def cmd_data(args) -> int:
     import time
 
     t0 = time.perf_counter()
+    from . import cluster
+
     splits = data_splits(args)
-    if args.images and args.walks > 0 and args.steps > 0:
+    if args.images and args.walks > 0 and args.steps > 0 and cluster.is_main():
         _images_note(args, splits)
     try:
         own = {} if args.scenes is None else dict(
@@ -106,8 +108,6 @@ def cmd_data(args) -> int:
         print(f"interrupted; run the same command again to resume ({args.out})",
               file=sys.stderr)
         return 130
-    from . import cluster
-
     if cluster.is_main():  # process 0 reports for all
         _data_summary(out, time.perf_counter() - t0)
     return 0
