@@ -6,6 +6,7 @@
     cluster.is_main()                # process 0: the one that logs and writes shared files
     cluster.on_main(fn, DatasetError)  # fn on process 0; a failure stops every process
     cluster.barrier("name")          # every process waits here for the others
+    cluster.data_mesh()              # the mesh "data" over every process's devices
 
 Where the settings come from, first found wins:
 1. the flags `--coordinator HOST:PORT --num-processes N --process-id I` (the arguments);
@@ -128,6 +129,12 @@ def settings(coordinator: str | None = None, num_processes: int | None = None,
     return _launcher(env)
 
 
+def _said(e: BaseException, limit: int) -> str:
+    """The exception's type and the first line of its message, cut to `limit`."""
+    text = str(e).strip()
+    return f"{type(e).__name__}: {text.splitlines()[0][:limit] if text else ''}"
+
+
 def free_port() -> int:
     """A TCP port on localhost that nothing listens on now: a coordinator port for a
     run of several processes on this machine."""
@@ -166,9 +173,7 @@ def join(c: Settings | None, *, heartbeat_s: int = HEARTBEAT_S,
             jax.distributed.initialize(c.coordinator, c.num_processes, c.process_id, **kw)
     except Exception as e:  # jaxlib raises its own runtime errors for a failed start
         raise ClusterError(f"process {c.process_id} of {c.num_processes} could not join the "
-                           f"run ({c.source}): {type(e).__name__}: "
-                           f"{str(e).strip().splitlines()[0][:300] if str(e).strip() else ''}"
-                           ) from None
+                           f"run ({c.source}): {_said(e, 300)}") from None
     if jax.process_count() != c.num_processes:
         raise ClusterError(f"joined a run of {jax.process_count()} processes, not the "
                            f"{c.num_processes} of the settings ({c.source})")
@@ -192,6 +197,16 @@ def process_index() -> int:
 def is_main() -> bool:
     """Whether this is process 0 (or the only process)."""
     return process_index() == 0
+
+
+def data_mesh():
+    """The 1-D mesh "data" over every device of the run, of all its processes (the
+    training's data-parallel axis)."""
+    import jax
+    import numpy as np
+    from jax.sharding import Mesh
+
+    return Mesh(np.array(jax.devices()), ("data",))
 
 
 def barrier(name: str) -> None:
@@ -262,9 +277,8 @@ def lost_peer(e: BaseException) -> bool:
 def lost_message(e: BaseException, kept: str) -> str:
     """The error a process gives when it has lost the others (`lost_peer(e)`): which
     process, what JAX said, what is `kept` and how to go on."""
-    said = str(e).strip().splitlines()[0][:200] if str(e).strip() else ""
     return (f"process {process_index()} of {process_count()} lost the others "
-            f"({type(e).__name__}: {said}); {kept}: start every process again to resume")
+            f"({_said(e, 200)}); {kept}: start every process again to resume")
 
 
 def leave(status: int) -> None:

@@ -297,13 +297,14 @@ def make_batch_fn(config: TrainConfig, *, train: bool = True, batch: int | None 
 
     if not sharded:
         return jax.jit(lambda data, key: frames(jax.random.split(key, B), data))
-    from jax.sharding import Mesh, PartitionSpec
+    from jax.sharding import PartitionSpec
+
+    from crjax.cluster import data_mesh
 
     # each device makes the frames of its keys from its own copy of the data: a program
     # without collectives (XLA's partitioning of the plain vmap inserted an all-gather
     # and 8 scalar all-reduces, which cost a round trip each between processes)
-    mesh = Mesh(np.array(jax.devices()), ("data",))
-    local = jax.shard_map(frames, mesh=mesh, in_specs=(PartitionSpec("data"), PartitionSpec()),
+    local = jax.shard_map(frames, mesh=data_mesh(), in_specs=(PartitionSpec("data"), PartitionSpec()),
                           out_specs=PartitionSpec("data"))
     return jax.jit(lambda data, key: local(jax.random.split(key, B), data))
 

@@ -35,7 +35,7 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec as PS
+from jax.sharding import NamedSharding, PartitionSpec as PS
 
 from .. import cluster
 from ..atomic import atomic_write_bytes
@@ -114,7 +114,7 @@ def restore_checkpoint(mngr, config: TrainConfig, record: dict, step: int) -> Tr
         raise TrainError(f"checkpoint {where} belongs to a different run (config or "
                          f"dataset differ); use another workdir or --force")
     # restore onto this process's devices (replicated), whatever devices saved it
-    rep = NamedSharding(_mesh(), PS())
+    rep = NamedSharding(cluster.data_mesh(), PS())
     target = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=rep),
                           abstract_state(config))
     try:
@@ -266,10 +266,6 @@ def _check_workdir(workdir: Path, record: dict, force: bool) -> None:
     atomic_write_bytes(cfg_file, _json(record))
 
 
-def _mesh():
-    return Mesh(np.array(jax.devices()), ("data",))
-
-
 @dataclasses.dataclass
 class _Run:
     """What the steps of one training run share."""
@@ -298,7 +294,7 @@ def _load_data(config: TrainConfig, data_dir: str | Path, max_scenes: int | None
     val = load_walk_data(data_dir, "val", config, max_scenes=max_scenes)
     prior = label_prior(train, config)
     load_s = time.perf_counter() - t0
-    replicated = NamedSharding(_mesh(), PS())
+    replicated = NamedSharding(cluster.data_mesh(), PS())
     return jax.device_put(train, replicated), jax.device_put(val, replicated), prior, load_s
 
 
@@ -310,7 +306,7 @@ def _start_state(mngr, config: TrainConfig, record: dict) -> TrainState:
     else:
         state = init_state(config, jax.random.fold_in(jax.random.key(config.seed),
                                                       -1 & 0x7FFFFFFF))
-    return jax.device_put(state, NamedSharding(_mesh(), PS()))
+    return jax.device_put(state, NamedSharding(cluster.data_mesh(), PS()))
 
 
 def _validate(run: _Run, state: TrainState, step: int) -> dict:

@@ -189,8 +189,10 @@ def make_train_step(config: TrainConfig, *, sharded: bool = False):
 
 
 def _grads(config: TrainConfig, model, unravel, batch_stats, axis: str | None = None):
-    """fn(flat params, batch) -> (loss, count, flat gradient, new batch_stats or None):
-    the config's loss, the mean over the batch's valid samples, and its gradient. With
+    """fn(params, batch) -> (loss, count, gradient, new batch_stats or None): the
+    config's loss, the mean over the batch's valid samples, and its gradient, for
+    parameters in any form `unravel` turns into the model's tree (the tree itself, or
+    one flat vector with `axis`). With
     `axis` (inside `shard_map`, the batch split over that mesh axis), each device divides
     the sum over its part by the count of the whole batch, so the samples get the same
     weights as one device would give them, and the devices' gradients are summed in one
@@ -198,7 +200,7 @@ def _grads(config: TrainConfig, model, unravel, batch_stats, axis: str | None = 
     sums each parameter's gradient in a buffer of its own, which costs a round trip
     each between processes: 90 buffers took 126 ms against 6 ms for one of the same
     size, two processes on one 2-core machine.)"""
-    def grads(flat: jax.Array, batch: dict):
+    def grads(flat, batch: dict):
         def loss_fn(flat_params):
             variables = {"params": unravel(flat_params)}
             if batch_stats:
@@ -242,16 +244,17 @@ def train_program(config: TrainConfig, *, sharded: bool = False):
     model = make_model(config.model_config())
 
     def train_step(state: TrainState, batch: dict, sched: jax.Array):
-        flat, unravel = ravel_pytree(state.params)
         if sharded and not state.batch_stats:
-            from jax.sharding import Mesh
+            from crjax.cluster import data_mesh
 
+            params, unravel = ravel_pytree(state.params)  # one flat vector
             grads = _data_parallel(_grads(config, model, unravel, {}, axis="data"),
-                                   Mesh(np.array(jax.devices()), ("data",)))
-        else:
+                                   data_mesh())
+        else:  # the parameters' own tree
+            params, unravel = state.params, lambda p: p
             grads = _grads(config, model, unravel, state.batch_stats)
-        loss, count, flat_grads, new_bs = grads(flat, batch)
-        grads = unravel(flat_grads)
+        loss, count, g, new_bs = grads(params, batch)
+        grads = unravel(g)
         tx = _adam(config.grad_clip, lambda count: _lr(count, sched))
         updates, opt_state = tx.update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, updates)
