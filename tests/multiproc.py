@@ -1,7 +1,7 @@
 """Starting the processes of a local multi-process run in a test, and cleaning them up.
 
     with Procs() as procs:
-        procs.start(["crjax", ...], devices=1)       # one process; its stdout/stderr kept
+        procs.start(crjax("train", ...), devices=1, **cluster_env(port, 0))  # output kept
         procs.wait(timeout=300)                       # [(status, stdout, stderr)]
 Every process still running when the block ends is killed (its whole process group).
 """
@@ -23,6 +23,12 @@ def child_env(devices: int, **extra: str) -> dict:
                 JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5", PYTHONUNBUFFERED="1",
                 XLA_FLAGS=f"{flags} --xla_force_host_platform_device_count={devices}",
                 **extra)
+
+
+def cluster_env(port: int, i: int, n: int = 2) -> dict:
+    """The environment of process `i` of a run of `n` on a localhost coordinator."""
+    return {"CRJAX_COORDINATOR": f"localhost:{port}", "CRJAX_NUM_PROCESSES": str(n),
+            "CRJAX_PROCESS_ID": str(i)}
 
 
 def crjax(*args: str) -> list[str]:

@@ -9,7 +9,7 @@ import jax
 import numpy as np
 import pytest
 from helpers import eval_data, shared_remote_run, tiny
-from multiproc import Procs, crjax
+from multiproc import Procs, cluster_env, crjax
 
 from crjax import cluster
 from crjax.cluster import ClusterError, Settings, free_port, host_devices, settings
@@ -93,20 +93,34 @@ def test_cli_refuses_bad_settings_before_starting(capsys):
     assert main(["train", "--config", "x.json", "--num-processes", "2",
                  "--process-id", "0"]) == 2
     assert "needs the coordinator's HOST:PORT" in capsys.readouterr().err
-    assert main(["paper", "out", "--coordinator", "localhost:1", "--num-processes", "2",
-                 "--process-id", "0"]) == 2
-    assert "crjax paper runs as one process" in capsys.readouterr().err
+    assert main(["paper", "out", "--train-only", "--report-only"]) == 2
+    assert "--train-only and --report-only exclude each other" in capsys.readouterr().err
+
+
+def test_process_0_evaluates_the_paper_alone_with_the_same_arguments():
+    """What process 0 of a multi-process `crjax paper` runs once the suite is trained:
+    its own arguments without the multi-process flags (abbreviated or with =), as one
+    process whatever the environment says."""
+    from crjax.cli import _alone_argv, build_parser
+
+    argv = ["paper", "out/p", "--scale", "tiny", "--coord=localhost:1", "--num-proc", "2",
+            "--runs", "cls,l1", "--process-id=1", "--heartbeat-timeout", "9", "--no-progress"]
+    alone = _alone_argv(argv)
+    assert alone == ["paper", "out/p", "--scale", "tiny", "--runs", "cls,l1",
+                     "--no-progress", "--num-processes", "1", "--process-id", "0"]
+    a, b = vars(build_parser().parse_args(argv)), vars(build_parser().parse_args(alone))
+    cluster_flags = {"coordinator", "num_processes", "process_id", "heartbeat_timeout"}
+    assert {k: v for k, v in a.items() if k not in cluster_flags} == \
+        {k: v for k, v in b.items() if k not in cluster_flags}
+    env = {"CRJAX_COORDINATOR": "h:1", "CRJAX_NUM_PROCESSES": "2", "CRJAX_PROCESS_ID": "1",
+           "SLURM_NTASKS": "4", "SLURM_PROCID": "3"}
+    assert settings(b["coordinator"], b["num_processes"], b["process_id"], environ=env) is None
 
 
 # ------------------------------------------------------------------ training
 def _leaves(path):
     z = np.load(path)
     return [z[f"arr_{i}"] for i in range(len(z.files))]
-
-
-def _cluster_env(port: int, i: int, n: int = 2) -> dict:
-    return {"CRJAX_COORDINATOR": f"localhost:{port}", "CRJAX_NUM_PROCESSES": str(n),
-            "CRJAX_PROCESS_ID": str(i)}
 
 
 @pytest.fixture(scope="module")
@@ -172,7 +186,7 @@ def test_two_processes_train_as_one_write_its_dataset_and_stop_when_one_is_lost(
     port = free_port()
     with Procs() as procs:
         ps = [procs.start(script + [str(mp), data_args, str(long_file)], devices=1,
-                          **_cluster_env(port, i)) for i in range(2)]
+                          **cluster_env(port, i)) for i in range(2)]
         dataset.generate(tmp_path / "data1", **SMALL_DATA, config=WalkConfig(**SMALL_WALKS),
                          progress=False)  # meanwhile, in this process
         ref = load_run(shared_remote_run(tmp_path_factory))[1]  # 1 process, 1 device
@@ -187,6 +201,9 @@ def test_two_processes_train_as_one_write_its_dataset_and_stop_when_one_is_lost(
     assert "processes 2 devices 2" in out0
     for x, y in zip(_leaves(mp / "params.npz"), jax.tree.leaves(ref.params), strict=True):
         np.testing.assert_allclose(x, np.asarray(y), rtol=0, atol=1e-6)
+    restored = load_run(mp / "run")[1]  # the checkpoint of two processes, in this one
+    for x, y in zip(_leaves(mp / "params.npz"), jax.tree.leaves(restored.params), strict=True):
+        np.testing.assert_array_equal(x, np.asarray(y))  # bit for bit: the state saved
     log = [json.loads(x) for x in (mp / "run" / "metrics.jsonl").open()]
     assert [r["step"] for r in log if r["kind"] == "train"] == list(range(1, 7))
     assert (mp / "run" / "final.json").exists()  # process 0 logged, once

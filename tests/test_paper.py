@@ -5,7 +5,7 @@ import re
 
 import pytest
 
-from crjax.report import paper
+from crjax.report import paper, paper_jobs
 from crjax.evaluate.run import current_result
 
 
@@ -69,6 +69,16 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
                                                                         "cls_occupied"))
     rec = json.loads((out / "runs" / "cls_occupied" / "config.json").read_text())
     assert rec["config"]["occupied_points"] == 32
+    # what a multi-process `crjax paper` trains before process 0 evaluates: these runs,
+    # with these configs, on these datasets
+    data = {k: out / "data" / k for k in ("noise", "nonoise", "ego")}
+    jobs = paper_jobs.training_jobs(out, "tiny", TINY_RUNS, (3,), data, 4)
+    assert sorted(j.workdir for j in jobs) == sorted(p.parent for p in stamps)
+    for j in jobs:
+        rec = json.loads((j.workdir / "config.json").read_text())
+        assert rec["config"] == json.loads(json.dumps(j.config.to_dict())), j.name
+        assert json.loads((j.workdir / "trained_on.json").read_text())["data_dir"] == \
+            str(j.data.resolve()), j.name
     assert "Learning rate: the cls run with 5x" in md
     assert "Only 1 budget evaluated so far" in md  # no verdict on a curve of one point
     shutil.rmtree(out / "runs" / "ego_cls" / "eval")
@@ -92,6 +102,26 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     assert "ego_cls" not in (rep / "README.md").read_text().split("Partial run")[1].splitlines()[0]
     timing = json.loads((rep / "timing.json").read_text())
     assert timing["data"] > 0
+    # resume as two processes (`crjax paper` on jax.distributed): they train what is
+    # missing (cls_lr5, removed), then process 0 evaluates alone, all else kept
+    shutil.rmtree(out / "runs" / "cls_lr5")
+    out0, out1 = _paper_as_two_processes(out, "--frames", "4", "--grid", "16", "--budgets",
+                                         "3", "--runs", ",".join(TINY_RUNS), "--no-figures")
+    trained, evaluated = out0.split("process 0: the suite is trained; evaluating it in one "
+                                    "process: crjax paper ")
+    assert re.findall(r"\] train (\w+)", trained) == ["cls_lr5"]
+    assert re.findall(r"\] (?:evaluate|train) (\w+)", evaluated) == [] and "report: " in evaluated
+    assert out1.splitlines()[-1] == ("process 1: the suite is trained; process 0 evaluates "
+                                     "it and writes the report")
+    assert "[paper" not in out1  # process 0 alone reports
+    lr5 = out / "runs" / "cls_lr5" / "final.json"
+    assert json.loads(lr5.read_text())["processes"] == 2
+    assert (lr5.parent / "eval" / "test_metrics.json").is_file()
+    kept = {p: t for p, t in stamps.items() if p != lr5}
+    assert kept == {p: p.stat().st_mtime_ns for p in out.glob("runs/*/final.json") if p != lr5}
+    assert untouched.stat().st_mtime_ns == t_cls
+    assert "Learning rate: the cls run with 5x" in (rep / "README.md").read_text()
+    assert json.loads((rep / "timing.json").read_text())["train cls_lr5"] > 0
     # a column for a test set of imported scenes, with each run's own choices; the
     # in-domain results stay as they were
     other = _imported_test_set(tmp_path)
@@ -115,6 +145,22 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     (empty / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(DatasetError, match="has no test scenes"):
         paper.run_paper(out, **kw, figures=False, other_test=empty)
+
+
+def _paper_as_two_processes(out, *args: str) -> tuple[str, str]:
+    """`crjax paper OUT --scale tiny ARGS` as two processes of one device each on a
+    localhost coordinator; (stdout of process 0, of process 1), once both succeeded."""
+    from multiproc import Procs, cluster_env, crjax
+
+    from crjax.cluster import free_port
+
+    argv, port = crjax("paper", str(out), "--scale", "tiny", "--no-progress", *args), free_port()
+    with Procs() as procs:
+        for i in range(2):
+            procs.start(argv, devices=1, **cluster_env(port, i))
+        (s0, out0, err0), (s1, out1, err1) = procs.wait(timeout=400)
+    assert s0 == 0 and s1 == 0, (err0[-3000:], err1[-3000:])
+    return out0, out1
 
 
 GOAL_RATIO = re.compile(

@@ -290,10 +290,15 @@ def _paper_parser(sub) -> None:
                         "depth_pred); the report lists the others as missing")
     p.add_argument("--report-only", action="store_true",
                    help="rebuild OUT/report from the results that exist (a partial run)")
+    p.add_argument("--train-only", action="store_true",
+                   help="make the datasets and train every run, evaluate nothing (a "
+                        "multi-process run does this, then process 0 evaluates alone)")
     p.add_argument("--other-test", default=None, metavar="DATA",
                    help="also score every Table 1 run on DATA's test split (e.g. a dataset "
                         "of your own scenes, `crjax data --scenes`), with the decoding "
                         "choices of its own training data: two more Table 1 columns")
+    p.add_argument("--no-figures", action="store_true",
+                   help="no topography and figures (the tables and the report only)")
     p.add_argument("--no-progress", action="store_true")
     _add_cluster_args(p)
     p.set_defaults(func=cmd_paper)
@@ -351,14 +356,16 @@ def _cluster_settings(args):
 
     if not hasattr(args, "num_processes"):
         return None
-    found = cluster.settings(args.coordinator, args.num_processes, args.process_id)
-    if found is not None and args.command == "paper":
-        raise cluster.ClusterError(
-            f"crjax paper runs as one process (its evaluation stages are not split over "
-            f"processes), but the settings ({found.source}) name {found.num_processes}; run "
-            f"its datasets and training runs with `crjax data` and `crjax train` over "
-            f"several processes, or the paper in one")
-    return found
+    return cluster.settings(args.coordinator, args.num_processes, args.process_id)
+
+
+def _alone_argv(argv: list[str]) -> list[str]:
+    """`argv` as one process: without its multi-process flags (abbreviated ones too),
+    and with `--num-processes 1`, which overrides the environment's settings (CRJAX_*,
+    SLURM, Open MPI)."""
+    p = argparse.ArgumentParser(add_help=False)
+    _add_cluster_args(p)
+    return p.parse_known_args(argv)[1] + ["--num-processes", "1", "--process-id", "0"]
 
 
 def _run(argv: list[str]) -> int:
@@ -369,6 +376,8 @@ def _run(argv: list[str]) -> int:
         return cmd_bench(argv[1:])
     args = build_parser().parse_args(argv)
     settings = _cluster_settings(args)
+    if settings is not None:  # what process 0 runs alone once the run is over (paper)
+        args.alone_argv = _alone_argv(argv)
     use_all_cores(settings)
     cluster.join(settings, heartbeat_s=getattr(args, "heartbeat_timeout", cluster.HEARTBEAT_S))
     return int(args.func(args) or 0)

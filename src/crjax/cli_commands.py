@@ -195,24 +195,65 @@ def cmd_breakdown(args) -> int:
     return 0
 
 
-def cmd_paper(args) -> int:
-    from crjax.report.paper import run_paper
-
-    budgets = None
-    if args.budgets is not None:
-        try:
-            budgets = () if args.budgets == "none" else tuple(
-                int(v) for v in args.budgets.split(","))
-        except ValueError:
-            raise CLIError(f"--budgets must be N,N,... or 'none' (got {args.budgets!r})") from None
-        if any(b < 1 for b in budgets):
-            raise CLIError(f"--budgets must be positive step counts (got {args.budgets!r})")
+def _paper_budgets(text: str | None):
+    if text is None:
+        return None
     try:
-        rep = run_paper(args.out, scale=args.scale, frames=args.frames, grid=args.grid,
-                        homes=args.homes, progress=not args.no_progress,
-                        report_only=args.report_only, budgets=budgets,
-                        runs=None if args.runs is None else tuple(args.runs.split(",")),
-                        other_test=args.other_test)
+        budgets = () if text == "none" else tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise CLIError(f"--budgets must be N,N,... or 'none' (got {text!r})") from None
+    if any(b < 1 for b in budgets):
+        raise CLIError(f"--budgets must be positive step counts (got {text!r})")
+    return budgets
+
+
+def _evaluate_alone(args) -> int:
+    """After the processes of a multi-process run have trained the suite: they leave the
+    run, and process 0 runs `crjax paper` with the same arguments as one process of its
+    own, on every core of its machine (it finds every run trained, and evaluates)."""
+    import subprocess
+
+    from . import cluster
+    from .hostflags import GIVEN
+
+    rank = cluster.process_index()
+    cluster.finish()
+    if rank != 0:
+        print(f"process {rank}: the suite is trained; process 0 evaluates it and writes "
+              f"the report", flush=True)
+        return 0
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    if GIVEN is not None:
+        env["XLA_FLAGS"] = GIVEN
+    cmd = [sys.executable, "-m", "crjax", *args.alone_argv]
+    print(f"process 0: the suite is trained; evaluating it in one process: crjax "
+          f"{' '.join(args.alone_argv)}", flush=True)
+    return subprocess.run(cmd, env=env).returncode
+
+
+def cmd_paper(args) -> int:
+    from crjax.report.paper import run_paper, train_paper
+
+    from . import cluster
+
+    kw = dict(scale=args.scale, frames=args.frames, grid=args.grid, homes=args.homes,
+              progress=not args.no_progress, budgets=_paper_budgets(args.budgets),
+              runs=None if args.runs is None else tuple(args.runs.split(",")))
+    many = cluster.joined() is not None
+    if args.train_only and args.report_only:
+        raise CLIError("--train-only and --report-only exclude each other")
+    try:
+        if (args.train_only or many) and not args.report_only:
+            train_paper(args.out, **kw)
+        if args.train_only:
+            if cluster.is_main():
+                print(f"trained; `crjax paper {args.out}` with the same options in one "
+                      f"process evaluates and writes the report")
+            return 0
+        if many:
+            return _evaluate_alone(args)
+        rep = run_paper(args.out, report_only=args.report_only, other_test=args.other_test,
+                        figures=not args.no_figures, **kw)
     except ValueError as e:
         if isinstance(e, expected_errors()):
             raise

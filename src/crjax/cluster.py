@@ -7,6 +7,7 @@
     cluster.on_main(fn, DatasetError)  # fn on process 0; a failure stops every process
     cluster.barrier("name")          # every process waits here for the others
     cluster.data_mesh()              # the mesh "data" over every process's devices
+    cluster.finish()                 # all leave the run together, once its work is done
 
 Where the settings come from, first found wins:
 1. the flags `--coordinator HOST:PORT --num-processes N --process-id I` (the arguments);
@@ -279,6 +280,21 @@ def lost_message(e: BaseException, kept: str) -> str:
     process, what JAX said, what is `kept` and how to go on."""
     return (f"process {process_index()} of {process_count()} lost the others "
             f"({_said(e, 200)}); {kept}: start every process again to resume")
+
+
+def finish() -> None:
+    """Leave the multi-process run together, once its shared work is done: every
+    process waits for the others, then JAX's distributed service shuts down, and each
+    goes on as a process of its own (`joined()` is None) that must not run JAX again;
+    nothing for one process."""
+    global _joined
+    if _joined is None:
+        return
+    import jax
+
+    barrier("crjax-finish")
+    jax.distributed.shutdown()
+    _joined = None
 
 
 def leave(status: int) -> None:

@@ -21,6 +21,9 @@ import sys
 from pathlib import Path
 
 YNN_OFF = "--xla_cpu_experimental_ynn_fusion_type="
+GIVEN = os.environ.get("XLA_FLAGS")
+"""XLA_FLAGS as this process found them (None: unset), before `set_xla_flags` added
+to them: what a child process that makes its own choice of flags should start with."""
 
 
 def _jaxlib_knows(flag: str) -> bool:

@@ -35,8 +35,10 @@ epochs, for a GPU), `tiny` is a smoke test (minutes, a 16 x 16 grid).
 The suite is in modules of one idea each: `paper_plan` (runs, scales, datasets, configs),
 `paper_stages` (datasets, training, evaluation), `paper_budget`, `paper_breakdown`,
 `paper_domain`, `paper_figures` (the studies and figures), `paper_tables` (tables, goals,
-trends) and `paper_report` (the README); this module runs them in order (`run_paper`)
-and re-exports the names its callers use.
+trends), `paper_report` (the README) and `paper_jobs` (everything the suite trains);
+this module runs them in order (`run_paper`), or the datasets and training alone
+(`train_paper`: what every process of a multi-process `crjax paper` runs before process
+0 evaluates), and re-exports the names its callers use.
 """
 from __future__ import annotations
 
@@ -47,7 +49,7 @@ from pathlib import Path
 from typing import Any
 
 from crjax.atomic import atomic_write_bytes
-from crjax.report import paper_breakdown, paper_budget, paper_domain
+from crjax.report import paper_breakdown, paper_budget, paper_domain, paper_jobs
 from crjax.report.paper_plan import (EGO_RUNS, PUBLISHED, PUBLISHED_CHANCE_MAE, RUNS,  # noqa: F401
                                      SCALES, TABLE1_ORDER, Run, Scale, check_scale, data_specs,
                                      load_config, select_runs)
@@ -166,6 +168,39 @@ def _extra(out: Path, rep: Path, r: _Results, homes: str, budgets, cls_cfg, othe
     return extra
 
 
+def _checked(scale: str, grid: int | None, homes: str, budgets, runs):
+    """(grid, budgets, chosen runs) of the suite's arguments, with their defaults;
+    `ValueError` (or `ConfigError`) naming a bad one, before anything runs."""
+    from crjax.scene.procedural import home_style
+
+    grid = check_scale(scale, grid)
+    home_style(homes)
+    chosen = select_runs(runs)
+    return grid, paper_budget.BUDGETS[scale] if budgets is None else tuple(budgets), chosen
+
+
+def train_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
+                grid: int | None = None, homes: str = "gibson", progress: bool = True,
+                budgets: tuple[int, ...] | None = None,
+                runs: tuple[str, ...] | None = None) -> None:
+    """The suite's datasets and training alone, nothing evaluated
+    (`paper_jobs.train_suite`; the arguments as `run_paper` takes them): what every
+    process of a multi-process `crjax paper` runs before process 0 evaluates. Process 0
+    adds the stage times to report/timing.json."""
+    from crjax import cluster
+
+    grid, budgets, _ = _checked(scale, grid, homes, budgets, runs)
+    took = paper_jobs.train_suite(out, scale=scale, frames=frames, grid=grid, homes=homes,
+                                  runs=runs, budgets=budgets, progress=progress)
+    if cluster.is_main():
+        rep = Path(out) / "report"
+        rep.mkdir(parents=True, exist_ok=True)
+        timing = _Timing(rep / "timing.json")
+        for k, v in took.items():
+            timing.values[k] = timing.values.get(k, 0.0) + v
+        timing.save()
+
+
 def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
               grid: int | None = None, homes: str = "gibson", progress: bool = True,
               figures: bool = True, report_only: bool = False,
@@ -180,15 +215,10 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
     missing. report_only: rebuild the report from the results that exist (a partial
     run). other_test: another dataset (e.g. of imported scenes) whose test split every
     Table 1 run is also scored on (`paper_domain`: two more columns)."""
-    from crjax.scene.procedural import home_style
-
-    grid = check_scale(scale, grid)
-    home_style(homes)
-    chosen = select_runs(runs)
+    grid, budgets, chosen = _checked(scale, grid, homes, budgets, runs)
     other = None if other_test is None else Path(other_test)
     if other is not None:
         paper_domain.check(other)
-    budgets = paper_budget.BUDGETS[scale] if budgets is None else tuple(budgets)
     out = Path(out)
     rep = out / "report"
     rep.mkdir(parents=True, exist_ok=True)

@@ -13,7 +13,11 @@ from crjax.report.paper_plan import EGO_RUNS, RUNS, data_specs, load_config
 
 
 def say(msg: str) -> None:
-    print(f"[paper {time.strftime('%H:%M:%S')}] {msg}", flush=True)
+    """Print a line of the suite's progress (in a multi-process run, process 0 alone)."""
+    from crjax import cluster
+
+    if cluster.is_main():
+        print(f"[paper {time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
 
 def stage_data(out: Path, scale: str, progress: bool, homes: str = "gibson") -> dict[str, Path]:
