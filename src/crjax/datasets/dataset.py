@@ -1,4 +1,5 @@
-"""Random-walk datasets on disk (`crjax data`): generation, resumption and loading.
+"""Random-walk datasets on disk (`crjax data`): generation, resumption and loading (the
+readers are in `crjax.datasets.reading`, re-exported here).
 
     from crjax.datasets import dataset
     path = dataset.generate("data/crjax")                # the paper's 360/35/35 scenes
@@ -113,11 +114,10 @@ import dataclasses
 import json
 import os
 import sys
-import zipfile
 import zlib
 from pathlib import Path
 
-from typing import Any, Iterable, Mapping
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -130,6 +130,7 @@ from crjax.datasets.manifest import (  # noqa: F401 (the manifest's names, re-ex
     SPLIT_NAMES, DatasetError, fingerprint, load_manifest, own_records, read_manifest,
     split_counts)
 from crjax.datasets.plan import DEFAULT_SPLITS, PAPER_SPLITS, Plan, check_grid, claim, make_plan  # noqa: F401
+from crjax.datasets.reading import load_chunk, load_split, scenes_from_chunk, verify  # noqa: F401
 from crjax.scene.core import DEFAULT_MAX_DIST, Scene, stack_scenes
 from crjax.scene.files import (COLLISION_KEY, INFO_KEY, load_scene, load_scene_info,  # noqa: F401
                                save_scene, scene_arrays, scene_from_arrays)
@@ -152,16 +153,6 @@ def _write_text(path: Path, text: str) -> None:
 
 def _json_text(obj: Any) -> str:
     return json.dumps(obj, indent=1, sort_keys=True) + "\n"
-
-
-# ------------------------------------------------------------------ scenes
-# (one scene's arrays and files live in crjax.scene.files; these names are kept here)
-def scenes_from_chunk(chunk: Mapping[str, Any]) -> Scene:
-    """A stacked `Scene` (S, ...) from a chunk (or a `load_split` dict)."""
-    s = np.asarray(chunk["height"]).shape[0]
-    if s == 0:
-        raise DatasetError("the chunk holds no scenes")
-    return stack_scenes([scene_from_arrays(chunk, i) for i in range(s)])
 
 
 # ------------------------------------------------------------------ rendering
@@ -484,80 +475,3 @@ def _complete(out: Path, manifest: dict, records: Mapping[str, dict],
         manifest["files"][rel] = dict(rec)
     manifest["status"] = "complete"
     _save_manifest(out, manifest)
-
-
-# ------------------------------------------------------------------ loading
-def load_chunk(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """All arrays of one chunk file as a dict of NumPy arrays."""
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
-        raise DatasetError(f"cannot read chunk {path}: {e}") from None
-
-
-def verify(path: str | os.PathLike) -> list[str]:
-    """Relative paths of the dataset's files that are missing or fail their checksum."""
-    out = Path(path)
-    m = load_manifest(out)
-    bad = []
-    expected = {c["file"] for s in m["splits"].values() for c in s["chunks"]} | {FORMAT_FILE}
-    for rel in sorted(expected):
-        rec = m["files"].get(rel)
-        p = out / rel
-        if rec is None or not p.is_file() or sha256_file(p) != rec["sha256"]:
-            bad.append(rel)
-    return bad
-
-
-def _empty_split(m: Mapping) -> dict[str, np.ndarray]:
-    h, w = m["grid"]
-    n, t = m["walks_per_scene"], m["steps"]
-    a = {"scene_seed": np.zeros((0,), np.int64), "height": np.zeros((0, h, w), np.float32),
-         "material": np.zeros((0, h, w), np.int8), "origin": np.zeros((0, 2), np.float32),
-         "pose": np.zeros((0, n, t, 3), np.float32), "est_pose": np.zeros((0, n, t, 3), np.float32),
-         "action": np.zeros((0, n, t), np.int8), "collided": np.zeros((0, n, t), bool),
-         "final_pose": np.zeros((0, n, 3), np.float32),
-         "final_est_pose": np.zeros((0, n, 3), np.float32)}
-    for k in ("cell", "ceiling", "floor_clearance", "agent_radius", "max_dist"):
-        a[k] = np.zeros((0,), np.float32)
-    if m.get("images"):
-        cam = m["config"]["camera"]
-        a["rgb"] = np.zeros((0, n, t, cam["height"], cam["width"], 3), np.uint8)
-        a["depth"] = np.zeros((0, n, t, cam["height"], cam["width"]), m["depth_dtype"])
-    return a
-
-
-def load_split(path: str | os.PathLike, split: str, *, verify_checksums: bool = False,
-               keys: Iterable[str] | None = None) -> dict[str, np.ndarray]:
-    """All chunks of `split`, concatenated along the scene axis (dict of NumPy arrays).
-
-    keys: load only these arrays (e.g. skip "rgb"). verify_checksums: check each chunk's
-    SHA-256 against the manifest first. Raises `DatasetError` for an unknown split or an
-    incomplete dataset.
-    """
-    out = Path(path)
-    m = load_manifest(out)
-    if m.get("status") != "complete":
-        raise DatasetError(f"{out}: dataset is incomplete (status {m.get('status')!r}); "
-                           f"re-run the generation to finish it")
-    if split not in m["splits"]:
-        raise DatasetError(f"{out}: no split {split!r}; the dataset has "
-                           f"{', '.join(m['splits']) or 'no splits'}")
-    info = m["splits"][split]
-    if not info["chunks"]:
-        a = _empty_split(m)
-        return {k: v for k, v in a.items() if keys is None or k in set(keys)}
-    parts = []
-    for c in info["chunks"]:
-        p = out / c["file"]
-        if verify_checksums:
-            rec = m["files"].get(c["file"])
-            if rec is None or not p.is_file() or sha256_file(p) != rec["sha256"]:
-                raise DatasetError(f"{p}: checksum mismatch or missing file; re-run the "
-                                   f"generation to repair the dataset")
-        chunk = load_chunk(p)
-        if keys is not None:
-            chunk = {k: chunk[k] for k in keys if k in chunk}
-        parts.append(chunk)
-    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
