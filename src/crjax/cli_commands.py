@@ -244,6 +244,10 @@ def cmd_paper(args) -> int:
         raise CLIError("--train-only and --report-only exclude each other")
     try:
         if (args.train_only or many) and not args.report_only:
+            if args.other_test is not None:  # what the evaluation takes, before training
+                from crjax.report import paper_domain
+
+                paper_domain.check(Path(args.other_test))
             train_paper(args.out, **kw)
         if args.train_only:
             if cluster.is_main():

@@ -9,9 +9,10 @@
 
 In a multi-process run (`crjax.cluster`) every process runs this loop on the global mesh
 of all processes' devices and makes its own part of each global batch (so the run is
-the one-process run with as many devices); orbax reads and writes the checkpoints from
-all of them, process 0 alone writes the other files and logs, and a lost process stops
-the others with `TrainError` at their next collective.
+the one-process run with as many devices, up to the order of the gradient's sums);
+orbax reads and writes the checkpoints from all of them, process 0 alone writes the
+other files and logs, and a lost process stops the others with `TrainError` at their
+next collective.
 
 A run restores the latest checkpoint if there is one (after a kill it continues where
 it stopped and ends with the same parameters as an uninterrupted run, since the data of

@@ -174,12 +174,18 @@ def make_train_step(config: TrainConfig, *, sharded: bool = False):
     """`train_step(state, batch) -> (state, metrics)`: the compiled `train_program` of
     the config, shared by every config of the same `STEP_FIELDS`, given this config's
     `schedule_params`. sharded: the batch is split over all devices (`make_batch_fn(...,
-    sharded=True)`): each device takes the gradient of its part and they are summed in
-    one all-reduce (`train_program`).
+    sharded=True)`). When they belong to several processes, each device takes the
+    gradient of its part and they are summed in one all-reduce of one flat buffer
+    (`train_program(flat=True)`); in one process XLA partitions the step as it is, whose
+    sum per parameter tensor costs nothing there (the flat form's step was 1.09-1.11x
+    slower in one process of 2 host devices, three runs alternating both forms, on the
+    default and SSE4.2 instruction sets of a 2-core AMD EPYC).
 
     metrics: loss, count (valid samples), lr, grad_norm, param_norm, update_norm (all
     () float32)."""
-    program = train_program(config, sharded=sharded)
+    from crjax.cluster import process_count
+
+    program = train_program(config, flat=sharded and process_count() > 1)
     sched = jnp.asarray(schedule_params(config))
 
     def train_step(state: TrainState, batch: dict):
@@ -235,16 +241,17 @@ def _data_parallel(grads, mesh):
 
 
 @cached(fields=STEP_FIELDS)
-def train_program(config: TrainConfig, *, sharded: bool = False):
+def train_program(config: TrainConfig, *, flat: bool = False):
     """The jitted `(state, batch, schedule_params) -> (state, metrics)`, the state
-    donated. One compilation per `STEP_FIELDS` and batch shapes. sharded (and a model
-    without BatchNorm, whose statistics span the whole batch): the gradient is summed
-    over the devices explicitly (`_grads`, `_data_parallel`); else XLA partitions the step
-    as the batch is sharded."""
+    donated. One compilation per `STEP_FIELDS` and batch shapes. flat (and a model
+    without BatchNorm, whose statistics span the whole batch): the batch is split over
+    `cluster.data_mesh()` and the gradient summed over its devices explicitly, as one
+    flat vector (`_grads`, `_data_parallel`); else XLA partitions the step as the batch
+    is sharded."""
     model = make_model(config.model_config())
 
     def train_step(state: TrainState, batch: dict, sched: jax.Array):
-        if sharded and not state.batch_stats:
+        if flat and not state.batch_stats:
             from crjax.cluster import data_mesh
 
             params, unravel = ravel_pytree(state.params)  # one flat vector
