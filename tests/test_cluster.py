@@ -9,7 +9,7 @@ import jax
 import numpy as np
 import pytest
 from helpers import eval_data, shared_remote_run, tiny
-from multiproc import Procs, cluster_env, crjax
+from multiproc import Procs, cluster_env
 
 from crjax import cluster
 from crjax.cluster import ClusterError, Settings, free_port, host_devices, settings

@@ -34,18 +34,17 @@ def load_chunk(path: str | os.PathLike) -> dict[str, np.ndarray]:
         raise DatasetError(f"cannot read chunk {path}: {e}") from None
 
 
+def _intact(p: Path, rec: Mapping | None) -> bool:
+    """Whether the file `p` exists and has the SHA-256 of its manifest record `rec`."""
+    return rec is not None and p.is_file() and sha256_file(p) == rec["sha256"]
+
+
 def verify(path: str | os.PathLike) -> list[str]:
     """Relative paths of the dataset's files that are missing or fail their checksum."""
     out = Path(path)
     m = load_manifest(out)
-    bad = []
     expected = {c["file"] for s in m["splits"].values() for c in s["chunks"]} | {FORMAT_FILE}
-    for rel in sorted(expected):
-        rec = m["files"].get(rel)
-        p = out / rel
-        if rec is None or not p.is_file() or sha256_file(p) != rec["sha256"]:
-            bad.append(rel)
-    return bad
+    return [rel for rel in sorted(expected) if not _intact(out / rel, m["files"].get(rel))]
 
 
 def _empty_split(m: Mapping) -> dict[str, np.ndarray]:
@@ -89,11 +88,9 @@ def load_split(path: str | os.PathLike, split: str, *, verify_checksums: bool = 
     parts = []
     for c in info["chunks"]:
         p = out / c["file"]
-        if verify_checksums:
-            rec = m["files"].get(c["file"])
-            if rec is None or not p.is_file() or sha256_file(p) != rec["sha256"]:
-                raise DatasetError(f"{p}: checksum mismatch or missing file; re-run the "
-                                   f"generation to repair the dataset")
+        if verify_checksums and not _intact(p, m["files"].get(c["file"])):
+            raise DatasetError(f"{p}: checksum mismatch or missing file; re-run the "
+                               f"generation to repair the dataset")
         chunk = load_chunk(p)
         if keys is not None:
             chunk = {k: chunk[k] for k in keys if k in chunk}

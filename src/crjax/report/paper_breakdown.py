@@ -45,12 +45,18 @@ def occupied_config(cls_config):
     return dataclasses.replace(cls_config, occupied_points=OCC_POINTS)
 
 
+def occupied_run(out: Path, cls_config) -> tuple[Path, object]:
+    """(run directory, config) of the OCC_RUN experiment."""
+    return Path(out) / "runs" / OCC_RUN, occupied_config(cls_config)
+
+
 def train_occupied(out: Path, cls_config, data_dir: Path, frames: int, grid: int,
                    progress: bool, say) -> dict:
     """Train (or resume) and evaluate the OCC_RUN experiment; its test result."""
-    return trained_result(Path(out) / "runs" / OCC_RUN, occupied_config(cls_config), data_dir,
-                          frames, grid, progress, say, f"occupancy experiment: train "
-                          f"{OCC_RUN} ({OCC_POINTS} privileged points a frame)")
+    wd, cfg = occupied_run(out, cls_config)
+    return trained_result(wd, cfg, data_dir, frames, grid, progress, say,
+                          f"occupancy experiment: train {OCC_RUN} ({OCC_POINTS} "
+                          f"privileged points a frame)")
 
 
 def stage(out: Path, res: dict, data_dir: Path, frames: int, grid: int,

@@ -75,13 +75,18 @@ def trained_result(wd: Path, cfg, data_dir: Path, frames: int, grid: int, progre
                         progress=progress)
 
 
+def budget_runs(out: Path, cls_config, budgets) -> dict[int, tuple[Path, object]]:
+    """{budget: (run directory, the main config at that budget)} of the budget study."""
+    return {n: (wd, dataclasses.replace(cls_config, steps=int(n)))
+            for n, wd in budget_dirs(out, cls_config.steps, budgets).items()}
+
+
 def stage_budget(out: Path, cls_config, data_dir: Path, budgets, frames: int, grid: int,
                  progress: bool, say) -> dict:
     """Train (or resume) and evaluate every budget; returns {budget: test result}."""
-    return {n: trained_result(wd, dataclasses.replace(cls_config, steps=int(n)), data_dir,
-                              frames, grid, progress, say,
+    return {n: trained_result(wd, cfg, data_dir, frames, grid, progress, say,
                               f"budget study: train {n} steps ({wd.name})")
-            for n, wd in budget_dirs(out, cls_config.steps, budgets).items()}
+            for n, (wd, cfg) in budget_runs(out, cls_config, budgets).items()}
 
 
 def lr_config(config):
@@ -89,18 +94,23 @@ def lr_config(config):
                                lr_peak=config.lr_peak * LR_FACTOR)
 
 
+def lr_runs(out: Path, bases: dict) -> dict[str, tuple[Path, object, Path]]:
+    """{suite run: (run directory, config, training data)} of the learning-rate
+    experiment of each run in `bases` ({name of LR_RUNS: (its config, its training
+    data)})."""
+    return {name: (Path(out) / "runs" / LR_RUNS[name], lr_config(config), data_dir)
+            for name, (config, data_dir) in bases.items()}
+
+
 def stage_lr(out: Path, bases: dict, test_dir: Path, frames: int, grid: int,
              progress: bool, say) -> dict:
     """Train (or resume) and evaluate the learning-rate experiment of each suite run in
-    `bases` ({name of LR_RUNS: (its config, its training data)}) on the test split of
-    `test_dir`; returns {name: test result}."""
-    res = {}
-    for name, (config, data_dir) in bases.items():
-        cfg, run = lr_config(config), LR_RUNS[name]
-        res[name] = trained_result(out / "runs" / run, cfg, data_dir, frames, grid,
-                                   progress, say, f"learning-rate experiment: train {run} "
-                                   f"(peak {cfg.lr_peak:g})", test_dir=test_dir)
-    return res
+    `bases` (as `lr_runs` takes them) on the test split of `test_dir`; returns {name:
+    test result}."""
+    return {name: trained_result(wd, cfg, data_dir, frames, grid, progress, say,
+                                 f"learning-rate experiment: train {wd.name} "
+                                 f"(peak {cfg.lr_peak:g})", test_dir=test_dir)
+            for name, (wd, cfg, data_dir) in lr_runs(out, bases).items()}
 
 
 def lr_result(out: Path) -> dict:

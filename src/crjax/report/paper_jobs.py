@@ -42,18 +42,15 @@ def training_jobs(out: Path, scale: str, runs, budgets, data: dict, frames: int)
     noise = Path(data["noise"])
     nf = paper_domain.test_frames(noise, frames)
     cls_cfg = load_config(RUNS[0], scale)
-    for n, wd in paper_budget.budget_dirs(out, cls_cfg.steps, budgets).items():
-        jobs.append(Job(wd.name, wd, dataclasses.replace(cls_cfg, steps=int(n)), noise, nf))
+    for wd, cfg in paper_budget.budget_runs(out, cls_cfg, budgets).values():
+        jobs.append(Job(wd.name, wd, cfg, noise, nf))
     if budgets:
-        for r in chosen:
-            if r.name in paper_budget.LR_RUNS:
-                name = paper_budget.LR_RUNS[r.name]
-                jobs.append(Job(name, out / "runs" / name,
-                                paper_budget.lr_config(load_config(r, scale)),
-                                Path(data[r.data]), nf))
-        occ = paper_breakdown.OCC_RUN
-        jobs.append(Job(occ, out / "runs" / occ, paper_breakdown.occupied_config(cls_cfg),
-                        noise, nf))
+        bases = {r.name: (load_config(r, scale), Path(data[r.data])) for r in chosen
+                 if r.name in paper_budget.LR_RUNS}
+        for wd, cfg, data_dir in paper_budget.lr_runs(out, bases).values():
+            jobs.append(Job(wd.name, wd, cfg, data_dir, nf))
+        wd, cfg = paper_breakdown.occupied_run(out, cls_cfg)
+        jobs.append(Job(wd.name, wd, cfg, noise, nf))
     seen, unique = set(), []
     for j in jobs:  # the budget equal to the main config's own steps is the cls run
         if j.workdir not in seen:
