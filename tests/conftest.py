@@ -75,8 +75,8 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 _FIRST = ("tests/test_paper.py::test_tiny_paper_suite_runs_end_to_end_and_resumes",
           "tests/test_cluster.py::"
           "test_two_processes_train_as_one_write_its_dataset_and_stop_when_one_is_lost")
-"""The two longest tests (the paper suite, 100-150 s, and the multi-process runs,
-60-80 s), started first, so that the pytest-xdist workers run the rest of the suite
+"""The two longest tests (the paper suite, 140-215 s in the suite, and the multi-process
+runs, 90-120 s), started first, so that the pytest-xdist workers run the rest of the suite
 beside them instead of one idling while another finishes a long test last. (Only
 tests whose fixtures are session-wide: moving a test out of its module would set a
 module fixture up twice.)"""
