@@ -67,7 +67,8 @@ def test_bench_cli_prints_the_table_and_without_the_reference_crjax_alone(room, 
     lines = out.splitlines()
     head = lines.index(next(x for x in lines if x.split()[:1] == ["walks"]))
     cols = lines[head].split()
-    assert cols == ["walks", "steps", "devices", "crjax_steps_per_s", "numpy_steps_per_s", "ratio"]
+    assert cols == ["walks", "steps", "devices", "form", "crjax_steps_per_s", "numpy_steps_per_s",
+                    "ratio"]
     for line in lines[head + 2:head + 4]:
         v = dict(zip(cols, line.split()))
         ratio = float(v["crjax_steps_per_s"].replace(",", "")) / float(v["numpy_steps_per_s"].replace(",", ""))
@@ -80,7 +81,25 @@ def test_bench_cli_prints_the_table_and_without_the_reference_crjax_alone(room, 
     out = capsys.readouterr().out
     assert "no_such_reference.py is not in this installation: crjax figures alone" in out
     cols = next(x for x in out.splitlines() if x.split()[:1] == ["walks"]).split()
-    assert cols == ["walks", "steps", "devices", "crjax_steps_per_s"]
+    assert cols == ["walks", "steps", "devices", "form", "crjax_steps_per_s"]
+
+
+def test_both_forms_are_timed_and_compared_with_the_first(room, monkeypatch, tmp_path):
+    """`--forms cpu plain`: a row per form, the second beside the first (its speed over
+    the first's, and whether it walked the same walks bit for bit), written as JSON."""
+    import json
+
+    monkeypatch.setattr(bench, "bench_scene", lambda seed=0: (room, "the test room"))
+    out = tmp_path / "walk.json"
+    assert bench.main(["--walks", "8", "--steps", "20", "--repeats", "1", "--forms", "cpu",
+                       "plain", "--out", str(out)]) == 0
+    got = json.loads(out.read_text())
+    rows = got["rows"]
+    assert got["cpu"] and [r["form"] for r in rows] == ["cpu", "plain"]
+    assert "vs_first_form" not in rows[0] and rows[1]["numpy_steps_per_s"] == rows[0]["numpy_steps_per_s"]
+    assert rows[1]["vs_first_form"] == pytest.approx(rows[1]["crjax_steps_per_s"] /
+                                                     rows[0]["crjax_steps_per_s"])
+    assert isinstance(rows[1]["same_walks"], bool)
 
 
 def test_the_bench_loads_the_repositorys_reference():

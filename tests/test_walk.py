@@ -117,6 +117,35 @@ def test_egomotion_estimates(scenes):
     assert not np.allclose(np.asarray(odo.est_pose), np.asarray(noisy.est_pose))
 
 
+@pytest.mark.parametrize("agent", [AgentConfig(noise="ans", odometry="ans"),
+                                   AgentConfig(noise="pyrobot")], ids=["ans", "pyrobot"])
+def test_the_plain_form_is_another_program_with_the_same_walks(scenes, agent):
+    """`form='plain'` (no fusion barriers, gathers for table rows) and the CPU form are
+    different programs giving the same walks: the same actions and bumps, poses to float
+    rounding. (Bit for bit at XLA's default optimisation, which `crjax.bench.walk`
+    checks where it times both; the tests compile at level 0, where a fused
+    transcendental can round differently.)"""
+    cfg = WalkConfig(steps=24, walks_per_scene=8, agent=agent)
+    key, ids = jax.random.key(7), jnp.array([11, 12])
+    got = {f: walk.rollout(key, scenes, cfg, scene_ids=ids, form=f) for f in ("cpu", "plain")}
+    a, b = got["cpu"], got["plain"]
+    for name in ("action", "collided"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    for name in ("pose", "est_pose", "final_pose", "final_est_pose"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=0, atol=2e-6,
+                                   err_msg=name)
+    assert np.asarray(a.collided).any()
+
+    def ops(form):
+        text = jax.jit(lambda k: walk.rollout(k, scenes, cfg, scene_ids=ids, form=form)).lower(key).as_text()
+        return text.count("stablehlo.reduce"), text.count("stablehlo.gather")
+
+    (reduce_cpu, gather_cpu), (reduce_plain, gather_plain) = ops("cpu"), ops("plain")
+    assert reduce_plain < reduce_cpu and gather_plain > gather_cpu
+    with pytest.raises(ValueError, match="unknown walk form 'gpu'"):
+        walk.rollout(key, scenes, cfg, form="gpu")
+
+
 def test_bad_input(scenes):
     with pytest.raises(ConfigError, match="sum to 1"):
         WalkConfig(probs=(0.5, 0.2, 0.2))

@@ -1,9 +1,10 @@
 """Agent steps per second of `crjax.sim.walk.rollout` (no rendering) beside a NumPy reference.
 
     python -m crjax.bench.walk [--host-devices N] [--steps T] [--walks 1 1024 16384]
+                               [--forms cpu plain] [--out rows.json]
 
-`bench_walk()` returns rows {walks, steps, devices, crjax_steps_per_s, numpy_steps_per_s,
-ratio}. Both sides do the same kind of walk in the same scene, measured in the same run:
+`bench_walk()` returns rows {walks, steps, devices, form, crjax_steps_per_s,
+numpy_steps_per_s, ratio}. Both sides do the same kind of walk in the same scene, measured in the same run:
 
 - crjax: `walk.rollout` (jitted, warm, `block_until_ready`, median of `repeats`), random
   walk policy, 'ans' actuation noise, swept collision test, dead reckoning; the full
@@ -14,6 +15,10 @@ ratio}. Both sides do the same kind of walk in the same scene, measured in the s
   point-to-square collision geometry with closed-form first contacts, the same records).
   It is loaded by file path from the source tree; where that file is absent (an
   installed package), the rows hold the crjax figures alone and a note says so.
+
+`--forms cpu plain` times both forms of the walk step (`crjax.sim.dynamics.WALK_FORMS`:
+the CPU's fusion barriers and select chains, and the plain program), each beside the
+first, and checks that they walk the same walks bit for bit.
 
 Walks split over the JAX devices that exist when JAX starts: `--host-devices N` sets
 `XLA_FLAGS=--xla_force_host_platform_device_count=N` before importing JAX (the caller can
@@ -31,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from crjax.bench.util import bench_scene, cpu_model, median_time, steady_malloc, table
+from crjax.config import AgentConfig, WalkConfig
 
 _CACHE_DIR = os.path.join(".cache", "jax")
 DEFAULT_STEPS = {1: 2000, 1024: 500, 16384: 200}
@@ -53,7 +59,7 @@ def load_reference(path: Path | str | None = None):
 def bench_walk(walks=(1, 1024, 16384), steps: int | dict | None = None, seed: int = 0, *,
                repeats: int = 3, numpy_repeats: int = 3, numpy_steps: int | None = None,
                scene=None, noise: str = "ans", steady: bool = True, verbose: bool = False,
-               reference="default") -> list[dict]:
+               reference="default", forms=None) -> list[dict]:
     """Agent steps per second of `walk.rollout` and of the NumPy reference walk
     (tests/reference_walk.py) for each batch size.
 
@@ -66,8 +72,12 @@ def bench_walk(walks=(1, 1024, 16384), steps: int | dict | None = None, seed: in
     reference: the reference module, a path to it, or None for none ('default':
     `load_reference()`); without one (or for a noise model it does not have, 'pyrobot')
     the rows hold the crjax figures alone and a note is printed.
-    Returns rows {walks, steps, devices, crjax_steps_per_s, numpy_steps_per_s, ratio}
-    ({walks, steps, devices, crjax_steps_per_s} without the reference).
+    forms: the walk step's forms to time (`crjax.sim.dynamics.WALK_FORMS`; default: the
+    local devices' `default_form()` alone), one row each per batch size; the rows of
+    the second and later forms hold their speed over the first form's (`vs_first_form`)
+    and whether their walks are the first form's bit for bit (`same_walks`).
+    Returns rows {walks, steps, devices, form, crjax_steps_per_s, numpy_steps_per_s,
+    ratio} (no numpy_steps_per_s and ratio without the reference).
     """
     if steady:
         steady_malloc()
@@ -75,9 +85,9 @@ def bench_walk(walks=(1, 1024, 16384), steps: int | dict | None = None, seed: in
 
     if not jax.config.jax_compilation_cache_dir:
         jax.config.update("jax_compilation_cache_dir", _CACHE_DIR)
-    from crjax.sim import walk
-    from crjax.config import AgentConfig, WalkConfig
+    from crjax.sim.dynamics import default_form
 
+    forms = (default_form(),) if forms is None else tuple(forms)
     reference = _resolve_reference(reference, noise)
     if scene is None:
         scene, _ = bench_scene(seed)
@@ -86,21 +96,43 @@ def bench_walk(walks=(1, 1024, 16384), steps: int | dict | None = None, seed: in
     for n in walks:
         t = _steps_for(int(n), steps)
         cfg = WalkConfig(steps=t, walks_per_scene=int(n), agent=AgentConfig(noise=noise))
-        key = jax.random.key(seed)
-        run = lambda: jax.block_until_ready(walk.rollout(key, scene, cfg))  # noqa: E731
-        run()  # compile / warm up
-        t_jax = median_time(run, repeats)
-        row = {"walks": int(n), "steps": t, "devices": len(jax.local_devices()),
-               "crjax_steps_per_s": n * t / t_jax}
+        numpy_rate = None
         if reference is not None:
             tn = t if numpy_steps is None else min(t, int(numpy_steps))
-            t_np = median_time(_reference_run(reference, ref_inputs, cfg, tn, seed),
-                               numpy_repeats)
-            row["numpy_steps_per_s"] = n * tn / t_np
-            row["ratio"] = row["crjax_steps_per_s"] / row["numpy_steps_per_s"]
-        rows.append(row)
+            numpy_rate = n * tn / median_time(
+                _reference_run(reference, ref_inputs, cfg, tn, seed), numpy_repeats)
+        rows += _form_rows(jax.random.key(seed), scene, cfg, forms, repeats, numpy_rate)
         if verbose:
-            print(row, flush=True)
+            print(rows[-len(forms):], flush=True)
+    return rows
+
+
+def _form_rows(key, scene, cfg, forms, repeats: int, numpy_rate: float | None) -> list[dict]:
+    """One row per walk form of `cfg`'s walks timed (warm, median of `repeats`), beside
+    the NumPy reference's steps/s `numpy_rate` (None: none)."""
+    import jax
+
+    from crjax.sim import walk
+
+    n, t = cfg.walks_per_scene, cfg.steps
+    rows, first = [], None
+    for form in forms:
+        run = lambda: jax.block_until_ready(walk.rollout(key, scene, cfg, form=form))  # noqa: E731
+        out = run()  # compile / warm up
+        row = {"walks": n, "steps": t, "devices": len(jax.local_devices()), "form": form,
+               "crjax_steps_per_s": n * t / median_time(run, repeats)}
+        if numpy_rate is not None:
+            row["numpy_steps_per_s"] = numpy_rate
+            row["ratio"] = row["crjax_steps_per_s"] / numpy_rate
+        if first is None:
+            first = (out, row["crjax_steps_per_s"])
+        else:
+            row["vs_first_form"] = row["crjax_steps_per_s"] / first[1]
+            row["same_walks"] = all(np.asarray(a).tobytes() == np.asarray(b).tobytes()
+                                    for a, b in zip(jax.tree.leaves(first[0]),
+                                                    jax.tree.leaves(out)))
+        rows.append(row)
+        del out
     return rows
 
 
@@ -173,6 +205,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-steady-malloc", action="store_true")
+    ap.add_argument("--forms", nargs="+", default=None, metavar="FORM",
+                    help="walk forms to time, of cpu, plain (default: this backend's own)")
+    ap.add_argument("--out", default=None, help="also write the rows here as JSON (atomically)")
     args = ap.parse_args(argv)
     if args.host_devices:
         if "jax" in sys.modules:
@@ -187,8 +222,15 @@ def main(argv: list[str] | None = None) -> int:
           f"device(s), {os.cpu_count()} CPUs ({cpu_model()}); medians of {args.repeats} runs",
           flush=True)
     rows = bench_walk(walks=tuple(args.walks), steps=args.steps, seed=args.seed, repeats=args.repeats,
-                      numpy_steps=args.numpy_steps, scene=scene, steady=not args.no_steady_malloc)
+                      numpy_steps=args.numpy_steps, scene=scene, steady=not args.no_steady_malloc,
+                      forms=args.forms)
     print(table(rows))
+    if args.out:
+        import json
+
+        from crjax.atomic import atomic_write_bytes
+
+        atomic_write_bytes(args.out, json.dumps({"cpu": cpu_model(), "rows": rows}).encode())
     return 0
 
 

@@ -50,15 +50,39 @@ class WalkParams:
     noise: NoiseParams
 
 
+WALK_FORMS = ("cpu", "plain")
+"""The forms of the step's program: 'cpu' stores every stage of the step (`materialize`)
+and picks table rows with chains of selects, which XLA's CPU backend needs to vectorise
+the step and to compute each stage once (README, "Speed"); 'plain' leaves fusion to XLA
+and picks rows with gathers. The same walks either way: bit for bit on the CPU at XLA's
+default optimisation (`crjax.bench.walk` checks it wherever it times both), the same
+actions and bumps and poses to float rounding where a fused transcendental rounds
+differently (tests/test_walk.py, compiled at level 0)."""
+
+
+def default_form(platform: str | None = None) -> str:
+    """The walk step's form for a JAX platform ('cpu', 'gpu', 'tpu'; default: that of the
+    local devices): 'cpu' on the CPU, where its tricks were measured to pay; 'plain'
+    elsewhere, where they were tuned for no backend (`python -m crjax.bench.walk --forms
+    cpu plain` measures both on the machine at hand)."""
+    platform = platform or jax.local_devices()[0].platform
+    return "cpu" if platform == "cpu" else "plain"
+
+
 @dataclasses.dataclass(frozen=True)
 class StepSpec:
-    """Static (shape-fixing) settings of a step: noise/odometry model names and the
-    number of collision samples along a motion."""
+    """Static (shape-fixing) settings of a step: noise/odometry model names, the
+    number of collision samples along a motion and the program's form (`WALK_FORMS`)."""
 
     noise: str
     odometry: str
     samples: int
     bisections: int
+    form: str = "cpu"
+
+    def __post_init__(self):
+        if self.form not in WALK_FORMS:
+            raise ValueError(f"unknown walk form {self.form!r}: expected one of {WALK_FORMS}")
 
 
 @struct.dataclass
@@ -92,12 +116,15 @@ def max_translation(agent: AgentConfig) -> float:
     return agent.forward_m
 
 
-def step_spec(config: WalkConfig) -> StepSpec:
+def step_spec(config: WalkConfig, form: str | None = None) -> StepSpec:
+    """The static settings of `config`'s step; form: one of `WALK_FORMS` (default:
+    `default_form()`)."""
     a = config.agent
     n = max(1, math.ceil(max_translation(a) / a.sweep_spacing))
     spacing = max_translation(a) / n
     b = max(0, math.ceil(math.log2(spacing / a.collision_resolution)))
-    return StepSpec(noise=a.noise, odometry=a.odometry, samples=n, bisections=b)
+    return StepSpec(noise=a.noise, odometry=a.odometry, samples=n, bisections=b,
+                    form=default_form() if form is None else form)
 
 
 def walk_params(config: WalkConfig) -> WalkParams:
@@ -173,6 +200,12 @@ def materialize(tree):
         return tree
     out = _materialize_leaves(tuple(jnp.asarray(x) for x in leaves))
     return jax.tree.unflatten(treedef, list(out))
+
+
+def stage(tree, spec: StepSpec):
+    """The end of a stage of the step: `materialize(tree)` in the 'cpu' form, `tree` as
+    it is in the 'plain' form."""
+    return materialize(tree) if spec.form == "cpu" else tree
 
 
 # ------------------------------------------------------------------- geometry
@@ -351,14 +384,14 @@ def resolve_motion(scene: Scene | Grid, pose: jax.Array, motion: jax.Array, radi
     k; the bisection then halves [k, k + 1] / samples `bisections` times, the bracket
     after j halvings being [q, q + 1] / (samples 2^j) for an integer q.
 
-    Speed: every stage (the motion, each pair of sweep samples, each bisection step) is
-    `materialize`d, so XLA computes it once, in its own vectorised loop, instead of
+    Speed: in the 'cpu' form every stage (the motion, each pair of sweep samples, each
+    bisection step) is `materialize`d (`stage`), so XLA computes it once, in its own vectorised loop, instead of
     inside every later gather that reads it (and one loop holding all the sweep's
     gathers does not vectorise).
     """
     g = grid_of(scene, radius)
     target = compose(pose, motion)
-    yaw, dx, dy = materialize((target[2], target[0] - pose[0], target[1] - pose[1]))
+    yaw, dx, dy = stage((target[2], target[0] - pose[0], target[1] - pose[1]), spec)
     n = spec.samples
     k = jnp.int32(0)
     for i in range(n):  # the number of leading free samples
@@ -366,13 +399,13 @@ def resolve_motion(scene: Scene | Grid, pose: jax.Array, motion: jax.Array, radi
         ok = _free(g, pose[0] + f * dx, pose[1] + f * dy)
         k = k + ((k == i) & ok).astype(jnp.int32)
         if (i % SWEEP_GROUP == SWEEP_GROUP - 1) or i == n - 1:
-            k = materialize(k)
+            k = stage(k, spec)
     collided = k < n
     q = k
     for j in range(spec.bisections):
         mid = (2 * q + 1).astype(jnp.float32) / np.float32(n * 2 ** (j + 1))
         ok = _free(g, pose[0] + mid * dx, pose[1] + mid * dy)
-        q = materialize(2 * q + ok.astype(jnp.int32))
+        q = stage(2 * q + ok.astype(jnp.int32), spec)
     f = jnp.where(collided, q.astype(jnp.float32) / np.float32(n * 2 ** spec.bisections), 1.0)
     return jnp.stack([pose[0] + f * dx, pose[1] + f * dy, yaw]), collided
 
@@ -392,20 +425,22 @@ def step_with(rand: dict, scene: Scene, state: WalkState, action: jax.Array,
     clearance table packed on every call, so pass the `Grid` when stepping one scene
     many times. action: () int32 in 0..3.
     """
-    motion = sample_actuation(rand, action, params.noise, spec.noise)
+    gather = spec.form == "plain"
+    motion = sample_actuation(rand, action, params.noise, spec.noise, gather=gather)
     pose, clipped = resolve_motion(scene, state.pose, motion, params.radius, spec)
     # The bump sensor reports forward moves that were stopped. A turn's small noisy
     # translation is clipped the same way (the body never enters an obstacle) but a
     # robot turning in place against a wall does not register a bump.
     collided = clipped & (action == FORWARD)
     if spec.odometry == "ans":
-        reading = relative(state.pose, pose) + sample_odometry_error(rand, action, params.noise)
+        reading = relative(state.pose, pose) + sample_odometry_error(rand, action, params.noise,
+                                                                    gather=gather)
     else:
         # dead reckoning from the commanded motion; a forward move that bumped is assumed
         # not to have moved (the bump sensor tells the agent it was stopped)
         # (per component: a `where` over the stacked (3,) vector makes XLA's CPU backend
         # transpose it under vmap and run the step's last loop unvectorised)
-        cmd = commanded(action, params.noise)
+        cmd = commanded(action, params.noise, gather=gather)
         moved = jnp.where(collided, 0.0, 1.0).astype(cmd.dtype)
         reading = jnp.stack([cmd[0] * moved, cmd[1] * moved, cmd[2]])
     est = compose(state.est_pose, reading)

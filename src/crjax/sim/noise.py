@@ -291,12 +291,17 @@ def draw(key: jax.Array, model: str, odometry: str, shape: tuple[int, ...] = ())
 # ------------------------------------------------------------------------ samplers
 # The per-action tables are tiny (4 actions x K components), so a row is picked by a
 # chain of selects on the row index: exact, and vectorised under vmap (XLA's CPU
-# backend runs a gather one lane at a time). The 3x3 product is unrolled.
-def _rows(table: jax.Array, idx: jax.Array) -> list[jax.Array]:
+# backend runs a gather one lane at a time); `gather=True` (the walk's 'plain' form,
+# `dynamics.WALK_FORMS`) picks it with a gather, the same numbers. The 3x3 product is
+# unrolled.
+def _rows(table: jax.Array, idx: jax.Array, gather: bool = False) -> list[jax.Array]:
     """Row `idx` (clipped to the rows) of `table` (R, ...) for every element of idx:
     a list of its entries (flattened), each shaped like idx."""
     t = jnp.asarray(table).reshape(table.shape[0], -1)
     idx = jnp.clip(jnp.asarray(idx, jnp.int32), 0, t.shape[0] - 1)
+    if gather:
+        picked = t[idx]
+        return [picked[..., i] for i in range(t.shape[1])]
     out = [jnp.broadcast_to(t[0, i], idx.shape) for i in range(t.shape[1])]
     for r in range(1, t.shape[0]):
         hit = idx == r
@@ -308,17 +313,17 @@ def _action(action: jax.Array) -> jax.Array:
     return jnp.clip(jnp.asarray(action, jnp.int32), 0, 3)
 
 
-def _mixture_sample(u, z, action, w, mu, chol):
+def _mixture_sample(u, z, action, w, mu, chol, gather: bool = False):
     """mu[a, k] + chol[a, k] @ z with component k chosen by u against the cumulative
     weights of action a's mixture. w (4, K), mu (4, K, 3), chol (4, K, 3, 3)."""
     kmax = w.shape[-1]
-    cw = _rows(jnp.cumsum(w, axis=-1), action)
+    cw = _rows(jnp.cumsum(w, axis=-1), action, gather)
     k = jnp.int32(0)
     for j in range(kmax - 1):
         k = k + (u >= cw[j]).astype(jnp.int32)
     c = action * kmax + jnp.minimum(k, kmax - 1)
-    m = _rows(mu.reshape(-1, 3), c)
-    ch = _rows(chol.reshape(-1, 9), c)
+    m = _rows(mu.reshape(-1, 3), c, gather)
+    ch = _rows(chol.reshape(-1, 9), c, gather)
     out = []
     for i in range(3):
         v = m[i]
@@ -328,40 +333,46 @@ def _mixture_sample(u, z, action, w, mu, chol):
     return jnp.stack(out, axis=-1)
 
 
-def _pyrobot_sample(u, action, p: NoiseParams):
+def _pyrobot_sample(u, action, p: NoiseParams, gather: bool = False):
     """Inverse-CDF sample of habitat-sim's truncated normals from uniforms u (3,)."""
     from jax.scipy.special import ndtr, ndtri
 
     safe_tab = jnp.where(p.py_std > 0, p.py_std, 1.0)
     a_tab = ndtr((p.py_lo - p.py_mean) / safe_tab)  # per-action tables, not per sample
     b_tab = ndtr((p.py_hi - p.py_mean) / safe_tab)
-    mean, std, a, b = (jnp.stack(_rows(t, action)) for t in (p.py_mean, p.py_std, a_tab, b_tab))
+    mean, std, a, b = (jnp.stack(_rows(t, action, gather))
+                       for t in (p.py_mean, p.py_std, a_tab, b_tab))
     z = ndtri(a + u * (b - a))
     n = jnp.where(std > 0, mean + std * z, mean) * p.multiplier
-    cmd0, _, cmd2 = _rows(p.commanded, action)
+    cmd0, _, cmd2 = _rows(p.commanded, action, gather)
     sign = jnp.where(action == 2, -1.0, 1.0)  # yaw noise follows the turn; ccw for moves
     # habitat-sim's lateral axis points right; ours points left
     return jnp.stack([cmd0 + n[0], -n[1], cmd2 + sign * n[2]])
 
 
-def commanded(action: jax.Array, p: NoiseParams) -> jax.Array:
-    """The commanded motion (3,) of `action`."""
+def commanded(action: jax.Array, p: NoiseParams, *, gather: bool = False) -> jax.Array:
+    """The commanded motion (3,) of `action`. gather: pick table rows with a gather
+    instead of selects (the same numbers; see `_rows`)."""
     a = _action(action)
-    return jnp.stack(_rows(p.commanded, a))
+    return jnp.stack(_rows(p.commanded, a, gather))
 
 
-def sample_actuation(rand: dict, action: jax.Array, p: NoiseParams, model: str) -> jax.Array:
+def sample_actuation(rand: dict, action: jax.Array, p: NoiseParams, model: str, *,
+                     gather: bool = False) -> jax.Array:
     """Executed motion (3,) = (forward m, left m, yaw rad) of `action` under `model`,
-    from one step's entries of `draw(...)`."""
+    from one step's entries of `draw(...)`. gather: as for `commanded`."""
     a = _action(action)
     if model == "pyrobot":
-        return _pyrobot_sample(rand["act_z"], a, p)
+        return _pyrobot_sample(rand["act_z"], a, p, gather)
     if model == "none":
-        return commanded(a, p)
-    return _mixture_sample(rand["act_u"], rand["act_z"], a, p.act_w, p.act_mu, p.act_chol)
+        return commanded(a, p, gather=gather)
+    return _mixture_sample(rand["act_u"], rand["act_z"], a, p.act_w, p.act_mu, p.act_chol,
+                           gather)
 
 
-def sample_odometry_error(rand: dict, action: jax.Array, p: NoiseParams) -> jax.Array:
-    """Odometry reading error (3,) of `action` (ANS odometry mixtures x odo_level)."""
+def sample_odometry_error(rand: dict, action: jax.Array, p: NoiseParams, *,
+                          gather: bool = False) -> jax.Array:
+    """Odometry reading error (3,) of `action` (ANS odometry mixtures x odo_level).
+    gather: as for `commanded`."""
     return p.odo_level * _mixture_sample(rand["odo_u"], rand["odo_z"], _action(action), p.odo_w,
-                                         p.odo_mu, p.odo_chol)
+                                         p.odo_mu, p.odo_chol, gather)

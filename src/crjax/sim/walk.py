@@ -20,7 +20,9 @@ walk's seed and the step index, 4 words a step), so nothing is precomputed or st
 step, and a walk's numbers depend on neither the batch nor the walk length. Collision
 tests gather from one flat table of all scenes' packed clearance codes (`dynamics.Grid`,
 built once per rollout for the walks' radius); the step's stages are
-`dynamics.materialize`d so XLA computes each once. Records are written walk-major in
+`dynamics.materialize`d so XLA computes each once (the step's 'cpu' form; on other
+backends the 'plain' form leaves fusion to XLA: `dynamics.WALK_FORMS`, `default_form`,
+chosen per rollout with `form=`). Records are written walk-major in
 blocks of `OUT_BLOCK` steps. With several local devices the walks are split
 over them (`shard_map`; on CPU start JAX with
 XLA_FLAGS=--xla_force_host_platform_device_count=<cores>, see `crjax.bench.walk`).
@@ -38,8 +40,8 @@ from jax.sharding import Mesh, PartitionSpec
 
 from crjax.config import TURN_AROUND, AgentConfig, CameraConfig, WalkConfig  # noqa: F401 (re-exported)
 from crjax.sim.dynamics import (Grid, StepSpec, WalkParams, WalkState, is_free,
-                                materialize, pack_clearance, step_spec, step_with,
-                                walk_params)
+                                default_form, pack_clearance, stage,
+                                step_spec, step_with, walk_params)
 from crjax.sim.noise import (rand_from_words, stack_rand, step_word_list, step_words,
                              uniform_from_bits, walk_seed, words_per_step)
 from crjax.scene.core import Scene, SceneError
@@ -136,7 +138,7 @@ def _walks(seeds: jax.Array, pose0: jax.Array, base: jax.Array, origin: jax.Arra
         c, rec = cr
         new, action, coll = vstep(seeds_t, to_state(c), base, origin_t, half)
         # the new state, action and bump flag in one loop (not one per row)
-        new, action, coll = materialize((from_state(new), action, coll))
+        new, action, coll = stage((from_state(new), action, coll), spec)
         # records go into a block buffer carried by the loop (scan outputs would be
         # freshly allocated and zero-filled for every block)
         row = (jnp.stack(c[0:6]), action, coll)
@@ -197,9 +199,9 @@ def step(seed: jax.Array, scene, state: WalkState, params: WalkParams, spec: Ste
     u = jnp.stack([uniform_from_bits(w) for w in words[:m]])
     action = jnp.asarray(policy(u, state, params), jnp.int32)
     # one pass for the step's random numbers and action (threefry, erfinv) instead of one
-    # per consumer (see `dynamics.materialize`)
-    action, rand = materialize((action, rand_from_words(words[m:], spec.noise, spec.odometry,
-                                                         stacked=False)))
+    # per consumer (see `dynamics.materialize`; the 'cpu' form)
+    action, rand = stage((action, rand_from_words(words[m:], spec.noise, spec.odometry,
+                                                   stacked=False)), spec)
     new, info = step_with(stack_rand(rand), scene, state, action, params, spec)
     return new, action, info["collided"]
 
@@ -237,8 +239,8 @@ def _default_params(config: WalkConfig) -> WalkParams:
 
 
 @functools.lru_cache(maxsize=32)
-def _compiled(config: WalkConfig, policy: Policy, with_start: bool, single: bool):
-    spec = step_spec(config)
+def _compiled(config: WalkConfig, policy: Policy, with_start: bool, single: bool, form: str):
+    spec = step_spec(config, form)
     steps = config.steps
     renderer = None
     if config.render:
@@ -297,7 +299,7 @@ def _compiled(config: WalkConfig, policy: Policy, with_start: bool, single: bool
 
 def rollout(key: jax.Array, scenes: Scene, config: WalkConfig = WalkConfig(), *,
             policy: Policy = random_walk, params: WalkParams | None = None,
-            scene_ids=None, walk_ids=None, start_poses=None) -> Trajectory:
+            scene_ids=None, walk_ids=None, start_poses=None, form: str | None = None) -> Trajectory:
     """Run `config.walks_per_scene` walks of `config.steps` steps in every scene.
 
     key: typed PRNG key (`jax.random.key`). scenes: a `Scene` stacked along a leading
@@ -308,6 +310,8 @@ def rollout(key: jax.Array, scenes: Scene, config: WalkConfig = WalkConfig(), *,
     start_poses: optional (S, N, 3) start poses ((N, 3) for a single scene; default:
     random, collision-free, in the largest navigable component).
     policy: a pure `(u, state, params) -> action`.
+    form: the step's program, 'cpu' or 'plain' (`dynamics.WALK_FORMS`; the same walks
+    either way), default `dynamics.default_form()` of the local devices.
     Returns a `Trajectory` with leading axes (S, N).
     """
     single = scenes.height.ndim == 2
@@ -331,6 +335,6 @@ def rollout(key: jax.Array, scenes: Scene, config: WalkConfig = WalkConfig(), *,
     params = _default_params(config) if params is None else params
     # the single-scene axis is added and removed inside the compiled function (adding it
     # here would dispatch one op per scene field and output)
-    out = _compiled(config, policy, with_start, single)(key, scenes, params, scene_ids, walk_ids,
-                                                         start_poses)
-    return out
+    form = default_form() if form is None else form
+    return _compiled(config, policy, with_start, single, form)(key, scenes, params, scene_ids,
+                                                               walk_ids, start_poses)
