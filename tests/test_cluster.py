@@ -55,7 +55,8 @@ SMALL_WALKS = {"steps": 40, "walks_per_scene": 2}
 # ------------------------------------------------------------------ settings
 def test_settings_come_from_flags_then_environment_then_launcher():
     env = {"CRJAX_COORDINATOR": "10.0.0.1:1234", "CRJAX_NUM_PROCESSES": "4",
-           "CRJAX_PROCESS_ID": "3", "SLURM_PROCID": "1", "SLURM_NTASKS": "8"}
+           "CRJAX_PROCESS_ID": "3", "SLURM_PROCID": "1", "SLURM_NTASKS": "8",
+           "SLURM_STEP_NUM_TASKS": "8"}
     assert settings("localhost:99", 2, 1, environ=env) == Settings(
         2, 1, "localhost:99", "the command-line flags", 2)  # both on this machine
     assert settings(environ=env) == Settings(4, 3, "10.0.0.1:1234", ", ".join(cluster.ENV), 1)
@@ -65,7 +66,10 @@ def test_settings_come_from_flags_then_environment_then_launcher():
     assert settings(environ={"OMPI_COMM_WORLD_SIZE": "2", "OMPI_COMM_WORLD_RANK": "1",
                              "OMPI_COMM_WORLD_LOCAL_SIZE": "2"}) == Settings(2, 1, None, "ompi", 2)
     assert settings(environ={}) is None
-    assert settings(environ={"SLURM_PROCID": "0", "SLURM_NTASKS": "1"}) is None
+    assert settings(environ={"SLURM_PROCID": "0", "SLURM_STEP_NUM_TASKS": "1"}) is None
+    # a job's batch script (outside srun): the job's task count, but no step of tasks
+    assert settings(environ={"SLURM_JOB_ID": "7", "SLURM_PROCID": "0", "SLURM_NTASKS": "8",
+                             "SLURM_NNODES": "2"}) is None
     assert settings("localhost:99", 1, 0, environ=env) is None  # one process: no cluster
     assert host_devices(None, 8) == 8
     assert host_devices(Settings(2, 0, "localhost:1", "flags", 2), 8) == 4
@@ -80,7 +84,8 @@ def test_settings_come_from_flags_then_environment_then_launcher():
     (("localhost:99", 0, 0), {}, "must be >= 1"),
     ((None, None, None), {"CRJAX_NUM_PROCESSES": "two", "CRJAX_PROCESS_ID": "0",
                           "CRJAX_COORDINATOR": "h:1"}, "must be an integer"),
-    ((None, None, None), {"SLURM_PROCID": "0", "SLURM_NTASKS": "x"}, "SLURM_NTASKS"),
+    ((None, None, None), {"SLURM_PROCID": "0", "SLURM_STEP_NUM_TASKS": "x"},
+     "SLURM_STEP_NUM_TASKS"),
 ])
 def test_bad_settings_name_the_problem(args, env, message):
     with pytest.raises(ClusterError, match=message):
@@ -113,7 +118,7 @@ def test_process_0_evaluates_the_paper_alone_with_the_same_arguments():
     assert {k: v for k, v in a.items() if k not in cluster_flags} == \
         {k: v for k, v in b.items() if k not in cluster_flags}
     env = {"CRJAX_COORDINATOR": "h:1", "CRJAX_NUM_PROCESSES": "2", "CRJAX_PROCESS_ID": "1",
-           "SLURM_NTASKS": "4", "SLURM_PROCID": "3"}
+           "SLURM_NTASKS": "4", "SLURM_STEP_NUM_TASKS": "4", "SLURM_PROCID": "3"}
     assert settings(b["coordinator"], b["num_processes"], b["process_id"], environ=env) is None
 
 

@@ -117,15 +117,14 @@ def test_egomotion_estimates(scenes):
     assert not np.allclose(np.asarray(odo.est_pose), np.asarray(noisy.est_pose))
 
 
-@pytest.mark.parametrize("agent", [AgentConfig(noise="ans", odometry="ans"),
-                                   AgentConfig(noise="pyrobot")], ids=["ans", "pyrobot"])
-def test_the_plain_form_is_another_program_with_the_same_walks(scenes, agent):
+def test_the_plain_form_is_another_program_with_the_same_walks(scenes):
     """`form='plain'` (no fusion barriers, gathers for table rows) and the CPU form are
     different programs giving the same walks: the same actions and bumps, poses to float
     rounding. (Bit for bit at XLA's default optimisation, which `crjax.bench.walk`
     checks where it times both; the tests compile at level 0, where a fused
-    transcendental can round differently.)"""
-    cfg = WalkConfig(steps=24, walks_per_scene=8, agent=agent)
+    transcendental can round differently.) Every table the step picks rows of is read:
+    pyrobot's actuation tables and commanded motions, and the odometry mixtures."""
+    cfg = WalkConfig(steps=24, walks_per_scene=8, agent=AgentConfig(noise="pyrobot", odometry="ans"))
     key, ids = jax.random.key(7), jnp.array([11, 12])
     got = {f: walk.rollout(key, scenes, cfg, scene_ids=ids, form=f) for f in ("cpu", "plain")}
     a, b = got["cpu"], got["plain"]

@@ -12,8 +12,10 @@
 Where the settings come from, first found wins:
 1. the flags `--coordinator HOST:PORT --num-processes N --process-id I` (the arguments);
 2. the environment: `CRJAX_COORDINATOR`, `CRJAX_NUM_PROCESSES`, `CRJAX_PROCESS_ID`;
-3. a cluster launcher's environment: SLURM (`srun`: `SLURM_NTASKS` > 1, `SLURM_PROCID`,
-   the coordinator on the step's first node) or Open MPI (`mpirun`:
+3. a cluster launcher's environment: SLURM (a task of an `srun` step:
+   `SLURM_STEP_NUM_TASKS` > 1, `SLURM_PROCID`, the coordinator on the step's first node;
+   a batch script outside `srun` has no step variables and is one process, whatever
+   `SLURM_NTASKS` the job has) or Open MPI (`mpirun`:
    `OMPI_COMM_WORLD_SIZE` > 1, `OMPI_COMM_WORLD_RANK`), whose coordinator address (and,
    on GPUs, the device of each process) JAX's own cluster detection finds.
 One process (no settings, or N = 1) joins nothing: everything runs as before.
@@ -97,10 +99,12 @@ def _explicit(coordinator, num, pid, source: str) -> Settings | None:
 
 
 def _launcher(env: Mapping[str, str]) -> Settings | None:
-    """Settings from SLURM's or Open MPI's environment (more than one task), else None."""
-    if "SLURM_PROCID" in env and _int(env.get("SLURM_NTASKS", "1"), "SLURM_NTASKS",
-                                      "SLURM") > 1:
-        num = _int(env["SLURM_NTASKS"], "SLURM_NTASKS", "SLURM")
+    """Settings from SLURM's or Open MPI's environment (more than one task), else None.
+    SLURM: the tasks of the job step (`srun`), not the job's (`SLURM_NTASKS` is also set
+    in the batch script, which is one process)."""
+    if "SLURM_PROCID" in env and _int(env.get("SLURM_STEP_NUM_TASKS", "1"),
+                                      "SLURM_STEP_NUM_TASKS", "SLURM") > 1:
+        num = _int(env["SLURM_STEP_NUM_TASKS"], "SLURM_STEP_NUM_TASKS", "SLURM")
         nodes = _int(env.get("SLURM_STEP_NUM_NODES", env.get("SLURM_NNODES", "1")),
                      "SLURM_STEP_NUM_NODES", "SLURM")
         return Settings(num, _int(env["SLURM_PROCID"], "SLURM_PROCID", "SLURM"), None,

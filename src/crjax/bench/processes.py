@@ -15,7 +15,6 @@ import argparse
 import dataclasses
 import json
 import os
-import re
 import subprocess
 import sys
 import tempfile
@@ -23,16 +22,16 @@ from pathlib import Path
 
 import numpy as np
 
-from crjax.bench.util import cpu_model, table
+from crjax.bench.util import cpu_model, table, without_device_count
 
 CONFIG = "cpu/remote_classification.json"
 
 
 def _child_env() -> dict:
-    """This environment without a host-device count (each `crjax train` sets its own)."""
-    flags = re.sub(r"--xla_force_host_platform_device_count=\d+", "",
-                   os.environ.get("XLA_FLAGS", "")).strip()
-    return dict(os.environ, XLA_FLAGS=flags)
+    """This environment on the CPU backend (the goal is the CPU's, also on a machine with
+    a GPU) without a host-device count (each `crjax train` sets its own)."""
+    return dict(os.environ, XLA_FLAGS=without_device_count(os.environ.get("XLA_FLAGS", "")),
+                JAX_PLATFORMS="cpu")
 
 
 def _train(config: Path, data: Path, workdir: Path, processes: int, steps: int) -> float:

@@ -77,6 +77,17 @@ def _embree_raw_scene(mesh):
     return raw_scene
 
 
+def _embree_casters(scene, raw: bool):
+    """(trimesh's embree intersector of the scene's mesh, embreex's raw scene of it or
+    None unless `raw`)."""
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+    from crjax.scene.export import to_mesh
+
+    mesh = to_mesh(scene)
+    return RayMeshIntersector(mesh), _embree_raw_scene(mesh) if raw else None
+
+
 def _time_crjax(jax, batched, scene, jposes, ndev: int, repeats: int) -> tuple[float, float]:
     """(seconds on one device, seconds sharded over `ndev` devices) of one batch, each
     the median of `repeats` after compiling and a warm-up."""
@@ -129,29 +140,26 @@ def _time_embree(intersector, raw_scene, cam, poses, repeats: int) -> tuple[floa
 def bench_render(resolutions=((32, 32), (64, 64), (128, 128), (160, 120), (256, 256)),
                  n_poses: int = 256, seed: int = 0, repeats: int = 7,
                  embree_repeats: int = 3, raw: bool = True, scene=None,
-                 steady: bool = True) -> list[dict]:
+                 steady: bool = True, embree: bool = True) -> list[dict]:
     """RGB-D frames per second of the jitted, vmapped renderer and of embree depth ray
     casting, per (width, height) in `resolutions`, for `n_poses` poses of one scene.
 
     Returns rows {resolution, crjax_fps, embree_fps, ratio} (ratio = crjax / embree), plus
-    crjax_1dev_fps (one device), and embree_raw_fps and ratio_raw when `raw`.
+    crjax_1dev_fps (one device), and embree_raw_fps and ratio_raw when `raw`; with
+    `embree=False` the crjax figures alone.
     """
     if steady:
         steady_malloc()
     jax = _setup_jax()
     import jax.numpy as jnp
-    from trimesh.ray.ray_pyembree import RayMeshIntersector
 
     from crjax.config import CameraConfig
     from crjax.render import make_renderer
-    from crjax.scene.export import to_mesh
 
     if scene is None:
         scene, _ = bench_scene(seed, grid=(128, 128))
     poses = bench_poses(scene, n_poses, seed)
-    mesh = to_mesh(scene)
-    intersector = RayMeshIntersector(mesh)
-    raw_scene = _embree_raw_scene(mesh) if raw else None
+    intersector, raw_scene = _embree_casters(scene, raw) if embree else (None, None)
     jposes = jnp.asarray(poses)
     ndev = len(jax.devices()) if n_poses % len(jax.devices()) == 0 else 1
     rows = []
@@ -159,10 +167,13 @@ def bench_render(resolutions=((32, 32), (64, 64), (128, 128), (160, 120), (256, 
         cam = CameraConfig(width=int(w), height=int(h))
         batched = jax.vmap(make_renderer(cam), in_axes=(None, 0))
         t_1dev, t_crjax = _time_crjax(jax, batched, scene, jposes, ndev, repeats)
-        t_embree, t_raw = _time_embree(intersector, raw_scene, cam, poses, embree_repeats)
         row = dict(resolution=f"{w}x{h}", crjax_fps=n_poses / t_crjax,
-                   embree_fps=n_poses / t_embree, ratio=t_embree / t_crjax,
                    crjax_1dev_fps=n_poses / t_1dev, devices=ndev)
+        if intersector is None:
+            rows.append(row)
+            continue
+        t_embree, t_raw = _time_embree(intersector, raw_scene, cam, poses, embree_repeats)
+        row.update(embree_fps=n_poses / t_embree, ratio=t_embree / t_crjax)
         if t_raw is not None:
             row.update(embree_raw_fps=n_poses / t_raw, ratio_raw=t_raw / t_crjax)
         rows.append(row)
@@ -170,7 +181,7 @@ def bench_render(resolutions=((32, 32), (64, 64), (128, 128), (160, 120), (256, 
 
 
 TABLE_COLUMNS = ["resolution", "crjax_fps", "embree_fps", "ratio", "crjax_1dev_fps",
-                 "embree_raw_fps", "ratio_raw"]
+                 "embree_raw_fps", "ratio_raw", "devices"]
 
 
 def main(argv=None):
@@ -184,6 +195,9 @@ def main(argv=None):
     ap.add_argument("--devices", type=int, default=None,
                     help="XLA host devices to start (default: one per CPU core); only "
                          "effective when jax is not initialised yet")
+    ap.add_argument("--no-embree", action="store_true",
+                    help="crjax's figures alone, without the embree reference")
+    ap.add_argument("--out", default=None, help="also write the rows here as JSON (atomically)")
     args = ap.parse_args(argv)
     import os
     import sys
@@ -195,12 +209,20 @@ def main(argv=None):
                                    f" --xla_force_host_platform_device_count={n}").strip()
     res = [tuple(int(v) for v in r.lower().split("x")) for r in args.res]
     scene, desc = bench_scene(args.seed, grid=(128, 128))
-    rows = bench_render(res, n_poses=args.poses, seed=args.seed, repeats=args.repeats, scene=scene)
+    rows = bench_render(res, n_poses=args.poses, seed=args.seed, repeats=args.repeats, scene=scene,
+                        embree=not args.no_embree)
     import jax
 
     print(f"scene: {desc}; {args.poses} poses per batch; {len(jax.devices())} x "
           f"{jax.devices()[0].device_kind} device(s); crjax_fps uses {rows[0]['devices']}")
     print(table(rows, [c for c in TABLE_COLUMNS if any(c in r for r in rows)]))
+    if args.out:
+        import json
+
+        from crjax.atomic import atomic_write_bytes
+        from crjax.bench.util import cpu_model
+
+        atomic_write_bytes(args.out, json.dumps({"cpu": cpu_model(), "rows": rows}).encode())
     return rows
 
 

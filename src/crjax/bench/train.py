@@ -38,6 +38,7 @@ from crjax.bench.util import median_time, table
 
 CONFIGS = ("cpu/remote_classification.json", "cpu/egocentric_classification.json",
            "cpu/remote_classification.json@paper_width")
+PAPER_CONFIG = "paper/remote_classification.json"  # 256 x 256, batch 64: for accelerators
 # name@paper_width: the same config with the paper's ResNet-18 width (64) and FPN (256)
 PAPER_WIDTH = {"base_width": 64, "fpn_dim": 256, "mlp": [512, 256, 128]}
 
@@ -167,8 +168,9 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=12)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--scenes", type=int, default=8, help="training scenes of the dataset")
-    ap.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=CONFIGS,
-                    metavar="CONFIG", help=f"any of {', '.join(CONFIGS)}")
+    ap.add_argument("--configs", nargs="+", default=list(CONFIGS),
+                    choices=CONFIGS + (PAPER_CONFIG,), metavar="CONFIG",
+                    help=f"any of {', '.join(CONFIGS + (PAPER_CONFIG,))}")
     args = ap.parse_args(argv)
 
     rows = bench_train(args.configs, scenes=args.scenes, steps=args.steps,

@@ -1,8 +1,9 @@
-"""Shared benchmark helpers: the CPU model, median wall time of repeats, steady allocator
-settings, the scene benchmarks run in (`bench_scene`) and the printed table (`table`)."""
+"""Shared benchmark helpers: the CPU model, median wall time of repeats, XLA flags for a
+child process, steady allocator settings, the scene benchmarks run in (`bench_scene`) and the printed table (`table`)."""
 from __future__ import annotations
 
 import platform
+import re
 import time
 
 import numpy as np
@@ -20,6 +21,11 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine() or "unknown"
+
+
+def without_device_count(flags: str) -> str:
+    """XLA_FLAGS `flags` without a host-device count, for a child that sets its own."""
+    return re.sub(r"--xla_force_host_platform_device_count=\d+", "", flags).strip()
 
 
 def median_time(fn, repeats: int) -> float:

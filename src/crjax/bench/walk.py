@@ -208,6 +208,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--forms", nargs="+", default=None, metavar="FORM",
                     help="walk forms to time, of cpu, plain (default: this backend's own)")
     ap.add_argument("--out", default=None, help="also write the rows here as JSON (atomically)")
+    ap.add_argument("--no-reference", action="store_true",
+                    help="crjax's figures alone, without the NumPy reference walk")
     args = ap.parse_args(argv)
     if args.host_devices:
         if "jax" in sys.modules:
@@ -223,7 +225,7 @@ def main(argv: list[str] | None = None) -> int:
           flush=True)
     rows = bench_walk(walks=tuple(args.walks), steps=args.steps, seed=args.seed, repeats=args.repeats,
                       numpy_steps=args.numpy_steps, scene=scene, steady=not args.no_steady_malloc,
-                      forms=args.forms)
+                      forms=args.forms, reference=None if args.no_reference else "default")
     print(table(rows))
     if args.out:
         import json
