@@ -107,6 +107,10 @@ def _train(result: dict, quick: bool) -> None:
           flush=True)
     result["train"] = bench_train(configs, steps=6 if quick else 12, repeats=3 if quick else 5)
     print(table(result["train"]), flush=True)
+    for r in result["train"]:  # the goal (on a GPU): input under 5 % of the loop's time
+        print(f"{r['config']}: making the batches takes {100 * r['input_share']:.1f} % of the "
+              f"loop, the step waits for them {100 * r['input_wait_frac']:.1f} % "
+              f"(goal on a GPU: under 5 %)", flush=True)
 
 
 def _processes(result: dict, quick: bool) -> None:

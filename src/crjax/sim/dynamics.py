@@ -385,9 +385,9 @@ def resolve_motion(scene: Scene | Grid, pose: jax.Array, motion: jax.Array, radi
     after j halvings being [q, q + 1] / (samples 2^j) for an integer q.
 
     Speed: in the 'cpu' form every stage (the motion, each pair of sweep samples, each
-    bisection step) is `materialize`d (`stage`), so XLA computes it once, in its own vectorised loop, instead of
-    inside every later gather that reads it (and one loop holding all the sweep's
-    gathers does not vectorise).
+    bisection step) is `materialize`d (`stage`), so XLA computes it once, in its own
+    vectorised loop, instead of inside every later gather that reads it (and one loop
+    holding all the sweep's gathers does not vectorise).
     """
     g = grid_of(scene, radius)
     target = compose(pose, motion)
