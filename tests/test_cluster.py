@@ -58,13 +58,16 @@ def test_settings_come_from_flags_then_environment_then_launcher():
            "CRJAX_PROCESS_ID": "3", "SLURM_PROCID": "1", "SLURM_NTASKS": "8",
            "SLURM_STEP_NUM_TASKS": "8"}
     assert settings("localhost:99", 2, 1, environ=env) == Settings(
-        2, 1, "localhost:99", "the command-line flags", 2)  # both on this machine
+        2, 1, "localhost:99", "the command-line flags", 2, 1)  # both on this machine
     assert settings(environ=env) == Settings(4, 3, "10.0.0.1:1234", ", ".join(cluster.ENV), 1)
     slurm = {k: v for k, v in env.items() if k.startswith("SLURM")}
     assert settings(environ={**slurm, "SLURM_STEP_NUM_NODES": "2"}) == Settings(
         8, 1, None, "slurm", 4)
     assert settings(environ={"OMPI_COMM_WORLD_SIZE": "2", "OMPI_COMM_WORLD_RANK": "1",
-                             "OMPI_COMM_WORLD_LOCAL_SIZE": "2"}) == Settings(2, 1, None, "ompi", 2)
+                             "OMPI_COMM_WORLD_LOCAL_SIZE": "2", "OMPI_COMM_WORLD_LOCAL_RANK": "1"}
+                    ) == Settings(2, 1, None, "ompi", 2, 1)
+    assert settings(environ={**slurm, "SLURM_STEP_NUM_NODES": "2", "SLURM_LOCALID": "1"}
+                    ).local_rank == 1
     assert settings(environ={}) is None
     assert settings(environ={"SLURM_PROCID": "0", "SLURM_STEP_NUM_TASKS": "1"}) is None
     # a job's batch script (outside srun): the job's task count, but no step of tasks
@@ -74,6 +77,37 @@ def test_settings_come_from_flags_then_environment_then_launcher():
     assert host_devices(None, 8) == 8
     assert host_devices(Settings(2, 0, "localhost:1", "flags", 2), 8) == 4
     assert host_devices(Settings(4, 0, "localhost:1", "flags", 4), 2) == 1
+
+
+def test_processes_sharing_a_machine_take_a_slice_of_its_cores_each():
+    """`pin_cores` in a child of its own (it binds the calling process): rank r of n
+    processes on this machine gets the r-th of n equal slices of the cores; a process a
+    launcher has bound already, and a process alone on its machine, are left as they are;
+    `unpin` gives back the cores the process started with (for the one it starts next)."""
+    import subprocess
+    import sys
+
+    code = ("import os, sys; from crjax.cluster import Settings, pin_cores, unpin; "
+            "n, r = int(sys.argv[1]), int(sys.argv[2]); "
+            "print(pin_cores(Settings(n, r, 'localhost:1', 'test', n, r)), "
+            "sorted(os.sched_getaffinity(0)), end=' '); unpin(); "
+            "print(sorted(os.sched_getaffinity(0)))")
+
+    def child(n, r, bound=None):
+        pre = (lambda: os.sched_setaffinity(0, bound)) if bound else None
+        out = subprocess.run([sys.executable, "-c", code, str(n), str(r)], capture_output=True,
+                             text=True, check=True, preexec_fn=pre).stdout
+        return out.strip()
+
+    cores = sorted(os.sched_getaffinity(0))
+    if len(cores) < 2 or len(cores) < (os.cpu_count() or 0):
+        pytest.skip("needs 2 cores and a process bound to none of them")
+    k = len(cores) // 2
+    assert child(2, 1) == f"{cores[k:2 * k]} {cores[k:2 * k]} {cores}"
+    assert child(2, 0) == f"{cores[:k]} {cores[:k]} {cores}"
+    assert child(1, 0) == f"None {cores} {cores}"
+    assert child(2, 1, bound={cores[0]}) == f"None {[cores[0]]} {[cores[0]]}"
+    assert child(len(cores) + 1, 0) == f"None {cores} {cores}"
 
 
 @pytest.mark.parametrize("args, env, message", [

@@ -343,10 +343,13 @@ def use_all_cores(settings=None) -> None:
     """Split the CPU into one XLA host device per core (before JAX starts), so rollouts
     shard their batch axis over every core, and set crjax's CPU flags
     (`crjax.hostflags`); in a multi-process run (`settings`) the cores are shared among
-    the processes on this machine. Leaves explicit XLA_FLAGS settings alone."""
-    from .cluster import host_devices
+    the processes on this machine, each bound to its own share of them
+    (`cluster.pin_cores`). Leaves explicit XLA_FLAGS settings alone."""
+    from .cluster import host_devices, pin_cores
     from .hostflags import set_xla_flags
 
+    if "jax" not in sys.modules:  # JAX's threads take the cores they are started on
+        pin_cores(settings)
     set_xla_flags(host_devices=host_devices(settings))
 
 

@@ -228,6 +228,7 @@ def _evaluate_alone(args) -> int:
     cmd = [sys.executable, "-m", "crjax", *args.alone_argv]
     print(f"process 0: the suite is trained; evaluating it in one process: crjax "
           f"{' '.join(args.alone_argv)}", flush=True)
+    cluster.unpin()  # the child inherits this thread's cores: all of the machine's
     return subprocess.run(cmd, env=env).returncode
 
 

@@ -21,7 +21,8 @@ Where the settings come from, first found wins:
 One process (no settings, or N = 1) joins nothing: everything runs as before.
 
 On the CPU each process gets `host_devices(c)` XLA devices: its CPUs divided among the
-processes that share its machine (all of them when the coordinator is on this host).
+processes that share its machine (all of them when the coordinator is on this host),
+and `pin_cores(c)` binds it to its own slice of those CPUs (unless a launcher bound it).
 
 A process that dies makes the others' next collective fail (`lost_peer`); the commands
 turn that into one clear error, and `leave` exits without JAX's shutdown barrier (which
@@ -50,13 +51,15 @@ class ClusterError(ValueError):
 class Settings:
     """A multi-process run as this process sees it. coordinator: HOST:PORT of process
     0's coordination service (None: JAX's detection for `source` finds it);
-    local_processes: how many of the processes share this machine."""
+    local_processes: how many of the processes share this machine; local_rank: this
+    process's place among them (0..local_processes - 1)."""
 
     num_processes: int
     process_id: int
     coordinator: str | None
     source: str
     local_processes: int = 1
+    local_rank: int = 0
 
 
 def _int(value, what: str, source: str) -> int:
@@ -94,8 +97,8 @@ def _explicit(coordinator, num, pid, source: str) -> Settings | None:
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise ClusterError(f"the coordinator must be HOST:PORT with a port in 1..65535 "
                            f"(got {coordinator!r} from {source})")
-    local = num if _is_local(host) else 1
-    return Settings(num, pid, str(coordinator), source, local)
+    local = _is_local(host)
+    return Settings(num, pid, str(coordinator), source, num if local else 1, pid if local else 0)
 
 
 def _launcher(env: Mapping[str, str]) -> Settings | None:
@@ -108,13 +111,16 @@ def _launcher(env: Mapping[str, str]) -> Settings | None:
         nodes = _int(env.get("SLURM_STEP_NUM_NODES", env.get("SLURM_NNODES", "1")),
                      "SLURM_STEP_NUM_NODES", "SLURM")
         return Settings(num, _int(env["SLURM_PROCID"], "SLURM_PROCID", "SLURM"), None,
-                        "slurm", max(1, math.ceil(num / max(nodes, 1))))
+                        "slurm", max(1, math.ceil(num / max(nodes, 1))),
+                        _int(env.get("SLURM_LOCALID", "0"), "SLURM_LOCALID", "SLURM"))
     if _int(env.get("OMPI_COMM_WORLD_SIZE", "1"), "OMPI_COMM_WORLD_SIZE", "Open MPI") > 1:
         num = _int(env["OMPI_COMM_WORLD_SIZE"], "OMPI_COMM_WORLD_SIZE", "Open MPI")
         local = _int(env.get("OMPI_COMM_WORLD_LOCAL_SIZE", "1"),
                      "OMPI_COMM_WORLD_LOCAL_SIZE", "Open MPI")
         return Settings(num, _int(env.get("OMPI_COMM_WORLD_RANK", "0"),
-                                  "OMPI_COMM_WORLD_RANK", "Open MPI"), None, "ompi", local)
+                                  "OMPI_COMM_WORLD_RANK", "Open MPI"), None, "ompi", local,
+                        _int(env.get("OMPI_COMM_WORLD_LOCAL_RANK", "0"),
+                             "OMPI_COMM_WORLD_LOCAL_RANK", "Open MPI"))
     return None
 
 
@@ -153,6 +159,36 @@ def host_devices(c: Settings | None, cpus: int | None = None) -> int:
     machine (at least 1)."""
     cpus = cpus or os.cpu_count() or 1
     return max(1, cpus // (c.local_processes if c is not None else 1))
+
+
+GIVEN_CORES = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+"""The cores this process could run on when crjax.cluster was imported (before
+`pin_cores`): what a process it starts to work alone should get back (`unpin`)."""
+
+
+def pin_cores(c: Settings | None) -> list[int] | None:
+    """Bind this process to its own share of the machine's cores when several processes
+    of the run share it (share `local_rank` of `local_processes` equal slices), so their
+    thread pools do not contend for every core; call it before JAX starts its threads.
+    Returns the cores, or None where nothing was done: one process on this machine, a
+    launcher that bound the process already (its cores are not all of the machine's),
+    fewer cores than processes, or no `sched_setaffinity` (not Linux)."""
+    if c is None or c.local_processes <= 1 or not hasattr(os, "sched_setaffinity"):
+        return None
+    cores = sorted(os.sched_getaffinity(0))
+    k = len(cores) // c.local_processes
+    if len(cores) < (os.cpu_count() or 0) or k == 0:
+        return None
+    share = cores[c.local_rank * k:(c.local_rank + 1) * k]
+    os.sched_setaffinity(0, share)
+    return share
+
+
+def unpin() -> None:
+    """Give the calling thread back the cores the process started with (`GIVEN_CORES`),
+    so that a process it starts next (which inherits them) can use them all."""
+    if GIVEN_CORES is not None:
+        os.sched_setaffinity(0, GIVEN_CORES)
 
 
 # ------------------------------------------------------------------ the run itself
