@@ -227,6 +227,29 @@ def test_dynamics_step_generator_moments(model):
         check_moments(x, mean, cov, f"{model} action {a}")
 
 
+def test_rows_picked_by_gathers_are_the_rows_picked_by_selects():
+    """The walk's 'plain' form picks table rows with gathers (`gather=True`), the CPU form
+    with chains of selects: the same motions, odometry errors and commanded motions for
+    every noise model and action (their draws random, the actions mixed in one batch)."""
+    n = 4096
+    action = jnp.asarray(np.random.default_rng(0).integers(0, 4, n), jnp.int32)
+    for model in ("ans", "pyrobot", "none"):
+        agent = AgentConfig(noise=model, odometry="ans")
+        p = noise.make_noise_params(agent)
+        rand = noise.draw(jax.random.key(5), model, "ans", (n,))
+
+        def both(fn):
+            return [np.asarray(jax.jit(jax.vmap(lambda r, a: fn(r, a, g)))(rand, action))
+                    for g in (False, True)]
+
+        for what, fn in (("actuation", lambda r, a, g: noise.sample_actuation(r, a, p, model, gather=g)),
+                         ("odometry", lambda r, a, g: noise.sample_odometry_error(r, a, p, gather=g)),
+                         ("commanded", lambda r, a, g: noise.commanded(a, p, gather=g))):
+            select, gather = both(fn)
+            assert np.abs(select).max() > 0, (model, what)
+            np.testing.assert_allclose(gather, select, rtol=1e-6, atol=1e-7, err_msg=f"{model} {what}")
+
+
 def test_none_is_exact():
     p = noise.make_noise_params(AgentConfig(noise="none"))
     for a in range(4):

@@ -122,12 +122,10 @@ def test_the_plain_form_is_another_program_with_the_same_walks(scenes):
     different programs giving the same walks: the same actions and bumps, poses to float
     rounding. (Bit for bit at XLA's default optimisation, which `crjax.bench.walk`
     checks where it times both; the tests compile at level 0, where a fused
-    transcendental can round differently.) Every table the step picks rows of is read:
-    pyrobot's actuation tables and commanded motions, and the odometry mixtures."""
-    cfg = WalkConfig(steps=24, walks_per_scene=8, agent=AgentConfig(noise="pyrobot", odometry="ans"))
-    key, ids = jax.random.key(7), jnp.array([11, 12])
-    got = {f: walk.rollout(key, scenes, cfg, scene_ids=ids, form=f) for f in ("cpu", "plain")}
-    a, b = got["cpu"], got["plain"]
+    transcendental can round differently.) The rows the two forms pick from every noise
+    model's tables are compared in tests/test_noise.py."""
+    key, ids = jax.random.key(3), jnp.array([11, 12])
+    a, b = (walk.rollout(key, scenes, CFG, scene_ids=ids, form=f) for f in ("cpu", "plain"))
     for name in ("action", "collided"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     for name in ("pose", "est_pose", "final_pose", "final_est_pose"):
@@ -136,13 +134,13 @@ def test_the_plain_form_is_another_program_with_the_same_walks(scenes):
     assert np.asarray(a.collided).any()
 
     def ops(form):
-        text = jax.jit(lambda k: walk.rollout(k, scenes, cfg, scene_ids=ids, form=form)).lower(key).as_text()
+        text = jax.jit(lambda k: walk.rollout(k, scenes, CFG, scene_ids=ids, form=form)).lower(key).as_text()
         return text.count("stablehlo.reduce"), text.count("stablehlo.gather")
 
     (reduce_cpu, gather_cpu), (reduce_plain, gather_plain) = ops("cpu"), ops("plain")
     assert reduce_plain < reduce_cpu and gather_plain > gather_cpu
     with pytest.raises(ValueError, match="unknown walk form 'gpu'"):
-        walk.rollout(key, scenes, cfg, form="gpu")
+        walk.rollout(key, scenes, CFG, form="gpu")
 
 
 def test_bad_input(scenes):

@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.sections:
         _SECTIONS[name](result, args.quick)
     if args.against_cpu or backend != "cpu":
-        _against_cpu(result, args.quick)
+        _against_cpu(result)
     from crjax.atomic import atomic_write_bytes
 
     atomic_write_bytes(args.out, json.dumps(result, indent=1).encode())
@@ -136,7 +136,7 @@ _SECTIONS = {"walk": _walk, "render": _render, "train": _train, "processes": _pr
              "eval": _eval}
 
 
-def _against_cpu(result: dict, quick: bool) -> None:
+def _against_cpu(result: dict) -> None:
     """The walk and the renderer measured again on this machine's CPU (a child process of
     its own), beside this run's rows, with the goals' ratios."""
     from crjax.bench import backends
