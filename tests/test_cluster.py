@@ -108,6 +108,7 @@ def test_processes_sharing_a_machine_take_a_slice_of_its_cores_each():
     assert child(1, 0) == f"None {cores} {cores}"
     assert child(2, 1, bound={cores[0]}) == f"None {[cores[0]]} {[cores[0]]}"
     assert child(len(cores) + 1, 0) == f"None {cores} {cores}"
+    assert child(2, 2) == f"None {cores} {cores}"  # a local rank beyond the estimate
 
 
 @pytest.mark.parametrize("args, env, message", [

@@ -172,7 +172,8 @@ def pin_cores(c: Settings | None) -> list[int] | None:
     thread pools do not contend for every core; call it before JAX starts its threads.
     Returns the cores, or None where nothing was done: one process on this machine, a
     launcher that bound the process already (its cores are not all of the machine's),
-    fewer cores than processes, or no `sched_setaffinity` (not Linux)."""
+    fewer cores than processes, a local rank beyond the estimated number of processes
+    (SLURM's tasks spread unevenly over nodes), or no `sched_setaffinity` (not Linux)."""
     if c is None or c.local_processes <= 1 or not hasattr(os, "sched_setaffinity"):
         return None
     cores = sorted(os.sched_getaffinity(0))
@@ -180,6 +181,8 @@ def pin_cores(c: Settings | None) -> list[int] | None:
     if len(cores) < (os.cpu_count() or 0) or k == 0:
         return None
     share = cores[c.local_rank * k:(c.local_rank + 1) * k]
+    if not share:
+        return None
     os.sched_setaffinity(0, share)
     return share
 

@@ -4,7 +4,8 @@
                                [--forms cpu plain] [--out rows.json]
 
 `bench_walk()` returns rows {walks, steps, devices, form, crjax_steps_per_s,
-numpy_steps_per_s, ratio}. Both sides do the same kind of walk in the same scene, measured in the same run:
+numpy_steps_per_s, ratio}. Both sides do the same kind of walk in the same scene,
+measured in the same run:
 
 - crjax: `walk.rollout` (jitted, warm, `block_until_ready`, median of `repeats`), random
   walk policy, 'ans' actuation noise, swept collision test, dead reckoning; the full
