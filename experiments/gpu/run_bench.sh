@@ -18,11 +18,13 @@ set -euo pipefail
 OUT=${OUT:-out/gpu}
 PY=${PY:-python3}
 mkdir -p "$OUT"
+# the wheels go into a folder of their own, not into the image's environment
+DEPS=${TMPDIR:-/tmp}/crjax-deps
 if compgen -G "out/wheels/*.whl" > /dev/null && \
     ! "$PY" -c "import trimesh, embreex, tensorboardX" 2> /dev/null; then
-  "$PY" -m pip install --quiet --no-index --no-deps out/wheels/*.whl
+  "$PY" -m pip install --quiet --no-index --no-deps --target "$DEPS" out/wheels/*.whl
 fi
-export PYTHONPATH="$PWD/src${PYTHONPATH:+:$PYTHONPATH}"
+export PYTHONPATH="$PWD/src:$DEPS${PYTHONPATH:+:$PYTHONPATH}"
 command -v nvidia-smi > /dev/null && nvidia-smi -L | tee "$OUT/gpu.txt"
 "$PY" - <<'PY' | tee "$OUT/versions.txt"
 import importlib.metadata as m
