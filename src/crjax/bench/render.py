@@ -29,7 +29,7 @@ import argparse
 
 import numpy as np
 
-from crjax.bench.util import bench_scene, median_time, steady_malloc, table
+from crjax.bench.util import bench_scene, median_time, steady_malloc, table, write_rows
 
 _CACHE_DIR = ".cache/jax"
 
@@ -217,12 +217,7 @@ def main(argv=None):
           f"{jax.devices()[0].device_kind} device(s); crjax_fps uses {rows[0]['devices']}")
     print(table(rows, [c for c in TABLE_COLUMNS if any(c in r for r in rows)]))
     if args.out:
-        import json
-
-        from crjax.atomic import atomic_write_bytes
-        from crjax.bench.util import cpu_model
-
-        atomic_write_bytes(args.out, json.dumps({"cpu": cpu_model(), "rows": rows}).encode())
+        write_rows(args.out, rows)
     return rows
 
 

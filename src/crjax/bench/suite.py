@@ -69,9 +69,9 @@ def main(argv: list[str] | None = None) -> int:
 def _walk_sizes(quick: bool) -> tuple[int, ...]:
     import jax
 
-    sizes = (1, 1024) if quick else (1, 1024, 16384)
-    # an accelerator needs more walks in flight than a CPU to be busy
-    return sizes + ((16384, 262144) if jax.default_backend() != "cpu" else ())
+    if jax.default_backend() != "cpu":  # an accelerator needs more walks in flight
+        return (1, 1024, 16384, 262144)
+    return (1, 1024) if quick else (1, 1024, 16384)
 
 
 def _walk(result: dict, quick: bool) -> None:
@@ -83,8 +83,7 @@ def _walk(result: dict, quick: bool) -> None:
     print(f"\nagent steps per second without rendering (median of repeats), each form of "
           f"the step ({', '.join(forms)}; this backend's is {first})", flush=True)
     # the NumPy side's cost per step does not depend on the walk's length: 20 steps
-    result["walk"] = bench_walk(walks=tuple(dict.fromkeys(_walk_sizes(quick))), forms=forms,
-                                numpy_steps=20)
+    result["walk"] = bench_walk(walks=_walk_sizes(quick), forms=forms, numpy_steps=20)
     print(table(result["walk"]), flush=True)
 
 

@@ -28,6 +28,16 @@ def without_device_count(flags: str) -> str:
     return re.sub(r"--xla_force_host_platform_device_count=\d+", "", flags).strip()
 
 
+def write_rows(path, rows: list[dict]) -> None:
+    """Write a benchmark's rows with the CPU model as JSON ({"cpu", "rows"}), atomically:
+    what a child of `crjax.bench.backends.run_on_cpu` hands back."""
+    import json
+
+    from crjax.atomic import atomic_write_bytes
+
+    atomic_write_bytes(path, json.dumps({"cpu": cpu_model(), "rows": rows}).encode())
+
+
 def median_time(fn, repeats: int) -> float:
     """Median wall-clock seconds of `repeats` calls of `fn()` (warm it up first)."""
     ts = []

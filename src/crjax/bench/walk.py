@@ -36,7 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
-from crjax.bench.util import bench_scene, cpu_model, median_time, steady_malloc, table
+from crjax.bench.util import (bench_scene, cpu_model, median_time, steady_malloc, table,
+                              write_rows)
 from crjax.config import AgentConfig, WalkConfig
 
 _CACHE_DIR = os.path.join(".cache", "jax")
@@ -229,11 +230,7 @@ def main(argv: list[str] | None = None) -> int:
                       forms=args.forms, reference=None if args.no_reference else "default")
     print(table(rows))
     if args.out:
-        import json
-
-        from crjax.atomic import atomic_write_bytes
-
-        atomic_write_bytes(args.out, json.dumps({"cpu": cpu_model(), "rows": rows}).encode())
+        write_rows(args.out, rows)
     return 0
 
 
