@@ -12,9 +12,13 @@ RUN ?= out/train/remote_classification
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "crjax needs Python >= 3.11"'
-	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	@# a .venv left without pip (its creation interrupted) is made again
+	@$(PY) -m pip --version >/dev/null 2>&1 || $(PYTHON) -m venv --clear $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet --no-compile -e '.[dev]'
+	@# byte-compiled once, on every core: where PYTHONDONTWRITEBYTECODE is set, no process
+	@# would ever write a .pyc, and each would compile jax, flax, scipy... again (5-6 s a process)
+	$(PY) -m compileall -q -j 0 $(VENV)/lib src >/dev/null || echo 'some files did not byte-compile'
 	@touch $(STAMP)
 
 setup: $(STAMP)
