@@ -20,7 +20,13 @@ of these two flags is used only where this jaxlib knows it (an unknown XLA flag 
 the process), asked once per jaxlib version of one child process (both flags together)
 and remembered in .cache/.
 Tests that compare two processes bitwise pass these flags on to the child (results may
-differ in the last bit between optimisation levels, never between runs)."""
+differ in the last bit between optimisation levels, never between runs).
+
+The suite starts many Python processes: the two workers, and the children of the
+multi-process, crash, CLI and bench tests. Where PYTHONDONTWRITEBYTECODE is set (as on this
+project's machines) none of them writes a .pyc, so each one compiled the sources of jax,
+flax, scipy and the rest again: `import crjax.train` took 11.1 s instead of 5.3 s.
+`make setup` byte-compiles .venv once (about 25 s on 2 cores)."""
 import importlib.metadata
 import json
 import os
