@@ -102,32 +102,25 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     assert "ego_cls" not in (rep / "README.md").read_text().split("Partial run")[1].splitlines()[0]
     timing = json.loads((rep / "timing.json").read_text())
     assert timing["data"] > 0
-    # resume as two processes (`crjax paper` on jax.distributed): both check the
-    # datasets and train what is missing (cls_lr5, removed) together, then they leave
-    # the run and process 0 evaluates it and rebuilds the report alone, all else kept
-    # (a paper job's training over processes; the parameters are checked against one
-    # process in test_cluster)
-    shutil.rmtree(out / "runs" / "cls_lr5")
+    # the same as two processes (`crjax paper` on jax.distributed): both check the
+    # datasets and find every run trained (checking each with the other), then they
+    # leave the run and process 0 rebuilds the report alone, with everything kept
+    # (training over processes is tested in test_cluster)
+    t_report = (rep / "README.md").stat().st_mtime_ns
     out0, out1 = _paper_as_two_processes(out, "--frames", "4", "--grid", "16", "--budgets",
                                          "3", "--runs", ",".join(TINY_RUNS), "--no-figures")
     both, alone = out0.split("process 0: the suite is trained; evaluating it in one process: "
                              "crjax paper ")
     assert re.findall(r"\] data (\w+)", both) == ["noise", "nonoise", "ego"]
-    assert re.findall(r"\] train (\w+)", both) == ["cls_lr5"]
     assert alone.startswith(f"{out} --scale tiny --no-progress --frames 4") and \
         alone.splitlines()[0].endswith("--no-figures --num-processes 1 --process-id 0")
-    assert re.findall(r"\] train (\w+)", alone) == [] and "report: " in alone
+    assert re.findall(r"\] (?:evaluate|train) (\w+)", out0) == [] and "report: " in alone
     assert out1.splitlines()[-1] == ("process 1: the suite is trained; process 0 evaluates "
                                      "it and writes the report")
     assert "[paper" not in out1  # process 0 alone reports
-    lr5 = out / "runs" / "cls_lr5" / "final.json"
-    assert json.loads(lr5.read_text())["processes"] == 2
-    assert (lr5.parent / "eval" / "test_metrics.json").is_file()
-    assert {p: t for p, t in stamps.items() if p != lr5} == \
-        {p: p.stat().st_mtime_ns for p in out.glob("runs/*/final.json") if p != lr5}
+    assert stamps == {p: p.stat().st_mtime_ns for p in out.glob("runs/*/final.json")}
     assert untouched.stat().st_mtime_ns == t_cls
-    assert "Learning rate: the cls run with 5x" in (rep / "README.md").read_text()
-    assert json.loads((rep / "timing.json").read_text())["train cls_lr5"] > 0
+    assert (rep / "README.md").stat().st_mtime_ns > t_report
     # a column for a test set of imported scenes, with each run's own choices; the
     # in-domain results stay as they were
     other = _imported_test_set(tmp_path)
