@@ -10,7 +10,7 @@ RUN ?= out/train/remote_classification
 
 .PHONY: setup test demo data train paper eval bench clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml Makefile
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "crjax needs Python >= 3.11"'
 	@# a .venv left without pip (its creation interrupted) is made again
 	@$(PY) -m pip --version >/dev/null 2>&1 || $(PYTHON) -m venv --clear $(VENV)
