@@ -13,6 +13,10 @@ def test_cpu_env_runs_a_child_on_the_cpu_with_one_device_per_core(monkeypatch):
     assert env["JAX_PLATFORMS"] == "cpu"
     assert env["XLA_FLAGS"] == "--xla_cpu_foo=1 --xla_force_host_platform_device_count=3"
     assert backends.cpu_env()["XLA_FLAGS"].endswith(f"count={os.cpu_count()}")
+    from crjax.bench.util import cpu_child_env  # a child that sets its own count
+
+    assert cpu_child_env()["XLA_FLAGS"] == "--xla_cpu_foo=1"
+    assert cpu_child_env()["JAX_PLATFORMS"] == "cpu"
 
 
 def test_ratios_are_this_backends_default_form_over_the_cpus():

@@ -15,7 +15,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from crjax.bench.util import without_device_count
+from crjax.bench.util import cpu_child_env
 
 GOALS = {"walk": 50.0, "render": 10.0}
 """Goal ratios, accelerator over CPU: walk steps/s at the largest batch, and render
@@ -25,10 +25,7 @@ frames/s at 64 x 64."""
 def cpu_env(cores: int | None = None) -> dict:
     """This environment for a child on the CPU backend alone, `cores` XLA host devices
     (default: one per core), the parent's other XLA flags kept."""
-    cores = cores or os.cpu_count() or 1
-    flags = without_device_count(os.environ.get("XLA_FLAGS", ""))
-    flags = f"{flags} --xla_force_host_platform_device_count={cores}".strip()
-    return dict(os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS=flags)
+    return cpu_child_env(cores or os.cpu_count() or 1)
 
 
 def run_on_cpu(module: str, args: list[str], *, timeout: float | None = None) -> dict:

@@ -22,16 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from crjax.bench.util import cpu_model, table, without_device_count
+from crjax.bench.util import cpu_child_env, cpu_model, table
 
 CONFIG = "cpu/remote_classification.json"
-
-
-def _child_env() -> dict:
-    """This environment on the CPU backend (the goal is the CPU's, also on a machine with
-    a GPU) without a host-device count (each `crjax train` sets its own)."""
-    return dict(os.environ, XLA_FLAGS=without_device_count(os.environ.get("XLA_FLAGS", "")),
-                JAX_PLATFORMS="cpu")
 
 
 def _train(config: Path, data: Path, workdir: Path, processes: int, steps: int) -> float:
@@ -45,8 +38,10 @@ def _train(config: Path, data: Path, workdir: Path, processes: int, steps: int) 
 
         port = free_port()
         cmd += ["--coordinator", f"localhost:{port}", "--num-processes", str(processes)]
+    # on the CPU (the goal is the CPU's, also on a machine with a GPU), without a
+    # host-device count: each `crjax train` sets its own
     procs = [subprocess.Popen(cmd + (["--process-id", str(i)] if processes > 1 else []),
-                              env=_child_env(), stdout=subprocess.DEVNULL,
+                              env=cpu_child_env(), stdout=subprocess.DEVNULL,
                               stderr=subprocess.PIPE, text=True) for i in range(processes)]
     errs = [p.communicate()[1] for p in procs]
     for p, err in zip(procs, errs):

@@ -1,7 +1,9 @@
-"""Shared benchmark helpers: the CPU model, median wall time of repeats, XLA flags for a
-child process, steady allocator settings, the scene benchmarks run in (`bench_scene`) and the printed table (`table`)."""
+"""Shared benchmark helpers: the CPU model, median wall time of repeats, the environment
+of a child process on the CPU, steady allocator settings, the scene benchmarks run in
+(`bench_scene`) and the printed table (`table`)."""
 from __future__ import annotations
 
+import os
 import platform
 import re
 import time
@@ -23,9 +25,17 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine() or "unknown"
 
 
-def without_device_count(flags: str) -> str:
-    """XLA_FLAGS `flags` without a host-device count, for a child that sets its own."""
-    return re.sub(r"--xla_force_host_platform_device_count=\d+", "", flags).strip()
+def cpu_child_env(devices: int | None = None) -> dict:
+    """This environment for a child process on the CPU backend alone, with `devices` XLA
+    host devices (None: no count, for a child that sets its own), the parent's other XLA
+    flags kept."""
+    import os
+
+    flags = re.sub(r"--xla_force_host_platform_device_count=\d+", "",
+                   os.environ.get("XLA_FLAGS", "")).strip()
+    if devices is not None:
+        flags = f"{flags} --xla_force_host_platform_device_count={devices}".strip()
+    return dict(os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS=flags)
 
 
 def write_rows(path, rows: list[dict]) -> None:
