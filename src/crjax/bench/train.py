@@ -29,12 +29,13 @@ as medians of repeats after a warm-up:
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from crjax.bench.util import median_time, table
+from crjax.bench.util import cpu_model, median_time, table
 
 CONFIGS = ("cpu/remote_classification.json", "cpu/egocentric_classification.json",
            "cpu/remote_classification.json@paper_width")
@@ -171,8 +172,17 @@ def main(argv=None) -> int:
     ap.add_argument("--configs", nargs="+", default=list(CONFIGS),
                     choices=CONFIGS + (PAPER_CONFIG,), metavar="CONFIG",
                     help=f"any of {', '.join(CONFIGS + (PAPER_CONFIG,))}")
+    ap.add_argument("--host-devices", type=int, default=os.cpu_count() or 1,
+                    help="split the CPU into N XLA host devices (one per core by default, as "
+                         "in `make bench` and `crjax train`); set before JAX starts")
     args = ap.parse_args(argv)
+    from crjax.hostflags import set_xla_flags
 
+    set_xla_flags(host_devices=args.host_devices)
+    import jax
+
+    print(f"CPU: {cpu_model()} ({os.cpu_count()} cores), {len(jax.devices())} JAX device(s)",
+          flush=True)
     rows = bench_train(args.configs, scenes=args.scenes, steps=args.steps,
                        repeats=args.repeats)
     print(table(rows, list(rows[0].keys())))
