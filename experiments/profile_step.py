@@ -64,7 +64,7 @@ def main(argv=None) -> int:
 
     import jax
 
-    from crjax.bench.train import _dataset
+    from crjax.bench.train import bench_dataset
     from crjax.bench.util import cpu_model
     from crjax.train.config import TrainConfig, configs_dir
     from crjax.train.data import load_walk_data, make_batch_fn, step_key
@@ -77,7 +77,7 @@ def main(argv=None) -> int:
     if cfg.batch_frames % ndev:
         sys.exit(f"--frames {cfg.batch_frames} does not split over {ndev} devices")
     with tempfile.TemporaryDirectory(prefix="crjax-profile-") as tmp:
-        data_dir = _dataset(Path(tmp), 2, cfg.task == "egocentric")
+        data_dir = bench_dataset(Path(tmp), 2, cfg.task == "egocentric")
         data = load_walk_data(data_dir, "train", cfg)
         sharded = ndev > 1
         batch = jax.block_until_ready(

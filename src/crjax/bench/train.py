@@ -44,7 +44,9 @@ PAPER_CONFIG = "paper/remote_classification.json"  # 256 x 256, batch 64: for ac
 PAPER_WIDTH = {"base_width": 64, "fpn_dim": 256, "mlp": [512, 256, 128]}
 
 
-def _dataset(root: Path, scenes: int, egocentric: bool) -> Path:
+def bench_dataset(root: Path, scenes: int, egocentric: bool) -> Path:
+    """A small dataset in root/remote (or root/ego) of `scenes` training homes, the default
+    walks (the egocentric ones with `egocentric`)."""
     from crjax.config import WalkConfig
     from crjax.datasets.dataset import generate
 
@@ -157,7 +159,7 @@ def bench_train(configs=CONFIGS, *, scenes: int = 8, steps: int = 12, repeats: i
                 cfg = dataclasses.replace(cfg, model={**cfg.model, **PAPER_WIDTH})
             ego = cfg.task == "egocentric"
             if ego not in made:
-                made[ego] = _dataset(Path(tmp), scenes, ego)
+                made[ego] = bench_dataset(Path(tmp), scenes, ego)
             rows.append({"config": name, **bench_one(cfg, made[ego], steps=steps,
                                                      repeats=repeats)})
     return rows
