@@ -5,8 +5,9 @@
 
 Builds a small dataset (as `crjax.bench.train` does), compiles the config's train step
 for `--host-devices` XLA devices (the batch sharded over them, as `crjax train` runs
-it; `--frames` overrides the batch), times `--steps` steps, then traces as many with
-`jax.profiler` (XLA_FLAGS gets `--xla_cpu_enable_xprof_traceme`) and prints, per device
+it; `--frames` overrides the batch), times `--steps` steps (their median), then traces
+as many with `jax.profiler` (XLA_FLAGS gets `--xla_cpu_enable_xprof_traceme`; the
+trace is deleted unless `--trace-dir` keeps it) and prints, per device
 and step: the total kernel time and count, the top kernels by op kind (the HLO name
 without its number: `dot`, `copy_bitcast_fusion`, `all-reduce`, ...) by time and by
 count. Kernels that XLA:CPU hands to its thread pool (convolutions, larger dots) are
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import contextlib
 import glob
 import gzip
 import json
@@ -25,7 +27,6 @@ import os
 import re
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 _NOT_KERNELS = ("ThunkExecutor", "$", "Wait", "Pjit", "Common", "Rendezvous", "cpp_",
@@ -65,7 +66,7 @@ def main(argv=None) -> int:
     import jax
 
     from crjax.bench.train import bench_dataset
-    from crjax.bench.util import cpu_model
+    from crjax.bench.util import cpu_model, median_time
     from crjax.train.config import TrainConfig, configs_dir
     from crjax.train.data import load_walk_data, make_batch_fn, step_key
     from crjax.train.step import init_state, make_train_step
@@ -84,23 +85,26 @@ def main(argv=None) -> int:
             make_batch_fn(cfg, train=True, sharded=sharded)(data, step_key(0, 0)))
     step = make_train_step(cfg, sharded=sharded)
     state = init_state(cfg, jax.random.key(0))
-    for _ in range(3):
-        state, m = step(state, batch)
-    jax.block_until_ready(m)
-    t0 = time.perf_counter()
-    for _ in range(args.steps):
-        state, m = step(state, batch)
-    jax.block_until_ready(m)
-    step_ms = (time.perf_counter() - t0) / args.steps * 1e3
-    trace_dir = args.trace_dir or tempfile.mkdtemp(prefix="crjax-trace-")
-    with jax.profiler.trace(trace_dir, create_perfetto_trace=True):
-        for _ in range(args.steps):
-            state, m = step(state, batch)
+    holder = {"state": state}
+
+    def one_step():
+        holder["state"], m = step(holder["state"], batch)
         jax.block_until_ready(m)
-    total, count = kernel_times(glob.glob(f"{trace_dir}/**/*.trace.json.gz", recursive=True)[0])
+
+    for _ in range(3):
+        one_step()
+    step_ms = 1e3 * median_time(one_step, args.steps)
+    with contextlib.ExitStack() as stack:
+        trace_dir = args.trace_dir or stack.enter_context(
+            tempfile.TemporaryDirectory(prefix="crjax-trace-"))
+        with jax.profiler.trace(trace_dir, create_perfetto_trace=True):
+            for _ in range(args.steps):
+                one_step()
+        total, count = kernel_times(
+            glob.glob(f"{trace_dir}/**/*.trace.json.gz", recursive=True)[0])
     n = args.steps * ndev
     print(f"{args.config}, {cfg.batch_frames} frames on {ndev} device(s), {cpu_model()} "
-          f"({os.cpu_count()} cores): step {step_ms:.1f} ms untraced; per device and step "
+          f"({os.cpu_count()} cores): step {step_ms:.1f} ms untraced (median); per device and step "
           f"{sum(total.values()) / n / 1e3:.1f} ms in {sum(count.values()) / n:.0f} kernels")
     print("by time:")
     for kind, us in total.most_common(args.top):

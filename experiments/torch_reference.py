@@ -36,8 +36,9 @@ def groups(c: int) -> int:
     return next(g for g in range(min(32, c // 2), 0, -1) if c % g == 0)
 
 
-def conv(cin: int, cout: int, k: int, stride: int = 1, bias: bool = False) -> nn.Conv2d:
-    return nn.Conv2d(cin, cout, k, stride, k // 2, bias=bias)
+def conv(cin: int, cout: int, k: int, stride: int = 1) -> nn.Conv2d:
+    """Bias-free, padding k // 2 (the backbone's convolutions)."""
+    return nn.Conv2d(cin, cout, k, stride, k // 2, bias=False)
 
 
 class Block(nn.Module):
