@@ -81,6 +81,10 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
             str(j.data.resolve()), j.name
     assert "Learning rate: the cls run with 5x" in md
     assert "Only 1 budget evaluated so far" in md  # no verdict on a curve of one point
+    assert "| 3 | " in md.split("Where each budget's error comes from")[1]
+    rules = json.loads((out / "runs" / "cls" / "eval" / "decode_rules_test.json").read_text())
+    assert rules["step"] == 3 and rules["frames"] == 4 and set(rules["rules"]) == {
+        "paper", "mean over headings"}
     shutil.rmtree(out / "runs" / "ego_cls" / "eval")
     rep = paper.run_paper(out, **kw, report_only=True, figures=False)
     md = (rep / "README.md").read_text()
@@ -144,6 +148,19 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     (empty / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(DatasetError, match="has no test scenes"):
         paper.run_paper(out, **kw, figures=False, other_test=empty)
+    # the main run at twice the budget, in OUT/x2 on OUT's datasets, its trends beside
+    # the suite's and its DF MAE against the training frames
+    rep2 = paper.run_paper(out, **dict(kw, runs=("cls",), budgets=None), figures=False,
+                           budget_scale=2)
+    assert rep2 == out / "x2" / "report" and (out / "x2" / "data").is_symlink()
+    assert json.loads((out / "x2" / "runs" / "cls" / "final.json").read_text())["step"] == 6
+    md = (rep2 / "README.md").read_text()
+    assert "every run at 2 times its steps" in md and "## Budget study" not in md
+    table = md.split("## The trends at 2x the budget")[1]
+    assert "| claim | 3 steps | 6 steps |" in table
+    assert "| Classification beats Regression-L1 (angle) | " in table
+    assert (rep2 / "budget_frames.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert stamps == {p: p.stat().st_mtime_ns for p in out.glob("runs/*/final.json")}
 
 
 def _paper_as_two_processes(out, *args: str) -> tuple[str, str]:
@@ -381,18 +398,13 @@ def test_why_trends_explain_only_the_failing_ones():
     assert "1.980 for the no-angle model" in angle
     assert "0.092 with angle, 0.083 without" in angle and "0.114 and 0.116" in angle
     assert "IoU 0.475 against 0.463" in sup and "recall 0.94" in sup
-    assert "averaged first" not in angle and "supervised_lr5" not in sup
-    # with its learning-rate experiment: better on both counts, still behind the best
-    fast = {"supervised": {"metrics": {"mae": 0.229, "iou": 0.497}}}
-    sup = pb.why_trends(found, heads, res, 0.463, fast)[1]
-    assert "MAE 0.229 m instead of 0.253 and IoU 0.497" in sup
-    assert "under-trained" in sup and "still behind the best collision-replay model " \
-        "(0.199 m)" in sup
-    fast["supervised"]["metrics"]["mae"] = 0.190
-    assert "now level with or ahead of" in pb.why_trends(found, heads, res, 0.463, fast)[1]
-    fast["supervised"]["metrics"]["iou"] = 0.470  # a worse floorplan: no gain claimed
-    sup = pb.why_trends(found, heads, res, 0.463, fast)[1]
-    assert "does not help" in sup and "under-trained" not in sup
+    assert "DF MAE is 0.253 m against 0.199 for the best" in sup
+    assert "averaged first" not in angle and "learning rates" not in sup
+    # at the learning rate chosen on validation among three
+    res["supervised"]["lr_choice"] = {"chosen": "supervised_lr5", "runs": dict.fromkeys(
+        ("supervised_lr5", "supervised", "supervised_lr25"))}
+    sup = pb.why_trends(found, heads, res, 0.463)[1]
+    assert "its floorplan at the best of 3 learning rates on validation has IoU 0.475" in sup
     heads["cls"]["decode"] = {"frames": 8, "grid": 16, "rules": {
         "paper": {"mae": 0.206}, "mean over headings": {"mae": 0.198}}}
     angle = pb.why_trends(found, heads, res, 0.463)[0]
@@ -412,20 +424,137 @@ def test_learning_rate_lines_pair_each_run_with_its_experiment(tmp_path):
         return {"metrics": {"mae": sum(errs) / len(errs), "iou": iou},
                 "per_frame": {"abs_err": errs, "count": [1.0] * len(errs)}}
 
-    vals = {"cls": {"nll": 1.9}, "cls_lr5": {"nll": 1.8}, "supervised": {"loss": 0.57},
-            "supervised_lr5": {"loss": 0.55}}
+    vals = {"cls": {"nll": 1.9}, "cls_lr5": {"nll": 1.8}}
     for name, val in vals.items():
         (tmp_path / "runs" / name).mkdir(parents=True)
         (tmp_path / "runs" / name / "final.json").write_text(json.dumps({"val": val}))
-    res = {"cls": result([0.3, 0.2, 0.1, 0.2], 0.47),
-           "supervised": result([0.4, 0.3, 0.2, 0.3], 0.475)}
+    res = {"cls": result([0.3, 0.2, 0.1, 0.2], 0.47)}
+    assert pbud.lr_lines(tmp_path, res, {}) == []  # no experiment yet
     fast = {"cls": result([0.2, 0.1, 0.1, 0.2], 0.48)}
     lines = [x for x in pbud.lr_lines(tmp_path, res, fast) if x]
-    assert len(lines) == 1 and "(cls_lr5)" in lines[0]  # no supervised experiment yet
+    assert len(lines) == 1 and "(cls_lr5)" in lines[0]
     assert "val NLL 1.800 against 1.900" in lines[0]
     assert "test DF MAE 0.150 against 0.200 m (difference -0.050" in lines[0]
-    fast["supervised"] = result([0.3, 0.3, 0.2, 0.2], 0.497)
-    sup = [x for x in pbud.lr_lines(tmp_path, res, fast) if x][1]
-    assert "(supervised_lr5)" in sup and "val loss 0.550 against 0.570" in sup
-    assert "floor IoU 0.497 against 0.475" in sup
+    assert "floor IoU 0.480 against 0.470" in lines[0]
     assert pbud.lr_lines(tmp_path, res, None) == []
+
+
+def test_supervised_learning_rate_is_chosen_on_validation_not_test(tmp_path):
+    from crjax.report import paper_budget as pbud
+
+    def run(name, val_maes, test_mae):
+        (tmp_path / "runs" / name).mkdir(parents=True)
+        recs = [{"kind": "train", "step": 1, "loss": 1.0}] + [
+            {"kind": "val", "step": 10 * (i + 1), "df_mae": v} for i, v in enumerate(val_maes)]
+        (tmp_path / "runs" / name / "metrics.jsonl").write_text(
+            "\n".join(json.dumps(r) for r in recs) + "\n")
+        return {"metrics": {"mae": test_mae}, "step": 20}
+
+    assert pbud.LR_CHOICE["supervised"] == (1.0, 5.0, 25.0)
+    assert [pbud.choice_name("supervised", f) for f in (1.0, 5.0, 25.0)] == [
+        "supervised", "supervised_lr5", "supervised_lr25"]
+    # the last probe decides (not the best one, not the test split)
+    cands = {"supervised": run("supervised", [0.30, 0.25], 0.20),
+             "supervised_lr5": run("supervised_lr5", [0.20, 0.24], 0.24),
+             "supervised_lr25": run("supervised_lr25", [0.40, 0.26], 0.22)}
+    got = pbud.choose_lr(tmp_path, "supervised", cands)
+    assert got["metrics"]["mae"] == 0.24 and got["lr_choice"]["chosen"] == "supervised_lr5"
+    runs = got["lr_choice"]["runs"]
+    assert list(runs) == ["supervised_lr5", "supervised", "supervised_lr25"]
+    assert runs["supervised_lr25"] == {"factor": 25.0, "val_df_mae": 0.26, "test_mae": 0.22}
+    line = pbud.choice_lines({"supervised": got})[0]
+    assert "among 3 runs" in line and "supervised_lr5 (5x): val 0.240, test 0.240" in line
+    assert line.endswith("Its Table 1 row is supervised_lr5.")
+    # a partial run: chosen among the candidates evaluated so far
+    (tmp_path / "runs" / "supervised_lr25" / "eval").mkdir()
+    (tmp_path / "runs" / "supervised_lr25" / "eval" / "test_metrics.json").write_text(
+        json.dumps(cands["supervised_lr25"]))
+    part = pbud.existing_choice(tmp_path, {"supervised": cands["supervised"]})["supervised"]
+    assert part["lr_choice"]["chosen"] == "supervised" and len(part["lr_choice"]["runs"]) == 2
+    cfg = paper.load_config(paper.RUNS[5], "cpu")
+    (wd, lr25), = [v for k, v in pbud.choice_runs(tmp_path, "supervised", cfg).items()
+                   if k == "supervised_lr25"]
+    assert wd == tmp_path / "runs" / "supervised_lr25"
+    assert lr25.lr_peak == pytest.approx(25 * cfg.lr_peak) and lr25.steps == cfg.steps
+
+
+def test_a_budget_scaled_suite_scales_steps_and_links_the_data(tmp_path):
+    from crjax.report import paper_plan, paper_scaled
+
+    assert paper_plan.scaled("cpu", 8) == "cpu-x8" and paper_plan.scaled("cpu", 1) == "cpu"
+    s = paper_plan.get_scale("cpu-x8")
+    assert (s.base, s.configs, s.grid, s.steps_factor) == ("cpu", "cpu", 64, 8)
+    for bad in ("cpu-x1", "cpu-x", "gpu-x8", "cpu-x2.5"):
+        with pytest.raises(ValueError, match="scale must be one of"):
+            paper_plan.get_scale(bad)
+    base, big = (paper.load_config(paper.RUNS[0], n) for n in ("cpu", "cpu-x8"))
+    assert big.steps == 8 * base.steps == 24000 and big.warmup_steps == 8 * base.warmup_steps
+    assert big.to_dict() | {"steps": base.steps} == base.to_dict()  # nothing else changes
+    assert paper.load_config(paper.RUNS[0], "tiny-x2").steps == 6
+    # OUT/x8 on OUT's datasets; its main run is the budget study's run of that config
+    out = tmp_path / "suite"
+    budget = out / "runs" / "budget_24000"
+    budget.mkdir(parents=True)
+    (budget / "config.json").write_text(json.dumps({"config": big.to_dict()}))
+    sub, name = paper_scaled.prepare(out, "cpu", 8)
+    assert (sub, name) == (out / "x8", "cpu-x8")
+    assert (sub / "data").resolve() == (out / "data").resolve()
+    assert (sub / "runs" / "cls").resolve() == budget.resolve()
+    assert paper_scaled.prepare(out, "cpu", 8) == (sub, name)  # again: as it was
+    assert paper_scaled.prepare(out, "cpu", 1) == (out, "cpu")
+    # another config at that budget is not reused
+    other = tmp_path / "other"
+    (other / "runs" / "budget_24000").mkdir(parents=True)
+    (other / "runs" / "budget_24000" / "config.json").write_text(
+        json.dumps({"config": dict(big.to_dict(), seed=1)}))
+    sub, _ = paper_scaled.prepare(other, "cpu", 8)
+    assert not (sub / "runs" / "cls").exists()
+    for bad in (0, -2, 2.0, True):
+        with pytest.raises(ValueError, match="budget scale must be a positive integer"):
+            paper_scaled.prepare(tmp_path / "bad", "cpu", bad)
+    assert not (tmp_path / "bad").exists()
+    own = tmp_path / "own"
+    (own / "x2" / "data").mkdir(parents=True)
+    with pytest.raises(ValueError, match="holds datasets of its own"):
+        paper_scaled.prepare(own, "cpu", 2)
+
+
+def test_trend_table_states_each_claim_at_both_budgets():
+    from crjax.report import paper_scaled
+
+    def result(errs):
+        return {"metrics": {"mae": sum(errs) / len(errs)}, "frames": len(errs), "seed": 0,
+                "per_frame": {"abs_err": errs, "count": [1.0] * len(errs)}}
+
+    small = {"cls": result([0.3, 0.2, 0.2, 0.3]), "cls_noangle": result([0.2, 0.2, 0.2, 0.2]),
+             "supervised": result([0.3, 0.3, 0.3, 0.3])}
+    big = {"cls": result([0.1, 0.1, 0.1, 0.1]), "cls_noangle": result([0.2, 0.2, 0.2, 0.3]),
+           "supervised": {"metrics": {"mae": 0.05}}}
+    rows = {r.split(" | ")[0][2:]: r for r in
+            paper_scaled.trend_table(small, big, 3000, 24000).splitlines()[2:]}
+    assert len(rows) == len(paper_scaled.CLAIMS)
+    angle = rows["Angle conditioning helps classification"]
+    assert "| 0.250 vs 0.200: does NOT hold (+0.050 [" in angle
+    assert "| 0.100 vs 0.225: holds (-0.125 [-0.175, -0.100], significant) |" in angle
+    sup = rows["Supervised is the upper bound"]  # against the best replay run of each
+    assert "0.300 vs 0.200: does NOT hold" in sup and sup.endswith("| 0.050 vs 0.100: holds |")
+    assert rows["Classification beats free space"].endswith("not measured | not measured |")
+
+
+def test_budget_table_gives_both_rules_the_parts_and_auroc():
+    from crjax.report import paper_breakdown as pb
+
+    def detail(paper_mae, mean_mae, occ, vis, hidden, auroc):
+        parts = {"occupied": occ, "visible free": vis, "occluded free": hidden}
+        return {"rules": {"rules": {"paper": {"mae": paper_mae},
+                                    "mean over headings": {"mae": mean_mae}}},
+                "breakdown": {"rows": [{"parts": {"occluded free": 0.4}}, {"parts": parts}],
+                              "free_auroc": {"the run": auroc, "visible in the frame": 0.698}}}
+
+    t = pb.budget_table({24000: detail(0.18, 0.17, 0.1, 0.03, 0.05, 0.71),
+                         3000: detail(0.21, 0.20, 0.1, 0.05, 0.06, 0.66)},
+                        {3000: {"metrics": {"iou": 0.473}}})
+    lines = t.splitlines()
+    assert lines[2] == ("| 3000 | 0.210 | 0.200 | 0.100 | 0.050 | 0.060 (0.400) | "
+                        "0.660 (0.698) | 0.473 |")
+    assert lines[3].startswith("| 24000 | 0.180 | 0.170 |") and lines[3].endswith("| - |")

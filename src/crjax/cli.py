@@ -283,6 +283,10 @@ def _paper_parser(sub) -> None:
     p.add_argument("--budgets", default=None, metavar="N,N,...",
                    help="step budgets of the budget study (default the scale's: cpu "
                         "1500,3000,6000; 'none' skips it)")
+    p.add_argument("--budget-scale", type=int, default=1, metavar="K",
+                   help="every run at K times its steps, in OUT/xK on OUT's datasets, "
+                        "with the trends beside those of the suite in OUT (default 1: "
+                        "the suite itself; no budget study unless --budgets is given)")
     p.add_argument("--runs", default=None, metavar="NAME,NAME,...",
                    help="train and evaluate only these runs (must include cls; default "
                         "all: cls, l1, cls_noangle, cls_nonoise, free_space, supervised, "

@@ -239,7 +239,8 @@ def cmd_paper(args) -> int:
 
     kw = dict(scale=args.scale, frames=args.frames, grid=args.grid, homes=args.homes,
               progress=not args.no_progress, budgets=_paper_budgets(args.budgets),
-              runs=None if args.runs is None else tuple(args.runs.split(",")))
+              runs=None if args.runs is None else tuple(args.runs.split(",")),
+              budget_scale=args.budget_scale)
     many = cluster.joined() is not None
     if args.train_only and args.report_only:
         raise CLIError("--train-only and --report-only exclude each other")

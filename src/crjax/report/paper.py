@@ -49,10 +49,10 @@ from pathlib import Path
 from typing import Any
 
 from crjax.atomic import atomic_write_bytes
-from crjax.report import paper_breakdown, paper_budget, paper_domain, paper_jobs
+from crjax.report import paper_breakdown, paper_budget, paper_domain, paper_jobs, paper_scaled
 from crjax.report.paper_plan import (EGO_RUNS, PUBLISHED, PUBLISHED_CHANCE_MAE, RUNS,  # noqa: F401
                                      SCALES, TABLE1_ORDER, Run, Scale, check_scale, data_specs,
-                                     load_config, select_runs)
+                                     load_config, scaled, select_runs)
 from crjax.report.paper_report import curves_figure, write_report
 from crjax.report.paper_stages import (collect, existing_results, say, stage_data,  # noqa: F401
                                        stage_depthmap, stage_runs, stage_stats)
@@ -92,6 +92,7 @@ class _Results:
     stats: Any
     breakdown: Any
     headings: Any
+    budget_detail: Any
 
 
 def _run_stages(out: Path, scale: str, chosen, frames: int, grid: int, homes: str,
@@ -103,9 +104,13 @@ def _run_stages(out: Path, scale: str, chosen, frames: int, grid: int, homes: st
     stats_res = timed("stats", lambda: stage_stats(out, data, frames, progress))
     res = stage_runs(out, scale, data, chosen, frames, grid, progress, timing.values,
                      timing.save)
+    nf = paper_domain.test_frames(data["noise"], frames)  # what evaluations are checked for
+    choice = {r.name: (load_config(r, scale), data[r.data]) for r in chosen
+              if r.name in paper_budget.LR_CHOICE}
+    res = timed("learning-rate choice", lambda: paper_budget.stage_choice(
+        out, res, choice, data["noise"], nf, grid, progress, say))
     res["depthmap"] = timed("depthmap", lambda: stage_depthmap(out, scale, data, frames,
                                                                grid, progress))
-    nf = paper_domain.test_frames(data["noise"], frames)  # what evaluations are checked for
     budget_res = timed("budget study", lambda: paper_budget.stage_budget(
         out, cls_cfg, data["noise"], budgets, nf, grid, progress, say))
     bases = {r.name: (load_config(r, scale), data[r.data]) for r in chosen
@@ -117,14 +122,17 @@ def _run_stages(out: Path, scale: str, chosen, frames: int, grid: int, homes: st
         progress))
     heads = timed("heading information", lambda: paper_breakdown.headings(
         out, res, data["noise"], say, nf, grid))
-    return _Results(res, data, budget_res, lr_res, stats_res, breakdown, heads)
+    detail = timed("budget study breakdown", lambda: paper_breakdown.budget_stage(
+        out, cls_cfg.steps, budget_res, data["noise"], nf, grid, say))
+    return _Results(res, data, budget_res, lr_res, stats_res, breakdown, heads, detail)
 
 
 def _existing(out: Path, budgets, frames: int, cls_cfg, progress: bool) -> _Results:
     res, data, budget_res, lr_res, stats_res, breakdown = existing_results(
         out, cls_cfg.steps, budgets, frames, progress)
-    return _Results(res, data, budget_res, lr_res, stats_res, breakdown,
-                    paper_breakdown.existing_headings(out))
+    return _Results(paper_budget.existing_choice(out, res), data, budget_res, lr_res,
+                    stats_res, breakdown, paper_breakdown.existing_headings(out),
+                    paper_breakdown.existing_budget(out, budget_res))
 
 
 def _on_other(out: Path, r: _Results, other: Path | None, report_only: bool, frames: int,
@@ -156,6 +164,7 @@ def _extra(out: Path, rep: Path, r: _Results, homes: str, budgets, cls_cfg, othe
            other: Path | None, figures: bool) -> dict:
     """The report's inputs beyond the tables (`paper_report.write_report`)."""
     extra = {"homes": homes, "stats": r.stats, "budget": r.budget, "budgets": budgets,
+             "budget_detail": r.budget_detail,
              "breakdown": r.breakdown, "headings": r.headings,
              "main_steps": cls_cfg.steps,
              "lr": r.lr or {}, "lr_lines": paper_budget.lr_lines(out, r.res, r.lr),
@@ -168,28 +177,31 @@ def _extra(out: Path, rep: Path, r: _Results, homes: str, budgets, cls_cfg, othe
     return extra
 
 
-def _checked(scale: str, grid: int | None, homes: str, budgets, runs):
-    """(grid, budgets, chosen runs) of the suite's arguments, with their defaults;
-    `ValueError` (or `ConfigError`) naming a bad one, before anything runs."""
+def _checked(scale: str, grid: int | None, homes: str, budgets, runs, factor: int = 1):
+    """(grid, budgets, chosen runs) of the suite's arguments, with their defaults, for
+    `scale` at `factor` times its steps; `ValueError` (or `ConfigError`) naming a bad
+    one, before anything runs."""
     from crjax.scene.procedural import home_style
 
+    scale = scaled(scale, paper_scaled.check_factor(factor))
     grid = check_scale(scale, grid)
     home_style(homes)
     chosen = select_runs(runs)
-    return grid, paper_budget.BUDGETS[scale] if budgets is None else tuple(budgets), chosen
+    return grid, paper_budget.BUDGETS.get(scale, ()) if budgets is None else tuple(budgets), chosen
 
 
 def train_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
                 grid: int | None = None, homes: str = "gibson", progress: bool = True,
                 budgets: tuple[int, ...] | None = None,
-                runs: tuple[str, ...] | None = None) -> None:
+                runs: tuple[str, ...] | None = None, budget_scale: int = 1) -> None:
     """The suite's datasets and training alone, nothing evaluated
     (`paper_jobs.train_suite`; the arguments as `run_paper` takes them): what every
     process of a multi-process `crjax paper` runs before process 0 evaluates. Process 0
     adds the stage times to report/timing.json."""
     from crjax import cluster
 
-    grid, budgets, _ = _checked(scale, grid, homes, budgets, runs)
+    grid, budgets, _ = _checked(scale, grid, homes, budgets, runs, budget_scale)
+    out, scale = paper_scaled.prepare(out, scale, budget_scale)
     took = paper_jobs.train_suite(out, scale=scale, frames=frames, grid=grid, homes=homes,
                                   runs=runs, budgets=budgets, progress=progress)
     if cluster.is_main():
@@ -205,7 +217,8 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
               grid: int | None = None, homes: str = "gibson", progress: bool = True,
               figures: bool = True, report_only: bool = False,
               budgets: tuple[int, ...] | None = None,
-              runs: tuple[str, ...] | None = None, other_test=None) -> Path:
+              runs: tuple[str, ...] | None = None, other_test=None,
+              budget_scale: int = 1) -> Path:
     """Run (or resume) the whole suite into `out`; returns the report directory.
     grid: the evaluation grid (default the scale's: 64, tiny 16). homes: the procedural
     home preset of every dataset. budgets: the step budgets of the budget study
@@ -214,12 +227,16 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
     budget study, topography and figures build on it); the report names the rest as
     missing. report_only: rebuild the report from the results that exist (a partial
     run). other_test: another dataset (e.g. of imported scenes) whose test split every
-    Table 1 run is also scored on (`paper_domain`: two more columns)."""
-    grid, budgets, chosen = _checked(scale, grid, homes, budgets, runs)
+    Table 1 run is also scored on (`paper_domain`: two more columns). budget_scale: run
+    the suite at this many times every run's steps, in OUT/x<budget_scale> on OUT's
+    datasets (`paper_scaled`; no budget study unless `budgets` are given); its report
+    compares the trends with the suite's in OUT."""
+    grid, budgets, chosen = _checked(scale, grid, homes, budgets, runs, budget_scale)
     other = None if other_test is None else Path(other_test)
     if other is not None:
         paper_domain.check(other)
-    out = Path(out)
+    base = Path(out)
+    out, scale = paper_scaled.prepare(base, scale, budget_scale)
     rep = out / "report"
     rep.mkdir(parents=True, exist_ok=True)
     timing = _Timing(rep / "timing.json")
@@ -233,6 +250,8 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
     topo, figs = _figures(out, r, frames, progress, timing) if figures else (None, [])
     missing = [x.name for x in RUNS + EGO_RUNS if x.name not in r.res]
     extra = _extra(out, rep, r, homes, budgets, cls_cfg, other_res, other, figures)
+    if budget_scale > 1:
+        extra["scaled_lines"] = paper_scaled.report_lines(base, out, scale, r.res, rep)
     write_report(rep, scale, md1, md2, statements, r.res, topo, figs, timing.values, missing,
                  grid, extra)
     total = sum(v for v in timing.values.values() if isinstance(v, (int, float)))

@@ -11,12 +11,12 @@ this budget; if not, its breakdown says which points even those labels leave wro
     found = stage(out, results, data_dir, frames, grid, say, cls_config)   # resumable
     lines = report_lines(found) + why_goals(found, chance_mae, zero_mae)
     heads = headings(out, results, data_dir, say)                      # resumable
-    lines = why_trends(found, heads, results, all_free_iou, lr_results)
+    lines = why_trends(found, heads, results, all_free_iou)
 
 `why_trends` explains the two trends that fail on the CPU-scale suite: angle conditioning
 (from the heading information of the angle and no-angle runs and their breakdowns) and
-the supervised upper bound (from its own floorplan against calling every point free, and
-its learning-rate experiment, `paper_budget.LR_RUNS`).
+the supervised upper bound (from its own floorplan against calling every point free, at
+the learning rate chosen on validation, `paper_budget.LR_CHOICE`).
 """
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Callable
 
 from crjax.atomic import atomic_write_bytes
-from crjax.report.paper_budget import LR_FACTOR, LR_RUNS, trained_result
+from crjax.report.paper_budget import trained_result
 
 RUNS = ("cls", "l1", "cls_noangle")  # the main method, regression, the angle ablation
 HEADING_RUNS = ("cls", "cls_noangle")  # `evaluate.heading` behind the angle trend
@@ -34,6 +34,7 @@ HEADING_FILE = "heading_val.json"  # in runs/<name>/eval/
 OCC_RUN = "cls_occupied"  # the targeted experiment (module docstring)
 OCC_POINTS = 32  # its privileged points per frame, beside the method's own
 FILE = "breakdown_test.json"  # in runs/<name>/eval/
+RULES_FILE = "decode_rules_test.json"  # in runs/<name>/eval/, the budget study's runs
 MAX_GRID = 32  # the per-heading distributions of every frame stay in memory
 
 
@@ -66,26 +67,95 @@ def stage(out: Path, res: dict, data_dir: Path, frames: int, grid: int,
     runs/<name>/eval/FILE and redone only for another checkpoint, frame count or grid.
     With `cls_config` (and cls evaluated), the OCC_RUN experiment is trained and broken
     down too."""
-    from crjax.evaluate.breakdown import error_breakdown
-
     n = min(int(grid), MAX_GRID)
     res = dict(res)
     if cls_config is not None and "cls" in res:
         res[OCC_RUN] = train_occupied(out, cls_config, data_dir, frames, grid, progress, say)
-    done = {}
-    for name in RUNS + (OCC_RUN,):
-        if name not in res:
-            continue
-        f = _file(out, name)
-        old = json.loads(f.read_text()) if f.is_file() else None
-        want = (res[name].get("step"), res[name].get("frames"), n)
-        if old and (old.get("step"), old.get("frames"), old.get("grid")) == want:
-            done[name] = old
-            continue
-        say(f"error breakdown of {name}")
-        done[name] = error_breakdown(Path(out) / "runs" / name, data_dir, frames=frames, grid=n)
-        atomic_write_bytes(f, (json.dumps(done[name], indent=1) + "\n").encode())
+    return {name: kept_breakdown(Path(out) / "runs" / name, res[name], data_dir, frames,
+                                 n, say) for name in RUNS + (OCC_RUN,) if name in res}
+
+
+def kept_breakdown(wd: Path, result: dict, data_dir: Path, frames: int, grid: int,
+                   say: Callable[[str], None]) -> dict:
+    """The breakdown of the run in `wd` (evaluated as `result`) on `frames` test frames
+    of `data_dir` on a grid x grid grid, kept in wd/eval/FILE and redone only for
+    another checkpoint, frame count or grid."""
+    from crjax.evaluate.breakdown import error_breakdown
+
+    f = Path(wd) / "eval" / FILE
+    old = json.loads(f.read_text()) if f.is_file() else None
+    if old and (old.get("step"), old.get("frames"), old.get("grid")) == (
+            result.get("step"), result.get("frames"), grid):
+        return old
+    say(f"error breakdown of {Path(wd).name}")
+    done = error_breakdown(wd, data_dir, frames=frames, grid=grid)
+    atomic_write_bytes(f, (json.dumps(done, indent=1) + "\n").encode())
     return done
+
+
+def kept_rules(wd: Path, result: dict, data_dir: Path, frames: int, grid: int,
+               say: Callable[[str], None]) -> dict:
+    """`evaluate.heading.decode_rules` of the run in `wd` (evaluated as `result`), kept
+    in wd/eval/RULES_FILE and redone only for another checkpoint, frame count or grid."""
+    from crjax.evaluate.heading import decode_rules
+
+    f = Path(wd) / "eval" / RULES_FILE
+    old = json.loads(f.read_text()) if f.is_file() else None
+    if old and (old.get("step"), old.get("frames"), old.get("grid")) == (
+            result.get("step"), result.get("frames"), grid):
+        return old
+    say(f"decoding rules of {Path(wd).name}")
+    done = decode_rules(wd, data_dir, frames=frames, grid=grid)
+    atomic_write_bytes(f, (json.dumps(done, indent=1) + "\n").encode())
+    return done
+
+
+def budget_stage(out: Path, main_steps: int, budget_res: dict, data_dir: Path, frames: int,
+                 grid: int, say: Callable[[str], None]) -> dict:
+    """{budget: {"breakdown", "rules"}} of every budget run of the budget study
+    (`paper_budget.stage_budget`'s results; `main_steps`: the main config's budget, the
+    cls run), on the suite's test frames of `data_dir` and a grid of at most MAX_GRID,
+    each kept beside the run's evaluation."""
+    from crjax.report.paper_budget import budget_dirs
+
+    n = min(int(grid), MAX_GRID)
+    dirs = budget_dirs(out, main_steps, budget_res)
+    return {b: {"breakdown": kept_breakdown(dirs[b], r, data_dir, frames, n, say),
+                "rules": kept_rules(dirs[b], r, data_dir, frames, n, say)}
+            for b, r in sorted(budget_res.items())}
+
+
+def existing_budget(out: Path, budget_res: dict) -> dict:
+    """{budget: {"breakdown", "rules"}} of the budget runs whose files both exist."""
+    found = {}
+    for b, r in sorted(budget_res.items()):
+        wd = Path(r["run"])
+        f, g = wd / "eval" / FILE, wd / "eval" / RULES_FILE
+        if f.is_file() and g.is_file():
+            found[b] = {"breakdown": json.loads(f.read_text()),
+                        "rules": json.loads(g.read_text())}
+    return found
+
+
+def budget_table(detail: dict, res: dict) -> str:
+    """Markdown: per budget, the test DF MAE by the paper's decoding rule and by the
+    mean over headings (each on the breakdown's frames and grid), the parts of the
+    paper rule's MAE, the AUROC of "free" and the floor IoU (`res`: {budget: test
+    result})."""
+    lines = ["| steps | DF MAE, paper's rule | mean over headings | occupied | visible free "
+             "| occluded free (predicting 0's) | AUROC of free (visibility alone) | "
+             "floor IoU |", "|---|---|---|---|---|---|---|---|"]
+    for b, d in sorted(detail.items()):
+        rules, rows = d["rules"]["rules"], d["breakdown"]["rows"]
+        a, parts = d["breakdown"]["free_auroc"], rows[1]["parts"]
+        iou = (res.get(b) or {}).get("metrics", {}).get("iou")
+        lines.append("| " + " | ".join([
+            str(b), f"{rules['paper']['mae']:.3f}", f"{rules['mean over headings']['mae']:.3f}",
+            f"{parts['occupied']:.3f}", f"{parts['visible free']:.3f}",
+            f"{parts['occluded free']:.3f} ({rows[0]['parts']['occluded free']:.3f})",
+            f"{a['the run']:.3f} ({a['visible in the frame']:.3f})",
+            "-" if iou is None else f"{iou:.3f}"]) + " |")
+    return "\n".join(lines)
 
 
 def existing(out: Path) -> dict:
@@ -211,11 +281,9 @@ def existing_headings(out: Path) -> dict:
     return {n: json.loads(f.read_text()) for n, f in files.items() if f.is_file()}
 
 
-def why_trends(found: dict, heads: dict, res: dict, all_free_iou,
-               lr: dict | None = None) -> list[str]:
+def why_trends(found: dict, heads: dict, res: dict, all_free_iou) -> list[str]:
     """Why the angle and supervised trends fail where they do (none where they hold or
-    where what explains them is missing). lr: {suite run: result of its learning-rate
-    experiment} (`paper_budget.stage_lr`)."""
+    where what explains them is missing)."""
     out = []
     a, n = heads.get("cls"), heads.get("cls_noangle")
     mae = {k: (res.get(k) or {}).get("metrics", {}).get("mae") for k in ("cls", "cls_noangle")}
@@ -242,34 +310,28 @@ def why_trends(found: dict, heads: dict, res: dict, all_free_iou,
                      "model: the max over headings of the paper's rule is what puts the "
                      "angle model behind")
         out.append(line + ".")
-    sup = (res.get("supervised") or {}).get("metrics", {})
+    sup = res.get("supervised") or {}
     best = min((v for v in mae.values() if v is not None), default=None)
-    if sup.get("iou") is not None and all_free_iou and best is not None \
-            and sup.get("mae", 0) > best:
-        out.append(_why_supervised(sup, all_free_iou, best, (lr or {}).get("supervised")))
+    m = sup.get("metrics", {})
+    if m.get("iou") is not None and all_free_iou and best is not None \
+            and m.get("mae", 0) > best:
+        out.append(_why_supervised(sup, all_free_iou, best))
     return out
 
 
-def _why_supervised(sup: dict, all_free_iou: float, best: float, fast: dict | None) -> str:
+def _why_supervised(sup: dict, all_free_iou: float, best: float) -> str:
     """The supervised line of `why_trends`: its floorplan against calling everything
-    free and, with its learning-rate experiment, what the higher learning rates gained."""
-    line = (f"Why supervised is no upper bound: its floorplan has IoU {sup['iou']:.3f} "
+    free, at the learning rate chosen on validation where it was (`paper_budget.LR_CHOICE`)."""
+    chosen = (sup.get("lr_choice") or {}).get("runs", {})
+    m = sup["metrics"]
+    lr = (f" at the best of {len(chosen)} learning rates on validation" if len(chosen) > 1
+          else "")
+    return (f"Why supervised is no upper bound: its floorplan{lr} has IoU {m['iou']:.3f} "
             f"against {all_free_iou:.3f} for calling every point free (recall "
-            f"{sup.get('recall', float('nan')):.2f}, precision "
-            f"{sup.get('precision', float('nan')):.2f}): with dense labels at every point, "
-            "the encoder-decoder has learned little occupancy at this budget")
-    if not fast:
-        return line + "."
-    m = fast["metrics"]
-    gained = m["mae"] < sup["mae"] and m.get("iou", 0.0) > sup["iou"]
-    line += (f". With {LR_FACTOR:g}x its learning rates, the same budget "
-             f"(`{LR_RUNS['supervised']}`), test DF MAE {m['mae']:.3f} m instead of "
-             f"{sup['mae']:.3f} and IoU {m['iou']:.3f}")
-    if gained:
-        verdict = ("still behind" if m["mae"] > best else "now level with or ahead of")
-        return line + (f": it is under-trained, not at its limit, and {verdict} the best "
-                       f"collision-replay model ({best:.3f} m).")
-    return line + ": faster training does not help it, so the budget alone does not explain it."
+            f"{m.get('recall', float('nan')):.2f}, precision "
+            f"{m.get('precision', float('nan')):.2f}), and its DF MAE is {m['mae']:.3f} m "
+            f"against {best:.3f} for the best collision-replay model: with dense labels at "
+            "every point, the encoder-decoder has learned little occupancy at this budget.")
 
 
 def report_lines(found: dict) -> list[str]:

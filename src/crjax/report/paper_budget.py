@@ -22,9 +22,13 @@ BUDGETS = {"cpu": (1500, 3000, 6000), "paper": (), "tiny": (2, 3)}
 LR_FACTOR = 5.0
 """The learning-rate experiment: a run's config with its initial and peak learning
 rates this many times higher, at the same budget."""
-LR_RUNS = {"cls": "cls_lr5", "supervised": "supervised_lr5"}
-"""{suite run: its learning-rate experiment}: the main method, and the supervised
-baseline (whether an upper bound that ties predicting 0 is only under-trained)."""
+LR_RUNS = {"cls": "cls_lr5"}
+"""{suite run: its learning-rate experiment}: the main method."""
+LR_CHOICE = {"supervised": (1.0, 5.0, 25.0)}
+"""{suite run: the factors of its config's learning rates it is trained at}: its Table 1
+row is the one of the lowest final validation DF MAE (the learning-curve probe, on val
+frames: the test split plays no part in the choice), so an upper bound is not held back
+by a learning rate set for another method. Run names: `choice_name`."""
 FLAT_GAIN = 0.03
 """The curve is flat from a budget on when every further doubling gains less than this
 share of MAE."""
@@ -72,7 +76,7 @@ def trained_result(wd: Path, cfg, data_dir: Path, frames: int, grid: int, progre
     if old and current_result(old, frames, grid):
         return old
     return evaluate_run(wd, test_dir or data_dir, frames=frames, grid=grid,
-                        progress=progress)
+                        progress=progress, calibration_data=test_dir)
 
 
 def budget_runs(out: Path, cls_config, budgets) -> dict[int, tuple[Path, object]]:
@@ -89,9 +93,9 @@ def stage_budget(out: Path, cls_config, data_dir: Path, budgets, frames: int, gr
             for n, (wd, cfg) in budget_runs(out, cls_config, budgets).items()}
 
 
-def lr_config(config):
-    return dataclasses.replace(config, lr_init=config.lr_init * LR_FACTOR,
-                               lr_peak=config.lr_peak * LR_FACTOR)
+def lr_config(config, factor: float = LR_FACTOR):
+    return dataclasses.replace(config, lr_init=config.lr_init * factor,
+                               lr_peak=config.lr_peak * factor)
 
 
 def lr_runs(out: Path, bases: dict) -> dict[str, tuple[Path, object, Path]]:
@@ -111,6 +115,88 @@ def stage_lr(out: Path, bases: dict, test_dir: Path, frames: int, grid: int,
                                  f"learning-rate experiment: train {wd.name} "
                                  f"(peak {cfg.lr_peak:g})", test_dir=test_dir)
             for name, (wd, cfg, data_dir) in lr_runs(out, bases).items()}
+
+
+def choice_name(name: str, factor: float) -> str:
+    """The run of suite run `name` at `factor` times its learning rates (`LR_CHOICE`):
+    `name` itself at 1, else e.g. "supervised_lr5"."""
+    return name if factor == 1 else f"{name}_lr{factor:g}"
+
+
+def choice_runs(out: Path, name: str, config) -> dict[str, tuple[Path, object]]:
+    """{run name: (run directory, config)} of the LR_CHOICE candidates of suite run
+    `name` other than the run itself (factor 1), from its `config`."""
+    return {choice_name(name, f): (Path(out) / "runs" / choice_name(name, f),
+                                   lr_config(config, f)) for f in LR_CHOICE[name] if f != 1}
+
+
+def _final_probe(wd: Path) -> float | None:
+    curve = read_curve(wd)
+    return curve[-1]["df_mae"] if curve else None
+
+
+def choose_lr(out: Path, name: str, results: dict) -> dict:
+    """The result of the candidate (of `results`: {run name: test result}) of suite run
+    `name` with the lowest final validation DF MAE, with "lr_choice": {"chosen", "runs":
+    {run: {"factor", "val_df_mae", "test_mae"}}}. A candidate without a probe is not
+    chosen (it takes part only if none has one)."""
+    factors = {choice_name(name, f): f for f in LR_CHOICE[name]}
+    val = {r: _final_probe(Path(out) / "runs" / r) for r in results}
+    ranked = sorted(results, key=lambda r: (val[r] is None, val[r] or 0.0, factors[r]))
+    runs = {r: {"factor": factors[r], "val_df_mae": val[r],
+                "test_mae": results[r]["metrics"]["mae"]} for r in ranked}
+    return dict(results[ranked[0]], lr_choice={"chosen": ranked[0], "runs": runs})
+
+
+def stage_choice(out: Path, res: dict, bases: dict, test_dir: Path, frames: int, grid: int,
+                 progress: bool, say) -> dict:
+    """`res` with the row of each suite run in `bases` ({name of LR_CHOICE: (its
+    config, its training data)}, evaluated in `res`) replaced by its chosen candidate
+    (`choose_lr`), the others trained (or resumed) and evaluated on `test_dir`."""
+    res = dict(res)
+    for name, (config, data_dir) in bases.items():
+        if name not in res:
+            continue
+        cands = {name: res[name]}
+        for run, (wd, cfg) in choice_runs(out, name, config).items():
+            cands[run] = trained_result(wd, cfg, data_dir, frames, grid, progress, say,
+                                        f"learning-rate choice: train {run} (peak "
+                                        f"{cfg.lr_peak:g})", test_dir=test_dir)
+        res[name] = choose_lr(out, name, cands)
+    return res
+
+
+def existing_choice(out: Path, res: dict) -> dict:
+    """`res` (a partial run's results) with each LR_CHOICE row chosen among the
+    candidates evaluated so far."""
+    res = dict(res)
+    for name, factors in LR_CHOICE.items():
+        if name not in res:
+            continue
+        cands = {name: res[name]}
+        for f in factors:
+            g = Path(out) / "runs" / choice_name(name, f) / "eval" / "test_metrics.json"
+            if f != 1 and g.is_file():
+                cands[choice_name(name, f)] = json.loads(g.read_text())
+        res[name] = choose_lr(out, name, cands)
+    return res
+
+
+def choice_lines(res: dict) -> list[str]:
+    """One report line per LR_CHOICE row: the candidates' validation and test DF MAE
+    and the one chosen."""
+    lines = []
+    for name in LR_CHOICE:
+        c = (res.get(name) or {}).get("lr_choice")
+        if not c:
+            continue
+        fmt = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
+        each = "; ".join(f"{r} ({v['factor']:g}x): val {fmt(v['val_df_mae'])}, test "
+                         f"{v['test_mae']:.3f}" for r, v in c["runs"].items())
+        lines += [f"Learning rate of {name}, chosen on validation (final val DF MAE of the "
+                  f"learning-curve probe) among {len(c['runs'])} runs: {each} m. Its "
+                  f"Table 1 row is {c['chosen']}.", ""]
+    return lines
 
 
 def lr_result(out: Path) -> dict:

@@ -4,7 +4,8 @@ nothing evaluated. This is what `crjax paper` runs over several processes (or wi
 `--train-only`); its evaluation stages then find every run trained.
 
 The jobs are those `paper.run_paper` trains, in its order: the chosen runs
-(`paper_stages.stage_runs`), the budget study's other budgets (`paper_budget`), and,
+(`paper_stages.stage_runs`), the other learning rates of those whose learning rate is
+chosen on validation (`paper_budget.stage_choice`), the budget study's other budgets (`paper_budget`), and,
 when the budget study is on, the learning-rate experiment (`paper_budget.stage_lr`) and
 the occupancy experiment (`paper_breakdown.train_occupied`). Each carries the
 learning-curve probe its stage gives it, so a run trained here records the same
@@ -41,6 +42,11 @@ def training_jobs(out: Path, scale: str, runs, budgets, data: dict, frames: int)
                 frames) for r in chosen]
     noise = Path(data["noise"])
     nf = paper_domain.test_frames(noise, frames)
+    for r in chosen:
+        if r.name in paper_budget.LR_CHOICE:
+            for name, (wd, cfg) in paper_budget.choice_runs(out, r.name,
+                                                            load_config(r, scale)).items():
+                jobs.append(Job(name, wd, cfg, Path(data[r.data]), nf))
     cls_cfg = load_config(RUNS[0], scale)
     for wd, cfg in paper_budget.budget_runs(out, cls_cfg, budgets).values():
         jobs.append(Job(wd.name, wd, cfg, noise, nf))

@@ -66,27 +66,45 @@ TABLE1_ORDER = ("cls_noangle", "l1_noangle", "l2_noangle", "cls", "l1", "l2", "f
 class Scale:
     """configs: the folder of experiments/configs/ the runs' configs come from (tiny
     shrinks the cpu ones); grid: the evaluation grid (n x n), which is also the
-    supervised model's output size at this scale."""
+    supervised model's output size at this scale; base: the name of the scale in
+    SCALES; steps_factor: every run's steps (and so its schedule) this many times its
+    config's (a budget-scaled suite, `scaled`)."""
     configs: str
     grid: int
+    base: str
+    steps_factor: int = 1
 
 
-SCALES = {"cpu": Scale("cpu", 64), "paper": Scale("paper", 64), "tiny": Scale("cpu", 16)}
+SCALES = {"cpu": Scale("cpu", 64, "cpu"), "paper": Scale("paper", 64, "paper"),
+          "tiny": Scale("cpu", 16, "tiny")}
+
+
+def scaled(scale: str, factor: int) -> str:
+    """The name of `scale` with every run's steps `factor` times its config's:
+    "cpu-x8" for ("cpu", 8); `scale` itself for factor 1."""
+    return scale if int(factor) == 1 else f"{scale}-x{int(factor)}"
+
+
+def get_scale(name: str) -> Scale:
+    """The Scale of a name of SCALES or of `scaled`; ValueError naming the known ones."""
+    base, sep, factor = name.partition("-x")
+    if base not in SCALES or (sep and not (factor.isdigit() and int(factor) > 1)):
+        raise ValueError(f"scale must be one of {', '.join(SCALES)}, or one of them with a "
+                         f"step factor above 1 such as 'cpu-x8' (got {name!r})")
+    return dataclasses.replace(SCALES[base], steps_factor=int(factor or 1))
 
 
 def _configs_dir(scale: str) -> Path:
     from crjax.train.config import configs_dir
 
-    return configs_dir() / SCALES[scale].configs
+    return configs_dir() / get_scale(scale).configs
 
 
 def check_scale(scale: str, grid: int | None) -> int:
     """The evaluation grid of a suite at `scale` (`grid`, default the scale's own);
     ValueError naming the mismatch, before anything is trained, if a run's model cannot
     be evaluated on it (the supervised model predicts its own out_size x out_size grid)."""
-    if scale not in SCALES:
-        raise ValueError(f"scale must be one of {', '.join(SCALES)} (got {scale!r})")
-    n = SCALES[scale].grid if grid is None else int(grid)
+    n = get_scale(scale).grid if grid is None else int(grid)
     for r in RUNS + EGO_RUNS:
         cfg = load_config(r, scale)
         if cfg.task == "supervised" and cfg.model_config().out_size != n:
@@ -100,7 +118,7 @@ def check_scale(scale: str, grid: int | None) -> int:
 def data_specs(scale: str, homes: str = "gibson") -> dict:
     from crjax.config import AgentConfig, WalkConfig
 
-    if scale == "tiny":
+    if get_scale(scale).base == "tiny":
         kw = dict(splits={"train": 3, "val": 1, "test": 1}, grid=(96, 96), homes=homes)
         walk = dict(steps=120, walks_per_scene=2)
     else:
@@ -127,10 +145,16 @@ def _tiny(cfg):
 
 
 def load_config(run: Run, scale: str):
+    """The config of `run` at `scale`: its file, shrunk at the tiny scale, with its steps
+    times the scale's steps_factor (the warm-up and cosine schedule are fractions of
+    the steps, so they stretch with it)."""
     from crjax.train.config import TrainConfig
 
+    s = get_scale(scale)
     cfg = TrainConfig.load(_configs_dir(scale) / run.config)
-    return _tiny(cfg) if scale == "tiny" else cfg
+    cfg = _tiny(cfg) if s.base == "tiny" else cfg
+    return cfg if s.steps_factor == 1 else dataclasses.replace(
+        cfg, steps=cfg.steps * s.steps_factor)
 
 
 def select_runs(names: tuple[str, ...] | None) -> tuple[Run, ...]:

@@ -7,18 +7,18 @@ import json
 from pathlib import Path
 
 from crjax.atomic import atomic_write_bytes
-from crjax.report import paper_breakdown
-from crjax.report.paper_plan import EGO_RUNS, PUBLISHED, PUBLISHED_CHANCE_MAE, RUNS, data_specs
+from crjax.report import paper_breakdown, paper_budget
+from crjax.report.paper_plan import (EGO_RUNS, PUBLISHED, PUBLISHED_CHANCE_MAE, RUNS, data_specs,
+                                     get_scale)
 from crjax.report.paper_tables import TOPO_GOAL, fmt, goals, reference
 
 
 def curves_figure(out: Path, path: Path) -> str | None:
     """learning_curves.png: validation DF MAE per step of every run of the suite (one
     panel each), with the all-zero MAE on the same validation points."""
-    from crjax.report.paper_budget import read_curve
     from crjax.report.plots import df_curve, new_figure, save_png
 
-    curves = [(r, read_curve(out / "runs" / r.name)) for r in RUNS + EGO_RUNS]
+    curves = [(r, paper_budget.read_curve(out / "runs" / r.name)) for r in RUNS + EGO_RUNS]
     curves = [(r, c) for r, c in curves if c]
     if not curves:
         return None
@@ -48,8 +48,6 @@ def _report_homes(extra: dict) -> list[str]:
 
 
 def _report_budget(extra: dict) -> list[str]:
-    from crjax.report import paper_budget
-
     res = extra.get("budget") or {}
     if not res:
         return []
@@ -78,20 +76,33 @@ def _report_budget(extra: dict) -> list[str]:
     lines.append(f"The suite's runs train {main} steps (the main config's budget)" + (
         "; a longer budget still pays here, at a cost in time proportional to it for every "
         "run of the suite." if flat is None or flat > main else "."))
+    detail = extra.get("budget_detail") or {}
+    if detail:
+        d = next(iter(detail.values()))["breakdown"]
+        lines += ["", f"Where each budget's error comes from ({d['frames']} test frames on a "
+                  f"{d['grid']} x {d['grid']} grid, `crjax breakdown`): the DF MAE decoded by "
+                  "the paper's rule (the max over headings) and with the headings' "
+                  "distributions averaged first (epsilon chosen on val for each), the "
+                  "paper rule's MAE in the parts of occupied, visible free and occluded "
+                  "free points, and the AUROC with which the run's expected steps tell "
+                  "free from occupied points.", "",
+                  paper_breakdown.budget_table(detail, res)]
     lines += [""] + extra.get("lr_lines", []) + ["![budget study](budget.png)", ""]
     return lines
 
 
 def _intro(scale, grid, extra: dict, missing) -> list[str]:
     spec = data_specs(scale, extra.get("homes", "gibson"))["noise"]
-    sp, cfg = spec["splits"], spec["config"]
+    sp, cfg, s = spec["splits"], spec["config"], get_scale(scale)
     lines = [f"# Collision Replay with crjax: reduced-scale reproduction ({scale} scale)", "",
              f"Procedural homes (the {extra.get('homes', 'gibson')!r} preset) instead of "
              f"Gibson scans ({sp['train']}/{sp['val']}/"
              f"{sp['test']} scenes, {cfg.walks_per_scene} walks x {cfg.steps} steps each); "
              "networks and training length per "
-             f"experiments/configs/{'cpu' if scale == 'tiny' else scale}/"
-             f"{' shrunk to a smoke test' if scale == 'tiny' else ''}. All methods are "
+             f"experiments/configs/{s.configs}/"
+             f"{' shrunk to a smoke test' if s.base == 'tiny' else ''}"
+             f"{f', every run at {s.steps_factor} times its steps' if s.steps_factor > 1 else ''}"
+             ". All methods are "
              "scored on the same test frames (the noisy dataset's test split; ground truth "
              f"from the scenes), on the {grid} x {grid} grid of the 4 m x 4 m square "
              "1.5-5.5 m in front of the camera, covered points only.", ""]
@@ -122,10 +133,10 @@ def _claims(res, statements, chance, zero, all_free, extra: dict) -> list[str]:
     lines += ["", "## Trends (checked on our numbers)", ""]
     lines += [f"- {s}" for s in statements]
     lines += [f"- {s}" for s in paper_breakdown.why_trends(
-        extra.get("breakdown") or {}, extra.get("headings") or {}, res, all_free,
-        extra.get("lr") or {})]
+        extra.get("breakdown") or {}, extra.get("headings") or {}, res, all_free)]
+    lines += [f"- {s}" for s in paper_budget.choice_lines(res) if s]
     lines += [""] + paper_breakdown.report_lines(extra.get("breakdown") or {})
-    return lines
+    return lines + (extra.get("scaled_lines") or [])
 
 
 def _topography(topo) -> list[str]:

@@ -102,28 +102,46 @@ def _mae(res: dict, name: str):
     return _get(res.get(name), "mae")
 
 
-def compare(res: dict, a: str, b: str, op: str = "<") -> str:
-    """The verdict on "MAE of `a` {op} MAE of `b`" ('<': a is better; '<=': a is at
-    least as good), with the paired bootstrap interval of the difference over the shared
-    test frames (`metrics.paired_bootstrap_mae`) when both results carry per-frame sums:
-    'holds' / 'does NOT hold', and whether the 95 % interval excludes 0."""
+def paired(res: dict, a: str, b: str, op: str = "<") -> dict | None:
+    """"MAE of `a` {op} MAE of `b`" ('<': a is better; '<=': a is at least as good) on
+    our numbers: {"a", "b" (the MAEs), "holds"} and, when both results carry per-frame
+    sums of the same frames, the paired bootstrap interval of a - b
+    (`metrics.paired_bootstrap_mae`: diff, lo, hi, frames) and "significant" (the 95 %
+    interval excludes 0); None where either is not measured."""
     from crjax.evaluate.metrics import paired_bootstrap_mae
 
     ma, mb = _mae(res, a), _mae(res, b)
     if ma is None or mb is None:
-        return "not measured"
-    verdict = "holds" if (ma < mb if op == "<" else ma <= mb) else "does NOT hold"
+        return None
+    v = {"a": ma, "b": mb, "holds": bool(ma < mb if op == "<" else ma <= mb)}
     pa, pb = (res[a].get("per_frame"), res[b].get("per_frame"))
-    same = (pa and pb and len(pa["count"]) == len(pb["count"])
+    if (pa and pb and len(pa["count"]) == len(pb["count"])
             and res[a].get("frames") == res[b].get("frames")
-            and res[a].get("seed") == res[b].get("seed"))
-    if not same:
+            and res[a].get("seed") == res[b].get("seed")):
+        ci = paired_bootstrap_mae(pa["abs_err"], pa["count"], pb["abs_err"], pb["count"])
+        v.update(ci, significant=bool(ci["hi"] < 0 or ci["lo"] > 0))
+    return v
+
+
+def compare(res: dict, a: str, b: str, op: str = "<") -> str:
+    """The verdict of `paired` in words: 'holds' / 'does NOT hold', and the interval of
+    the difference with whether it excludes 0."""
+    v = paired(res, a, b, op)
+    if v is None:
+        return "not measured"
+    verdict = "holds" if v["holds"] else "does NOT hold"
+    if "diff" not in v:
         return verdict + " (no per-frame errors for an interval)"
-    ci = paired_bootstrap_mae(pa["abs_err"], pa["count"], pb["abs_err"], pb["count"])
-    sig = ci["hi"] < 0 or ci["lo"] > 0
-    return (f"{verdict} (difference {ci['diff']:+.3f} m, 95 % interval [{ci['lo']:+.3f}, "
-            f"{ci['hi']:+.3f}] over {ci['frames']} frames: "
-            f"{'significant' if sig else 'within the noise'})")
+    return (f"{verdict} (difference {v['diff']:+.3f} m, 95 % interval [{v['lo']:+.3f}, "
+            f"{v['hi']:+.3f}] over {v['frames']} frames: "
+            f"{'significant' if v['significant'] else 'within the noise'})")
+
+
+def best_replay(res: dict) -> str | None:
+    """The collision-replay run of RUNS with the lowest DF MAE in `res` (None: none)."""
+    cr = [r.name for r in RUNS if r.name not in ("supervised", "depth_pred")
+          and _mae(res, r.name) is not None]
+    return min(cr, key=lambda k: _mae(res, k)) if cr else None
 
 
 GOALS = {"chance": 0.5, "zero": 0.8, "iou_gain": 0.10}
@@ -188,9 +206,7 @@ def trends(res: dict) -> list[str]:
     out.append(f"Training without noise is at least as good as with: "
                f"{fmt(m.get('cls_nonoise'), 3)} (no noise) vs {fmt(m.get('cls'), 3)} m (noise): "
                f"{compare(res, 'cls_nonoise', 'cls', '<=')}.")
-    cr = [k for k in (r.name for r in RUNS) if k not in ("supervised", "depth_pred")
-          and m.get(k) is not None]
-    best = min(cr, key=lambda k: m[k]) if cr else None
+    best = best_replay(res)
     out.append(f"Supervised is the upper bound: {fmt(m.get('supervised'), 3)} m vs the best "
                f"collision-replay model ({best or '-'}) {fmt(m.get(best) if best else None, 3)} m: "
                f"{compare(res, 'supervised', best, '<=') if best else 'not measured'}.")
