@@ -8,7 +8,7 @@ OUT ?= out
 CONFIG ?= experiments/configs/cpu/remote_classification.json
 RUN ?= out/train/remote_classification
 
-.PHONY: setup test demo data train paper eval bench clean
+.PHONY: setup test demo data train paper eval bench docs clean
 
 $(STAMP): pyproject.toml Makefile
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "crjax needs Python >= 3.11"'
@@ -48,5 +48,10 @@ paper: setup
 bench: setup
 	$(PY) -m crjax.bench --out $(OUT)/bench.json
 
+# the documentation site (docs/ and the API reference from the docstrings) in site/;
+# any warning is an error
+docs: setup
+	$(PY) -m mkdocs build --strict
+
 clean:
-	rm -rf $(VENV) .cache .pytest_cache
+	rm -rf $(VENV) .cache .pytest_cache site

@@ -4,8 +4,10 @@ The pipeline, one package per stage: `config` -> `scene` -> `sim` (noise, dynami
 walk) -> `render` -> `datasets` (labels, grid, the dataset on disk) -> `models` ->
 `train` -> `evaluate` -> `report`; `bench` measures it and `cli` drives it.
 
-`from crjax import walk` gives `crjax.sim.walk` (imported on first use, so that
-`crjax.hostflags` can still set XLA flags before JAX starts).
+In a notebook, `import crjax` is enough: every stage is imported on first use
+(`crjax.scene.make_scene`, `crjax.render.render`, ...), so `crjax.hostflags` can still
+set XLA flags before JAX starts. `crjax.walk` is `crjax.sim.walk`, the noisy random
+walks: `import crjax.walk`, `from crjax import walk` and `crjax.walk` give that module.
 """
 import importlib
 
@@ -13,10 +15,16 @@ __version__ = "0.1.0"
 
 from . import config  # noqa: E402,F401
 
-_SHORTCUTS = {"walk": "crjax.sim.walk"}
+STAGES = ("config", "scene", "sim", "render", "datasets", "models", "train", "evaluate",
+          "report", "bench", "cli")
+"""The subpackages (and modules) `crjax.<name>` imports on first use."""
 
 
 def __getattr__(name: str):
-    if name in _SHORTCUTS:
-        return importlib.import_module(_SHORTCUTS[name])
+    if name in STAGES or name == "walk":
+        return importlib.import_module(f"{__name__}.{name}")
     raise AttributeError(f"module 'crjax' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(STAGES) | {"walk"})
