@@ -198,7 +198,7 @@ def _verdict(value: float, op: str, goal: float):
 
 
 def _check_goal_verdicts(text: str, pf: dict):
-    """The three goals of issue 10 (DF MAE <= 0.5 x chance and <= 0.8 x predicting 0,
+    """The three goals of the main method (DF MAE <= 0.5 x chance and <= 0.8 x predicting 0,
     floor IoU >= the all-free IoU + 0.10, each decided by its whole 95 % interval) as the
     report states them: each verdict follows from the report's own interval, and each
     figure is the cls run's, recomputed here from its per-frame results."""
