@@ -146,8 +146,8 @@ def best_replay(res: dict) -> str | None:
 
 GOALS = {"chance": 0.5, "zero": 0.8, "iou_gain": 0.10}
 TOPO_GOAL = 0.65
-"""What the main method must reach (the reproduction's goals): DF MAE at most 0.5 x chance and 0.8 x
-all-zero, floor IoU at least the all-free IoU + 0.10."""
+"""What the main method must reach (the reproduction's goals): DF MAE at most 0.5 x
+chance and 0.8 x all-zero, floor IoU at least the all-free IoU + 0.10."""
 
 
 def _interval(ci: dict, key: str) -> str:
