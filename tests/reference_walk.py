@@ -1,5 +1,5 @@
 """An independent NumPy reference of crjax's random walks, written from the paper's rules
-(the paper's Sec. 4.1), the README's "What is modelled"
+(the paper's Sec. 4.1), docs/simulator.md
 and the noise-model JSON alone. It imports nothing from crjax: it is given plain arrays
 (a scene's occupied heights, its cell size, origin and floor clearance) and plain
 numbers (radius, step, turns, policy probabilities), and reads the noise models from the

@@ -202,8 +202,8 @@ def test_two_processes_train_as_one_write_its_dataset_and_stop_when_one_is_lost(
        shared run of the same config), to within 1e-6: the batch is split between the
        two, whose sums over it differ from one device's in the last bits (3e-8 after 3
        steps measured, while the steps move the parameters by 3e-4; against one process
-       with two devices, 6e-8 after 6 steps, checked by hand: `README`, More than one
-       machine); process 0 alone logs;
+       with two devices, 6e-8 after 6 steps, checked by hand: docs/cluster.md,
+       "The same results"); process 0 alone logs;
     3. then run `crjax train`; killing process 1 (SIGKILL) makes process 0 stop within
        the heartbeat timeout with a clear error, and the run resumes in one process of
        one device (this one: another process and device count) from the last

@@ -187,7 +187,7 @@ def test_noisy_walks_keep_the_agent_radius_from_the_original_geometry(imported, 
 
 
 def _table(homes: dict, sub: int, grid, clearance: bool) -> None:
-    """Print the per-mesh figures (the README's table)."""
+    """Print the per-mesh figures (the table of docs/simulator.md)."""
     import tempfile
     from pathlib import Path
 

@@ -85,7 +85,7 @@ def _add_cluster_args(p: argparse.ArgumentParser) -> None:
     CRJAX_* or SLURM / Open MPI environment gives them too)."""
     from .cluster import HEARTBEAT_S
 
-    g = p.add_argument_group("more than one process (README: More than one machine)")
+    g = p.add_argument_group("more than one process (docs/cluster.md)")
     g.add_argument("--coordinator", default=None, metavar="HOST:PORT",
                    help="address of process 0's coordinator (env CRJAX_COORDINATOR)")
     g.add_argument("--num-processes", type=int, default=None, metavar="N",

@@ -18,7 +18,7 @@ from pathlib import Path
 BUDGETS = {"cpu": (1500, 3000, 6000), "paper": (), "tiny": (2, 3)}
 """The default budgets per scale. At CPU scale a fourth, 12000 steps (`--budgets
 1500,3000,6000,12000`), adds about 40 minutes to the suite, which the 4-hour aim of
-`make paper` does not leave room for; the README gives what it measured."""
+`make paper` does not leave room for; docs/evaluation.md gives what it measured."""
 LR_FACTOR = 5.0
 """The learning-rate experiment: a run's config with its initial and peak learning
 rates this many times higher, at the same budget."""

@@ -53,7 +53,7 @@ class WalkParams:
 WALK_FORMS = ("cpu", "plain")
 """The forms of the step's program: 'cpu' stores every stage of the step (`materialize`)
 and picks table rows with chains of selects, which XLA's CPU backend needs to vectorise
-the step and to compute each stage once (README, "Speed"); 'plain' leaves fusion to XLA
+the step and to compute each stage once (docs/speed.md); 'plain' leaves fusion to XLA
 and picks rows with gathers. The same walks either way: bit for bit on the CPU at XLA's
 default optimisation (`crjax.bench.walk` checks it wherever it times both), the same
 actions and bumps and poses to float rounding where a fused transcendental rounds
