@@ -102,7 +102,9 @@ def test_every_python_snippet_runs(page, tmp_path):
     for i, code in enumerate(blocks):
         script += [f"print('block {i + 1} of {len(blocks)}', flush=True)",
                    f"exec(compile({code!r}, {f'{_rel(page)} python block {i + 1}'!r}, 'exec'), ns)"]
-    env = dict(os.environ, MPLBACKEND="Agg")
+    env = dict(os.environ, MPLBACKEND="Agg",  # the tests' compilation cache (conftest)
+               JAX_COMPILATION_CACHE_DIR=str(ROOT / ".cache" / "jax"),
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5")
     r = subprocess.run([sys.executable, "-c", "\n".join(script)], cwd=tmp_path, env=env,
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, f"{_rel(page)}:\n{r.stdout[-2000:]}\n{r.stderr[-4000:]}"
