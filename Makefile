@@ -8,7 +8,7 @@ OUT ?= out
 CONFIG ?= experiments/configs/cpu/remote_classification.json
 RUN ?= out/train/remote_classification
 
-.PHONY: setup test demo data train paper eval bench clean
+.PHONY: setup lint test demo data train paper eval bench clean
 
 $(STAMP): pyproject.toml Makefile
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "crjax needs Python >= 3.11"'
@@ -23,7 +23,11 @@ $(STAMP): pyproject.toml Makefile
 
 setup: $(STAMP)
 
-test: setup
+lint: setup
+	$(PY) -m ruff check src tests
+
+# lints first: a lint error fails the target (and CI) before the tests run
+test: setup lint
 	$(PY) -m pytest -n 2 --reruns 1 --only-rerun "crashed while running" --durations=10 tests
 
 demo: setup
