@@ -80,8 +80,8 @@ def once(root, name, make):
 def make_eval_dataset(out):
     """The tiny dataset the evaluation tests share: 3/1/2 scenes of 96 x 96 cells (two test
     scenes, so nearest neighbours can come from another scene), 2 walks of 120 steps."""
-    from crjax.datasets import dataset
     from crjax.config import WalkConfig
+    from crjax.datasets import dataset
 
     dataset.generate(out, splits={"train": 3, "val": 1, "test": 2}, grid=(96, 96),
                      config=WalkConfig(steps=120, walks_per_scene=2), progress=False,

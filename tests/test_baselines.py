@@ -7,13 +7,18 @@ import numpy as np
 import pytest
 
 from crjax.config import CameraConfig
-from crjax.evaluate.baselines import (depthmap_free, floorplan_df, supervised_df,
-                                      supervised_free, supervised_prob_free)
-from crjax.evaluate.decode import df_from_floorplan
 from crjax.datasets.grid import eval_grid, frame_targets, grid_cell
+from crjax.datasets.replay import ReplayConfig
+from crjax.evaluate.baselines import (
+    depthmap_free,
+    floorplan_df,
+    supervised_df,
+    supervised_free,
+    supervised_prob_free,
+)
+from crjax.evaluate.decode import df_from_floorplan
 from crjax.models.config import ModelConfig
 from crjax.render import render
-from crjax.datasets.replay import ReplayConfig
 from crjax.scene.core import make_scene, stack_scenes
 from crjax.train import TrainConfig
 from crjax.train.config import REMOTE_REPLAY

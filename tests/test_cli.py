@@ -9,8 +9,8 @@ import pytest
 
 from crjax import cli
 from crjax.cli_commands import data_splits, walk_config
-from crjax.datasets import dataset
 from crjax.config import WalkConfig
+from crjax.datasets import dataset
 
 # the same tiny setting as tests/test_dataset.py (one compiled rollout for both)
 TINY = ["--grid", "96", "--walks", "3", "--steps", "30", "--scenes-per-chunk", "2",

@@ -8,11 +8,11 @@ import time
 import jax
 import numpy as np
 import pytest
-from helpers import eval_data, shared_remote_run, tiny
-from multiproc import Procs, cluster_env
 
 from crjax import cluster
 from crjax.cluster import ClusterError, Settings, free_port, host_devices, settings
+from helpers import eval_data, shared_remote_run, tiny
+from multiproc import Procs, cluster_env
 
 PYTHON_RUNS = """
 import json, sys

@@ -13,8 +13,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from crjax.datasets import dataset
 from crjax.config import WalkConfig
+from crjax.datasets import dataset
 from crjax.datasets.dataset import DatasetError
 from crjax.scene import index_scene, stack_scenes
 from crjax.sim.walk import rollout

@@ -10,14 +10,15 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from home_meshes import corpus
-from crjax.datasets import dataset, own_scenes as dataset_scenes
 from crjax.config import WalkConfig
+from crjax.datasets import dataset
+from crjax.datasets import own_scenes as dataset_scenes
 from crjax.datasets.dataset import DatasetError, generate, load_manifest, load_split
 from crjax.scene import SceneError
 from crjax.scene.core import distance_at, make_scene
 from crjax.scene.files import save_scene
 from crjax.scene.sources import fit_scene, read
+from home_meshes import corpus
 
 CELL = 0.1
 # the shapes of the shared evaluation dataset (helpers.make_eval_dataset: 3/1/2 scenes of
@@ -242,9 +243,9 @@ def test_training_refuses_a_dataset_without_the_splits_it_needs(source, made):
 
 def test_train_and_eval_take_a_dataset_of_own_scenes_as_it_is(made, tmp_path,
                                                               tmp_path_factory):
-    from helpers import shared_remote_run, tiny
     from crjax.evaluate.run import evaluate_run
     from crjax.train import train_and_evaluate
+    from helpers import shared_remote_run, tiny
 
     # the shared run of the same config on data of the same shapes (trained once per
     # session) leaves its compiled steps in the persistent cache for this one

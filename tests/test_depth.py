@@ -6,7 +6,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import eval_data
 
 from crjax.evaluate.calibrate import DEPTH_REL_TOLS
 from crjax.evaluate.depthmap import depthmap_frame
@@ -20,6 +19,7 @@ from crjax.render import render
 from crjax.scene.core import index_scene
 from crjax.train import TrainConfig, train_and_evaluate
 from crjax.train.data import load_walk_data, make_batch_fn, step_key
+from helpers import eval_data
 
 MODEL = {"kind": "depth", "base_width": 4, "stage_sizes": [1, 1, 1, 1], "fpn_dim": 8}
 

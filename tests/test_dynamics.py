@@ -6,9 +6,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from crjax.sim import dynamics, walk
 from crjax.config import FORWARD, TURN_AROUND, TURN_LEFT, TURN_RIGHT, AgentConfig, WalkConfig
 from crjax.scene import make_scene, stack_scenes
+from crjax.sim import dynamics, walk
 from helpers import exact_clearance, room_scene_arrays
 
 

@@ -9,24 +9,24 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import eval_data, once, shared_root
 
 from crjax.config import CameraConfig
-from crjax.evaluate import baselines as BL
 from crjax.datasets import grid as G
-from crjax.evaluate.metrics import Accumulator, batch_sums
+from crjax.datasets.replay import ReplayConfig
+from crjax.evaluate import baselines as BL
 from crjax.evaluate.calibrate import P_THRESHOLDS
 from crjax.evaluate.depthmap import depthmap_frame, evaluate_depthmap
 from crjax.evaluate.frames import eval_frames
+from crjax.evaluate.metrics import Accumulator, batch_sums
 from crjax.evaluate.run import evaluate_run
 from crjax.evaluate.runs import CALIBRATION_FILE, EVAL_DIR, EvalError, load_run
 from crjax.evaluate.tables import format_table
 from crjax.render import make_renderer
-from crjax.datasets.replay import ReplayConfig
 from crjax.scene.core import index_scene, make_scene
 from crjax.train import TrainConfig, train_and_evaluate
 from crjax.train.config import REMOTE_CAMERA, REMOTE_REPLAY
 from crjax.train.data import load_walk_data
+from helpers import eval_data, once, shared_root
 
 SUP_MODEL = {"kind": "supervised", "base_width": 4, "stage_sizes": [1, 1, 1, 1],
              "embed_dim": 16, "out_size": 16, "decoder_channels": 8}

@@ -6,11 +6,11 @@ import shutil
 
 import pytest
 
-from helpers import eval_data, shared_remote_run
-from crjax.datasets import dataset
 from crjax.config import AgentConfig, WalkConfig
+from crjax.datasets import dataset
 from crjax.evaluate.run import evaluate_run
 from crjax.evaluate.runs import EvalError
+from helpers import eval_data, shared_remote_run
 
 EVAL = dict(frames=4, grid=8, headings=2, progress=False)
 

@@ -9,7 +9,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import eval_data, shared_ego_run, shared_remote_run, tiny
 
 from crjax import cli
 from crjax.datasets import grid as G
@@ -21,6 +20,7 @@ from crjax.evaluate.runs import CALIBRATION_FILE, EVAL_DIR, EvalError, load_run
 from crjax.evaluate.tables import format_table
 from crjax.scene.core import DEFAULT_AGENT_RADIUS, distance_at, index_scene
 from crjax.train.data import load_walk_data
+from helpers import eval_data, shared_ego_run, shared_remote_run, tiny
 
 EVAL = dict(frames=8, grid=16, headings=8, progress=False)  # one batch of 8 frames
 

@@ -7,13 +7,31 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from crjax.datasets import replay as rp
-from crjax.evaluate import (Accumulator, batch_sums, chance_baseline, choose_epsilon,
-                            choose_threshold, coverage, df_from_distribution, df_from_floorplan,
-                            df_from_regression, df_metrics, eval_grid, first_step,
-                            floorplan_from_df, floorplan_iou, frame_iou, frame_points,
-                            frame_targets, grid_cell, headings, mean_frame_iou, project_grid)
 from crjax.config import CameraConfig
+from crjax.datasets import replay as rp
+from crjax.evaluate import (
+    Accumulator,
+    batch_sums,
+    chance_baseline,
+    choose_epsilon,
+    choose_threshold,
+    coverage,
+    df_from_distribution,
+    df_from_floorplan,
+    df_from_regression,
+    df_metrics,
+    eval_grid,
+    first_step,
+    floorplan_from_df,
+    floorplan_iou,
+    frame_iou,
+    frame_points,
+    frame_targets,
+    grid_cell,
+    headings,
+    mean_frame_iou,
+    project_grid,
+)
 from crjax.render import render
 from crjax.scene import make_scene
 

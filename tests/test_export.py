@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from crjax.scene import make_scene, materials as mat
+from crjax.scene import make_scene
+from crjax.scene import materials as mat
 from crjax.scene.export import MATERIAL_COLORS, export_glb, to_mesh
 
 

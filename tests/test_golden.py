@@ -54,8 +54,8 @@ def checksums() -> dict:
 
 def import_checksum() -> str:
     """One corpus home (tests/home_meshes.py), turned off the lattice, imported at 5 cm."""
-    from home_meshes import corpus
     from crjax.scene.mesh import import_mesh
+    from home_meshes import corpus
 
     scene = import_mesh(corpus()["turned"].mesh, cell=0.05)[0]
     return _digest(np.round(np.asarray(scene.height) * 1000).astype(np.int64),

@@ -4,9 +4,9 @@ import jax
 import numpy as np
 import pytest
 
-from crjax.sim import gridworld as gw
-from crjax.report import figures
 from crjax.datasets.replay import steps_to_collision
+from crjax.report import figures
+from crjax.sim import gridworld as gw
 
 
 def _random_map(seed, h=9, w=11, p=0.2):

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from crjax.scene import SceneError, make_scene, materials as mat
+from crjax.scene import SceneError, make_scene
+from crjax.scene import materials as mat
 from crjax.scene.export import export_glb, to_mesh
 from crjax.scene.mesh import UP_AXES, UP_ROTATIONS, from_heightmap, from_mesh
 

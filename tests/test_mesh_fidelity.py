@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from home_meshes import corpus
+from crjax.bench.render import bench_poses
 from crjax.config import CameraConfig
 from crjax.render import make_renderer, ray_directions
-from crjax.bench.render import bench_poses
 from crjax.scene.mesh import UP_ROTATIONS, import_mesh
+from home_meshes import corpus
 
 CELL = 0.05
 GRID = (200, 200)  # one grid for all, so the walks run as one rollout
@@ -34,8 +34,8 @@ def _z_up(home):
 def imported(tmp_path_factory):
     """The corpus imported once per session (every xdist worker loads the scene files the
     first one wrote; `load_scene` rebuilds them exactly, tests/test_dataset.py)."""
-    from helpers import once, shared_root
     from crjax.scene.files import load_scene, save_scene
+    from helpers import once, shared_root
 
     def make(d):
         d.mkdir()

@@ -5,9 +5,9 @@ obstacle by construction."""
 import numpy as np
 import pytest
 
-from home_meshes import corpus
 from crjax.scene import SceneError
 from crjax.scene.mesh import import_mesh
+from home_meshes import corpus
 
 CELL = 0.05
 HOMES = corpus()

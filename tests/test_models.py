@@ -10,8 +10,15 @@ import pytest
 from scipy import ndimage
 
 from crjax.config import ConfigError
-from crjax.models import (EgocentricModel, ModelConfig, RemoteModel, SupervisedModel,
-                          init_params, losses, make_model)
+from crjax.models import (
+    EgocentricModel,
+    ModelConfig,
+    RemoteModel,
+    SupervisedModel,
+    init_params,
+    losses,
+    make_model,
+)
 from crjax.models.initialize import variables_like
 from crjax.models.pifu import decode_at_headings, encode_depth, encode_heading
 from crjax.models.resnet import ResNet, normalize_images, num_groups

@@ -5,9 +5,8 @@ import re
 
 import pytest
 
-from crjax.report import paper, paper_jobs
 from crjax.evaluate.run import current_result
-
+from crjax.report import paper, paper_jobs
 
 # the main run, a regression and an egocentric model: the other rows are these configs
 # with other data, without the angle input or with another loss, or models trained and
@@ -166,9 +165,8 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
 def _paper_as_two_processes(out, *args: str) -> tuple[str, str]:
     """`crjax paper OUT --scale tiny ARGS` as two processes of one device each on a
     localhost coordinator; (stdout of process 0, of process 1), once both succeeded."""
-    from multiproc import Procs, cluster_env, crjax
-
     from crjax.cluster import free_port
+    from multiproc import Procs, cluster_env, crjax
 
     argv, port = crjax("paper", str(out), "--scale", "tiny", "--no-progress", *args), free_port()
     with Procs() as procs:
@@ -228,9 +226,9 @@ def _imported_test_set(tmp_path):
     """A dataset whose test split is one imported home (tests/home_meshes.py), in the
     shapes of the tiny suite's test split (1 scene of 96 x 96 cells, 2 walks of 120
     steps; 0.1 m cells to fit), so the suite's compiled evaluations serve."""
-    from home_meshes import corpus
-    from crjax.datasets import dataset
     from crjax.config import WalkConfig
+    from crjax.datasets import dataset
+    from home_meshes import corpus
 
     corpus()["thin_slab"].mesh.export(tmp_path / "flat.glb")
     lst = tmp_path / "homes.json"

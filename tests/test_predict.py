@@ -7,18 +7,18 @@ import shutil
 
 import numpy as np
 import pytest
-from helpers import eval_data, once, shared_ego_run, shared_remote_run, shared_root
 
-from crjax.evaluate import topography as topo
-from crjax.evaluate import decode as dec
 from crjax.datasets import grid as G
 from crjax.evaluate import calibrate, runs
+from crjax.evaluate import decode as dec
+from crjax.evaluate import topography as topo
 from crjax.evaluate.frames import eval_frames, load_split_data
 from crjax.evaluate.predict import predict_egocentric, predict_remote
 from crjax.evaluate.run import evaluate_run
 from crjax.evaluate.runs import CALIBRATION_FILE, EVAL_DIR, EvalError
 from crjax.evaluate.topo_eval import scene_types, topography
 from crjax.scene.core import distance_at, index_scene, make_scene, navigable
+from helpers import eval_data, once, shared_ego_run, shared_remote_run, shared_root
 
 EVAL = dict(frames=8, grid=16, headings=8, progress=False)
 CHANCE_FRAMES = 8  # the chance baseline's train frames (256 by default): speed only

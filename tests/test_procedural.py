@@ -3,10 +3,19 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from crjax.scene import make_scene, materials as mat, navigable
-from crjax.scene.procedural import (PRESETS, SPLITS, generate_home, home_style, min_grid_cells,
-                                    navigable_cells, procedural_scene, procedural_scenes,
-                                    split_seeds)
+from crjax.scene import make_scene, navigable
+from crjax.scene import materials as mat
+from crjax.scene.procedural import (
+    PRESETS,
+    SPLITS,
+    generate_home,
+    home_style,
+    min_grid_cells,
+    navigable_cells,
+    procedural_scene,
+    procedural_scenes,
+    split_seeds,
+)
 
 CELL = 0.05
 CEIL = 2.6

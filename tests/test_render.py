@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from crjax.bench.render import bench_poses
-
 from crjax.config import CameraConfig
 from crjax.render import RenderOutput, make_renderer, ray_directions, render
-from crjax.scene import make_scene, materials as mat, stack_scenes
+from crjax.scene import make_scene, stack_scenes
+from crjax.scene import materials as mat
 from crjax.scene.export import to_mesh
 
 GRID = (96, 96)

@@ -9,12 +9,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from helpers import room_scene_arrays
-
+from crjax.config import CameraConfig, ConfigError
 from crjax.datasets import replay as rp
-from crjax.config import ConfigError, CameraConfig
 from crjax.render import render
 from crjax.scene import make_scene
+from helpers import room_scene_arrays
 
 F, L, R, A = 0, 1, 2, 3  # forward, turn_left, turn_right, turn_around
 U = rp.UNKNOWN

@@ -1,13 +1,22 @@
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy import ndimage
 
-from crjax.scene import (SceneError, centre_clearance, clearance_lower_bound, distance_function,
-                         fit_to_grid, lattice_edt, make_scene, navigable, obstacle_vertices,
-                         stack_scenes)
+from crjax.scene import (
+    SceneError,
+    centre_clearance,
+    clearance_lower_bound,
+    distance_function,
+    fit_to_grid,
+    lattice_edt,
+    make_scene,
+    navigable,
+    obstacle_vertices,
+    stack_scenes,
+)
 from helpers import exact_clearance, room_scene_arrays
-import jax
-import jax.numpy as jnp
 
 
 def test_lattice_edt_matches_scipy():

@@ -5,11 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from home_meshes import corpus
-from crjax.scene.files import save_scene
 from crjax.scene import SceneError
+from crjax.scene.files import save_scene
 from crjax.scene.mesh import import_mesh
 from crjax.scene.sources import DEFAULTS, assign_split, read, require_splits
+from home_meshes import corpus
 
 HOME = corpus()["thin_slab"]
 
@@ -104,8 +104,8 @@ def test_scale_turns_centimetres_into_metres():
 
 
 def test_fit_scene_keeps_the_world_and_the_collision_field(folder):
-    from crjax.scene.core import distance_at, make_scene
     from crjax.datasets.own_scenes import own_scene
+    from crjax.scene.core import distance_at, make_scene
     from crjax.scene.sources import fit_scene
 
     specs = {s.name: s for s in read(folder)}

@@ -7,9 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from crjax.report import stats
-from crjax.evaluate.frames import SplitData
 from crjax.datasets.replay import ReplayConfig
+from crjax.evaluate.frames import SplitData
+from crjax.report import stats
 from crjax.scene.core import make_scene, stack_scenes
 from crjax.train.config import REMOTE_CAMERA, REMOTE_REPLAY
 

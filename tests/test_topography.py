@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 from scipy.stats import mannwhitneyu
 
-from crjax.sim import gridworld as gw
 from crjax.evaluate import topography as topo
 from crjax.evaluate.topography import CORNER, CROWDED, HALLWAY, NONE, OPEN, WALL
+from crjax.sim import gridworld as gw
 
 LOG2 = np.log(2)
 

@@ -5,14 +5,14 @@ import re
 import jax
 import numpy as np
 import pytest
-from helpers import eval_data
 
-from crjax.datasets import dataset
 from crjax.config import ConfigError
+from crjax.datasets import dataset
 from crjax.train import TrainConfig, TrainError, train_and_evaluate
 from crjax.train.data import load_walk_data, make_batch_fn, step_key
 from crjax.train.loop import CKPT_DIR, METRICS_FILE, StepMetrics
 from crjax.train.step import init_state, make_train_step, schedule, train_program
+from helpers import eval_data
 
 TINY_MODEL = {"base_width": 4, "stage_sizes": [1, 1, 1, 1], "fpn_dim": 8, "mlp": [16, 16]}
 TINY_EGO = {"kind": "egocentric", "base_width": 4, "stage_sizes": [1, 1]}

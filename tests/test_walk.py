@@ -3,9 +3,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from crjax.sim import walk
 from crjax.config import AgentConfig, ConfigError, WalkConfig
 from crjax.scene import SceneError, make_scene, stack_scenes
+from crjax.sim import walk
 from helpers import exact_clearance, room_scene_arrays
 
 

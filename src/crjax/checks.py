@@ -7,7 +7,6 @@ import dataclasses
 from typing import Any
 
 
-
 class ConfigError(ValueError):
     """An invalid configuration value; the message names the field."""
 

@@ -29,9 +29,20 @@ import argparse
 import sys
 from typing import Sequence
 
-from .cli_commands import (CLIError, cmd_bench, cmd_breakdown, cmd_data, cmd_demo,  # noqa: F401
-                           cmd_eval, cmd_paper, cmd_scene_export, cmd_scene_import, cmd_stats,
-                           cmd_train, expected_errors)
+from .cli_commands import (  # noqa: F401
+    CLIError,
+    cmd_bench,
+    cmd_breakdown,
+    cmd_data,
+    cmd_demo,
+    cmd_eval,
+    cmd_paper,
+    cmd_scene_export,
+    cmd_scene_import,
+    cmd_stats,
+    cmd_train,
+    expected_errors,
+)
 
 EXIT_USAGE = 2
 

@@ -17,6 +17,7 @@ class CLIError(Exception):
 def expected_errors() -> tuple[type[BaseException], ...]:
     from crjax.config import ConfigError
     from crjax.datasets.dataset import DatasetError
+
     from .evaluate.run import EvalError
     from .scene.core import SceneError
     from .train.loop import TrainError
@@ -150,6 +151,7 @@ def cmd_train(args) -> int:
               f"checkpoint in {workdir}", file=sys.stderr)
         return 130
     from crjax.report import plots
+
     from . import cluster
     from .train.loop import METRICS_FILE
 
@@ -294,6 +296,7 @@ def _refuse_existing(path: str, force: bool) -> None:
 
 def cmd_scene_export(args) -> int:
     from crjax.datasets.dataset import check_grid
+
     from .scene import procedural
     from .scene.export import export_glb
 
@@ -325,6 +328,7 @@ def cmd_scene_import(args) -> int:
     import numpy as np
 
     from crjax.datasets.dataset import save_scene
+
     from .scene.mesh import explain, import_mesh
 
     _refuse_existing(args.out, args.force)
@@ -349,6 +353,7 @@ def cmd_scene_import(args) -> int:
 def _demo_training(args, out: Path, data: Path) -> None:
     """The demo's short training run, its evaluation on the test split and figures."""
     from crjax.report import plots
+
     from . import demo
     from .evaluate.run import evaluate_run, format_table, val_probe
     from .train import train_and_evaluate

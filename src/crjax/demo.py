@@ -35,10 +35,16 @@ def _scene_label(arrays, i: int) -> str:
 def overview_figures(data: Path, out: Path, n_frames: int) -> list[Path]:
     """Top-down walks of up to four scenes per split, and RGB / depth contact sheets of
     walk 0 of the first scene, re-rendered exactly from scene + pose."""
+    from crjax.datasets.dataset import (
+        SPLIT_NAMES,
+        load_manifest,
+        load_split,
+        render_walks,
+        scene_from_arrays,
+    )
     from crjax.report import plots
+
     from .config import WalkConfig
-    from crjax.datasets.dataset import (SPLIT_NAMES, load_manifest, load_split,
-                                        render_walks, scene_from_arrays)
 
     m = load_manifest(data)
     cfg = WalkConfig.from_dict(m["config"])
@@ -78,9 +84,10 @@ def prediction_figure(run: Path, data: Path, path: Path, frames: int) -> Path:
     decodes with): the first PANEL_FRAMES of the first FIGURE_CANDIDATES of the `frames`
     evaluated test frames (`eval_frames` subsets are prefixes of one order) with at least
     MIN_FREE_SHARE of the covered square free."""
-    from .evaluate.predict import predict_remote
-    from .evaluate.frames import eval_frames, load_split_data
     from crjax.report.figures import prediction_panels
+
+    from .evaluate.frames import eval_frames, load_split_data
+    from .evaluate.predict import predict_remote
 
     shape = load_split_data(data, "test").shape
     cand = eval_frames(shape, min(frames, FIGURE_CANDIDATES), 0, "test")

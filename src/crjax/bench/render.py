@@ -97,7 +97,8 @@ def _time_crjax(jax, batched, scene, jposes, ndev: int, repeats: int) -> tuple[f
     t_1dev = median_time(lambda: jax.block_until_ready(fn1(scene, jposes)), repeats)
     if ndev <= 1:
         return t_1dev, t_1dev
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec as PS
+    from jax.sharding import Mesh, NamedSharding
+    from jax.sharding import PartitionSpec as PS
 
     mesh = Mesh(np.array(jax.devices()[:ndev]), ("b",))
     fnd = jax.jit(jax.shard_map(batched, mesh=mesh, in_specs=(PS(), PS("b")),

@@ -26,7 +26,6 @@ import sys
 
 from crjax.bench.util import cpu_model, table
 
-
 SECTIONS = ("walk", "render", "train", "processes", "eval")
 
 

@@ -29,8 +29,6 @@ def cpu_child_env(devices: int | None = None) -> dict:
     """This environment for a child process on the CPU backend alone, with `devices` XLA
     host devices (None: no count, for a child that sets its own), the parent's other XLA
     flags kept."""
-    import os
-
     flags = re.sub(r"--xla_force_host_platform_device_count=\d+", "",
                    os.environ.get("XLA_FLAGS", "")).strip()
     if devices is not None:

@@ -36,8 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from crjax.bench.util import (bench_scene, cpu_model, median_time, steady_malloc, table,
-                              write_rows)
+from crjax.bench.util import bench_scene, cpu_model, median_time, steady_malloc, table, write_rows
 from crjax.config import AgentConfig, WalkConfig
 
 _CACHE_DIR = os.path.join(".cache", "jax")

@@ -116,7 +116,6 @@ import os
 import sys
 import zlib
 from pathlib import Path
-
 from typing import Any, Mapping
 
 import numpy as np
@@ -126,14 +125,33 @@ from crjax.atomic import atomic_write as _atomic_write
 from crjax.atomic import sha256_file, write_npz  # noqa: F401 (sha256_file re-exported)
 from crjax.config import WalkConfig
 from crjax.datasets.manifest import (  # noqa: F401 (the manifest's names, re-exported)
-    DEPTH_DTYPE, FORMAT_FILE, FORMAT_NAME, FORMAT_VERSION, LEGACY_CODE, LEGACY_HOMES, MANIFEST,
-    SPLIT_NAMES, DatasetError, fingerprint, load_manifest, own_records, read_manifest,
-    split_counts)
+    DEPTH_DTYPE,
+    FORMAT_FILE,
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    LEGACY_CODE,
+    LEGACY_HOMES,
+    MANIFEST,
+    SPLIT_NAMES,
+    DatasetError,
+    fingerprint,
+    load_manifest,
+    own_records,
+    read_manifest,
+    split_counts,
+)
 from crjax.datasets.plan import DEFAULT_SPLITS, PAPER_SPLITS, Plan, check_grid, claim, make_plan  # noqa: F401
 from crjax.datasets.reading import load_chunk, load_split, scenes_from_chunk, verify  # noqa: F401
 from crjax.scene.core import DEFAULT_MAX_DIST, Scene, stack_scenes
-from crjax.scene.files import (COLLISION_KEY, INFO_KEY, load_scene, load_scene_info,  # noqa: F401
-                               save_scene, scene_arrays, scene_from_arrays)
+from crjax.scene.files import (  # noqa: F401
+    COLLISION_KEY,
+    INFO_KEY,
+    load_scene,
+    load_scene_info,
+    save_scene,
+    scene_arrays,
+    scene_from_arrays,
+)
 
 DEFAULT_CELL = 0.05
 DEFAULT_HOMES = "gibson"  # == crjax.scene.procedural.DEFAULT_HOMES

@@ -14,9 +14,19 @@ from typing import Any, Mapping
 import numpy as np
 
 from crjax.config import WalkConfig
-from crjax.datasets.manifest import (SPLIT_NAMES, DatasetError, clean_temps, content_spec,
-                                     legacy_same, new_manifest, old_spec, own_records,
-                                     remove_dataset, spec_diff, versions)
+from crjax.datasets.manifest import (
+    SPLIT_NAMES,
+    DatasetError,
+    clean_temps,
+    content_spec,
+    legacy_same,
+    new_manifest,
+    old_spec,
+    own_records,
+    remove_dataset,
+    spec_diff,
+    versions,
+)
 
 PAPER_SPLITS = {"train": 360, "val": 35, "test": 35}
 DEFAULT_SPLITS = dict(PAPER_SPLITS)  # ~45 s on 2 CPU cores (10 x 500 steps per scene)

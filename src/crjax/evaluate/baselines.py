@@ -51,8 +51,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ..config import CameraConfig
 from crjax.datasets.replay import visible
+
+from ..config import CameraConfig
 from ..scene.core import DEFAULT_AGENT_RADIUS
 from .decode import df_from_floorplan
 

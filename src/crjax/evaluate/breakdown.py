@@ -34,6 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from crjax.evaluate.topography import auroc
+
 from . import runs
 from .calibrate import EPS_CANDIDATES
 from .decode import choose_epsilon, df_from_distribution

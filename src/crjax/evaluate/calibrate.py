@@ -40,6 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from crjax.datasets.grid import eval_grid, frame_targets, grid_cell
+
 from ..scene.core import distance_at, index_scene
 from ..train.memo import cached
 from .decode import choose_epsilon, choose_threshold, df_from_distribution, df_from_regression

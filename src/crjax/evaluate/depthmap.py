@@ -17,6 +17,7 @@ from pathlib import Path
 import jax
 
 from crjax.datasets.grid import eval_grid, frame_targets, grid_cell
+
 from ..scene.core import DEFAULT_AGENT_RADIUS, index_scene
 from ..train.memo import cached
 from .baselines import depthmap_free
@@ -76,8 +77,9 @@ def depthmap_fn(camera, rc, n: int, B: int):
 def _geometry(camera, replay):
     """(CameraConfig, ReplayConfig) of evaluate_depthmap's camera and replay arguments
     (configs or dicts; replay None: `train.config.REMOTE_REPLAY`)."""
-    from ..config import CameraConfig, ConfigError
     from crjax.datasets.replay import ReplayConfig
+
+    from ..config import CameraConfig, ConfigError
     from ..train.config import REMOTE_REPLAY
 
     try:

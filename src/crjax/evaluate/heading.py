@@ -70,8 +70,8 @@ def heading_information(workdir: str | Path, data_dir: str | Path) -> dict:
 
 
 def _split_probs(workdir, data_dir, split, frames, grid, headings, seed) -> dict:
-    from .predict import predict_remote
     from .frames import eval_frames, load_split_data
+    from .predict import predict_remote
 
     f = eval_frames(load_split_data(data_dir, split).shape, frames, seed, split)
     return predict_remote(workdir, data_dir, f, split=split, grid=grid, headings=headings,
@@ -90,8 +90,8 @@ def decode_rules(workdir: str | Path, data_dir: str | Path, *, frames: int = 256
     """{"rules": {rule: {"epsilon", "val_mae", "mae"}}, "zero_mae", "frames", "grid",
     "headings" (used), "step"} of the remote classification run in `workdir` (module
     docstring); `EvalError` for other runs."""
-    from .decode import choose_epsilon
     from .calibrate import EPS_CANDIDATES
+    from .decode import choose_epsilon
     from .runs import EvalError
 
     val = _split_probs(workdir, data_dir, "val", frames, grid, headings, seed)

@@ -48,6 +48,7 @@ import jax
 import jax.numpy as jnp
 
 from crjax.datasets.grid import eval_grid, frame_targets, project_grid
+
 from ..scene.core import distance_at, index_scene
 from ..train.config import EVAL_FIELDS
 from ..train.memo import cached

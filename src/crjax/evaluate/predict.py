@@ -35,6 +35,7 @@ import jax
 import numpy as np
 
 from crjax.datasets.grid import grid_cell
+
 from ..scene.core import index_scene
 from ..train.config import EVAL_FIELDS
 from ..train.memo import cached

@@ -66,17 +66,34 @@ from typing import Callable, NamedTuple
 import jax
 
 from . import domain, runs
-from .calibrate import (CALIBRATION_VERSION, CHANCE_FRAMES, DEPTH_REL_TOLS, DF_THRESHOLDS,
-                        EPS_CANDIDATES, FLOORPLAN_EPS, P_DF_THRESHOLDS, P_THRESHOLDS,
-                        calibrate, calibration_settings, gt_distance_sum, run_calibration)
+from .calibrate import (
+    CALIBRATION_VERSION,
+    CHANCE_FRAMES,
+    DEPTH_REL_TOLS,
+    DF_THRESHOLDS,
+    EPS_CANDIDATES,
+    FLOORPLAN_EPS,
+    P_DF_THRESHOLDS,
+    P_THRESHOLDS,
+    calibrate,
+    calibration_settings,
+    gt_distance_sum,
+    run_calibration,
+)
 from .decode import STEP
 from .depthmap import DEPTHMAP_METHOD, depthmap_frame, evaluate_depthmap
 from .frames import EVAL_BATCH, SplitData, eval_frames, load_split_data
-from .infer import (QUERY_CHUNK, RemoteSetup, grid_inputs, infer_batches, model_outputs,
-                    num_headings)
+from .infer import QUERY_CHUNK, RemoteSetup, grid_inputs, infer_batches, model_outputs, num_headings
 from .metrics import DEFAULT_WITHIN
-from .runs import (CALIBRATION_FILE, EVAL_DIR, EvalError, check_positive, check_split,
-                   run_variables, write_json)
+from .runs import (
+    CALIBRATION_FILE,
+    EVAL_DIR,
+    EvalError,
+    check_positive,
+    check_split,
+    run_variables,
+    write_json,
+)
 from .score import Totals, binary_decode, depth_decode, ego_score_fn, score_fn, score_params
 from .tables import format_table
 
@@ -131,6 +148,7 @@ def _choice_data(workdir, data_dir, calibration_data, config, record) -> _Choice
     """The `_ChoiceData` of evaluating the run in `workdir` on `data_dir`; `EvalError` if
     the choice data cannot be found or the data does not fit the run."""
     from crjax.datasets.dataset import load_manifest
+
     from ..train.loop import trained_on
 
     manifest = load_manifest(data_dir)

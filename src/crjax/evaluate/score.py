@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from crjax.datasets.grid import eval_grid, grid_cell
+
 from ..scene.core import DEFAULT_AGENT_RADIUS
 from ..train.config import EVAL_FIELDS
 from ..train.memo import cached

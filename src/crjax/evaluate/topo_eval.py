@@ -43,6 +43,7 @@ from itertools import combinations
 import numpy as np
 
 from crjax.evaluate import topography as topo
+
 from ..scene.core import DEFAULT_AGENT_RADIUS, index_scene, navigable
 from .frames import eval_frames
 from .infer import grid_inputs

@@ -50,14 +50,41 @@ from typing import Any
 
 from crjax.atomic import atomic_write_bytes
 from crjax.report import paper_breakdown, paper_budget, paper_domain, paper_jobs, paper_scaled
-from crjax.report.paper_plan import (EGO_RUNS, PUBLISHED, PUBLISHED_CHANCE_MAE, RUNS,  # noqa: F401
-                                     SCALES, TABLE1_ORDER, Run, Scale, check_scale, data_specs,
-                                     load_config, scaled, select_runs)
+from crjax.report.paper_plan import (  # noqa: F401
+    EGO_RUNS,
+    PUBLISHED,
+    PUBLISHED_CHANCE_MAE,
+    RUNS,
+    SCALES,
+    TABLE1_ORDER,
+    Run,
+    Scale,
+    check_scale,
+    data_specs,
+    load_config,
+    scaled,
+    select_runs,
+)
 from crjax.report.paper_report import curves_figure, write_report
-from crjax.report.paper_stages import (collect, existing_results, say, stage_data,  # noqa: F401
-                                       stage_depthmap, stage_runs, stage_stats)
-from crjax.report.paper_tables import (GOALS, TOPO_GOAL, compare, ego_table, goals,  # noqa: F401
-                                       table1, trends, write_tables)
+from crjax.report.paper_stages import (  # noqa: F401
+    collect,
+    existing_results,
+    say,
+    stage_data,
+    stage_depthmap,
+    stage_runs,
+    stage_stats,
+)
+from crjax.report.paper_tables import (  # noqa: F401
+    GOALS,
+    TOPO_GOAL,
+    compare,
+    ego_table,
+    goals,
+    table1,
+    trends,
+    write_tables,
+)
 
 
 def _json_bytes(obj) -> bytes:

@@ -28,8 +28,8 @@ def _plain(obj):
 
 
 def topography_stage(out: Path, data: dict, frames: int, progress: bool) -> dict | None:
-    from crjax.report import figures
     from crjax.evaluate.topo_eval import topography
+    from crjax.report import figures
 
     rep = out / "report"
     f = rep / "topography.json"
@@ -59,9 +59,9 @@ def _nearest(headings: np.ndarray, degs) -> list[int]:
 
 
 def figures_stage(out: Path, data: dict, results: dict, progress: bool) -> list[str]:
-    from crjax.report import figures
     from crjax.evaluate import run as run_mod
     from crjax.evaluate.predict import predict_egocentric, predict_remote
+    from crjax.report import figures
     from crjax.train.config import TrainConfig
 
     rep = out / "report"

@@ -8,8 +8,14 @@ from pathlib import Path
 
 from crjax.atomic import atomic_write_bytes
 from crjax.report import paper_breakdown, paper_budget
-from crjax.report.paper_plan import (EGO_RUNS, PUBLISHED, PUBLISHED_CHANCE_MAE, RUNS, data_specs,
-                                     get_scale)
+from crjax.report.paper_plan import (
+    EGO_RUNS,
+    PUBLISHED,
+    PUBLISHED_CHANCE_MAE,
+    RUNS,
+    data_specs,
+    get_scale,
+)
 from crjax.report.paper_tables import TOPO_GOAL, fmt, goals, reference
 
 

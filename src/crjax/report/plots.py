@@ -9,13 +9,13 @@ Both functions write their PNG atomically (a temp file in the same directory, th
 """
 from __future__ import annotations
 
-from crjax.atomic import atomic_write_bytes
-
 import io
 import os
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+
+from crjax.atomic import atomic_write_bytes
 
 __all__ = ["contact_sheet", "topdown", "scene_image", "training_curves", "df_curve",
            "new_figure", "save_png"]

@@ -131,9 +131,9 @@ def dataset_stats(data_dir, *, splits=None, frames: int = DEFAULT_FRAMES, seed: 
     `CameraConfig` and a `ReplayConfig` (default the remote models' camera and square);
     n: the grid side. Raises `DatasetError` for a missing dataset or split."""
     from crjax.datasets.dataset import DatasetError, load_manifest
+    from crjax.datasets.replay import ReplayConfig
     from crjax.evaluate.calibrate import CHANCE_FRAMES
     from crjax.evaluate.frames import eval_frames, load_split_data
-    from crjax.datasets.replay import ReplayConfig
     from crjax.train.config import REMOTE_CAMERA, REMOTE_REPLAY
 
     camera = REMOTE_CAMERA if camera is None else camera

@@ -16,13 +16,12 @@ merging), two triangles per quad, so face i // 2 is quad i // 2.
 """
 from __future__ import annotations
 
-from ..atomic import atomic_write_bytes
-
 import os
 
 import numpy as np
 import trimesh
 
+from ..atomic import atomic_write_bytes
 from . import materials as mat
 from .core import Scene
 

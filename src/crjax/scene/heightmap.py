@@ -9,7 +9,14 @@ from typing import Any, Sequence
 import numpy as np
 
 from . import materials as mat
-from .core import DEFAULT_CEILING, DEFAULT_FLOOR_CLEARANCE, Scene, SceneError, fit_to_grid, make_scene
+from .core import (
+    DEFAULT_CEILING,
+    DEFAULT_FLOOR_CLEARANCE,
+    Scene,
+    SceneError,
+    fit_to_grid,
+    make_scene,
+)
 
 
 def default_material(height: np.ndarray, floor_clearance: float) -> np.ndarray:

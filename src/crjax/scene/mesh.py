@@ -57,8 +57,14 @@ import numpy as np
 
 from . import materials as mat
 from .collision import fine_obstacle_dist, valid_subcells, with_obstacle_dist
-from .core import (DEFAULT_CEILING, DEFAULT_FLOOR_CLEARANCE, DEFAULT_MAX_DIST, Scene,
-                   SceneError, make_scene)
+from .core import (
+    DEFAULT_CEILING,
+    DEFAULT_FLOOR_CLEARANCE,
+    DEFAULT_MAX_DIST,
+    Scene,
+    SceneError,
+    make_scene,
+)
 from .heightmap import check_grid, from_heightmap, pad_to_grid, positive
 from .levels import Level, find_ceiling, floor_levels, orient, turn_floor_up
 from .raster import rasterise

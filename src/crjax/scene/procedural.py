@@ -34,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import materials as mat
-from .core import (DEFAULT_AGENT_RADIUS, DEFAULT_CEILING, DEFAULT_CELL, Scene, make_scene)
+from .core import DEFAULT_AGENT_RADIUS, DEFAULT_CEILING, DEFAULT_CELL, Scene, make_scene
 from .homes.doors import doors as choose_doors
 from .homes.floor_plan import floor_plan, room_kinds
 from .homes.geometry import HomeContext, min_grid_cells

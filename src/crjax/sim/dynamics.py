@@ -30,9 +30,15 @@ import numpy as np
 from flax import struct
 
 from crjax.config import FORWARD, AgentConfig, WalkConfig
-from crjax.sim.noise import (NoiseParams, commanded, draw, make_noise_params,
-                             sample_actuation, sample_odometry_error)
 from crjax.scene.core import Scene
+from crjax.sim.noise import (
+    NoiseParams,
+    commanded,
+    draw,
+    make_noise_params,
+    sample_actuation,
+    sample_odometry_error,
+)
 
 POLICY_PROBS = {"random": None, "rotation_heavy": (0.2, 0.4, 0.4), "laser": (1.0, 0.0, 0.0)}
 

@@ -39,12 +39,29 @@ from flax import struct
 from jax.sharding import Mesh, PartitionSpec
 
 from crjax.config import TURN_AROUND, AgentConfig, CameraConfig, WalkConfig  # noqa: F401 (re-exported)
-from crjax.sim.dynamics import (Grid, StepSpec, WalkParams, WalkState, is_free,
-                                default_form, pack_clearance, stage,
-                                step_spec, step_with, walk_params)
-from crjax.sim.noise import (rand_from_words, stack_rand, step_word_list, step_words,
-                             uniform_from_bits, walk_seed, words_per_step)
 from crjax.scene.core import Scene, SceneError
+from crjax.sim.dynamics import (
+    Grid,
+    StepSpec,
+    WalkParams,
+    WalkState,
+    default_form,
+    is_free,
+    pack_clearance,
+    stage,
+    step_spec,
+    step_with,
+    walk_params,
+)
+from crjax.sim.noise import (
+    rand_from_words,
+    stack_rand,
+    step_word_list,
+    step_words,
+    uniform_from_bits,
+    walk_seed,
+    words_per_step,
+)
 
 Policy = Callable[[jax.Array, WalkState, WalkParams], jax.Array]
 """A policy is a pure function `(u, state, params) -> action` where `u` holds

@@ -20,7 +20,6 @@ from ..checks import build, checker, fields_of
 from ..config import CameraConfig, ConfigError
 
 
-
 def configs_dir() -> Path:
     """The folder of the shipped training configs (`cpu/`, `paper/`), package data, so it
     is found in any installation (the repository's experiments/configs links to it)."""

@@ -46,9 +46,10 @@ import numpy as np
 from flax import struct
 
 from crjax.datasets import replay
-from ..config import TURN_AROUND
 from crjax.datasets.dataset import load_split, scenes_from_chunk
 from crjax.datasets.grid import eval_grid, frame_targets
+
+from ..config import TURN_AROUND
 from ..render import cached_renderer
 from ..scene.core import Scene, index_scene
 from .config import BATCH_FIELDS, TrainConfig

@@ -36,11 +36,13 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import NamedSharding, PartitionSpec as PS
+from jax.sharding import NamedSharding
+from jax.sharding import PartitionSpec as PS
+
+from crjax.datasets.dataset import load_manifest
 
 from .. import cluster
 from ..atomic import atomic_write_bytes
-from crjax.datasets.dataset import load_manifest
 from .config import TrainConfig
 from .data import WalkData, label_prior, load_walk_data, make_batch_fn, step_key, val_key
 from .step import TrainState, abstract_state, init_state, make_eval_step, make_train_step

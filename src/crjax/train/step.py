@@ -27,8 +27,8 @@ import optax
 from flax import struct
 from jax.flatten_util import ravel_pytree
 
-from ..models import losses as L
 from ..models import init_params, make_model
+from ..models import losses as L
 from .config import STEP_FIELDS, TrainConfig
 from .memo import cached
 
