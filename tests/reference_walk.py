@@ -174,7 +174,7 @@ class Floor:
         for sel in (np.flatnonzero(small), np.flatnonzero(~small)):
             if len(sel):
                 out.append(self._window(sel, i0[sel], k[sel].max(0)))
-        n, x0, y0 = (np.concatenate(v) for v in zip(*out)) if out else (np.zeros(0, np.int64),) * 3
+        n, x0, y0 = (np.concatenate(v) for v in zip(*out, strict=True)) if out else (np.zeros(0, np.int64),) * 3
         return n, x0, y0
 
     def _window(self, walks, i0, k):

@@ -70,7 +70,7 @@ def test_bench_cli_prints_the_table_and_without_the_reference_crjax_alone(room, 
     assert cols == ["walks", "steps", "devices", "form", "crjax_steps_per_s", "numpy_steps_per_s",
                     "ratio"]
     for line in lines[head + 2:head + 4]:
-        v = dict(zip(cols, line.split()))
+        v = dict(zip(cols, line.split(), strict=True))
         ratio = float(v["crjax_steps_per_s"].replace(",", "")) / float(v["numpy_steps_per_s"].replace(",", ""))
         assert float(v["ratio"]) == pytest.approx(ratio, rel=0.01)  # 3 significant digits printed
     assert "the test room" in out and "not in this installation" not in out
@@ -126,7 +126,7 @@ def test_fast_path_building_blocks():
     tree = (x, jnp.array([3, -7, 0, 2 ** 31 - 1], jnp.int32), jnp.array([True, False, True, False]),
             jnp.arange(12.0).reshape(4, 3))
     for out in (dynamics.materialize(tree), jax.jit(jax.vmap(dynamics.materialize))(tree)):
-        for a, b in zip(tree, out):
+        for a, b in zip(tree, out, strict=True):
             assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
     # vectorised sincos / wrap
     a = np.random.default_rng(0).uniform(-100, 100, 10000).astype(np.float32)

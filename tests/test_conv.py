@@ -46,7 +46,7 @@ def test_patches_gradients_equal_xla_convolution():
 
     gp = jax.grad(loss, argnums=(0, 1))(x, k, "patches")
     gx = jax.grad(loss, argnums=(0, 1))(x, k, "xla")
-    for a, b in zip(gp, gx):
+    for a, b in zip(gp, gx, strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-4)
 
 

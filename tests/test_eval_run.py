@@ -280,7 +280,7 @@ def test_a_run_is_restored_once_and_again_when_its_checkpoint_changes(remote_run
     data = max((p for p in ck.rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
     data.write_bytes(data.read_bytes())  # the same bytes, written again
     again = leaves(remote_run)
-    assert len(calls) == 2 and not any(x is y for x, y in zip(again, first))
+    assert len(calls) == 2 and not any(x is y for x, y in zip(again, first, strict=True))
     for x, y in zip(again, first, strict=True):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     for x in again:

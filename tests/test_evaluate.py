@@ -216,7 +216,7 @@ def test_choose_epsilon_and_threshold():
     best, maes = choose_epsilon(probs, gt, mask, cands)
     assert float(best) == pytest.approx(0.4)
     np.testing.assert_allclose(maes, [0.5, 0.5, 0.0, 0.75, 0.75], atol=1e-6)
-    for e, m in zip(cands, np.asarray(maes)):
+    for e, m in zip(cands, np.asarray(maes), strict=True):
         assert float(df_metrics(df_from_distribution(probs, e), gt, mask)["mae"]) == pytest.approx(m, abs=1e-6)
     # thresholds: free points have df >= 0.3, occupied ones <= 0.1
     gt_free = rng.random((5, 8, 8)) < 0.6

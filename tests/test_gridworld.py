@@ -148,7 +148,7 @@ def test_exact_distribution_matches_monte_carlo():
     free = gw.fig2_map()
     K = 40
     for probs, starts, key in [
-        ((0.6, 0.2, 0.2), [(r, c, k) for (r, c), k in zip(gw.FIG2_LOCATIONS, (0, 2, 1, 3))], 0),
+        ((0.6, 0.2, 0.2), [(r, c, k) for (r, c), k in zip(gw.FIG2_LOCATIONS, (0, 2, 1, 3), strict=True)], 0),
         ((0.5, 0.35, 0.15), [(10, 17, 1), (5, 17, 0)], 1),
     ]:
         P = gw.exact_hitting_distribution(free, probs, t_max=K - 1)

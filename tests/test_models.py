@@ -314,7 +314,7 @@ def test_batchnorm_variant_updates_running_statistics():
     assert set(shapes) == {"params", "batch_stats"}
     old = jax.tree.leaves(variables["batch_stats"])
     new = jax.tree.leaves(upd["batch_stats"])
-    assert any(float(jnp.abs(a - b).max()) > 0 for a, b in zip(old, new))
+    assert any(float(jnp.abs(a - b).max()) > 0 for a, b in zip(old, new, strict=True))
 
 
 # ---------------------------------------------------------------- other models

@@ -64,8 +64,8 @@ def rollout_samples(room, agent, params_agent=None, seed=0):
 
 def mixture_moments(w, mu, cov):
     """Mean (3,) and covariance (3, 3) of the Gaussian mixture sum_k w_k N(mu_k, cov_k)."""
-    mean = sum(wk * mk for wk, mk in zip(w, mu))
-    second = sum(wk * (ck + np.outer(mk, mk)) for wk, mk, ck in zip(w, mu, cov))
+    mean = sum(wk * mk for wk, mk in zip(w, mu, strict=True))
+    second = sum(wk * (ck + np.outer(mk, mk)) for wk, mk, ck in zip(w, mu, cov, strict=True))
     return mean, second - np.outer(mean, mean)
 
 

@@ -276,7 +276,7 @@ def test_topography_on_the_tiny_run(shared_run, data_dir):
         np.testing.assert_array_equal(types, topo.location_types(nav, cell, xy - origin))
         ij = np.floor((xy - origin) / cell).astype(int)
         assert nav[ij[:, 1], ij[:, 0]].all()
-        for t, dist in zip(types, d):
+        for t, dist in zip(types, d, strict=True):
             name = topo.TYPE_NAMES[t]
             if name == "open":
                 assert dist > 1.25 - 0.05, (name, dist)

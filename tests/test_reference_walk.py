@@ -199,10 +199,10 @@ def walk_statistics(floor, pose, final, action, bump, batches):
 
     for a, name in enumerate(("forward", "left", "right", "around")):
         sel = [action[g] == a for g in groups]
-        moments(f"{name} heading change", [m[g][s][:, 2] for g, s in zip(groups, sel)])
+        moments(f"{name} heading change", [m[g][s][:, 2] for g, s in zip(groups, sel, strict=True)])
         if name != "around":  # turn arounds follow bumps: never on open floor
             moments(f"{name} translation on open floor",
-                    [m[g][s & open_[g]][:, :2] for g, s in zip(groups, sel)])
+                    [m[g][s & open_[g]][:, :2] for g, s in zip(groups, sel, strict=True)])
     st["forward translation, all (stopped ones too)"] = (
         np.array([m[g][action[g] == 0][:, :2].mean(0) for g in groups]),)
     counts = {"bumps": int(bump.sum()), "open forward": int(((action == 0) & open_).sum())}
@@ -226,7 +226,8 @@ def noisy_comparison(scene, floor, params=None, n=512, steps=100, batches=32, se
                                 batches)
     z = {}
     for k, a in ours.items():
-        for what, x, y in zip(("mean", "variance"), a, theirs[k]):
+        # some statistics have a mean alone ("bump rate"): no variance to compare
+        for what, x, y in zip(("mean", "variance"), a, theirs[k], strict=False):
             z[f"{k} {what}"] = _z(x, y)
     return z, counts
 

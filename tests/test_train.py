@@ -81,7 +81,7 @@ def test_batches_are_deterministic_and_rendered_exactly(walks, data_dir):
     assert not np.array_equal(np.asarray(a["frame"]), np.asarray(c["frame"]))
     # frames are exactly what the dataset's renderer gives for the stored pose
     arrays = dataset.load_split(data_dir, "train")
-    for f, img in zip(np.asarray(a["frame"]), np.asarray(a["image"])):
+    for f, img in zip(np.asarray(a["frame"]), np.asarray(a["image"]), strict=True):
         s, n, i = f
         scene = dataset.scene_from_arrays(arrays, int(s))
         rgb, _ = dataset.render_walks(scene, arrays["pose"][s, n, i:i + 1], cfg.camera)
@@ -313,7 +313,7 @@ def test_resume_equals_uninterrupted_and_checkpoints_round_trip(data_dir, tmp_pa
                                  tensorboard=False)
     assert int(resumed["state"].step) == cfg.steps
     a, b = _params(full["state"]), _params(resumed["state"])
-    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
         np.testing.assert_array_equal(x, y)
     assert resumed["val"] == full["val"]
     recs = [json.loads(l) for l in (tmp_path / "part" / METRICS_FILE).read_text().splitlines()]
@@ -321,7 +321,7 @@ def test_resume_equals_uninterrupted_and_checkpoints_round_trip(data_dir, tmp_pa
     # round trip: a finished run restores its last checkpoint bit for bit
     again = train_and_evaluate(cfg, data_dir, tmp_path / "full", progress=False,
                                tensorboard=False)
-    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(_params(again["state"]))):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(_params(again["state"])), strict=True):
         np.testing.assert_array_equal(x, y)
     assert (tmp_path / "full" / "final.json").is_file()
     assert list((tmp_path / "full").glob("events.out.tfevents.*")) == []

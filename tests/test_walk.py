@@ -22,13 +22,13 @@ CFG = WalkConfig(steps=64, walks_per_scene=8)
 def test_determinism_and_batch_invariance(scenes):
     a = walk.rollout(jax.random.key(3), scenes, CFG, scene_ids=jnp.array([11, 12]))
     b = walk.rollout(jax.random.key(3), scenes, CFG, scene_ids=jnp.array([11, 12]))
-    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
         assert np.asarray(x).tobytes() == np.asarray(y).tobytes()
     # walk 5 of scene 12 alone, in a batch of one scene and one walk
     one = walk.rollout(jax.random.key(3), jax.tree.map(lambda x: x[1:2], scenes),
                        WalkConfig(steps=64, walks_per_scene=1), scene_ids=jnp.array([12]),
                        walk_ids=jnp.array([5]))
-    for x, y in zip(jax.tree.leaves(one), jax.tree.leaves(a)):
+    for x, y in zip(jax.tree.leaves(one), jax.tree.leaves(a), strict=True):
         assert np.array_equal(np.asarray(x)[0, 0], np.asarray(y)[1, 5])
     # and in a big batch of 512 walks
     big = walk.rollout(jax.random.key(3), scenes, WalkConfig(steps=64, walks_per_scene=512),

@@ -100,7 +100,7 @@ def prediction_figure(run: Path, data: Path, path: Path, frames: int) -> Path:
                  gt_free=p["gt_free"][i], covered=cov) for i in pick]
     maes = [float(np.abs(p["df"][i] - p["gt"][i])[cov].mean()) for i in pick]
     title = ("test frames " + ", ".join(f"{tuple(int(v) for v in cand[i])} (MAE {e:.2f} m)"
-                                        for i, e in zip(pick, maes)))
+                                        for i, e in zip(pick, maes, strict=True)))
     prediction_panels(rows, path, title=title)
     return path
 

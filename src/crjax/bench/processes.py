@@ -44,7 +44,7 @@ def _train(config: Path, data: Path, workdir: Path, processes: int, steps: int) 
                               env=cpu_child_env(), stdout=subprocess.DEVNULL,
                               stderr=subprocess.PIPE, text=True) for i in range(processes)]
     errs = [p.communicate()[1] for p in procs]
-    for p, err in zip(procs, errs):
+    for p, err in zip(procs, errs, strict=True):
         if p.returncode != 0:
             raise RuntimeError(f"crjax train ({processes} processes) failed: {err[-2000:]}")
     rates = [r["frames_per_s"] for r in map(json.loads, (workdir / "metrics.jsonl").open())

@@ -112,5 +112,5 @@ def table(rows: list[dict], cols: list[str] | None = None) -> str:
 
     cells = [[fmt(r.get(c, "")) for c in cols] for r in rows]
     w = [max(len(c), *(len(x[i]) for x in cells)) for i, c in enumerate(cols)]
-    line = lambda xs: "  ".join(x.rjust(n) for x, n in zip(xs, w))  # noqa: E731
+    line = lambda xs: "  ".join(x.rjust(n) for x, n in zip(xs, w, strict=True))  # noqa: E731
     return "\n".join([line(cols), line(["-" * n for n in w])] + [line(x) for x in cells])

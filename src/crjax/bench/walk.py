@@ -131,7 +131,7 @@ def _form_rows(key, scene, cfg, forms, repeats: int, numpy_rate: float | None) -
             row["vs_first_form"] = row["crjax_steps_per_s"] / first[1]
             row["same_walks"] = all(np.asarray(a).tobytes() == np.asarray(b).tobytes()
                                     for a, b in zip(jax.tree.leaves(first[0]),
-                                                    jax.tree.leaves(out)))
+                                                    jax.tree.leaves(out), strict=True))
         rows.append(row)
         del out
     return rows

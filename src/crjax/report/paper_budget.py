@@ -265,7 +265,7 @@ def flattens_at(rows: list[dict]) -> int | None:
     of MAE (a small gain followed by a larger one is not flat); None if the last
     doubling still gains FLAT_GAIN or more, or with fewer than two budgets."""
     flat = None
-    for a, b in zip(rows, rows[1:]):
+    for a, b in zip(rows, rows[1:], strict=False):  # consecutive pairs
         small = b["gain_over_previous"] is not None and b["gain_over_previous"] < FLAT_GAIN
         flat = (a["steps"] if flat is None else flat) if small else None
     return flat

@@ -32,7 +32,7 @@ def curves_figure(out: Path, path: Path) -> str | None:
     rows = -(-len(curves) // cols)
     fig = new_figure(4.0 * cols, 3.0 * rows)
     axes = fig.subplots(rows, cols, squeeze=False, gridspec_kw={"hspace": 0.6, "wspace": 0.35})
-    for ax, (r, c) in zip(axes.ravel(), curves):
+    for ax, (r, c) in zip(axes.ravel(), curves, strict=False):  # the grid may have spare axes
         df_curve(ax, c, label=r.name)
         ax.set_title(f"{r.name}: {r.method}", fontsize=9)
     for ax in axes.ravel()[len(curves):]:

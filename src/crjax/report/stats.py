@@ -93,7 +93,7 @@ def split_points(data, frames, camera, replay, n: int = 64, batch: int = 16):
             f = np.concatenate([f, np.repeat(f[:1], batch - m, 0)])
         cov, *rest = jax.device_get(fn(data.scenes, data.pose, jnp.asarray(f)))
         cov = cov[:m]
-        for lst, x in zip(out, (r[:m] for r in rest)):
+        for lst, x in zip(out, (r[:m] for r in rest), strict=True):
             lst.append(np.asarray(x)[cov])
     return tuple(np.concatenate(x) if x else np.zeros(0) for x in out)
 

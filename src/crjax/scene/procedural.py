@@ -107,7 +107,7 @@ def _materials(rng: np.random.Generator, n: int):
 def _layout(ctx: HomeContext, grid, rooms, kinds, floors, walls, doors, groups, keep,
             dropped: int) -> HomeLayout:
     furniture = []
-    for gi, ((ri, placed), k) in enumerate(zip(groups, keep)):
+    for gi, ((ri, placed), k) in enumerate(zip(groups, keep, strict=True)):
         if k:
             for (y0, x0, y1, x1), h, m, kind in placed:
                 furniture.append(Furniture(kind, y0, x0, y1, x1, float(h), int(m), ri, gi))

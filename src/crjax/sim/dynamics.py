@@ -156,7 +156,7 @@ def _materialize_impl(xs: list[jax.Array]) -> list[jax.Array]:
         out = {}
         for shape in {x.shape for x in xs}:
             idx = [i for i, x in enumerate(xs) if x.shape == shape]
-            out.update(zip(idx, _materialize_impl([xs[i] for i in idx])))
+            out.update(zip(idx, _materialize_impl([xs[i] for i in idx]), strict=True))
         return [out[i] for i in range(len(xs))]
     nb = len(base)
     parts = [[x] if x.shape == base else
@@ -166,12 +166,12 @@ def _materialize_impl(xs: list[jax.Array]) -> list[jax.Array]:
     flat = [x.astype(jnp.uint8) if x.dtype == jnp.bool_ else x for x in flat]
     lows = [jnp.asarray(_lowest(x.dtype)) for x in flat]
     # (XLA's simplifier removes a reduction over [x, x], not one over [x, lowest])
-    ops = tuple(jnp.stack([x, jnp.broadcast_to(lo, x.shape)]) for x, lo in zip(flat, lows))
+    ops = tuple(jnp.stack([x, jnp.broadcast_to(lo, x.shape)]) for x, lo in zip(flat, lows, strict=True))
     inits = tuple(lows)
-    red = jax.lax.reduce(ops, inits, lambda a, b: tuple(jnp.maximum(u, v) for u, v in zip(a, b)), (0,))
-    red = iter([r.astype(jnp.bool_) if k == jnp.bool_ else r for r, k in zip(red, kinds)])
+    red = jax.lax.reduce(ops, inits, lambda a, b: tuple(jnp.maximum(u, v) for u, v in zip(a, b, strict=True)), (0,))
+    red = iter([r.astype(jnp.bool_) if k == jnp.bool_ else r for r, k in zip(red, kinds, strict=True)])
     return [next(red) if x.shape == base else
-            jnp.stack([next(red) for _ in p], axis=-1).reshape(x.shape) for x, p in zip(xs, parts)]
+            jnp.stack([next(red) for _ in p], axis=-1).reshape(x.shape) for x, p in zip(xs, parts, strict=True)]
 
 
 @jax.custom_batching.custom_vmap
@@ -185,7 +185,7 @@ def _materialize_vmap(axis_size, in_batched, xs):
     # (walks stay the vectorised axis); unbatched leaves need nothing
     idx = [i for i, b in enumerate(in_batched[0]) if b]
     out = list(xs)
-    for i, v in zip(idx, _materialize_leaves(tuple(xs[i] for i in idx))):
+    for i, v in zip(idx, _materialize_leaves(tuple(xs[i] for i in idx)), strict=True):
         out[i] = v
     return tuple(out), tuple(in_batched[0])
 

@@ -141,7 +141,7 @@ def make_noise_params(agent: AgentConfig) -> NoiseParams:
     pm, ps, plo, phi = pyrobot_arrays(dataclasses.replace(agent, pyrobot_robot=robot,
                                                            pyrobot_controller=ctrl))
     odo = noise_data()["active_neural_slam"]["odometry"]
-    ow, omu, ocov = zip(*[_mixture(odo[n]) for n in ("forward", "turn_left", "turn_right", "turn_left")])
+    ow, omu, ocov = zip(*[_mixture(odo[n]) for n in ("forward", "turn_left", "turn_right", "turn_left")], strict=True)
     ochol = np.stack([[np.linalg.cholesky(c) if np.any(c) else np.zeros((3, 3)) for c in cs] for cs in ocov])
     f = lambda x: jnp.asarray(np.asarray(x), jnp.float32)  # noqa: E731
     return NoiseParams(commanded=f(cmd), act_w=f(w), act_mu=f(mu), act_chol=f(chol),

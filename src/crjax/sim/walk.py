@@ -159,7 +159,7 @@ def _walks(seeds: jax.Array, pose0: jax.Array, base: jax.Array, origin: jax.Arra
         # records go into a block buffer carried by the loop (scan outputs would be
         # freshly allocated and zero-filled for every block)
         row = (jnp.stack(c[0:6]), action, coll)
-        rec = tuple(jax.lax.dynamic_update_index_in_dim(r, x, j, 0) for r, x in zip(rec, row))
+        rec = tuple(jax.lax.dynamic_update_index_in_dim(r, x, j, 0) for r, x in zip(rec, row, strict=True))
         return new, rec
 
     # Steps run in blocks of OUT_BLOCK; each block's records (time-major, cache-sized) are
@@ -171,7 +171,7 @@ def _walks(seeds: jax.Array, pose0: jax.Array, base: jax.Array, origin: jax.Arra
         ys = (jnp.transpose(rows[:, 0:3], (2, 0, 1)), jnp.transpose(rows[:, 3:6], (2, 0, 1)),
               action.T, coll.T)
         bufs = tuple(jax.lax.dynamic_update_slice(bf, y, (0, t0) + (0,) * (y.ndim - 2))
-                     for bf, y in zip(bufs, ys))
+                     for bf, y in zip(bufs, ys, strict=True))
         return c, bufs, rec
 
     kb = min(OUT_BLOCK, steps)

@@ -208,7 +208,7 @@ class StepMetrics:
         steps = [s for s, _ in self._pending]
         host = jax.device_get([m for _, m in self._pending])
         self._pending = []
-        return list(zip(steps, host))
+        return list(zip(steps, host, strict=True))
 
     def lap(self) -> tuple[int, float, float]:
         """(steps added, seconds, seconds waiting for input) since the last lap (or the

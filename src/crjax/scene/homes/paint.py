@@ -22,11 +22,11 @@ def paint(ctx: HomeContext, grid, rooms, floors, walls, doors, kinds, rug_mat):
     height = np.full((h, w), ctx.ceiling, np.float32)
     material = np.full((h, w), mat.VOID, np.int32)
     t = ctx.t
-    for (y0, x0, y1, x1), wm in zip(rooms, walls):
+    for (y0, x0, y1, x1), wm in zip(rooms, walls, strict=True):
         material[y0 - t:y1 + t, x0 - t:x1 + t] = wm
-    for (y0, x0, y1, x1), wm in zip(rooms, walls):  # the wall face each room sees
+    for (y0, x0, y1, x1), wm in zip(rooms, walls, strict=True):  # the wall face each room sees
         material[y0 - 1:y1 + 1, x0 - 1:x1 + 1] = wm
-    for (y0, x0, y1, x1), fm in zip(rooms, floors):
+    for (y0, x0, y1, x1), fm in zip(rooms, floors, strict=True):
         height[y0:y1, x0:x1] = 0.0
         material[y0:y1, x0:x1] = fm
     for d in doors:
@@ -52,7 +52,7 @@ def _doorway(height, material, d, fa: int, fb: int) -> None:
 def _rugs(ctx: HomeContext, material, rooms, kinds, rug_mat: int) -> None:
     """A rug in 60 % of the living rooms and bedrooms, 35-60 % of the room's sides."""
     rng = ctx.rng
-    for (y0, x0, y1, x1), kind in zip(rooms, kinds):
+    for (y0, x0, y1, x1), kind in zip(rooms, kinds, strict=True):
         if kind in ("living", "bedroom") and rng.random() < 0.6:
             rh, rw = y1 - y0, x1 - x0
             a = int(rh * rng.uniform(0.35, 0.6))
@@ -63,7 +63,7 @@ def _rugs(ctx: HomeContext, material, rooms, kinds, rug_mat: int) -> None:
 
 
 def _draw(height, material, groups, keep) -> None:
-    for (ri, placed), k in zip(groups, keep):
+    for (ri, placed), k in zip(groups, keep, strict=True):
         if k:
             for (y0, x0, y1, x1), h, m, _ in placed:
                 height[y0:y1, x0:x1] = h

@@ -138,10 +138,10 @@ def furnish(ctx: HomeContext, rooms, kinds, doors) -> list[tuple[int, list]]:
     rng = ctx.rng
     zones = [[] for _ in rooms]
     for d in doors:
-        for ri, z in zip(d.rooms, d.zones):
+        for ri, z in zip(d.rooms, d.zones, strict=True):
             zones[ri].append(z)
     groups = []
-    for ri, (rect, kind) in enumerate(zip(rooms, kinds)):
+    for ri, (rect, kind) in enumerate(zip(rooms, kinds, strict=True)):
         placer = RoomPlacer(ctx, rect, zones[ri])
         for alternatives, how in PROGRAMS[ctx.style.programs][kind]:
             if isinstance(how, tuple):
