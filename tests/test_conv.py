@@ -78,8 +78,8 @@ def test_max_pool_matches_loops_and_flax():
         ref = nn.max_pool(jnp.asarray(x), (3, 3), strides=(2, 2), padding=((1, 1), (1, 1)))
         np.testing.assert_array_equal(got, np.asarray(ref))
         # without ties the gradient goes to each window's maximum, as select-and-scatter's
-        g = jax.grad(lambda v: jnp.sum(max_pool_3x3_s2(v) * jnp.arange(oh * ow).reshape(
-            1, oh, ow, 1)))(jnp.asarray(x))
+        g = jax.grad(lambda v: jnp.sum(max_pool_3x3_s2(v) * jnp.arange(oh * ow).reshape(  # noqa: B023 (differentiated at once)
+            1, oh, ow, 1)))(jnp.asarray(x))  # noqa: B023 (differentiated at once)
         gr = jax.grad(lambda v: jnp.sum(nn.max_pool(v, (3, 3), strides=(2, 2), padding=(
-            (1, 1), (1, 1))) * jnp.arange(oh * ow).reshape(1, oh, ow, 1)))(jnp.asarray(x))
+            (1, 1), (1, 1))) * jnp.arange(oh * ow).reshape(1, oh, ow, 1)))(jnp.asarray(x))  # noqa: B023 (differentiated at once)
         np.testing.assert_allclose(np.asarray(g), np.asarray(gr))

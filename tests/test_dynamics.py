@@ -110,7 +110,7 @@ def test_packed_clearance_test_is_the_float_bound_rounded_down():
         xy = np.concatenate([xy] + [near + rng.normal(0, sd, near.shape).astype(np.float32)
                                     for sd in (0.002, 0.0002)])
         lb = np.asarray(bound(jnp.asarray(xy)))
-        free = np.asarray(jax.jit(lambda p: dynamics.is_free(s, p.T, jnp.float32(r)))(jnp.asarray(xy)))
+        free = np.asarray(jax.jit(lambda p: dynamics.is_free(s, p.T, jnp.float32(r)))(jnp.asarray(xy)))  # noqa: B023 (called at once)
         assert not (free & (lb < r - 1e-6)).any()
         assert free[lb >= r + unit + 1e-6].all()
         assert 0.1 < free.mean() < 0.9 and (np.abs(lb - r) < unit).sum() > 10

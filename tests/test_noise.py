@@ -218,7 +218,7 @@ def test_dynamics_step_generator_moments(model):
     n = 100_000
     for a in (0, 2):
         rand = noise.draw(jax.random.key(a), model, "commanded", (n,))
-        x = np.asarray(jax.vmap(lambda r: noise.sample_actuation(r, jnp.int32(a), p, model))(rand), np.float64)
+        x = np.asarray(jax.vmap(lambda r: noise.sample_actuation(r, jnp.int32(a), p, model))(rand), np.float64)  # noqa: B023 (called at once)
         if model == "ans":
             mean, cov = mixture_moments(*R.ans_mixtures()[a])
         else:
@@ -239,12 +239,12 @@ def test_rows_picked_by_gathers_are_the_rows_picked_by_selects():
         rand = noise.draw(jax.random.key(5), model, "ans", (n,))
 
         def both(fn):
-            return [np.asarray(jax.jit(jax.vmap(lambda r, a: fn(r, a, g)))(rand, action))
+            return [np.asarray(jax.jit(jax.vmap(lambda r, a: fn(r, a, g)))(rand, action))  # noqa: B023 (called at once)
                     for g in (False, True)]
 
-        for what, fn in (("actuation", lambda r, a, g: noise.sample_actuation(r, a, p, model, gather=g)),
-                         ("odometry", lambda r, a, g: noise.sample_odometry_error(r, a, p, gather=g)),
-                         ("commanded", lambda r, a, g: noise.commanded(a, p, gather=g))):
+        for what, fn in (("actuation", lambda r, a, g: noise.sample_actuation(r, a, p, model, gather=g)),  # noqa: B023 (used in this iteration)
+                         ("odometry", lambda r, a, g: noise.sample_odometry_error(r, a, p, gather=g)),  # noqa: B023 (used in this iteration)
+                         ("commanded", lambda r, a, g: noise.commanded(a, p, gather=g))):  # noqa: B023 (used in this iteration)
             select, gather = both(fn)
             assert np.abs(select).max() > 0, (model, what)
             np.testing.assert_allclose(gather, select, rtol=1e-6, atol=1e-7, err_msg=f"{model} {what}")

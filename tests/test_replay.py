@@ -222,7 +222,7 @@ def test_floor_projection_inverts_renderer(pitch):
     n_floor = 0
     for k in range(len(poses)):
         floor = np.asarray(out.floor[k])
-        o = jax.tree.map(lambda x: x[k], out)
+        o = jax.tree.map(lambda x: x[k], out)  # noqa: B023 (called at once)
         pix, z, ok, vis, vis_cam, zrow = map(np.asarray, project(jnp.asarray(poses[k]), o))
         assert ok[floor].all()
         np.testing.assert_allclose(pix[floor], centres[floor], atol=1e-3)

@@ -54,20 +54,20 @@ def bench_eval(headings=(8, 32), repeats: int = 5) -> list[dict]:
 
         @jax.jit
         def repeated(v, f, p, d):
-            rep = lambda x: jnp.repeat(x, A, axis=1)  # noqa: E731
-            return model.apply(v, f, rep(p), jnp.tile(hd, (B, P)), rep(d), size,
+            rep = lambda x: jnp.repeat(x, A, axis=1)  # noqa: E731, B023 (traced in this iteration)
+            return model.apply(v, f, rep(p), jnp.tile(hd, (B, P)), rep(d), size,  # noqa: B023 (traced in this iteration)
                                method=RemoteModel.decode)["logits"]
 
         @jax.jit
         def factored(v, f, p, d):
-            return decode_at_headings(v, cfg, f, p, hd, d, size)["logits"]
+            return decode_at_headings(v, cfg, f, p, hd, d, size)["logits"]  # noqa: B023 (traced in this iteration)
 
         outs = {}
         times = {}
         for name, fn in (("repeated", repeated), ("factored", factored)):
             outs[name] = fn(variables, feats, pixel, depth).block_until_ready()
             times[name] = median_time(
-                lambda: fn(variables, feats, pixel, depth).block_until_ready(), repeats)
+                lambda: fn(variables, feats, pixel, depth).block_until_ready(), repeats)  # noqa: B023 (timed in this iteration)
         q = B * P * A
         rows.append({"headings": A, "queries": q,
                      "repeated_q_per_s": q / times["repeated"],

@@ -118,7 +118,7 @@ def _form_rows(key, scene, cfg, forms, repeats: int, numpy_rate: float | None) -
     n, t = cfg.walks_per_scene, cfg.steps
     rows, first = [], None
     for form in forms:
-        run = lambda: jax.block_until_ready(walk.rollout(key, scene, cfg, form=form))  # noqa: E731
+        run = lambda: jax.block_until_ready(walk.rollout(key, scene, cfg, form=form))  # noqa: E731, B023 (timed in this iteration)
         out = run()  # compile / warm up
         row = {"walks": n, "steps": t, "devices": len(jax.local_devices()), "form": form,
                "crjax_steps_per_s": n * t / median_time(run, repeats)}
