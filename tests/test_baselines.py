@@ -60,27 +60,27 @@ def test_depthmap_marks_visible_floor_free_and_matches_gt_df(wall_scene, res):
     r = jax.jit(lambda d, p, z: depthmap_free(d, cam, p, z, cell=CELL))(
         out.depth, tg["pixel"], tg["depth"])
     g = np.asarray(grid)
-    f, l = g[..., 0], g[..., 1]
+    f, left = g[..., 0], g[..., 1]
     obs, free, df = (np.asarray(r[k]) for k in ("observed_free", "free", "df"))
     gt_free, gt_d = np.asarray(tg["gt_free"]), np.asarray(tg["gt_distance"])
     cov, occ = np.asarray(tg["covered"]), np.asarray(tg["occluded"])
     # visible open floor well clear of the wall is observed free and navigable
-    open_near = (f > 1.7) & (f < 3.1) & (np.abs(l) < 0.9)
+    open_near = (f > 1.7) & (f < 3.1) & (np.abs(left) < 0.9)
     assert obs[open_near].all() and free[open_near].all()
     # the wall itself and everything behind it is not free
-    assert not obs[(f >= 3.5) & (f <= 3.7) & (np.abs(l) < 1.5)].any()
-    behind = (f > 3.95) & (np.abs(l) < 1.2)   # occluded, navigable floor
+    assert not obs[(f >= 3.5) & (f <= 3.7) & (np.abs(left) < 1.5)].any()
+    behind = (f > 3.95) & (np.abs(left) < 1.2)   # occluded, navigable floor
     assert occ[behind].all() and not free[behind].any() and gt_free[behind].all()
     # floor outside the view (the near corners) is unknown, so not free
     assert not free[~cov].any()
     # beside the wall's ends the floor beyond its shadow is seen again
-    assert obs[(f > 4.0) & (f < 4.3) & (np.abs(l) > 1.9)].all()
+    assert obs[(f > 4.0) & (f < 4.3) & (np.abs(left) > 1.9)].all()
     # never free where ground truth is not (a depthmap only under-estimates free space)
     assert not (free & ~gt_free).any()
     assert np.all((df > 0) <= free)
     # DF within a few cm of ground truth on visible open floor whose nearest
     # non-navigable point is the wall (not the unseen near corners)
-    sel = (f > 2.5) & (f < 3.3) & (np.abs(l) < 0.8)
+    sel = (f > 2.5) & (f < 3.3) & (np.abs(left) < 0.8)
     err = df[sel] - gt_d[sel]
     assert np.abs(err).mean() < 0.03 and np.abs(err).max() < 0.05, (err.mean(), err.max())
     # free and DF are one erosion: the DF of the floorplan is the returned DF (up to

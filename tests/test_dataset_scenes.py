@@ -64,7 +64,7 @@ def test_manifest_records_each_scene(source, made):
     assert m["status"] == "complete" and m["grid"] == list(GRID) and m["homes"] is None
     recs = {r["name"]: (split, r) for split, v in m["splits"].items() for r in v["scenes"]}
     assert {n: s for n, (s, _) in recs.items()} == {n: k for n, (_, k) in FILES.items()}
-    for name, (split, r) in recs.items():
+    for name, (_split, r) in recs.items():
         path = source / FILES[name][0]
         assert r["file"] == str(path.resolve())
         assert r["sha256"] == dataset.sha256_file(path)

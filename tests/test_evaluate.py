@@ -62,7 +62,8 @@ def test_point_masses_min_over_headings():
 
 
 def test_eps_sweep_cumulative_and_pointwise():
-    h0 = np.zeros(K, np.float32); h0[2], h0[5] = 0.3, 0.7
+    h0 = np.zeros(K, np.float32)
+    h0[2], h0[5] = 0.3, 0.7
     h1 = _onehot(4)
     probs = np.stack([h0, h1])                                   # (A, K): max cum 0,0,.3,.3,1
     for eps, t in ((0.1, 2), (0.3, 2), (0.31, 4), (0.99, 4), (1.0, 4)):
@@ -81,7 +82,8 @@ def test_uniform_and_saturating():
     for eps in (0.01, 0.5, 1.0, 1.5):                           # 1.5: never reached -> K-1
         np.testing.assert_allclose(df_from_distribution(sat, eps), 2.5)
     # rounding: a cumulative sum that ends just below 1 still decodes to K-1 at eps = 1
-    p = np.full((3, K), 0.1 / (K - 1), np.float32); p[:, -1] = 0.9 - 1e-6
+    p = np.full((3, K), 0.1 / (K - 1), np.float32)
+    p[:, -1] = 0.9 - 1e-6
     np.testing.assert_allclose(df_from_distribution(p, 1.0), 2.5)
 
 
@@ -249,8 +251,8 @@ def test_frame_points_and_projection():
     g = eval_grid(64)
     pose = jnp.asarray([1.3, -0.7, 2.1], jnp.float32)
     world = frame_points(pose, g)
-    f, l, _ = rp.ground_frame(pose, jnp.concatenate([world, jnp.zeros(world.shape[:-1] + (1,))], -1))
-    np.testing.assert_allclose(np.stack([f, l], -1), g, atol=1e-5)
+    f, left, _ = rp.ground_frame(pose, jnp.concatenate([world, jnp.zeros(world.shape[:-1] + (1,))], -1))
+    np.testing.assert_allclose(np.stack([f, left], -1), g, atol=1e-5)
     # projection does not depend on the pose; image-like layout
     pix, z, ok = map(np.asarray, rp.floor_projection(pose, world, PITCHED))
     pix0, z0, ok0 = map(np.asarray, project_grid(g, PITCHED))

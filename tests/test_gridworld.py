@@ -251,7 +251,8 @@ def test_sampled_estimates_and_convergence():
     assert np.all(cv["min_est"] >= cv["exact_min"] - 1e-12)
     assert cv["mean_mae"][-1] < 0.5 * cv["mean_mae"][0]
     assert cv["exact_mean"] > cv["exact_min"]
-    corner = np.zeros_like(free); corner[10:, :5] = True
+    corner = np.zeros_like(free)
+    corner[10:, :5] = True
     cc = gw.convergence_curves(free, sample_counts=(1, 2), key=jax.random.key(3), cells=corner)
     assert cc["exact_min"] == pytest.approx(np.mean(mn[corner & free]))
 

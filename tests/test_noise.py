@@ -168,7 +168,8 @@ def pyrobot_expected(model: dict, agent: AgentConfig, action: int):
     for dim in range(3):
         mu, sd = means[dim], math.sqrt(var[dim])
         if sd == 0:
-            mean3.append(mu); var3.append(0.0)
+            mean3.append(mu)
+            var3.append(0.0)
             continue
         lo, hi = mu - 3 * sd, mu + 3 * sd
         if action == R.FORWARD and dim == 0:
@@ -176,7 +177,8 @@ def pyrobot_expected(model: dict, agent: AgentConfig, action: int):
         if action != R.FORWARD and dim == 2:
             lo = max(lo, -0.95 * math.radians(turn))
         d = stats.truncnorm((lo - mu) / sd, (hi - mu) / sd, loc=mu, scale=sd)
-        mean3.append(d.mean()); var3.append(d.var())
+        mean3.append(d.mean())
+        var3.append(d.var())
     k = agent.noise_multiplier
     sign = -1.0 if action == R.RIGHT else 1.0  # the commanded turn's direction
     cmd = R.commanded(agent.forward_m, agent.turn_deg, agent.around_deg)[action]

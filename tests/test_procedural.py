@@ -136,7 +136,7 @@ def _rooms_union_connected(layout):
 
 def test_doorways_wide_free_and_through_walls(homes256, homes128, style):
     t_seen = set()
-    for h, m, lay in list(homes256.values()) + list(homes128.values()):
+    for h, _m, lay in list(homes256.values()) + list(homes128.values()):
         t = lay.wall_cells
         t_seen.add(t * CELL)
         assert _rooms_union_connected(lay)
@@ -211,7 +211,7 @@ def test_rooms_varied_and_materials(homes256, style):
         assert max(r.y1 - r.y0, r.x1 - r.x0) >= 2 * min(r.y1 - r.y0, r.x1 - r.x0)
     # some homes are not rectangles (L shapes): the footprint's bounding box holds void
     l_shapes = 0
-    for h, m, lay in homes256.values():
+    for _h, m, _lay in homes256.values():
         ys, xs = np.nonzero(m != mat.VOID)
         box = m[ys.min():ys.max() + 1, xs.min():xs.max() + 1]
         l_shapes += bool(np.any(box == mat.VOID))
@@ -246,7 +246,7 @@ def test_furniture_heights_and_kinds(homes256, style):
     assert len(set(counts)) >= 10  # furniture counts vary with the seed
     # free-standing pieces exist: furniture not touching any wall of its room
     free = 0
-    for h, m, lay in homes256.values():
+    for _h, _m, lay in homes256.values():
         for f in lay.furniture:
             r = lay.rooms[f.room]
             free += (f.y0 > r.y0 and f.x0 > r.x0 and f.y1 < r.y1 and f.x1 < r.x1)

@@ -30,10 +30,10 @@ def _base(rng, floor=mat.FLOOR_WOOD):
 
 def _walls(rng):
     h, m = _base(rng, mat.FLOOR_TILE)
-    h[40:43, 5:60] = 2.6; m[40:43, 5:60] = mat.WALL_BRICK  # wall with a doorway beyond x=60
-    h[40:43, 78:96] = 2.6; m[40:43, 78:96] = mat.WALL_STRIPED
-    h[55:90, 50:52] = 2.6; m[55:90, 50:52] = mat.WALL_PANEL
-    h[10:30, 70] = 2.6; m[10:30, 70] = mat.WALL_PLAIN  # 1-cell thin wall
+    h[40:43, 5:60], m[40:43, 5:60] = 2.6, mat.WALL_BRICK  # wall with a doorway beyond x=60
+    h[40:43, 78:96], m[40:43, 78:96] = 2.6, mat.WALL_STRIPED
+    h[55:90, 50:52], m[55:90, 50:52] = 2.6, mat.WALL_PANEL
+    h[10:30, 70], m[10:30, 70] = 2.6, mat.WALL_PLAIN  # 1-cell thin wall
     m[43:, :50] = mat.FLOOR_CARPET
     return h, m
 
@@ -43,7 +43,8 @@ def _tables(rng):
     for (y0, y1, x0, x1, z, k) in [(15, 30, 15, 40, 0.75, mat.TABLE), (50, 80, 10, 30, 0.5, mat.BED),
                                    (60, 70, 55, 85, 0.45, mat.COUCH), (20, 28, 60, 68, 1.05, mat.COUNTER),
                                    (40, 44, 45, 49, 0.9, mat.CHAIR)]:
-        h[y0:y1, x0:x1] = z; m[y0:y1, x0:x1] = k
+        h[y0:y1, x0:x1] = z
+        m[y0:y1, x0:x1] = k
     return h, m
 
 
@@ -52,7 +53,8 @@ def _shelves(rng):
     for (y0, y1, x0, x1, z, k) in [(5, 9, 10, 40, 1.8, mat.SHELF), (30, 60, 80, 86, 2.2, mat.SHELF),
                                    (70, 76, 20, 45, 2.6, mat.WARDROBE), (45, 52, 30, 36, 1.6, mat.APPLIANCE),
                                    (20, 23, 55, 75, 1.51, mat.SHELF)]:
-        h[y0:y1, x0:x1] = z; m[y0:y1, x0:x1] = k
+        h[y0:y1, x0:x1] = z
+        m[y0:y1, x0:x1] = k
     return h, m
 
 
@@ -153,7 +155,7 @@ def test_depth_matches_embree(accuracy):
 def test_floor_maps_match_embree(accuracy):
     cam, rows = accuracy
     agree, xy_err = [], []
-    for _, _, out, (depth, pts, hit) in rows:
+    for _, _, out, (_depth, pts, hit) in rows:
         ref_floor = hit & (np.abs(pts[..., 2]) < 1e-3)
         agree.append((out.floor == ref_floor).ravel())
         both = out.floor & ref_floor

@@ -157,7 +157,7 @@ def _remote_walk():
     fl = [(2.0, 0.0), (2.0, 0.0), (0.0, 0.0), (2.0, 0.5), (1.0, 0.0), (-1.0, 0.0),
           (1.6, 1.8), (4.0, -1.0), (3.0, -1.9)]
     dyaw = [0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0, -3.0, 3.5]
-    est = np.array([_world(cam, f, l) + (cam[2] + dy,) for (f, l), dy in zip(fl, dyaw, strict=True)], np.float32)
+    est = np.array([_world(cam, f, left) + (cam[2] + dy,) for (f, left), dy in zip(fl, dyaw, strict=True)], np.float32)
     label = np.array([5, 4, 3, 2, 1, 9, 0, 7, 6], np.int32)
     valid = np.array([1, 1, 1, 1, 1, 1, 1, 0, 1], bool)
     collided = np.array([0, 0, 0, 0, 0, 0, 1, 0, 0], bool)

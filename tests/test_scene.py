@@ -27,7 +27,8 @@ def test_lattice_edt_matches_scipy():
         ref = ndimage.distance_transform_edt(~mask, sampling=0.025)
         np.testing.assert_allclose(ours, ref, atol=1e-5)
     # clipping at max_dist
-    mask = np.zeros((50, 50), bool); mask[0, 0] = True
+    mask = np.zeros((50, 50), bool)
+    mask[0, 0] = True
     ours = np.asarray(lattice_edt(mask, 0.1, 2.0))
     ref = np.minimum(ndimage.distance_transform_edt(~mask, sampling=0.1), 2.0)
     np.testing.assert_allclose(ours, ref, atol=1e-5)

@@ -194,7 +194,8 @@ def test_location_types_ambiguous_and_blocked():
     assert len(topo.obstacle_directions(d, 0.75, CELL)) == 2
     assert topo.location_types(wedge, CELL, [(4.0, 4.0)])[0] == NONE
     # a blocked point, and a point off the map
-    blk = room.copy(); blk[80, 80] = False
+    blk = room.copy()
+    blk[80, 80] = False
     assert list(topo.location_types(blk, CELL, [(80.5 * CELL, 80.5 * CELL), (-1.0, 2.0)])) == [NONE, NONE]
 
 

@@ -316,7 +316,7 @@ def test_resume_equals_uninterrupted_and_checkpoints_round_trip(data_dir, tmp_pa
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
         np.testing.assert_array_equal(x, y)
     assert resumed["val"] == full["val"]
-    recs = [json.loads(l) for l in (tmp_path / "part" / METRICS_FILE).read_text().splitlines()]
+    recs = [json.loads(line) for line in (tmp_path / "part" / METRICS_FILE).read_text().splitlines()]
     assert [r["step"] for r in recs if r["kind"] == "train"] == [2, 3, 4, 6]
     # round trip: a finished run restores its last checkpoint bit for bit
     again = train_and_evaluate(cfg, data_dir, tmp_path / "full", progress=False,

@@ -12,7 +12,8 @@ from helpers import exact_clearance, room_scene_arrays
 @pytest.fixture(scope="module")
 def scenes():
     h = room_scene_arrays()
-    h2 = h.copy(); h2[30:34, 20:60] = 2.6
+    h2 = h.copy()
+    h2[30:34, 20:60] = 2.6
     return stack_scenes([make_scene(h), make_scene(h2)])
 
 
@@ -87,14 +88,17 @@ def test_policy_statistics(scenes):
     tr = walk.rollout(jax.random.key(1), scenes, WalkConfig(steps=400, walks_per_scene=64))
     a = np.asarray(tr.action)
     c = np.asarray(tr.collided)
-    after = np.zeros_like(c); after[..., 1:] = c[..., :-1]
+    after = np.zeros_like(c)
+    after[..., 1:] = c[..., :-1]
     assert np.all(a[after] == 3), "turn around right after a collision"
     free = a[~after]
     frac = np.bincount(free, minlength=4)[:3] / free.size
     np.testing.assert_allclose(frac, [0.6, 0.2, 0.2], atol=0.01)
     assert np.all(a[~after] != 3)
     laser = walk.rollout(jax.random.key(1), scenes, WalkConfig(steps=100, walks_per_scene=4, policy="laser"))
-    la = np.asarray(laser.action); lafter = np.zeros_like(la, bool); lafter[..., 1:] = np.asarray(laser.collided)[..., :-1]
+    la = np.asarray(laser.action)
+    lafter = np.zeros_like(la, bool)
+    lafter[..., 1:] = np.asarray(laser.collided)[..., :-1]
     assert np.all(la[~lafter] == 0)
 
 

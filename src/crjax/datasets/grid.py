@@ -44,8 +44,7 @@ def eval_grid(n: int = DEFAULT_GRID, config: ReplayConfig = ReplayConfig()) -> j
     k = np.arange(n, dtype=np.float64) + 0.5
     forward = config.square_near + config.square_size - k * cell      # (n,) rows
     left = config.square_size / 2.0 - k * cell                         # (n,) columns
-    f, l = np.meshgrid(forward, left, indexing="ij")
-    return jnp.asarray(np.stack([f, l], -1), jnp.float32)
+    return jnp.asarray(np.stack(np.meshgrid(forward, left, indexing="ij"), -1), jnp.float32)
 
 
 def frame_points(cam_pose: jax.Array, grid: jax.Array) -> jax.Array:
@@ -55,8 +54,8 @@ def frame_points(cam_pose: jax.Array, grid: jax.Array) -> jax.Array:
     cam_pose = jnp.asarray(cam_pose, jnp.float32)
     grid = jnp.asarray(grid, jnp.float32)
     c, s = jnp.cos(cam_pose[2]), jnp.sin(cam_pose[2])
-    f, l = grid[..., 0], grid[..., 1]
-    return jnp.stack([cam_pose[0] + c * f - s * l, cam_pose[1] + s * f + c * l], -1)
+    f, left = grid[..., 0], grid[..., 1]
+    return jnp.stack([cam_pose[0] + c * f - s * left, cam_pose[1] + s * f + c * left], -1)
 
 
 def project_grid(grid: jax.Array, camera: CameraConfig):

@@ -64,7 +64,8 @@ def check_grid(grid: Any, cell: float, procedural: bool = True) -> tuple[int, in
     try:
         g = tuple(grid)
     except TypeError:
-        raise DatasetError(f"grid must be an integer or a pair (H, W) of integers, got {grid!r}")
+        raise DatasetError(
+            f"grid must be an integer or a pair (H, W) of integers, got {grid!r}") from None
     if len(g) != 2 or not all(_is_int(v) for v in g):
         raise DatasetError(f"grid must be an integer or a pair (H, W) of integers, got {grid!r}")
     g = (int(g[0]), int(g[1]))

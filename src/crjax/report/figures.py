@@ -239,13 +239,15 @@ def figure_2(path: str | os.PathLike, free=None, probs=gw.DEFAULT_PROBS, locatio
         ax.text(c, r, str(i + 1), color="white", ha="center", va="center", fontsize=8,
                 fontweight="bold")
     ax.set_title("(A) map and locations")
-    ax.set_xticks([]); ax.set_yticks([])
+    ax.set_xticks([])
+    ax.set_yticks([])
     ax = fig.add_subplot(gs[0, 1])
     im = ax.imshow(np.where(free, dt, np.nan), origin="lower", cmap="viridis",
                    interpolation="nearest")
     fig.colorbar(im, ax=ax, fraction=0.035, label="cells")
     ax.set_title("(A) distance transform")
-    ax.set_xticks([]); ax.set_yticks([])
+    ax.set_xticks([])
+    ax.set_yticks([])
 
     ax = fig.add_subplot(gs[0, 2])
     n = conv["n"]

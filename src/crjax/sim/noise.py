@@ -90,7 +90,9 @@ def ans_actuation(agent: AgentConfig) -> tuple[np.ndarray, np.ndarray, np.ndarra
     fw, fmu, fcov = _mixture(act["forward"])
     s = agent.forward_m / fitted["forward_m"]
     scale = np.array([s, s, 1.0])
-    ws.append(fw); mus.append(fmu * scale); covs.append(fcov * np.outer(scale, scale))
+    ws.append(fw)
+    mus.append(fmu * scale)
+    covs.append(fcov * np.outer(scale, scale))
     native = fitted["turn_deg"]
     for name, target, fitted_yaw in (("turn_left", agent.turn_deg, native),
                                      ("turn_right", -agent.turn_deg, -native),
@@ -98,13 +100,18 @@ def ans_actuation(agent: AgentConfig) -> tuple[np.ndarray, np.ndarray, np.ndarra
         w, mu, cov = _mixture(act[name])
         if abs(target - fitted_yaw) > 1e-9:  # not the fitted command: move the mean there
             mu = _shift_yaw_mean(w, mu, target * _DEG)
-        ws.append(w); mus.append(mu); covs.append(cov)
+        ws.append(w)
+        mus.append(mu)
+        covs.append(cov)
     return np.stack(ws), np.stack(mus), np.stack(covs)
 
 
 def pyrobot_arrays(agent: AgentConfig):
     model = pyrobot_models()[agent.pyrobot_robot][agent.pyrobot_controller]
-    mean = np.zeros((4, 3)); std = np.zeros((4, 3)); lo = np.zeros((4, 3)); hi = np.zeros((4, 3))
+    mean = np.zeros((4, 3))
+    std = np.zeros((4, 3))
+    lo = np.zeros((4, 3))
+    hi = np.zeros((4, 3))
     turn = {1: agent.turn_deg * _DEG, 2: agent.turn_deg * _DEG, 3: agent.around_deg * _DEG}
     for a in range(4):
         m = model["linear_motion" if a == 0 else "rotational_motion"]

@@ -21,19 +21,19 @@ class _Group(list):
     corner_ok = True
 
 
-def _box(ctx, kind, mtl, l, d, h, u0=0, v0=0):
-    return (u0, v0, u0 + l, v0 + d, float(min(h, ctx.ceiling)), mtl, kind)
+def _box(ctx, kind, mtl, ln, d, h, u0=0, v0=0):
+    return (u0, v0, u0 + ln, v0 + d, float(min(h, ctx.ceiling)), mtl, kind)
 
 
 def _g_bed(ctx, single: bool = False):
     """Bed with its head against the wall and 0-2 nightstands beside the head."""
     r = ctx.rng
     w = ctx.u(0.9, 1.0) if single else ctx.u(0.9, 1.8)
-    l = ctx.u(1.9, 2.1)
+    ln = ctx.u(1.9, 2.1)
     ns = ctx.u(0.4, 0.5)
     n = 0 if single else int(r.choice([0, 1, 2], p=[0.25, 0.35, 0.4]))
     off = ns if n == 2 or (n == 1 and r.random() < 0.5) else 0
-    parts = [_box(ctx, "bed", mat.BED, w, l, r.uniform(0.4, 0.6), off)]
+    parts = [_box(ctx, "bed", mat.BED, w, ln, r.uniform(0.4, 0.6), off)]
     if off:
         parts.append(_box(ctx, "nightstand", mat.TABLE, ns, ns, r.uniform(0.45, 0.6), 0))
     if n == 2 or (n == 1 and not off):
@@ -62,12 +62,12 @@ def _g_sideboard(ctx):
 
 def _g_couch(ctx):
     r = ctx.rng
-    l, d = ctx.u(1.6, 2.6), ctx.u(0.8, 1.0)
-    parts = [_box(ctx, "couch", mat.COUCH, l, d, r.uniform(0.7, 1.0))]
+    ln, d = ctx.u(1.6, 2.6), ctx.u(0.8, 1.0)
+    parts = [_box(ctx, "couch", mat.COUCH, ln, d, r.uniform(0.7, 1.0))]
     if r.random() < 0.75:
-        tl, td = min(l, ctx.u(0.8, 1.2)), ctx.u(0.5, 0.7)
+        tl, td = min(ln, ctx.u(0.8, 1.2)), ctx.u(0.5, 0.7)
         parts.append(_box(ctx, "coffee_table", mat.TABLE, tl, td, r.uniform(0.4, 0.5),
-                          (l - tl) // 2, d + ctx.u(0.35, 0.45)))
+                          (ln - tl) // 2, d + ctx.u(0.35, 0.45)))
         parts = _Group(parts)
         parts.corner_ok = False
     return parts
@@ -80,32 +80,32 @@ def _g_armchair(ctx):
 
 def _g_desk(ctx):
     r = ctx.rng
-    l, d = ctx.u(1.0, 1.6), ctx.u(0.6, 0.75)
+    ln, d = ctx.u(1.0, 1.6), ctx.u(0.6, 0.75)
     cs = ctx.u(0.45, 0.5)
-    parts = [_box(ctx, "desk", mat.TABLE, l, d, r.uniform(0.72, 0.78))]
+    parts = [_box(ctx, "desk", mat.TABLE, ln, d, r.uniform(0.72, 0.78))]
     if r.random() < 0.85:
         parts.append(_box(ctx, "chair", mat.CHAIR, cs, cs, r.uniform(0.8, 1.0),
-                          int(r.integers(0, l - cs + 1)), d + ctx.u(0.05, 0.15)))
+                          int(r.integers(0, ln - cs + 1)), d + ctx.u(0.05, 0.15)))
     return parts
 
 
 def _g_dining(ctx, against_wall: bool = False):
     """Dining table with chairs around it (none on the wall side when against a wall)."""
     r = ctx.rng
-    l, d = ctx.u(0.9, 1.8), ctx.u(0.75, 1.0)
+    ln, d = ctx.u(0.9, 1.8), ctx.u(0.75, 1.0)
     cs, g = ctx.u(0.42, 0.48), ctx.u(0.05, 0.1)
     top = cs + g
     v_table = 0 if against_wall else top
-    parts = [_box(ctx, "dining_table", mat.TABLE, l, d, r.uniform(0.72, 0.78), top, v_table)]
-    n_side = max(1, min(3, l // (cs + ctx.c(0.15))))
+    parts = [_box(ctx, "dining_table", mat.TABLE, ln, d, r.uniform(0.72, 0.78), top, v_table)]
+    n_side = max(1, min(3, ln // (cs + ctx.c(0.15))))
     for side_v in ((v_table + d + g,) if against_wall else (0, v_table + d + g)):
         k = int(r.integers(1, n_side + 1))
-        us = [top + (l - cs) / 2] if k == 1 else np.linspace(top, top + l - cs, k)
+        us = [top + (ln - cs) / 2] if k == 1 else np.linspace(top, top + ln - cs, k)
         for u in us:
             parts.append(_box(ctx, "chair", mat.CHAIR, cs, cs, r.uniform(0.8, 1.0),
                               int(round(u)), side_v))
     ends = r.random() < 0.5
-    for side_u in (0, top + l + g):
+    for side_u in (0, top + ln + g):
         if ends and r.random() < 0.6:
             parts.append(_box(ctx, "chair", mat.CHAIR, cs, cs, r.uniform(0.8, 1.0),
                               side_u, v_table + (d - cs) // 2))
@@ -118,7 +118,7 @@ def _g_counter(ctx, corner: bool, short: bool = False):
     """Kitchen counter run with a stove, a fridge at one end or (in a corner) a second run
     down the adjacent wall."""
     r = ctx.rng
-    l = ctx.u(0.9, 1.5) if short else ctx.u(1.4, 3.2)
+    ln = ctx.u(0.9, 1.5) if short else ctx.u(1.4, 3.2)
     d, h = ctx.u(0.58, 0.65), r.uniform(0.86, 0.94)
     parts = []
     fs = ctx.u(0.65, 0.8)
@@ -126,17 +126,17 @@ def _g_counter(ctx, corner: bool, short: bool = False):
     if r.random() < (0.4 if corner else 0.8):  # fridge at the corner end
         parts.append(_box(ctx, "fridge", mat.APPLIANCE, fs, max(d, fs), r.uniform(1.7, 2.0), 0))
         u = fs
-    sl = min(l, ctx.u(0.55, 0.65))
-    s0 = u + int(r.integers(0, l - sl + 1))
+    sl = min(ln, ctx.u(0.55, 0.65))
+    s0 = u + int(r.integers(0, ln - sl + 1))
     if s0 - u < ctx.c(0.3):  # no slivers of counter beside the stove
         s0 = u
-    if u + l - (s0 + sl) < ctx.c(0.3):
-        s0 = u + l - sl
+    if u + ln - (s0 + sl) < ctx.c(0.3):
+        s0 = u + ln - sl
     if s0 > u:
         parts.append(_box(ctx, "counter", mat.COUNTER, s0 - u, d, h, u))
     parts.append(_box(ctx, "stove", mat.APPLIANCE, sl, d, h, s0))
-    if u + l > s0 + sl:
-        parts.append(_box(ctx, "counter", mat.COUNTER, u + l - s0 - sl, d, h, s0 + sl))
+    if u + ln > s0 + sl:
+        parts.append(_box(ctx, "counter", mat.COUNTER, u + ln - s0 - sl, d, h, s0 + sl))
     if corner and not u:  # second run down the adjacent wall from the corner
         parts.append(_box(ctx, "counter", mat.COUNTER, d, ctx.u(1.0, 2.0), h, 0, d))
     return parts

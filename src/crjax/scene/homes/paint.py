@@ -63,7 +63,7 @@ def _rugs(ctx: HomeContext, material, rooms, kinds, rug_mat: int) -> None:
 
 
 def _draw(height, material, groups, keep) -> None:
-    for (ri, placed), k in zip(groups, keep, strict=True):
+    for (_ri, placed), k in zip(groups, keep, strict=True):
         if k:
             for (y0, x0, y1, x1), h, m, _ in placed:
                 height[y0:y1, x0:x1] = h
@@ -81,7 +81,7 @@ def _culprits(height, cell: float, radius: float, groups, keep, reach: int) -> l
     sizes[0] = 0
     stray = (lab != int(np.argmax(sizes))) & nav
     culprits = []
-    for gi, (ri, placed) in enumerate(groups):
+    for gi, (_ri, placed) in enumerate(groups):
         if not keep[gi]:
             continue
         for (y0, x0, y1, x1), *_ in placed:
