@@ -144,7 +144,8 @@ def bench_one(config, data_dir: Path, *, steps: int = 12, repeats: int = 5,
     return row
 
 
-def bench_train(configs=CONFIGS, *, scenes: int = 8, steps: int = 12, repeats: int = 5) -> list[dict]:
+def bench_train(configs=CONFIGS, *, scenes: int = 8, steps: int = 12,
+                repeats: int = 5) -> list[dict]:
     from crjax.train.config import TrainConfig, configs_dir
 
     rows = []

@@ -197,11 +197,13 @@ def _reference_run(reference, inputs: dict, cfg, steps: int, seed: int):
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m crjax.bench.walk", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m crjax.bench.walk",
+                                 description=__doc__.splitlines()[0])
     ap.add_argument("--host-devices", type=int, default=0,
                     help="split the CPU into N XLA host devices (sets XLA_FLAGS before JAX starts)")
     ap.add_argument("--walks", type=int, nargs="+", default=[1, 1024, 16384])
-    ap.add_argument("--steps", type=int, default=None, help="steps per walk (default per batch size)")
+    ap.add_argument("--steps", type=int, default=None,
+                    help="steps per walk (default per batch size)")
     ap.add_argument("--numpy-steps", type=int, default=None, help="cap on the NumPy side's steps")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
@@ -224,9 +226,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"agent steps per second without rendering, {desc}, {len(jax.local_devices())} JAX "
           f"device(s), {os.cpu_count()} CPUs ({cpu_model()}); medians of {args.repeats} runs",
           flush=True)
-    rows = bench_walk(walks=tuple(args.walks), steps=args.steps, seed=args.seed, repeats=args.repeats,
-                      numpy_steps=args.numpy_steps, scene=scene, steady=not args.no_steady_malloc,
-                      forms=args.forms, reference=None if args.no_reference else "default")
+    rows = bench_walk(walks=tuple(args.walks), steps=args.steps, seed=args.seed,
+                      repeats=args.repeats, numpy_steps=args.numpy_steps, scene=scene,
+                      steady=not args.no_steady_malloc, forms=args.forms,
+                      reference=None if args.no_reference else "default")
     print(table(rows))
     if args.out:
         write_rows(args.out, rows)

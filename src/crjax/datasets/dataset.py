@@ -67,7 +67,7 @@ identical bytes).
 
 | name | shape | dtype | meaning |
 |---|---|---|---|
-| scene_seed | (S,) | int64 | procedural seed (`crjax.scene.procedural`); an imported scene's walk id |
+| scene_seed | (S,) | int64 | procedural seed (`crjax.scene.procedural`); imported: its walk id |
 | height | (S, H, W) | float32 | occupied height per cell (m), 0 = open floor, border sealed |
 | material | (S, H, W) | int8 | material id (`crjax.scene.materials`) |
 | cell | (S,) | float32 | cell size (m) |
@@ -84,16 +84,17 @@ identical bytes).
 | final_est_pose | (S, N, 3) | float32 | estimated pose after the last step |
 | rgb | (S, N, T, h, w, 3) | uint8 | only with images: the frame seen at `pose` |
 | depth | (S, N, T, h, w) | float16 | only with images: z-depth (m) |
-| scene_name | (S,) | unicode | only with scenes of its own: the name ("procedural-SEED" for a procedural home) |
-| obstacle_dist | (S, 2H+1, 2W+1) | float32 | only with scenes of its own: the collision field (m, `crjax.scene.collision`) |
+| scene_name | (S,) | unicode | only with own scenes: its name ("procedural-SEED" if generated) |
+| obstacle_dist | (S, 2H+1, 2W+1) | float32 | only with own scenes: the collision field (m) |
 
 The scene's distance field and start cells are not stored: `make_scene(height,
 material, cell=..., origin=..., ceiling=..., floor_clearance=..., agent_radius=...,
 max_dist=...)` recomputes them exactly and deterministically
-(`crjax.datasets.dataset.scenes_from_chunk`); an imported scene's collision field comes from
-finer cells than its heightfield, so it is stored (`obstacle_dist`) and replaces the
-recomputed one, and its start cells are recomputed from it. Images (h x w from `config.camera`) are rendered
-by `crjax.render.make_renderer(config.camera)`, jitted and vmapped over the T poses of
+(`crjax.datasets.dataset.scenes_from_chunk`); an imported scene's collision field
+(`crjax.scene.collision`) comes from finer cells than its heightfield, so it is stored
+(`obstacle_dist`) and replaces the recomputed one, and its start cells are recomputed
+from it. Images (h x w from `config.camera`) are rendered by
+`crjax.render.make_renderer(config.camera)`, jitted and vmapped over the T poses of
 one walk; `crjax.datasets.dataset.render_walks(scene, pose, camera)` re-renders them exactly
 from scene + pose, so storing them is optional (they dominate the size: about
 T x h x w x 5 bytes per walk).

@@ -101,7 +101,8 @@ def old_spec(m: Mapping) -> dict:
     """The spec of the dataset a manifest describes, however old (`content_spec`'s keys)."""
     return {"format_version": m.get("format_version"), "simulator": simulator_of(m),
             "config": m.get("config"),
-            "seed": m.get("seed"), "homes": m.get("homes", LEGACY_HOMES), "grid": m.get("grid"), "cell": m.get("cell"),
+            "seed": m.get("seed"), "homes": m.get("homes", LEGACY_HOMES), "grid": m.get("grid"),
+            "cell": m.get("cell"),
             "max_dist": m.get("max_dist"),
             "scene_seeds": {k: v.get("scene_seeds") for k, v in m.get("splits", {}).items()},
             "images": m.get("images"), "depth_dtype": m.get("depth_dtype"),

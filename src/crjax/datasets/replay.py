@@ -76,10 +76,12 @@ class ReplayConfig:
             raise ConfigError(f"replay.cap: must be an integer in [1, 1000] (got {self.cap!r})")
         for f, lo in (("square_near", 0.0), ("square_size", None)):
             v = getattr(self, f)
-            ok = isinstance(v, (int, float, np.floating)) and not isinstance(v, bool) and math.isfinite(v)
+            ok = (isinstance(v, (int, float, np.floating)) and not isinstance(v, bool)
+                  and math.isfinite(v))
             ok = ok and (v >= lo if lo is not None else v > 0)
             if not ok:
-                what = "a finite number >= 0 m" if lo is not None else "a positive finite number of m"
+                what = ("a finite number >= 0 m" if lo is not None
+                        else "a positive finite number of m")
                 raise ConfigError(f"replay.{f}: must be {what} (got {v!r})")
 
     @property
@@ -156,7 +158,8 @@ def egocentric_samples(action: jax.Array, collided: jax.Array, cap: int = 10) ->
     action = jnp.asarray(action)
     label, known = steps_to_collision(action, collided, cap)
     table = jnp.full((4,), EGO_INVALID, jnp.int32)
-    table = table.at[FORWARD].set(EGO_FORWARD).at[TURN_LEFT].set(EGO_LEFT).at[TURN_RIGHT].set(EGO_RIGHT)
+    table = (table.at[FORWARD].set(EGO_FORWARD).at[TURN_LEFT].set(EGO_LEFT)
+             .at[TURN_RIGHT].set(EGO_RIGHT))
     cls = table[jnp.clip(action, 0, 3)]
     cls = jnp.where((action >= 0) & (action <= 3), cls, EGO_INVALID)
     valid = sample_mask(action, known) & (cls != EGO_INVALID)
@@ -321,7 +324,8 @@ def remote_candidates(est_pose: jax.Array, label: jax.Array, valid: jax.Array,
     later = jnp.arange(T) > jnp.asarray(i, jnp.int32)
     mask = later & jnp.asarray(valid, bool) & in_square(fwd, left, config) & in_img
     return RemoteCandidates(pixel=pixel, heading=heading, depth=depth,
-                            label=jnp.asarray(label, jnp.int32), collided=jnp.asarray(collided, bool),
+                            label=jnp.asarray(label, jnp.int32),
+                            collided=jnp.asarray(collided, bool),
                             ground=jnp.stack([fwd, left], -1), mask=mask)
 
 

@@ -174,7 +174,8 @@ class Accumulator:
             if k not in self.totals:
                 raise KeyError(f"unknown sum {k!r}")
             v = np.asarray(v)
-            self.totals[k] += float(v.astype(np.float64)) if k in self._FLOAT else int(v.astype(np.int64))
+            self.totals[k] += (float(v.astype(np.float64)) if k in self._FLOAT
+                               else int(v.astype(np.int64)))
         return self
 
     def add_batch(self, *args, **kw) -> "Accumulator":

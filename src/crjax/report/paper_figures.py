@@ -75,7 +75,8 @@ def figures_stage(out: Path, data: dict, results: dict, progress: bool) -> list[
     fr = run_mod.eval_frames(test.shape, 3, 7, "test")
     cls_ok = (runs / "cls" / "final.json").is_file()
     if cls_ok:
-        cfg = TrainConfig.from_dict(json.loads((runs / "cls" / "config.json").read_text())["config"])
+        cfg = TrainConfig.from_dict(
+            json.loads((runs / "cls" / "config.json").read_text())["config"])
         rc = cfg.replay_config()
         pred = predict_remote(runs / "cls", data["noise"], fr)
         hs = pred["headings"]

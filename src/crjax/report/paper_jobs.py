@@ -5,11 +5,11 @@ nothing evaluated. This is what `crjax paper` runs over several processes (or wi
 
 The jobs are those `paper.run_paper` trains, in its order: the chosen runs
 (`paper_stages.stage_runs`), the other learning rates of those whose learning rate is
-chosen on validation (`paper_budget.stage_choice`), the budget study's other budgets (`paper_budget`), and,
-when the budget study is on, the learning-rate experiment (`paper_budget.stage_lr`) and
-the occupancy experiment (`paper_breakdown.train_occupied`). Each carries the
-learning-curve probe its stage gives it, so a run trained here records the same
-validation numbers as one trained by the suite."""
+chosen on validation (`paper_budget.stage_choice`), the budget study's other budgets
+(`paper_budget`), and, when the budget study is on, the learning-rate experiment
+(`paper_budget.stage_lr`) and the occupancy experiment (`paper_breakdown.train_occupied`).
+Each carries the learning-curve probe its stage gives it, so a run trained here records
+the same validation numbers as one trained by the suite."""
 from __future__ import annotations
 
 import dataclasses

@@ -40,7 +40,8 @@ class Run:
 RUNS = (  # in the order they are trained (the most telling first, for partial runs)
     Run("cls", "remote_classification.json", "noise", "Classification", "yes", "yes"),
     Run("l1", "remote_regression_l1.json", "noise", "Regression-L1", "yes", "yes"),
-    Run("cls_noangle", "remote_classification_noangle.json", "noise", "Classification", "no", "yes"),
+    Run("cls_noangle", "remote_classification_noangle.json", "noise", "Classification", "no",
+        "yes"),
     Run("cls_nonoise", "remote_classification.json", "nonoise", "Classification", "yes", "no"),
     Run("free_space", "remote_free_space.json", "noise", "Free-Space", "no", "yes"),
     Run("supervised", "supervised.json", "nonoise", "Supervised", "-", "no"),

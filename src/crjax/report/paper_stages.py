@@ -73,7 +73,8 @@ def stage_runs(out: Path, scale: str, data: dict, runs, frames: int, grid: int,
             cfg = load_config(r, scale)
             train_and_evaluate(cfg, data[r.data], wd, progress=progress,
                                probe=suite_probe(cfg, data[r.data], frames, grid))
-            timing[f"train {r.name}"] = timing.get(f"train {r.name}", 0.0) + time.perf_counter() - t0
+            timing[f"train {r.name}"] = (timing.get(f"train {r.name}", 0.0)
+                                         + time.perf_counter() - t0)
             save_timing()
         f = wd / "eval" / "test_metrics.json"
         test_data = data["ego"] if r.data == "ego" else data["noise"]

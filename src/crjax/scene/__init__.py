@@ -19,6 +19,7 @@ from .core import (
 from .export import export_glb, to_mesh
 from .mesh import from_heightmap, from_mesh, load_mesh
 
-__all__ = ["from_heightmap", "from_mesh", "load_mesh", "export_glb", "to_mesh", "Scene", "SceneError", "materials", "make_scene", "fit_to_grid", "stack_scenes",
-           "index_scene", "obstacle_mask", "navigable", "distance_function", "distance_at",
+__all__ = ["from_heightmap", "from_mesh", "load_mesh", "export_glb", "to_mesh", "Scene",
+           "SceneError", "materials", "make_scene", "fit_to_grid", "stack_scenes", "index_scene",
+           "obstacle_mask", "navigable", "distance_function", "distance_at",
            "centre_clearance", "clearance_lower_bound", "lattice_edt", "obstacle_vertices"]

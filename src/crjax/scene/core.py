@@ -191,7 +191,8 @@ def make_scene(
     """
     height = np.array(height, dtype=np.float64, copy=True)
     if height.ndim != 2 or min(height.shape) < 3:
-        raise SceneError(f"height must be a 2-D array of at least 3x3 cells, got shape {height.shape}")
+        raise SceneError("height must be a 2-D array of at least 3x3 cells, got shape "
+                         f"{height.shape}")
     if not np.all(np.isfinite(height)):
         raise SceneError("height contains NaN or infinite values")
     if np.any(height < 0):
@@ -206,7 +207,8 @@ def make_scene(
         material = np.where(height > floor_clearance, mat.WALL_PLAIN, mat.FLOOR_WOOD)
     material = np.asarray(material)
     if material.shape != height.shape:
-        raise SceneError(f"material shape {material.shape} differs from height shape {height.shape}")
+        raise SceneError(f"material shape {material.shape} differs from height shape "
+                         f"{height.shape}")
     if not np.issubdtype(material.dtype, np.integer):
         raise SceneError(f"material must hold integer ids, got dtype {material.dtype}")
     if material.size and (material.min() < 0 or material.max() >= mat.NUM_MATERIALS):
@@ -333,7 +335,8 @@ def clearance_lower_bound(scene: Scene, xy: jax.Array) -> jax.Array:
     return jnp.where(inside, lb, -1.0)
 
 
-def distance_at(scene: Scene, xy: jax.Array, radius: float | jax.Array = DEFAULT_AGENT_RADIUS) -> jax.Array:
+def distance_at(scene: Scene, xy: jax.Array,
+                radius: float | jax.Array = DEFAULT_AGENT_RADIUS) -> jax.Array:
     """Distance function (m) at world points `xy` (..., 2): bilinear in the exact lattice
     clearance, minus `radius`, floored at 0 (for evaluating remote floor points)."""
     ab = world_to_lattice(scene, xy)

@@ -20,8 +20,8 @@ thickness, and a floor does not have to outweigh the furniture tops, roofs or ot
 storeys. Candidates closer than `body_height` above a lower one are dropped (a raised
 platform is not a storey), and so is any but the lowest with less than `body_height` of
 the mesh above it (a roof, the top of a ceiling slab). The storeys are what remains,
-lowest first; `level` picks one. Its height is the 1 mm height cluster of its window with the most area, so a
-rug or a threshold beside the floor does not move it.
+lowest first; `level` picks one. Its height is the 1 mm height cluster of its window
+with the most area, so a rug or a threshold beside the floor does not move it.
 
 **Ceiling.** The lowest horizontal level (either facing) above `body_height` over the
 floor holding at least half the floor's area; None if there is none.

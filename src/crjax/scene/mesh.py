@@ -243,8 +243,8 @@ def _materials(material, height, occupied, has_floor, body_height, ceiling, orig
             height, m, origin = pad_to_grid(height, m, origin, cell, grid, ceiling, f"mesh {name}")
         return height, m, origin
     if grid is not None:
-        height, _, origin = pad_to_grid(height, np.zeros(height.shape, np.int32), origin, cell, grid,
-                                 ceiling, f"mesh {name}")
+        height, _, origin = pad_to_grid(height, np.zeros(height.shape, np.int32), origin, cell,
+                                        grid, ceiling, f"mesh {name}")
     m = np.asarray(material)
     if m.shape != height.shape:
         raise SceneError(f"material shape {m.shape} differs from the scene grid "

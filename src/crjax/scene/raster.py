@@ -66,9 +66,9 @@ def rasterise(tris, normals, origin, cell, shape, fc, band_top, ceiling, sub: in
     solid's face falls to the nearer cell boundary instead of the outer one; thinner
     features occupy every cell where a face enters the band, and so does any connected
     piece that would otherwise occupy none. A cell's height is the highest of its
-    occupied subcells'; it has floor if any subcell has. The fourth result is the subcells an obstacle or
-    without floor ((H sub, W sub) bool; None for sub 1), for the collision field
-    (`scene.collision`)."""
+    occupied subcells'; it has floor if any subcell has. The fourth result is the
+    subcells an obstacle or without floor ((H sub, W sub) bool; None for sub 1), for the
+    collision field (`scene.collision`)."""
     from scipy import ndimage
 
     if sub == 1:

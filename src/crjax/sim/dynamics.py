@@ -160,18 +160,23 @@ def _materialize_impl(xs: list[jax.Array]) -> list[jax.Array]:
         return [out[i] for i in range(len(xs))]
     nb = len(base)
     parts = [[x] if x.shape == base else
-             [x.reshape(base + (-1,))[..., j] for j in range(int(np.prod(x.shape[nb:])))] for x in xs]
+             [x.reshape(base + (-1,))[..., j] for j in range(int(np.prod(x.shape[nb:])))]
+             for x in xs]
     flat = [e for p in parts for e in p]
     kinds = [x.dtype for x in flat]
     flat = [x.astype(jnp.uint8) if x.dtype == jnp.bool_ else x for x in flat]
     lows = [jnp.asarray(_lowest(x.dtype)) for x in flat]
     # (XLA's simplifier removes a reduction over [x, x], not one over [x, lowest])
-    ops = tuple(jnp.stack([x, jnp.broadcast_to(lo, x.shape)]) for x, lo in zip(flat, lows, strict=True))
+    ops = tuple(jnp.stack([x, jnp.broadcast_to(lo, x.shape)])
+                for x, lo in zip(flat, lows, strict=True))
     inits = tuple(lows)
-    red = jax.lax.reduce(ops, inits, lambda a, b: tuple(jnp.maximum(u, v) for u, v in zip(a, b, strict=True)), (0,))
-    red = iter([r.astype(jnp.bool_) if k == jnp.bool_ else r for r, k in zip(red, kinds, strict=True)])
+    red = jax.lax.reduce(
+        ops, inits, lambda a, b: tuple(jnp.maximum(u, v) for u, v in zip(a, b, strict=True)), (0,))
+    red = iter([r.astype(jnp.bool_) if k == jnp.bool_ else r
+                for r, k in zip(red, kinds, strict=True)])
     return [next(red) if x.shape == base else
-            jnp.stack([next(red) for _ in p], axis=-1).reshape(x.shape) for x, p in zip(xs, parts, strict=True)]
+            jnp.stack([next(red) for _ in p], axis=-1).reshape(x.shape)
+            for x, p in zip(xs, parts, strict=True)]
 
 
 @jax.custom_batching.custom_vmap
@@ -231,9 +236,11 @@ def wrap_angle(a: jax.Array) -> jax.Array:
 
 # Cody-Waite split of pi/2 and Cephes' single-precision minimax polynomials on
 # [-pi/4, pi/4]; XLA's CPU sin/cos are scalar libm calls, this vectorises (about 1 ulp).
-_PIO2 = (np.float32(1.5703125), np.float32(4.837512969970703125e-4), np.float32(7.54978995489188216e-8))
+_PIO2 = (np.float32(1.5703125), np.float32(4.837512969970703125e-4),
+         np.float32(7.54978995489188216e-8))
 _SIN = (np.float32(-1.9515295891e-4), np.float32(8.3321608736e-3), np.float32(-1.6666654611e-1))
-_COS = (np.float32(2.443315711809948e-5), np.float32(-1.388731625493765e-3), np.float32(4.166664568298827e-2))
+_COS = (np.float32(2.443315711809948e-5), np.float32(-1.388731625493765e-3),
+        np.float32(4.166664568298827e-2))
 
 
 def sincos(a: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -324,15 +331,17 @@ def grid_of(scene: Scene | Grid, radius: jax.Array | float | None = None) -> Gri
         raise ValueError("grid_of(scene): a radius is needed to pack the clearance table")
     na, nb = scene.obstacle_dist.shape[-2:]
     half = scene.cell * 0.5
-    return Grid(table=pack_clearance(scene.obstacle_dist, half, radius).reshape(-1), base=jnp.int32(0),
-                origin=scene.origin, half=half, shape=(int(na), int(nb)))
+    return Grid(table=pack_clearance(scene.obstacle_dist, half, radius).reshape(-1),
+                base=jnp.int32(0), origin=scene.origin, half=half, shape=(int(na), int(nb)))
 
 
 def _take1d(table: jax.Array, idx: jax.Array) -> jax.Array:
     """table[idx] for in-range int32 indices: a plain 1-D gather (no negative-index
     wrapping or clamping; callers clip their indices)."""
-    dn = jax.lax.GatherDimensionNumbers(offset_dims=(), collapsed_slice_dims=(0,), start_index_map=(0,))
-    return jax.lax.gather(table, idx[..., None], dn, (1,), mode=jax.lax.GatherScatterMode.PROMISE_IN_BOUNDS)
+    dn = jax.lax.GatherDimensionNumbers(offset_dims=(), collapsed_slice_dims=(0,),
+                                        start_index_map=(0,))
+    return jax.lax.gather(table, idx[..., None], dn, (1,),
+                          mode=jax.lax.GatherScatterMode.PROMISE_IN_BOUNDS)
 
 
 _CODE_SCALE = np.float32(2.0 / CLEARANCE_LEVELS ** 2)  # ((s - 1) u / half)^2 = (s - 1)^2 * this

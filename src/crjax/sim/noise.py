@@ -117,7 +117,8 @@ def pyrobot_arrays(agent: AgentConfig):
         m = model["linear_motion" if a == 0 else "rotational_motion"]
         mean[a, :2] = m["translation"]["mean"]
         mean[a, 2] = m["rotation"]["mean"][0]
-        var = np.array(list(m["translation"]["variance_diag"]) + list(m["rotation"]["variance_diag"]))
+        var = np.array(list(m["translation"]["variance_diag"])
+                       + list(m["rotation"]["variance_diag"]))
         std[a] = np.sqrt(var)
         lo[a] = mean[a] - 3 * std[a]
         hi[a] = mean[a] + 3 * std[a]
@@ -148,16 +149,20 @@ def make_noise_params(agent: AgentConfig) -> NoiseParams:
     pm, ps, plo, phi = pyrobot_arrays(dataclasses.replace(agent, pyrobot_robot=robot,
                                                            pyrobot_controller=ctrl))
     odo = noise_data()["active_neural_slam"]["odometry"]
-    ow, omu, ocov = zip(*[_mixture(odo[n]) for n in ("forward", "turn_left", "turn_right", "turn_left")], strict=True)
-    ochol = np.stack([[np.linalg.cholesky(c) if np.any(c) else np.zeros((3, 3)) for c in cs] for cs in ocov])
+    ow, omu, ocov = zip(*[_mixture(odo[n]) for n in
+                          ("forward", "turn_left", "turn_right", "turn_left")], strict=True)
+    ochol = np.stack([[np.linalg.cholesky(c) if np.any(c) else np.zeros((3, 3)) for c in cs]
+                      for cs in ocov])
     f = lambda x: jnp.asarray(np.asarray(x), jnp.float32)  # noqa: E731
     return NoiseParams(commanded=f(cmd), act_w=f(w), act_mu=f(mu), act_chol=f(chol),
                        py_mean=f(pm), py_std=f(ps), py_lo=f(plo), py_hi=f(phi),
                        multiplier=f(agent.noise_multiplier), odo_w=f(np.stack(ow)),
-                       odo_mu=f(np.stack(omu)), odo_chol=f(ochol), odo_level=f(agent.odometry_noise))
+                       odo_mu=f(np.stack(omu)), odo_chol=f(ochol),
+                       odo_level=f(agent.odometry_noise))
 
 
-def mixture_moments(w: np.ndarray, mu: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def mixture_moments(w: np.ndarray, mu: np.ndarray,
+                    cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Mean (3,) and covariance (3,3) of a Gaussian mixture."""
     mean = np.einsum("k,ki->i", w, mu)
     second = np.einsum("k,kij->ij", w, cov + np.einsum("ki,kj->kij", mu, mu))
@@ -177,7 +182,8 @@ def _rotl(x: jax.Array, d: int) -> jax.Array:
     return (x << jnp.uint32(d)) | (x >> jnp.uint32(32 - d))
 
 
-def threefry2x32(k0: jax.Array, k1: jax.Array, x0: jax.Array, x1: jax.Array) -> tuple[jax.Array, jax.Array]:
+def threefry2x32(k0: jax.Array, k1: jax.Array, x0: jax.Array,
+                 x1: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Threefry-2x32 with 20 rounds (Salmon et al. 2011), elementwise on uint32 arrays.
 
     Bit-identical to `jax.extend.random.threefry_2x32` (tested), but written with plain
@@ -224,7 +230,8 @@ def words_per_step(model: str, odometry: str) -> int:
 def uniform_from_bits(bits: jax.Array, minval=0.0, maxval=1.0) -> jax.Array:
     """float32 uniforms in [minval, maxval) from the top 23 bits of uint32 words: the same
     transform as `jax.random.uniform`."""
-    f = jax.lax.bitcast_convert_type((bits >> jnp.uint32(9)) | jnp.uint32(0x3F800000), jnp.float32) - 1.0
+    f = jax.lax.bitcast_convert_type((bits >> jnp.uint32(9)) | jnp.uint32(0x3F800000),
+                                     jnp.float32) - 1.0
     if minval == 0.0 and maxval == 1.0:
         return f
     lo, hi = jnp.float32(minval), jnp.float32(maxval)
@@ -245,7 +252,8 @@ def _spare_uniform(w: list[jax.Array]) -> jax.Array:
     """A uniform from the 9 low bits of each of three words (whose top 23 bits make three
     normals): 27 independent bits, of which the top 23 are used, as `uniform_from_bits`."""
     m = jnp.uint32(0x1FF)
-    bits = ((w[0] & m) << jnp.uint32(23)) | ((w[1] & m) << jnp.uint32(14)) | ((w[2] & m) << jnp.uint32(5))
+    bits = (((w[0] & m) << jnp.uint32(23)) | ((w[1] & m) << jnp.uint32(14))
+            | ((w[2] & m) << jnp.uint32(5)))
     return uniform_from_bits(bits)
 
 

@@ -100,7 +100,8 @@ class Trajectory:
     depth: jax.Array | None = None
 
 
-def sample_start(key: jax.Array, scene: Scene, radius: jax.Array, grid: Grid | None = None) -> jax.Array:
+def sample_start(key: jax.Array, scene: Scene, radius: jax.Array,
+                 grid: Grid | None = None) -> jax.Array:
     """A random collision-free pose (3,) in the scene's largest navigable component.
     grid: the scene's `dynamics.grid_of(scene, radius)` when the caller has it (else the
     clearance table is packed here)."""
@@ -159,7 +160,8 @@ def _walks(seeds: jax.Array, pose0: jax.Array, base: jax.Array, origin: jax.Arra
         # records go into a block buffer carried by the loop (scan outputs would be
         # freshly allocated and zero-filled for every block)
         row = (jnp.stack(c[0:6]), action, coll)
-        rec = tuple(jax.lax.dynamic_update_index_in_dim(r, x, j, 0) for r, x in zip(rec, row, strict=True))
+        rec = tuple(jax.lax.dynamic_update_index_in_dim(r, x, j, 0)
+                    for r, x in zip(rec, row, strict=True))
         return new, rec
 
     # Steps run in blocks of OUT_BLOCK; each block's records (time-major, cache-sized) are
@@ -175,10 +177,12 @@ def _walks(seeds: jax.Array, pose0: jax.Array, base: jax.Array, origin: jax.Arra
         return c, bufs, rec
 
     kb = min(OUT_BLOCK, steps)
-    rec = (jnp.zeros((kb, 6, b), jnp.float32), jnp.zeros((kb, b), jnp.int32), jnp.zeros((kb, b), bool))
+    rec = (jnp.zeros((kb, 6, b), jnp.float32), jnp.zeros((kb, b), jnp.int32),
+           jnp.zeros((kb, b), bool))
     bufs = (jnp.zeros((b, steps, 3), jnp.float32), jnp.zeros((b, steps, 3), jnp.float32),
             jnp.zeros((b, steps), jnp.int32), jnp.zeros((b, steps), bool))
-    c = tuple(pose0[:, i] for i in range(3)) * 2 + (jnp.zeros((b,), bool), jnp.zeros((b,), jnp.int32))
+    c = (tuple(pose0[:, i] for i in range(3)) * 2
+         + (jnp.zeros((b,), bool), jnp.zeros((b,), jnp.int32)))
     n_full, rest = divmod(steps, kb)
     if n_full:
         c, bufs, rec = jax.lax.fori_loop(
@@ -288,7 +292,8 @@ def _compiled(config: WalkConfig, policy: Policy, with_start: bool, single: bool
             pose0 = jax.vmap(starts)(scenes, split[:, :, 0], bases)
         seeds = jax.vmap(jax.vmap(walk_seed))(split[:, :, 1])
         b = s_ * n_
-        per_walk = lambda x: jnp.broadcast_to(x[:, None], (s_, n_) + x.shape[1:]).reshape((b,) + x.shape[1:])  # noqa: E731
+        per_walk = lambda x: jnp.broadcast_to(  # noqa: E731
+            x[:, None], (s_, n_) + x.shape[1:]).reshape((b,) + x.shape[1:])
         lanes = [seeds.reshape(b, 2), pose0.reshape(b, 3).astype(jnp.float32), per_walk(bases),
                  per_walk(scenes.origin), per_walk(scenes.cell * 0.5)]
         kernel = functools.partial(_walks, shape=shape, spec=spec, steps=steps, policy=policy)
@@ -298,7 +303,8 @@ def _compiled(config: WalkConfig, policy: Policy, with_start: bool, single: bool
             nd = mesh.devices.size
             pad = (-b) % nd
             if pad:  # walks are independent: pad with copies of walk 0, dropped below
-                lanes = [jnp.concatenate([x, jnp.broadcast_to(x[:1], (pad,) + x.shape[1:])]) for x in lanes]
+                lanes = [jnp.concatenate([x, jnp.broadcast_to(x[:1], (pad,) + x.shape[1:])])
+                         for x in lanes]
             lane, rep = PartitionSpec("walks"), PartitionSpec()
             f = jax.shard_map(lambda *a: kernel(*a[:5], table=a[5], params=a[6]), mesh=mesh,
                               in_specs=(lane,) * 5 + (rep, rep), out_specs=lane, check_vma=False)
@@ -307,7 +313,8 @@ def _compiled(config: WalkConfig, policy: Policy, with_start: bool, single: bool
         traj = Trajectory(pose=pose, est_pose=est, action=action, collided=coll, final_pose=fp,
                           final_est_pose=fe)
         if renderer is not None:
-            out = jax.vmap(lambda sc, p: jax.vmap(jax.vmap(lambda q: renderer(sc, q)))(p))(scenes, traj.pose)
+            out = jax.vmap(lambda sc, p: jax.vmap(jax.vmap(lambda q: renderer(sc, q)))(p))(
+                scenes, traj.pose)
             traj = traj.replace(rgb=out.rgb, depth=out.depth)
         return jax.tree.map(lambda x: x[0], traj) if single else traj
 

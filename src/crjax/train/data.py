@@ -305,7 +305,8 @@ def make_batch_fn(config: TrainConfig, *, train: bool = True, batch: int | None 
     # each device makes the frames of its keys from its own copy of the data: a program
     # without collectives (XLA's partitioning of the plain vmap inserted an all-gather
     # and 8 scalar all-reduces, which cost a round trip each between processes)
-    local = jax.shard_map(frames, mesh=data_mesh(), in_specs=(PartitionSpec("data"), PartitionSpec()),
+    local = jax.shard_map(frames, mesh=data_mesh(),
+                          in_specs=(PartitionSpec("data"), PartitionSpec()),
                           out_specs=PartitionSpec("data"))
     return jax.jit(lambda data, key: local(jax.random.split(key, B), data))
 

@@ -28,9 +28,10 @@ def split_seeds(split: str, n: int, start: int = 0) -> list[int]:
 class HomeStyle:
     """The knobs of the generator that make one kind of home (a named preset of `PRESETS`).
 
-    grid: the grid side (cells) datasets of these homes use by default. fill: smallest footprint side as a fraction of the grid's (the side is uniform in
-    [fill, 1] of it). room_area: m^2 per room, lo..hi (the target room count is the
-    footprint's area over a uniform draw from it), clipped to `rooms` (lo, hi).
+    grid: the grid side (cells) datasets of these homes use by default. fill: smallest
+    footprint side as a fraction of the grid's (the side is uniform in [fill, 1] of it).
+    room_area: m^2 per room, lo..hi (the target room count is the footprint's area over a
+    uniform draw from it), clipped to `rooms` (lo, hi).
     l_shape: probability of an L-shaped footprint. hall: probability of a hallway (homes
     of >= 4 rooms); hall_width, door_width: (lo, hi) m. loops: probability that each
     adjacency beyond the spanning tree also gets a doorway. open_plan: probability that a
