@@ -127,7 +127,8 @@ def table_on_legs(f: float, x0=2.5, y0=3.5) -> list:
 def rug_and_threshold(f: float) -> list:
     """A 1 cm rug in the first room and a 2 cm threshold in the door."""
     return [box((1.0, 3.5, f), (2.2, 5.0, f + 0.01)),
-            box((4.5 - WALL / 2, 3.0 - DOOR[0] / 2, f), (4.5 + WALL / 2, 3.0 + DOOR[0] / 2, f + 0.02))]
+            box((4.5 - WALL / 2, 3.0 - DOOR[0] / 2, f),
+                (4.5 + WALL / 2, 3.0 + DOOR[0] / 2, f + 0.02))]
 
 
 def two_storeys() -> tuple[list, float, float]:

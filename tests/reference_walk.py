@@ -66,7 +66,8 @@ def relative(pose0, pose1, commanded_yaw=None):
     c, s = np.cos(pose0[:, 2]), np.sin(pose0[:, 2])
     dyaw = pose1[:, 2] - pose0[:, 2]
     ref = 0.0 if commanded_yaw is None else np.asarray(commanded_yaw, np.float64)
-    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], wrap(dyaw - ref) + ref], 1)
+    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1],
+                     wrap(dyaw - ref) + ref], 1)
 
 
 # ------------------------------------------------------------------ the noise models
@@ -100,7 +101,8 @@ def ans_mixtures(forward_m=0.25, turn_deg=10.0, around_deg=180.0, data=None) -> 
     w, mu, cov = _components(act["forward"])
     s = np.array([forward_m / fitted["forward_m"]] * 2 + [1.0])
     out.append((w, mu * s, cov * np.outer(s, s)))
-    for name, target in (("turn_left", turn_deg), ("turn_right", -turn_deg), ("turn_left", around_deg)):
+    for name, target in (("turn_left", turn_deg), ("turn_right", -turn_deg),
+                         ("turn_left", around_deg)):
         w, mu, cov = _components(act[name])
         if abs(abs(target) - fitted["turn_deg"]) > 1e-12:
             mu = _move_mean_yaw(w, mu, math.radians(target))
@@ -174,7 +176,8 @@ class Floor:
         for sel in (np.flatnonzero(small), np.flatnonzero(~small)):
             if len(sel):
                 out.append(self._window(sel, i0[sel], k[sel].max(0)))
-        n, x0, y0 = (np.concatenate(v) for v in zip(*out, strict=True)) if out else (np.zeros(0, np.int64),) * 3
+        n, x0, y0 = ((np.concatenate(v) for v in zip(*out, strict=True)) if out
+                     else (np.zeros(0, np.int64),) * 3)
         return n, x0, y0
 
     def _window(self, walks, i0, k):
@@ -271,7 +274,8 @@ def _enter_grown_square(px, py, dx, dy, x0, y0, c, r):
         disc = b * b - a * q
         root = np.sqrt(np.maximum(disc, 0.0))
         ok = moving & (disc > 0)
-        take(np.where(ok, (-b - root) / safe_a, np.inf), np.where(ok, (-b + root) / safe_a, -np.inf))
+        take(np.where(ok, (-b - root) / safe_a, np.inf),
+             np.where(ok, (-b + root) / safe_a, -np.inf))
     # a pure rotation never collides (the body is a cylinder)
     return np.where(moving, best, np.inf)
 

@@ -75,7 +75,8 @@ def test_the_suite_runs_the_chosen_sections_and_compares_them_with_the_cpu(monke
         return {"rows": [{"resolution": "64x64", "crjax_fps": 10.0, "devices": 2}]}
 
     monkeypatch.setattr(walk, "bench_walk", fake_walk)
-    monkeypatch.setattr(render, "bench_render", lambda: [{"resolution": "64x64", "crjax_fps": 200.0}])
+    monkeypatch.setattr(render, "bench_render",
+                        lambda: [{"resolution": "64x64", "crjax_fps": 200.0}])
     monkeypatch.setattr(backends, "run_on_cpu", fake_child)
     out = tmp_path / "bench.json"
     import jax

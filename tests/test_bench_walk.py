@@ -60,7 +60,8 @@ def test_bench_rows_are_the_measured_work_over_the_measured_times(room, monkeypa
         assert r["ratio"] == pytest.approx((20 / t_c) / (12 / t_n), rel=0.1)
 
 
-def test_bench_cli_prints_the_table_and_without_the_reference_crjax_alone(room, monkeypatch, capsys):
+def test_bench_cli_prints_the_table_and_without_the_reference_crjax_alone(room, monkeypatch,
+                                                                           capsys):
     monkeypatch.setattr(bench, "bench_scene", lambda seed=0: (room, "the test room"))
     assert bench.main(["--walks", "1", "8", "--steps", "20", "--repeats", "1"]) == 0
     out = capsys.readouterr().out
@@ -71,11 +72,13 @@ def test_bench_cli_prints_the_table_and_without_the_reference_crjax_alone(room, 
                     "ratio"]
     for line in lines[head + 2:head + 4]:
         v = dict(zip(cols, line.split(), strict=True))
-        ratio = float(v["crjax_steps_per_s"].replace(",", "")) / float(v["numpy_steps_per_s"].replace(",", ""))
+        ratio = (float(v["crjax_steps_per_s"].replace(",", ""))
+                 / float(v["numpy_steps_per_s"].replace(",", "")))
         assert float(v["ratio"]) == pytest.approx(ratio, rel=0.01)  # 3 significant digits printed
     assert "the test room" in out and "not in this installation" not in out
     # an installation without tests/: the crjax figures alone, and a note
-    monkeypatch.setattr(bench, "REFERENCE_FILE", bench.REFERENCE_FILE.parent / "no_such_reference.py")
+    monkeypatch.setattr(bench, "REFERENCE_FILE",
+                        bench.REFERENCE_FILE.parent / "no_such_reference.py")
     assert bench.load_reference() is None
     assert bench.main(["--walks", "1", "8", "--steps", "20", "--repeats", "1"]) == 0
     out = capsys.readouterr().out
@@ -96,7 +99,8 @@ def test_both_forms_are_timed_and_compared_with_the_first(room, monkeypatch, tmp
     got = json.loads(out.read_text())
     rows = got["rows"]
     assert got["cpu"] and [r["form"] for r in rows] == ["cpu", "plain"]
-    assert "vs_first_form" not in rows[0] and rows[1]["numpy_steps_per_s"] == rows[0]["numpy_steps_per_s"]
+    assert "vs_first_form" not in rows[0]
+    assert rows[1]["numpy_steps_per_s"] == rows[0]["numpy_steps_per_s"]
     assert rows[1]["vs_first_form"] == pytest.approx(rows[1]["crjax_steps_per_s"] /
                                                      rows[0]["crjax_steps_per_s"])
     assert isinstance(rows[1]["same_walks"], bool)
@@ -120,7 +124,8 @@ def test_fast_path_building_blocks():
     k = jnp.array([7, 99], jnp.uint32)
     c = jnp.arange(64, dtype=jnp.uint32)
     assert np.array_equal(np.asarray(threefry_2x32(k, c)),
-                          np.concatenate([np.asarray(x) for x in noise.threefry2x32(k[0], k[1], c[:32], c[32:])]))
+                          np.concatenate([np.asarray(x) for x in
+                                          noise.threefry2x32(k[0], k[1], c[:32], c[32:])]))
     # materialize is the identity (NaN, -0, ints, bools, vectors), also under vmap
     x = jnp.array([np.nan, -0.0, 1.5, -np.inf], jnp.float32)
     tree = (x, jnp.array([3, -7, 0, 2 ** 31 - 1], jnp.int32), jnp.array([True, False, True, False]),

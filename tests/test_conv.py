@@ -56,9 +56,10 @@ def test_conv_module_has_flax_conv_parameters_and_auto_rule():
     theirs = nn.Conv(5, (3, 3), padding=((1, 1), (1, 1))).init(jax.random.key(0), x)
     assert jax.tree.map(jnp.shape, ours) == jax.tree.map(jnp.shape, theirs)
     # same parameters -> same outputs as flax's own convolution
-    np.testing.assert_allclose(np.asarray(Conv(5, (3, 3), padding=((1, 1), (1, 1))).apply(theirs, x)),
-                               np.asarray(nn.Conv(5, (3, 3), padding=((1, 1), (1, 1))).apply(theirs, x)),
-                               rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(Conv(5, (3, 3), padding=((1, 1), (1, 1))).apply(theirs, x)),
+        np.asarray(nn.Conv(5, (3, 3), padding=((1, 1), (1, 1))).apply(theirs, x)),
+        rtol=1e-5, atol=1e-5)
     assert use_patches("patches", 64) and not use_patches("xla", 1)
     assert use_patches("auto", 4) == (jax.default_backend() == "cpu") and not use_patches("auto", 8)
     with pytest.raises(ValueError, match="unknown convolution implementation 'cudnn'"):

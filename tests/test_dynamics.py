@@ -32,7 +32,8 @@ def corridor():
 def test_scripted_walk_exact_poses_and_flags():
     s = make_scene(corridor(), cell=0.05)
     cfg = WalkConfig(steps=9, walks_per_scene=1, agent=AgentConfig(noise="none"))
-    acts = [FORWARD, FORWARD, FORWARD, FORWARD, TURN_AROUND, FORWARD, TURN_LEFT, TURN_RIGHT, FORWARD]
+    acts = [FORWARD, FORWARD, FORWARD, FORWARD, TURN_AROUND, FORWARD, TURN_LEFT, TURN_RIGHT,
+            FORWARD]
     start = jnp.array([[[1.0, 1.0, 0.0]]])
     tr = walk.rollout(jax.random.key(0), stack_scenes([s]), cfg, policy=scripted(acts),
                       start_poses=start)
@@ -49,10 +50,12 @@ def test_scripted_walk_exact_poses_and_flags():
     assert pose[6, 0] == pytest.approx(x_stop - 0.25, abs=1e-5)
     # left 10 deg then right 10 deg: yaw back to pi, no translation
     yaw_after_left = pose[7, 2]
-    assert math.remainder(yaw_after_left - math.pi, 2 * math.pi) == pytest.approx(math.radians(10), abs=1e-5)
+    assert math.remainder(yaw_after_left - math.pi, 2 * math.pi) == pytest.approx(
+        math.radians(10), abs=1e-5)
     np.testing.assert_allclose(pose[7, :2], pose[6, :2], atol=1e-6)
     final = np.asarray(tr.final_pose[0, 0])
-    assert final[0] == pytest.approx(x_stop - 0.5, abs=1e-5) and final[1] == pytest.approx(1.0, abs=1e-5)
+    assert final[0] == pytest.approx(x_stop - 0.5, abs=1e-5)
+    assert final[1] == pytest.approx(1.0, abs=1e-5)
     # dead reckoning: commanded motion, the bumped move counted as no translation
     est = np.asarray(tr.final_est_pose[0, 0])
     assert est[0] == pytest.approx(1.75 - 0.5, abs=1e-5)
@@ -71,7 +74,8 @@ def test_stop_point_is_within_1cm_of_first_contact():
     yaw = rng.uniform(-np.pi, np.pi, len(xy))
     poses = jnp.asarray(np.c_[xy, yaw], jnp.float32)
     motion = jnp.array([0.25, 0.0, 0.0])
-    res = jax.jit(jax.vmap(lambda p: dynamics.resolve_motion(s, p, motion, jnp.float32(0.18), spec)))
+    res = jax.jit(jax.vmap(
+        lambda p: dynamics.resolve_motion(s, p, motion, jnp.float32(0.18), spec)))
     new, clipped = (np.asarray(a) for a in res(poses))
     # never overlapping
     assert exact_clearance(h, 0.05, (0, 0), new[:, :2], window=8).min() >= 0.18 - 1e-5
@@ -81,7 +85,8 @@ def test_stop_point_is_within_1cm_of_first_contact():
     assert 50 < len(blocked) < len(xy)
     fr = np.linspace(0, 1, 501)
     pts = xy[blocked, None, :] + 0.25 * fr[None, :, None] * d[blocked, None, :]
-    free = exact_clearance(h, 0.05, (0, 0), pts.reshape(-1, 2), window=8).reshape(len(blocked), -1) >= 0.18
+    free = exact_clearance(h, 0.05, (0, 0), pts.reshape(-1, 2),
+                           window=8).reshape(len(blocked), -1) >= 0.18
     first_contact = np.where(free.all(1), 0.25, 0.25 * fr[np.argmin(free, axis=1)])
     travelled = np.einsum("ij,ij->i", new[blocked, :2] - xy[blocked], d[blocked])
     gap = first_contact - travelled
@@ -90,7 +95,8 @@ def test_stop_point_is_within_1cm_of_first_contact():
     assert np.median(gap) < 0.01 and np.percentile(gap, 98) < 0.02
     # free moves went the whole way
     free_moves = np.flatnonzero(~clipped)
-    np.testing.assert_allclose(new[free_moves, :2], xy[free_moves] + 0.25 * d[free_moves], atol=1e-5)
+    np.testing.assert_allclose(new[free_moves, :2], xy[free_moves] + 0.25 * d[free_moves],
+                               atol=1e-5)
 
 
 def test_packed_clearance_test_is_the_float_bound_rounded_down():
@@ -110,7 +116,8 @@ def test_packed_clearance_test_is_the_float_bound_rounded_down():
         xy = np.concatenate([xy] + [near + rng.normal(0, sd, near.shape).astype(np.float32)
                                     for sd in (0.002, 0.0002)])
         lb = np.asarray(bound(jnp.asarray(xy)))
-        free = np.asarray(jax.jit(lambda p: dynamics.is_free(s, p.T, jnp.float32(r)))(jnp.asarray(xy)))  # noqa: B023 (called at once)
+        free_at = jax.jit(lambda p: dynamics.is_free(s, p.T, jnp.float32(r)))  # noqa: B023 (called at once)
+        free = np.asarray(free_at(jnp.asarray(xy)))
         assert not (free & (lb < r - 1e-6)).any()
         assert free[lb >= r + unit + 1e-6].all()
         assert 0.1 < free.mean() < 0.9 and (np.abs(lb - r) < unit).sum() > 10
@@ -135,7 +142,8 @@ def test_million_noisy_steps_never_overlap():
     poses = np.asarray(tr.pose).reshape(-1, 3)
     assert len(poses) == 10 ** 6
     clear = exact_clearance(h, 0.05, (0, 0), poses[:, :2], window=5)
-    assert clear.min() >= 0.18 - 1e-5, f"cylinder overlapped an obstacle by {0.18 - clear.min():.4f} m"
+    assert clear.min() >= 0.18 - 1e-5, (
+        f"cylinder overlapped an obstacle by {0.18 - clear.min():.4f} m")
     coll = np.asarray(tr.collided)
     assert 0.005 < coll.mean() < 0.3  # the walks do bump into things
 
@@ -153,7 +161,8 @@ def test_step_traces_once():
 
     st = dynamics.WalkState(pose=jnp.array([1.0, 1.0, 0.3]), est_pose=jnp.array([1.0, 1.0, 0.3]),
                             collided=jnp.array(False), t=jnp.int32(0))
-    for i, (sc, a) in enumerate([(s1, FORWARD), (s2, TURN_LEFT), (s1, TURN_RIGHT), (s2, TURN_AROUND)]):
+    for i, (sc, a) in enumerate([(s1, FORWARD), (s2, TURN_LEFT), (s1, TURN_RIGHT),
+                                 (s2, TURN_AROUND)]):
         st, _ = f(jax.random.key(i), sc, st, jnp.int32(a))
     chex.clear_trace_counter()
 

@@ -219,7 +219,8 @@ def test_choose_epsilon_and_threshold():
     assert float(best) == pytest.approx(0.4)
     np.testing.assert_allclose(maes, [0.5, 0.5, 0.0, 0.75, 0.75], atol=1e-6)
     for e, m in zip(cands, np.asarray(maes), strict=True):
-        assert float(df_metrics(df_from_distribution(probs, e), gt, mask)["mae"]) == pytest.approx(m, abs=1e-6)
+        mae = df_metrics(df_from_distribution(probs, e), gt, mask)["mae"]
+        assert float(mae) == pytest.approx(m, abs=1e-6)
     # thresholds: free points have df >= 0.3, occupied ones <= 0.1
     gt_free = rng.random((5, 8, 8)) < 0.6
     df = np.where(gt_free, rng.uniform(0.3, 2, gt_free.shape), rng.uniform(0, 0.1, gt_free.shape))
@@ -227,8 +228,8 @@ def test_choose_epsilon_and_threshold():
     for per_frame in (True, False):
         best, ious = choose_threshold(df, gt_free, None, thr, per_frame=per_frame)
         assert float(best) == pytest.approx(0.2) and float(ious[2]) == pytest.approx(1.0)
-        ref = [float(mean_frame_iou(df > c, gt_free) if per_frame else floorplan_iou(df > c, gt_free)["iou"])
-               for c in thr]
+        ref = [float(mean_frame_iou(df > c, gt_free) if per_frame
+                     else floorplan_iou(df > c, gt_free)["iou"]) for c in thr]
         np.testing.assert_allclose(ious, ref, rtol=1e-6)
 
 
@@ -251,7 +252,8 @@ def test_frame_points_and_projection():
     g = eval_grid(64)
     pose = jnp.asarray([1.3, -0.7, 2.1], jnp.float32)
     world = frame_points(pose, g)
-    f, left, _ = rp.ground_frame(pose, jnp.concatenate([world, jnp.zeros(world.shape[:-1] + (1,))], -1))
+    f, left, _ = rp.ground_frame(
+        pose, jnp.concatenate([world, jnp.zeros(world.shape[:-1] + (1,))], -1))
     np.testing.assert_allclose(np.stack([f, left], -1), g, atol=1e-5)
     # projection does not depend on the pose; image-like layout
     pix, z, ok = map(np.asarray, rp.floor_projection(pose, world, PITCHED))
@@ -326,7 +328,8 @@ def test_frame_targets_distance_free_and_occlusion(cam):
     assert front.sum() > 1000 and (~occ[front]).mean() > 0.99
     # vmap over frames (here the same frame twice) gives the per-frame result
     poses = jnp.stack([pose, pose])
-    tv = jax.vmap(lambda q, d: frame_targets(scene, q, cam, g, d))(poses, jnp.stack([out.depth] * 2))
+    tv = jax.vmap(lambda q, d: frame_targets(scene, q, cam, g, d))(poses,
+                                                                   jnp.stack([out.depth] * 2))
     np.testing.assert_allclose(tv["gt_distance"][1], tg["gt_distance"], atol=1e-5)
     for k in ("occluded", "covered"):
         assert np.mean(np.asarray(tv[k][1]) == np.asarray(tg[k])) > 0.995, k

@@ -1,8 +1,9 @@
 """The simulator's behaviour against its version (`crjax.datasets.dataset.SIMULATOR_VERSION`, the
 datasets' identity): checksums of a small rollout and a small rendered frame for each
 version; and the importer's against its own (`crjax.datasets.own_scenes.IMPORTER_VERSION`):
-a checksum of one imported home. A change that makes walks, scenes or frames come out differently fails here
-until the version is bumped and its checksums are added; a refactor passes untouched.
+a checksum of one imported home. A change that makes walks, scenes or frames come out
+differently fails here until the version is bumped and its checksums are added; a refactor
+passes untouched.
 
 Poses are compared in whole millimetres and milliradians, depth in millimetres and RGB in
 steps of 16, so that a last-bit difference of another CPU's floating point does not

@@ -40,7 +40,8 @@ def test_turn_matrix():
             series += pf * Tn
             Tn = Tn @ T
         np.testing.assert_allclose(M, series, atol=1e-12)
-    np.testing.assert_allclose(gw.turn_matrix((0.6, 0.2, 0.2)), _symmetric_turn_matrix(0.6), atol=1e-14)
+    np.testing.assert_allclose(gw.turn_matrix((0.6, 0.2, 0.2)), _symmetric_turn_matrix(0.6),
+                               atol=1e-14)
     # (0.6, 0.2, 0.2) by hand: g = 0.6 / 1.4
     np.testing.assert_allclose(gw.turn_matrix((0.6, 0.2, 0.2))[0],
                                [0.657142857142857, 0.142857142857143, 0.057142857142857,
@@ -148,7 +149,8 @@ def test_exact_distribution_matches_monte_carlo():
     free = gw.fig2_map()
     K = 40
     for probs, starts, key in [
-        ((0.6, 0.2, 0.2), [(r, c, k) for (r, c), k in zip(gw.FIG2_LOCATIONS, (0, 2, 1, 3), strict=True)], 0),
+        ((0.6, 0.2, 0.2),
+         [(r, c, k) for (r, c), k in zip(gw.FIG2_LOCATIONS, (0, 2, 1, 3), strict=True)], 0),
         ((0.5, 0.35, 0.15), [(10, 17, 1), (5, 17, 0)], 1),
     ]:
         P = gw.exact_hitting_distribution(free, probs, t_max=K - 1)

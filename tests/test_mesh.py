@@ -153,7 +153,8 @@ def test_glb_round_trip_and_fixed_grid(tmp_path):
 def test_random_scenes_round_trip():
     rng = np.random.default_rng(7)
     for _ in range(3):
-        h = np.where(rng.random((30, 36)) < 0.15, rng.choice([0.3, 0.75, 1.2, 2.0, 2.6], (30, 36)), 0.0)
+        h = np.where(rng.random((30, 36)) < 0.15,
+                     rng.choice([0.3, 0.75, 1.2, 2.0, 2.6], (30, 36)), 0.0)
         h[10:20, 10:20] = 0.0
         s = make_scene(h, cell=0.1, origin=tuple(rng.uniform(-3, 3, 2).round(1)))
         r = from_mesh(to_mesh(s), cell=0.1)
@@ -288,8 +289,8 @@ def test_scene_graph_file_is_concatenated(tmp_path):
     path = tmp_path / "graph.glb"
     sc.export(path)
     r = from_mesh(path, cell=CELL)
-    np.testing.assert_allclose(np.asarray(r.height), np.asarray(from_mesh(_room(), cell=CELL).height),
-                               atol=1e-5)
+    np.testing.assert_allclose(np.asarray(r.height),
+                               np.asarray(from_mesh(_room(), cell=CELL).height), atol=1e-5)
     r2 = from_mesh(sc, cell=CELL)
     np.testing.assert_allclose(np.asarray(r2.height), np.asarray(r.height), atol=1e-5)
 
@@ -328,7 +329,8 @@ def test_empty_and_unsupported(tmp_path):
 @pytest.mark.parametrize("which", ["plane", "thin_box", "icosphere", "uv_sphere"])
 def test_no_floor(tmp_path, which):
     if which == "plane":
-        m = trimesh.Trimesh([[0, 0, 0], [3, 0, 0], [3, 0, 2.5], [0, 0, 2.5]], [[0, 1, 2], [0, 2, 3]])
+        m = trimesh.Trimesh([[0, 0, 0], [3, 0, 0], [3, 0, 2.5], [0, 0, 2.5]],
+                            [[0, 1, 2], [0, 2, 3]])
     elif which == "thin_box":
         m = _box((0, 0, 0), (3, 0.01, 2.5))
     elif which == "icosphere":

@@ -48,8 +48,10 @@ def rollout_samples(room, agent, params_agent=None, seed=0):
     starts = np.c_[np.full((WALKS, 2), ROOM * 0.05 / 2), rng.uniform(-np.pi, np.pi, WALKS)]
     tr = walk.rollout(jax.random.key(seed), room, cfg, policy=uniform_actions, params=params,
                       start_poses=starts)
-    pose = np.concatenate([np.asarray(tr.pose), np.asarray(tr.final_pose)[:, None]], 1).astype(np.float64)
-    est = np.concatenate([np.asarray(tr.est_pose), np.asarray(tr.final_est_pose)[:, None]], 1).astype(np.float64)
+    pose = np.concatenate([np.asarray(tr.pose), np.asarray(tr.final_pose)[:, None]],
+                          1).astype(np.float64)
+    est = np.concatenate([np.asarray(tr.est_pose), np.asarray(tr.final_est_pose)[:, None]],
+                         1).astype(np.float64)
     # far from the walls (the border ring of cells): nothing was clipped
     wall = np.minimum(pose[..., :2] - 0.05, ROOM * 0.05 - 0.05 - pose[..., :2]).min()
     assert wall > agent.radius + 1.5, wall
@@ -81,7 +83,8 @@ def check_moments(x, mean, cov, what=""):
     c = x - m
     prod = c[:, :, None] * c[:, None, :]
     se_cov = prod.std(0) / math.sqrt(n)
-    assert np.all(np.abs(prod.mean(0) - cov) <= 4 * se_cov + 1e-15), (what, prod.mean(0), cov, se_cov)
+    assert np.all(np.abs(prod.mean(0) - cov) <= 4 * se_cov + 1e-15), (what, prod.mean(0), cov,
+                                                                      se_cov)
 
 
 # ------------------------------------------------------------------ 'ans' actuation
@@ -105,7 +108,8 @@ def test_ans_actuation_moments_of_the_rollout_words(room, turn_deg):
     yaw = [mixture_moments(*mixtures[a])[0][2] for a in range(4)]
     assert yaw[3] == pytest.approx(math.pi, abs=1e-12)
     if turn_deg == 45.0:
-        assert yaw[1] == pytest.approx(math.radians(45)) and yaw[2] == pytest.approx(-math.radians(45))
+        assert yaw[1] == pytest.approx(math.radians(45))
+        assert yaw[2] == pytest.approx(-math.radians(45))
     else:
         assert math.degrees(yaw[1]) == pytest.approx(11.263, abs=1e-3)
 
@@ -119,11 +123,13 @@ def test_ans_moment_check_has_power(room):
     mixtures = R.ans_mixtures()
     mean, cov = mixture_moments(*mixtures[0])
     for p in (base.replace(noise=base.noise.replace(act_chol=base.noise.act_chol * 1.1)),
-              base.replace(noise=base.noise.replace(act_mu=base.noise.act_mu.at[0, :, 0].add(0.001)))):
+              base.replace(noise=base.noise.replace(
+                  act_mu=base.noise.act_mu.at[0, :, 0].add(0.001)))):
         starts = np.c_[np.full((WALKS, 2), ROOM * 0.05 / 2), np.zeros(WALKS)]
         tr = walk.rollout(jax.random.key(3), room, cfg, policy=uniform_actions, params=p,
                           start_poses=starts)
-        pose = np.concatenate([np.asarray(tr.pose), np.asarray(tr.final_pose)[:, None]], 1).astype(np.float64)
+        pose = np.concatenate([np.asarray(tr.pose), np.asarray(tr.final_pose)[:, None]],
+                              1).astype(np.float64)
         fw = np.asarray(tr.action).reshape(-1) == 0
         x = R.relative(pose[:, :-1].reshape(-1, 3), pose[:, 1:].reshape(-1, 3))[fw]
         with pytest.raises(AssertionError):
@@ -196,7 +202,8 @@ def test_pyrobot_rule_is_the_jsons():
         assert phrase in text, phrase
 
 
-@pytest.mark.parametrize("robot,ctrl,mult", [("LoCoBot", "ILQR", 1.0), ("LoCoBot", "Proportional", 0.5),
+@pytest.mark.parametrize("robot,ctrl,mult", [("LoCoBot", "ILQR", 1.0),
+                                             ("LoCoBot", "Proportional", 0.5),
                                              ("LoCoBot-Lite", "Movebase", 1.0)])
 def test_pyrobot_moments_of_the_rollout_words(room, robot, ctrl, mult):
     """habitat-sim's truncated normals (the pyrobot config's compiled rollout, each
@@ -220,12 +227,13 @@ def test_dynamics_step_generator_moments(model):
     n = 100_000
     for a in (0, 2):
         rand = noise.draw(jax.random.key(a), model, "commanded", (n,))
-        x = np.asarray(jax.vmap(lambda r: noise.sample_actuation(r, jnp.int32(a), p, model))(rand), np.float64)  # noqa: B023 (called at once)
+        act = jax.vmap(lambda r: noise.sample_actuation(r, jnp.int32(a), p, model))  # noqa: B023 (called at once)
+        x = np.asarray(act(rand), np.float64)
         if model == "ans":
             mean, cov = mixture_moments(*R.ans_mixtures()[a])
         else:
-            mean, cov = pyrobot_expected(R.load_noise()["habitat_pyrobot"]["models"]["LoCoBot"]["ILQR"],
-                                         agent, a)
+            locobot = R.load_noise()["habitat_pyrobot"]["models"]["LoCoBot"]
+            mean, cov = pyrobot_expected(locobot["ILQR"], agent, a)
         check_moments(x, mean, cov, f"{model} action {a}")
 
 
@@ -244,12 +252,14 @@ def test_rows_picked_by_gathers_are_the_rows_picked_by_selects():
             return [np.asarray(jax.jit(jax.vmap(lambda r, a: fn(r, a, g)))(rand, action))  # noqa: B023 (called at once)
                     for g in (False, True)]
 
-        for what, fn in (("actuation", lambda r, a, g: noise.sample_actuation(r, a, p, model, gather=g)),  # noqa: B023 (used in this iteration)
-                         ("odometry", lambda r, a, g: noise.sample_odometry_error(r, a, p, gather=g)),  # noqa: B023 (used in this iteration)
-                         ("commanded", lambda r, a, g: noise.commanded(a, p, gather=g))):  # noqa: B023 (used in this iteration)
+        for what, fn in (
+                ("actuation", lambda r, a, g: noise.sample_actuation(r, a, p, model, gather=g)),  # noqa: B023 (used in this iteration)
+                ("odometry", lambda r, a, g: noise.sample_odometry_error(r, a, p, gather=g)),  # noqa: B023 (used in this iteration)
+                ("commanded", lambda r, a, g: noise.commanded(a, p, gather=g))):  # noqa: B023 (used in this iteration)
             select, gather = both(fn)
             assert np.abs(select).max() > 0, (model, what)
-            np.testing.assert_allclose(gather, select, rtol=1e-6, atol=1e-7, err_msg=f"{model} {what}")
+            np.testing.assert_allclose(gather, select, rtol=1e-6, atol=1e-7,
+                                       err_msg=f"{model} {what}")
 
 
 def test_none_is_exact():

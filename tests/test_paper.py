@@ -214,7 +214,8 @@ def _check_goal_verdicts(text: str, pf: dict):
         v = _verdict(float(hi), "<=", goal_want)
         assert v in (None, said), (label, hi, said)
     [(value, lo, hi, n, goal, said)] = ious
-    pairs = [(a, b) for a, b in zip(pf["iou"], pf["all_free_iou"], strict=True) if a is not None and b is not None]
+    pairs = [(a, b) for a, b in zip(pf["iou"], pf["all_free_iou"], strict=True)
+             if a is not None and b is not None]
     assert float(goal) == 0.10 and int(n) == len(pairs)
     assert float(value) == pytest.approx(sum(a - b for a, b in pairs) / len(pairs), abs=5e-4)
     assert float(lo) <= float(value) <= float(hi)

@@ -77,8 +77,8 @@ def test_df_from_distribution_hand_worked():
                       (0.6, [0.5, 0.5]), (0.95, [0.75, 0.75])):
         np.testing.assert_array_equal(np.asarray(dec.df_from_distribution(probs, eps)), want)
     # one epsilon per point
-    np.testing.assert_array_equal(np.asarray(dec.df_from_distribution(probs, np.array([0.21, 0.95]))),
-                                  [0.25, 0.75])
+    np.testing.assert_array_equal(
+        np.asarray(dec.df_from_distribution(probs, np.array([0.21, 0.95]))), [0.25, 0.75])
     # the draft's rule (max over headings of the point probability, no cumulative sum):
     # maxima (0.05, 0.20, 0.50, 0.48) and (0.30, 0.10, 0.90, 0.50)
     np.testing.assert_array_equal(
@@ -281,7 +281,8 @@ def test_topography_on_the_tiny_run(shared_run, data_dir):
             if name == "open":
                 assert dist > 1.25 - 0.05, (name, dist)
             else:
-                assert name in ("wall", "hallway", "corner", "crowded") and dist < 0.75, (name, dist)
+                assert name in ("wall", "hallway", "corner", "crowded") and dist < 0.75, (
+                    name, dist)
             checked.add(name)
     # (the tiny homes' rooms leave no point 1.25 m from everything: no "open" point
     # here; test_scene_types_converts_world_coordinates has one)

@@ -276,7 +276,8 @@ def test_gibson_homes_are_larger_and_more_open():
 
 
 def test_presets_named_and_unknown_rejected():
-    assert home_style("gibson") is PRESETS["gibson"] and home_style(PRESETS["compact"]).name == "compact"
+    assert home_style("gibson") is PRESETS["gibson"]
+    assert home_style(PRESETS["compact"]).name == "compact"
     with pytest.raises(ValueError, match="unknown home preset 'loft'.*gibson, compact"):
         home_style("loft")
     with pytest.raises(ValueError, match="unknown home preset"):

@@ -72,7 +72,8 @@ def test_reference_geometry_against_brute_force(room):
     assert np.array_equal(np.isfinite(contact)[~near], blocked[~near])
     assert 100 < blocked.sum() < len(p0) - 100
     first = fr[np.argmax(cl < RADIUS, 1)][blocked]
-    assert np.all(first >= contact[blocked]) and np.all((first - contact[blocked]) * length[blocked] <= 0.001)
+    assert np.all(first >= contact[blocked])
+    assert np.all((first - contact[blocked]) * length[blocked] <= 0.001)
     at = p0[blocked] + contact[blocked, None] * d[blocked]
     np.testing.assert_allclose(exact_clearance(h, cell, (0, 0), at, window=6), RADIUS, atol=1e-12)
 
@@ -217,13 +218,14 @@ def noisy_comparison(scene, floor, params=None, n=512, steps=100, batches=32, se
     cfg = WalkConfig(steps=steps, walks_per_scene=n)
     tr = walk.rollout(jax.random.key(seed), scene, cfg, params=params)
     sa = R.scene_arrays(scene)
-    ref = R.reference_walks(sa["height"], sa["cell"], sa["origin"], np.asarray(tr.pose[:, 0]), steps,
-                            floor_clearance=sa["floor_clearance"], rng=np.random.default_rng(seed))
+    ref = R.reference_walks(sa["height"], sa["cell"], sa["origin"], np.asarray(tr.pose[:, 0]),
+                            steps, floor_clearance=sa["floor_clearance"],
+                            rng=np.random.default_rng(seed))
     ours, counts = walk_statistics(floor, np.asarray(tr.pose, np.float64),
                                    np.asarray(tr.final_pose, np.float64), np.asarray(tr.action),
                                    np.asarray(tr.collided), batches)
-    theirs, _ = walk_statistics(floor, ref["pose"], ref["final_pose"], ref["action"], ref["collided"],
-                                batches)
+    theirs, _ = walk_statistics(floor, ref["pose"], ref["final_pose"], ref["action"],
+                                ref["collided"], batches)
     z = {}
     for k, a in ours.items():
         # some statistics have a mean alone ("bump rate"): no variance to compare

@@ -40,8 +40,10 @@ def _walls(rng):
 
 def _tables(rng):
     h, m = _base(rng, mat.FLOOR_PARQUET)
-    for (y0, y1, x0, x1, z, k) in [(15, 30, 15, 40, 0.75, mat.TABLE), (50, 80, 10, 30, 0.5, mat.BED),
-                                   (60, 70, 55, 85, 0.45, mat.COUCH), (20, 28, 60, 68, 1.05, mat.COUNTER),
+    for (y0, y1, x0, x1, z, k) in [(15, 30, 15, 40, 0.75, mat.TABLE),
+                                   (50, 80, 10, 30, 0.5, mat.BED),
+                                   (60, 70, 55, 85, 0.45, mat.COUCH),
+                                   (20, 28, 60, 68, 1.05, mat.COUNTER),
                                    (40, 44, 45, 49, 0.9, mat.CHAIR)]:
         h[y0:y1, x0:x1] = z
         m[y0:y1, x0:x1] = k
@@ -50,8 +52,10 @@ def _tables(rng):
 
 def _shelves(rng):
     h, m = _base(rng, mat.FLOOR_STONE)
-    for (y0, y1, x0, x1, z, k) in [(5, 9, 10, 40, 1.8, mat.SHELF), (30, 60, 80, 86, 2.2, mat.SHELF),
-                                   (70, 76, 20, 45, 2.6, mat.WARDROBE), (45, 52, 30, 36, 1.6, mat.APPLIANCE),
+    for (y0, y1, x0, x1, z, k) in [(5, 9, 10, 40, 1.8, mat.SHELF),
+                                   (30, 60, 80, 86, 2.2, mat.SHELF),
+                                   (70, 76, 20, 45, 2.6, mat.WARDROBE),
+                                   (45, 52, 30, 36, 1.6, mat.APPLIANCE),
                                    (20, 23, 55, 75, 1.51, mat.SHELF)]:
         h[y0:y1, x0:x1] = z
         m[y0:y1, x0:x1] = k

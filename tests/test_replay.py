@@ -145,7 +145,8 @@ def test_ground_frame_and_projection_by_hand():
     q = np.array([2.0, 0.5, -1.5])  # the point at (forward 2, left 0.5) relative to the camera
     zz = q @ o
     want = (16 * (q @ r) / zz + 16, 16 * (q @ d) / zz + 16)
-    pix, z, ok = rp.floor_projection(jnp.asarray(cam), jnp.asarray(_world(cam, 2.0, 0.5), jnp.float32), cam_p)
+    pix, z, ok = rp.floor_projection(jnp.asarray(cam),
+                                     jnp.asarray(_world(cam, 2.0, 0.5), jnp.float32), cam_p)
     np.testing.assert_allclose(pix, want, atol=1e-4)
     np.testing.assert_allclose(z, zz, rtol=1e-6)
     assert bool(ok)
@@ -157,7 +158,8 @@ def _remote_walk():
     fl = [(2.0, 0.0), (2.0, 0.0), (0.0, 0.0), (2.0, 0.5), (1.0, 0.0), (-1.0, 0.0),
           (1.6, 1.8), (4.0, -1.0), (3.0, -1.9)]
     dyaw = [0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0, -3.0, 3.5]
-    est = np.array([_world(cam, f, left) + (cam[2] + dy,) for (f, left), dy in zip(fl, dyaw, strict=True)], np.float32)
+    est = np.array([_world(cam, f, left) + (cam[2] + dy,)
+                    for (f, left), dy in zip(fl, dyaw, strict=True)], np.float32)
     label = np.array([5, 4, 3, 2, 1, 9, 0, 7, 6], np.int32)
     valid = np.array([1, 1, 1, 1, 1, 1, 1, 0, 1], bool)
     collided = np.array([0, 0, 0, 0, 0, 0, 1, 0, 0], bool)
@@ -256,7 +258,8 @@ def test_visible_occlusion():
     front = np.stack([rng.uniform(0.6, 1.9, 4000), rng.uniform(0.15, 3.05, 4000)], -1)
     back = np.stack([rng.uniform(2.2, 3.05, 4000), rng.uniform(0.15, 3.05, 4000)], -1)
     for pts, want in ((front, True), (back, False)):
-        pix, z, ok = map(np.asarray, rp.floor_projection(jnp.asarray(pose[0]), jnp.asarray(pts, jnp.float32), cam))
+        pix, z, ok = map(np.asarray, rp.floor_projection(jnp.asarray(pose[0]),
+                                                         jnp.asarray(pts, jnp.float32), cam))
         assert ok.sum() > 500
         vis = np.asarray(rp.visible(out.depth[0], pix, z, camera=cam))[ok]
         assert (vis == want).mean() > (0.99 if want else 1.0 - 1e-9), (want, vis.mean())
@@ -311,7 +314,8 @@ def test_jit_vmap_over_walks():
     act = jnp.stack([jnp.asarray(ACT_A), jnp.asarray(ACT_B)])
     col = jnp.stack([jnp.asarray(COL_A, bool), jnp.asarray(COL_B, bool)])
     est, _, _, _ = _remote_walk()
-    est = jnp.stack([jnp.asarray(np.concatenate([est, est[-3:]])), jnp.asarray(np.concatenate([est[-3:], est]))])
+    est = jnp.stack([jnp.asarray(np.concatenate([est, est[-3:]])),
+                     jnp.asarray(np.concatenate([est[-3:], est]))])
 
     @jax.jit
     def pipeline(key, act, col, est):
@@ -319,7 +323,8 @@ def test_jit_vmap_over_walks():
             ego = rp.egocentric_samples(a, c, 3)
             label, known = rp.steps_to_collision(a, c, 3)
             valid = rp.sample_mask(a, known)
-            cands = jax.vmap(lambda i: rp.remote_candidates(e, label, valid, c, i, CAM0))(jnp.arange(12))
+            cands = jax.vmap(lambda i: rp.remote_candidates(e, label, valid, c, i, CAM0))(
+                jnp.arange(12))
             keys = jax.random.split(key, 12)
             samples = jax.vmap(lambda k, cc: rp.sample_remote(k, cc, 3))(keys, cands)
             return ego, cands, samples

@@ -64,7 +64,8 @@ def _scene(box: bool):
 
 
 def _stats(scene):
-    data = SplitData(stack_scenes([scene]), jnp.asarray(np.array(POSE, np.float32)[None, None, None]))
+    data = SplitData(stack_scenes([scene]),
+                     jnp.asarray(np.array(POSE, np.float32)[None, None, None]))
     d, f, o, _ = stats.split_points(data, np.zeros((1, 3), np.int32), REMOTE_CAMERA,
                                     ReplayConfig(**REMOTE_REPLAY))
     return d, f, o

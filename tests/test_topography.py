@@ -26,7 +26,8 @@ def test_divergence_properties(kind):
     assert np.all(np.diag(D) == 0) and np.all(D >= 0)
     assert D[~np.eye(12, dtype=bool)].min() > 1e-3
     # the matrix agrees with the pairwise function, and is invariant to rotating points
-    ref = np.array([[topo.aligned_divergence(P[i], P[j], kind) for j in range(12)] for i in range(12)])
+    ref = np.array([[topo.aligned_divergence(P[i], P[j], kind) for j in range(12)]
+                    for i in range(12)])
     np.fill_diagonal(ref, 0)
     np.testing.assert_allclose(D, ref, atol=1e-12)
     rot = np.stack([np.roll(P[i], i, axis=0) for i in range(12)])
@@ -34,7 +35,8 @@ def test_divergence_properties(kind):
     # the minimum over shifts is at most the unaligned divergence
     assert np.all(D <= topo.divergence(P[:, None], P[None], kind).mean(-1) + 1e-12)
     # chunking does not change the result
-    np.testing.assert_allclose(topo.pairwise_divergence(P, kind, max_chunk_elems=100), D, atol=1e-14)
+    np.testing.assert_allclose(topo.pairwise_divergence(P, kind, max_chunk_elems=100), D,
+                               atol=1e-14)
 
 
 def test_js_bounds_and_known_values():
@@ -196,7 +198,8 @@ def test_location_types_ambiguous_and_blocked():
     # a blocked point, and a point off the map
     blk = room.copy()
     blk[80, 80] = False
-    assert list(topo.location_types(blk, CELL, [(80.5 * CELL, 80.5 * CELL), (-1.0, 2.0)])) == [NONE, NONE]
+    types = topo.location_types(blk, CELL, [(80.5 * CELL, 80.5 * CELL), (-1.0, 2.0)])
+    assert list(types) == [NONE, NONE]
 
 
 def test_ray_profile_is_exact():

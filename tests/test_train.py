@@ -170,7 +170,8 @@ def test_one_remote_step_per_head(walks, loss):
     make = make_batch_fn(cfg)
     for i in range(32):
         batch = make(walks, step_key(0, i))
-        if loss == "free_space" or (np.asarray(batch["label"])[np.asarray(batch["mask"])] > 0).any():
+        if (loss == "free_space"
+                or (np.asarray(batch["label"])[np.asarray(batch["mask"])] > 0).any()):
             break
     else:
         pytest.fail("no batch with a positive label in 32 tries")
@@ -304,7 +305,8 @@ def test_resume_equals_uninterrupted_and_checkpoints_round_trip(data_dir, tmp_pa
     part = train_and_evaluate(cfg, data_dir, tmp_path / "part", progress=False,
                               stop_after=3, tensorboard=False)
     assert int(part["state"].step) == 3 and "val" not in part
-    steps = sorted(int(p.name) for p in (tmp_path / "part" / CKPT_DIR).iterdir() if p.name.isdigit())
+    steps = sorted(int(p.name) for p in (tmp_path / "part" / CKPT_DIR).iterdir()
+                   if p.name.isdigit())
     assert steps == [3]
     # the log of a killed run's extra steps is dropped on resume
     with open(tmp_path / "part" / METRICS_FILE, "a") as f:
@@ -316,7 +318,8 @@ def test_resume_equals_uninterrupted_and_checkpoints_round_trip(data_dir, tmp_pa
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
         np.testing.assert_array_equal(x, y)
     assert resumed["val"] == full["val"]
-    recs = [json.loads(line) for line in (tmp_path / "part" / METRICS_FILE).read_text().splitlines()]
+    recs = [json.loads(line)
+            for line in (tmp_path / "part" / METRICS_FILE).read_text().splitlines()]
     assert [r["step"] for r in recs if r["kind"] == "train"] == [2, 3, 4, 6]
     # round trip: a finished run restores its last checkpoint bit for bit
     again = train_and_evaluate(cfg, data_dir, tmp_path / "full", progress=False,

@@ -95,7 +95,8 @@ def test_policy_statistics(scenes):
     frac = np.bincount(free, minlength=4)[:3] / free.size
     np.testing.assert_allclose(frac, [0.6, 0.2, 0.2], atol=0.01)
     assert np.all(a[~after] != 3)
-    laser = walk.rollout(jax.random.key(1), scenes, WalkConfig(steps=100, walks_per_scene=4, policy="laser"))
+    laser = walk.rollout(jax.random.key(1), scenes,
+                         WalkConfig(steps=100, walks_per_scene=4, policy="laser"))
     la = np.asarray(laser.action)
     lafter = np.zeros_like(la, bool)
     lafter[..., 1:] = np.asarray(laser.collided)[..., :-1]
@@ -138,7 +139,8 @@ def test_the_plain_form_is_another_program_with_the_same_walks(scenes):
     assert np.asarray(a.collided).any()
 
     def ops(form):
-        text = jax.jit(lambda k: walk.rollout(k, scenes, CFG, scene_ids=ids, form=form)).lower(key).as_text()
+        text = jax.jit(lambda k: walk.rollout(k, scenes, CFG, scene_ids=ids, form=form)).lower(
+            key).as_text()
         return text.count("stablehlo.reduce"), text.count("stablehlo.gather")
 
     (reduce_cpu, gather_cpu), (reduce_plain, gather_plain) = ops("cpu"), ops("plain")
@@ -214,7 +216,8 @@ def test_hitting_times_match_absorbing_markov_chain():
     starts = [(1, 1, 0), (3, 4, 0), (6, 7, 2), (5, 2, 1)]  # (row y, col x, heading)
     poses = jnp.array([[[(x + 0.5) * cell, (y + 0.5) * cell, k * np.pi / 2]] * cfg.walks_per_scene
                        for (y, x, k) in starts], jnp.float32)
-    tr = walk.rollout(jax.random.key(0), stack_scenes([scene] * len(starts)), cfg, start_poses=poses)
+    tr = walk.rollout(jax.random.key(0), stack_scenes([scene] * len(starts)), cfg,
+                      start_poses=poses)
     act = np.asarray(tr.action)
     coll = np.asarray(tr.collided)
     for i, s in enumerate(starts):
@@ -240,7 +243,8 @@ def test_sharded_over_two_host_devices_gives_the_same_walks(scenes, tmp_path):
         sys.path.insert(0, {os.path.dirname(__file__)!r})
         # the parent's compiler flags plus two host devices: bitwise equality is only
         # meaningful under the same compiler settings
-        os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                                   + " --xla_force_host_platform_device_count=2")
         import jax, numpy as np
         from crjax import walk
         from crjax.config import WalkConfig
