@@ -46,7 +46,7 @@ def test_patches_gradients_equal_xla_convolution():
 
     gp = jax.grad(loss, argnums=(0, 1))(x, k, "patches")
     gx = jax.grad(loss, argnums=(0, 1))(x, k, "xla")
-    for a, b in zip(gp, gx):
+    for a, b in zip(gp, gx, strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-4)
 
 
@@ -56,9 +56,10 @@ def test_conv_module_has_flax_conv_parameters_and_auto_rule():
     theirs = nn.Conv(5, (3, 3), padding=((1, 1), (1, 1))).init(jax.random.key(0), x)
     assert jax.tree.map(jnp.shape, ours) == jax.tree.map(jnp.shape, theirs)
     # same parameters -> same outputs as flax's own convolution
-    np.testing.assert_allclose(np.asarray(Conv(5, (3, 3), padding=((1, 1), (1, 1))).apply(theirs, x)),
-                               np.asarray(nn.Conv(5, (3, 3), padding=((1, 1), (1, 1))).apply(theirs, x)),
-                               rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(Conv(5, (3, 3), padding=((1, 1), (1, 1))).apply(theirs, x)),
+        np.asarray(nn.Conv(5, (3, 3), padding=((1, 1), (1, 1))).apply(theirs, x)),
+        rtol=1e-5, atol=1e-5)
     assert use_patches("patches", 64) and not use_patches("xla", 1)
     assert use_patches("auto", 4) == (jax.default_backend() == "cpu") and not use_patches("auto", 8)
     with pytest.raises(ValueError, match="unknown convolution implementation 'cudnn'"):
@@ -78,8 +79,8 @@ def test_max_pool_matches_loops_and_flax():
         ref = nn.max_pool(jnp.asarray(x), (3, 3), strides=(2, 2), padding=((1, 1), (1, 1)))
         np.testing.assert_array_equal(got, np.asarray(ref))
         # without ties the gradient goes to each window's maximum, as select-and-scatter's
-        g = jax.grad(lambda v: jnp.sum(max_pool_3x3_s2(v) * jnp.arange(oh * ow).reshape(
-            1, oh, ow, 1)))(jnp.asarray(x))
+        g = jax.grad(lambda v: jnp.sum(max_pool_3x3_s2(v) * jnp.arange(oh * ow).reshape(  # noqa: B023 (differentiated at once)
+            1, oh, ow, 1)))(jnp.asarray(x))  # noqa: B023 (differentiated at once)
         gr = jax.grad(lambda v: jnp.sum(nn.max_pool(v, (3, 3), strides=(2, 2), padding=(
-            (1, 1), (1, 1))) * jnp.arange(oh * ow).reshape(1, oh, ow, 1)))(jnp.asarray(x))
+            (1, 1), (1, 1))) * jnp.arange(oh * ow).reshape(1, oh, ow, 1)))(jnp.asarray(x))  # noqa: B023 (differentiated at once)
         np.testing.assert_allclose(np.asarray(g), np.asarray(gr))

@@ -9,7 +9,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import eval_data, shared_ego_run, shared_remote_run, tiny
 
 from crjax import cli
 from crjax.datasets import grid as G
@@ -21,6 +20,7 @@ from crjax.evaluate.runs import CALIBRATION_FILE, EVAL_DIR, EvalError, load_run
 from crjax.evaluate.tables import format_table
 from crjax.scene.core import DEFAULT_AGENT_RADIUS, distance_at, index_scene
 from crjax.train.data import load_walk_data
+from helpers import eval_data, shared_ego_run, shared_remote_run, tiny
 
 EVAL = dict(frames=8, grid=16, headings=8, progress=False)  # one batch of 8 frames
 
@@ -280,7 +280,7 @@ def test_a_run_is_restored_once_and_again_when_its_checkpoint_changes(remote_run
     data = max((p for p in ck.rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
     data.write_bytes(data.read_bytes())  # the same bytes, written again
     again = leaves(remote_run)
-    assert len(calls) == 2 and not any(x is y for x, y in zip(again, first))
+    assert len(calls) == 2 and not any(x is y for x, y in zip(again, first, strict=True))
     for x, y in zip(again, first, strict=True):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     for x in again:

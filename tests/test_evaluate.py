@@ -7,13 +7,31 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from crjax.datasets import replay as rp
-from crjax.evaluate import (Accumulator, batch_sums, chance_baseline, choose_epsilon,
-                            choose_threshold, coverage, df_from_distribution, df_from_floorplan,
-                            df_from_regression, df_metrics, eval_grid, first_step,
-                            floorplan_from_df, floorplan_iou, frame_iou, frame_points,
-                            frame_targets, grid_cell, headings, mean_frame_iou, project_grid)
 from crjax.config import CameraConfig
+from crjax.datasets import replay as rp
+from crjax.evaluate import (
+    Accumulator,
+    batch_sums,
+    chance_baseline,
+    choose_epsilon,
+    choose_threshold,
+    coverage,
+    df_from_distribution,
+    df_from_floorplan,
+    df_from_regression,
+    df_metrics,
+    eval_grid,
+    first_step,
+    floorplan_from_df,
+    floorplan_iou,
+    frame_iou,
+    frame_points,
+    frame_targets,
+    grid_cell,
+    headings,
+    mean_frame_iou,
+    project_grid,
+)
 from crjax.render import render
 from crjax.scene import make_scene
 
@@ -44,7 +62,8 @@ def test_point_masses_min_over_headings():
 
 
 def test_eps_sweep_cumulative_and_pointwise():
-    h0 = np.zeros(K, np.float32); h0[2], h0[5] = 0.3, 0.7
+    h0 = np.zeros(K, np.float32)
+    h0[2], h0[5] = 0.3, 0.7
     h1 = _onehot(4)
     probs = np.stack([h0, h1])                                   # (A, K): max cum 0,0,.3,.3,1
     for eps, t in ((0.1, 2), (0.3, 2), (0.31, 4), (0.99, 4), (1.0, 4)):
@@ -63,7 +82,8 @@ def test_uniform_and_saturating():
     for eps in (0.01, 0.5, 1.0, 1.5):                           # 1.5: never reached -> K-1
         np.testing.assert_allclose(df_from_distribution(sat, eps), 2.5)
     # rounding: a cumulative sum that ends just below 1 still decodes to K-1 at eps = 1
-    p = np.full((3, K), 0.1 / (K - 1), np.float32); p[:, -1] = 0.9 - 1e-6
+    p = np.full((3, K), 0.1 / (K - 1), np.float32)
+    p[:, -1] = 0.9 - 1e-6
     np.testing.assert_allclose(df_from_distribution(p, 1.0), 2.5)
 
 
@@ -198,8 +218,9 @@ def test_choose_epsilon_and_threshold():
     best, maes = choose_epsilon(probs, gt, mask, cands)
     assert float(best) == pytest.approx(0.4)
     np.testing.assert_allclose(maes, [0.5, 0.5, 0.0, 0.75, 0.75], atol=1e-6)
-    for e, m in zip(cands, np.asarray(maes)):
-        assert float(df_metrics(df_from_distribution(probs, e), gt, mask)["mae"]) == pytest.approx(m, abs=1e-6)
+    for e, m in zip(cands, np.asarray(maes), strict=True):
+        mae = df_metrics(df_from_distribution(probs, e), gt, mask)["mae"]
+        assert float(mae) == pytest.approx(m, abs=1e-6)
     # thresholds: free points have df >= 0.3, occupied ones <= 0.1
     gt_free = rng.random((5, 8, 8)) < 0.6
     df = np.where(gt_free, rng.uniform(0.3, 2, gt_free.shape), rng.uniform(0, 0.1, gt_free.shape))
@@ -207,8 +228,8 @@ def test_choose_epsilon_and_threshold():
     for per_frame in (True, False):
         best, ious = choose_threshold(df, gt_free, None, thr, per_frame=per_frame)
         assert float(best) == pytest.approx(0.2) and float(ious[2]) == pytest.approx(1.0)
-        ref = [float(mean_frame_iou(df > c, gt_free) if per_frame else floorplan_iou(df > c, gt_free)["iou"])
-               for c in thr]
+        ref = [float(mean_frame_iou(df > c, gt_free) if per_frame
+                     else floorplan_iou(df > c, gt_free)["iou"]) for c in thr]
         np.testing.assert_allclose(ious, ref, rtol=1e-6)
 
 
@@ -231,8 +252,9 @@ def test_frame_points_and_projection():
     g = eval_grid(64)
     pose = jnp.asarray([1.3, -0.7, 2.1], jnp.float32)
     world = frame_points(pose, g)
-    f, l, _ = rp.ground_frame(pose, jnp.concatenate([world, jnp.zeros(world.shape[:-1] + (1,))], -1))
-    np.testing.assert_allclose(np.stack([f, l], -1), g, atol=1e-5)
+    f, left, _ = rp.ground_frame(
+        pose, jnp.concatenate([world, jnp.zeros(world.shape[:-1] + (1,))], -1))
+    np.testing.assert_allclose(np.stack([f, left], -1), g, atol=1e-5)
     # projection does not depend on the pose; image-like layout
     pix, z, ok = map(np.asarray, rp.floor_projection(pose, world, PITCHED))
     pix0, z0, ok0 = map(np.asarray, project_grid(g, PITCHED))
@@ -306,7 +328,8 @@ def test_frame_targets_distance_free_and_occlusion(cam):
     assert front.sum() > 1000 and (~occ[front]).mean() > 0.99
     # vmap over frames (here the same frame twice) gives the per-frame result
     poses = jnp.stack([pose, pose])
-    tv = jax.vmap(lambda q, d: frame_targets(scene, q, cam, g, d))(poses, jnp.stack([out.depth] * 2))
+    tv = jax.vmap(lambda q, d: frame_targets(scene, q, cam, g, d))(poses,
+                                                                   jnp.stack([out.depth] * 2))
     np.testing.assert_allclose(tv["gt_distance"][1], tg["gt_distance"], atol=1e-5)
     for k in ("occluded", "covered"):
         assert np.mean(np.asarray(tv[k][1]) == np.asarray(tg[k])) > 0.995, k

@@ -10,8 +10,15 @@ import pytest
 from scipy import ndimage
 
 from crjax.config import ConfigError
-from crjax.models import (EgocentricModel, ModelConfig, RemoteModel, SupervisedModel,
-                          init_params, losses, make_model)
+from crjax.models import (
+    EgocentricModel,
+    ModelConfig,
+    RemoteModel,
+    SupervisedModel,
+    init_params,
+    losses,
+    make_model,
+)
 from crjax.models.initialize import variables_like
 from crjax.models.pifu import decode_at_headings, encode_depth, encode_heading
 from crjax.models.resnet import ResNet, normalize_images, num_groups
@@ -307,7 +314,7 @@ def test_batchnorm_variant_updates_running_statistics():
     assert set(shapes) == {"params", "batch_stats"}
     old = jax.tree.leaves(variables["batch_stats"])
     new = jax.tree.leaves(upd["batch_stats"])
-    assert any(float(jnp.abs(a - b).max()) > 0 for a, b in zip(old, new))
+    assert any(float(jnp.abs(a - b).max()) > 0 for a, b in zip(old, new, strict=True))
 
 
 # ---------------------------------------------------------------- other models

@@ -7,18 +7,18 @@ import shutil
 
 import numpy as np
 import pytest
-from helpers import eval_data, once, shared_ego_run, shared_remote_run, shared_root
 
-from crjax.evaluate import topography as topo
-from crjax.evaluate import decode as dec
 from crjax.datasets import grid as G
 from crjax.evaluate import calibrate, runs
+from crjax.evaluate import decode as dec
+from crjax.evaluate import topography as topo
 from crjax.evaluate.frames import eval_frames, load_split_data
 from crjax.evaluate.predict import predict_egocentric, predict_remote
 from crjax.evaluate.run import evaluate_run
 from crjax.evaluate.runs import CALIBRATION_FILE, EVAL_DIR, EvalError
 from crjax.evaluate.topo_eval import scene_types, topography
 from crjax.scene.core import distance_at, index_scene, make_scene, navigable
+from helpers import eval_data, once, shared_ego_run, shared_remote_run, shared_root
 
 EVAL = dict(frames=8, grid=16, headings=8, progress=False)
 CHANCE_FRAMES = 8  # the chance baseline's train frames (256 by default): speed only
@@ -77,8 +77,8 @@ def test_df_from_distribution_hand_worked():
                       (0.6, [0.5, 0.5]), (0.95, [0.75, 0.75])):
         np.testing.assert_array_equal(np.asarray(dec.df_from_distribution(probs, eps)), want)
     # one epsilon per point
-    np.testing.assert_array_equal(np.asarray(dec.df_from_distribution(probs, np.array([0.21, 0.95]))),
-                                  [0.25, 0.75])
+    np.testing.assert_array_equal(
+        np.asarray(dec.df_from_distribution(probs, np.array([0.21, 0.95]))), [0.25, 0.75])
     # the draft's rule (max over headings of the point probability, no cumulative sum):
     # maxima (0.05, 0.20, 0.50, 0.48) and (0.30, 0.10, 0.90, 0.50)
     np.testing.assert_array_equal(
@@ -276,12 +276,13 @@ def test_topography_on_the_tiny_run(shared_run, data_dir):
         np.testing.assert_array_equal(types, topo.location_types(nav, cell, xy - origin))
         ij = np.floor((xy - origin) / cell).astype(int)
         assert nav[ij[:, 1], ij[:, 0]].all()
-        for t, dist in zip(types, d):
+        for t, dist in zip(types, d, strict=True):
             name = topo.TYPE_NAMES[t]
             if name == "open":
                 assert dist > 1.25 - 0.05, (name, dist)
             else:
-                assert name in ("wall", "hallway", "corner", "crowded") and dist < 0.75, (name, dist)
+                assert name in ("wall", "hallway", "corner", "crowded") and dist < 0.75, (
+                    name, dist)
             checked.add(name)
     # (the tiny homes' rooms leave no point 1.25 m from everything: no "open" point
     # here; test_scene_types_converts_world_coordinates has one)

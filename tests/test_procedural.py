@@ -3,10 +3,19 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from crjax.scene import make_scene, materials as mat, navigable
-from crjax.scene.procedural import (PRESETS, SPLITS, generate_home, home_style, min_grid_cells,
-                                    navigable_cells, procedural_scene, procedural_scenes,
-                                    split_seeds)
+from crjax.scene import make_scene, navigable
+from crjax.scene import materials as mat
+from crjax.scene.procedural import (
+    PRESETS,
+    SPLITS,
+    generate_home,
+    home_style,
+    min_grid_cells,
+    navigable_cells,
+    procedural_scene,
+    procedural_scenes,
+    split_seeds,
+)
 
 CELL = 0.05
 CEIL = 2.6
@@ -127,7 +136,7 @@ def _rooms_union_connected(layout):
 
 def test_doorways_wide_free_and_through_walls(homes256, homes128, style):
     t_seen = set()
-    for h, m, lay in list(homes256.values()) + list(homes128.values()):
+    for h, _m, lay in list(homes256.values()) + list(homes128.values()):
         t = lay.wall_cells
         t_seen.add(t * CELL)
         assert _rooms_union_connected(lay)
@@ -202,7 +211,7 @@ def test_rooms_varied_and_materials(homes256, style):
         assert max(r.y1 - r.y0, r.x1 - r.x0) >= 2 * min(r.y1 - r.y0, r.x1 - r.x0)
     # some homes are not rectangles (L shapes): the footprint's bounding box holds void
     l_shapes = 0
-    for h, m, lay in homes256.values():
+    for _h, m, _lay in homes256.values():
         ys, xs = np.nonzero(m != mat.VOID)
         box = m[ys.min():ys.max() + 1, xs.min():xs.max() + 1]
         l_shapes += bool(np.any(box == mat.VOID))
@@ -237,7 +246,7 @@ def test_furniture_heights_and_kinds(homes256, style):
     assert len(set(counts)) >= 10  # furniture counts vary with the seed
     # free-standing pieces exist: furniture not touching any wall of its room
     free = 0
-    for h, m, lay in homes256.values():
+    for _h, _m, lay in homes256.values():
         for f in lay.furniture:
             r = lay.rooms[f.room]
             free += (f.y0 > r.y0 and f.x0 > r.x0 and f.y1 < r.y1 and f.x1 < r.x1)
@@ -267,7 +276,8 @@ def test_gibson_homes_are_larger_and_more_open():
 
 
 def test_presets_named_and_unknown_rejected():
-    assert home_style("gibson") is PRESETS["gibson"] and home_style(PRESETS["compact"]).name == "compact"
+    assert home_style("gibson") is PRESETS["gibson"]
+    assert home_style(PRESETS["compact"]).name == "compact"
     with pytest.raises(ValueError, match="unknown home preset 'loft'.*gibson, compact"):
         home_style("loft")
     with pytest.raises(ValueError, match="unknown home preset"):

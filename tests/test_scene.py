@@ -1,13 +1,22 @@
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy import ndimage
 
-from crjax.scene import (SceneError, centre_clearance, clearance_lower_bound, distance_function,
-                         fit_to_grid, lattice_edt, make_scene, navigable, obstacle_vertices,
-                         stack_scenes)
+from crjax.scene import (
+    SceneError,
+    centre_clearance,
+    clearance_lower_bound,
+    distance_function,
+    fit_to_grid,
+    lattice_edt,
+    make_scene,
+    navigable,
+    obstacle_vertices,
+    stack_scenes,
+)
 from helpers import exact_clearance, room_scene_arrays
-import jax
-import jax.numpy as jnp
 
 
 def test_lattice_edt_matches_scipy():
@@ -18,7 +27,8 @@ def test_lattice_edt_matches_scipy():
         ref = ndimage.distance_transform_edt(~mask, sampling=0.025)
         np.testing.assert_allclose(ours, ref, atol=1e-5)
     # clipping at max_dist
-    mask = np.zeros((50, 50), bool); mask[0, 0] = True
+    mask = np.zeros((50, 50), bool)
+    mask[0, 0] = True
     ours = np.asarray(lattice_edt(mask, 0.1, 2.0))
     ref = np.minimum(ndimage.distance_transform_edt(~mask, sampling=0.1), 2.0)
     np.testing.assert_allclose(ours, ref, atol=1e-5)

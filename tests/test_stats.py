@@ -7,9 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from crjax.report import stats
-from crjax.evaluate.frames import SplitData
 from crjax.datasets.replay import ReplayConfig
+from crjax.evaluate.frames import SplitData
+from crjax.report import stats
 from crjax.scene.core import make_scene, stack_scenes
 from crjax.train.config import REMOTE_CAMERA, REMOTE_REPLAY
 
@@ -64,7 +64,8 @@ def _scene(box: bool):
 
 
 def _stats(scene):
-    data = SplitData(stack_scenes([scene]), jnp.asarray(np.array(POSE, np.float32)[None, None, None]))
+    data = SplitData(stack_scenes([scene]),
+                     jnp.asarray(np.array(POSE, np.float32)[None, None, None]))
     d, f, o, _ = stats.split_points(data, np.zeros((1, 3), np.int32), REMOTE_CAMERA,
                                     ReplayConfig(**REMOTE_REPLAY))
     return d, f, o

@@ -5,14 +5,14 @@ import re
 import jax
 import numpy as np
 import pytest
-from helpers import eval_data
 
-from crjax.datasets import dataset
 from crjax.config import ConfigError
+from crjax.datasets import dataset
 from crjax.train import TrainConfig, TrainError, train_and_evaluate
 from crjax.train.data import load_walk_data, make_batch_fn, step_key
 from crjax.train.loop import CKPT_DIR, METRICS_FILE, StepMetrics
 from crjax.train.step import init_state, make_train_step, schedule, train_program
+from helpers import eval_data
 
 TINY_MODEL = {"base_width": 4, "stage_sizes": [1, 1, 1, 1], "fpn_dim": 8, "mlp": [16, 16]}
 TINY_EGO = {"kind": "egocentric", "base_width": 4, "stage_sizes": [1, 1]}
@@ -81,7 +81,7 @@ def test_batches_are_deterministic_and_rendered_exactly(walks, data_dir):
     assert not np.array_equal(np.asarray(a["frame"]), np.asarray(c["frame"]))
     # frames are exactly what the dataset's renderer gives for the stored pose
     arrays = dataset.load_split(data_dir, "train")
-    for f, img in zip(np.asarray(a["frame"]), np.asarray(a["image"])):
+    for f, img in zip(np.asarray(a["frame"]), np.asarray(a["image"]), strict=True):
         s, n, i = f
         scene = dataset.scene_from_arrays(arrays, int(s))
         rgb, _ = dataset.render_walks(scene, arrays["pose"][s, n, i:i + 1], cfg.camera)
@@ -170,7 +170,8 @@ def test_one_remote_step_per_head(walks, loss):
     make = make_batch_fn(cfg)
     for i in range(32):
         batch = make(walks, step_key(0, i))
-        if loss == "free_space" or (np.asarray(batch["label"])[np.asarray(batch["mask"])] > 0).any():
+        if (loss == "free_space"
+                or (np.asarray(batch["label"])[np.asarray(batch["mask"])] > 0).any()):
             break
     else:
         pytest.fail("no batch with a positive label in 32 tries")
@@ -304,7 +305,8 @@ def test_resume_equals_uninterrupted_and_checkpoints_round_trip(data_dir, tmp_pa
     part = train_and_evaluate(cfg, data_dir, tmp_path / "part", progress=False,
                               stop_after=3, tensorboard=False)
     assert int(part["state"].step) == 3 and "val" not in part
-    steps = sorted(int(p.name) for p in (tmp_path / "part" / CKPT_DIR).iterdir() if p.name.isdigit())
+    steps = sorted(int(p.name) for p in (tmp_path / "part" / CKPT_DIR).iterdir()
+                   if p.name.isdigit())
     assert steps == [3]
     # the log of a killed run's extra steps is dropped on resume
     with open(tmp_path / "part" / METRICS_FILE, "a") as f:
@@ -313,15 +315,16 @@ def test_resume_equals_uninterrupted_and_checkpoints_round_trip(data_dir, tmp_pa
                                  tensorboard=False)
     assert int(resumed["state"].step) == cfg.steps
     a, b = _params(full["state"]), _params(resumed["state"])
-    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
         np.testing.assert_array_equal(x, y)
     assert resumed["val"] == full["val"]
-    recs = [json.loads(l) for l in (tmp_path / "part" / METRICS_FILE).read_text().splitlines()]
+    recs = [json.loads(line)
+            for line in (tmp_path / "part" / METRICS_FILE).read_text().splitlines()]
     assert [r["step"] for r in recs if r["kind"] == "train"] == [2, 3, 4, 6]
     # round trip: a finished run restores its last checkpoint bit for bit
     again = train_and_evaluate(cfg, data_dir, tmp_path / "full", progress=False,
                                tensorboard=False)
-    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(_params(again["state"]))):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(_params(again["state"])), strict=True):
         np.testing.assert_array_equal(x, y)
     assert (tmp_path / "full" / "final.json").is_file()
     assert list((tmp_path / "full").glob("events.out.tfevents.*")) == []

@@ -3,16 +3,17 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from crjax.sim import walk
 from crjax.config import AgentConfig, ConfigError, WalkConfig
 from crjax.scene import SceneError, make_scene, stack_scenes
+from crjax.sim import walk
 from helpers import exact_clearance, room_scene_arrays
 
 
 @pytest.fixture(scope="module")
 def scenes():
     h = room_scene_arrays()
-    h2 = h.copy(); h2[30:34, 20:60] = 2.6
+    h2 = h.copy()
+    h2[30:34, 20:60] = 2.6
     return stack_scenes([make_scene(h), make_scene(h2)])
 
 
@@ -22,13 +23,13 @@ CFG = WalkConfig(steps=64, walks_per_scene=8)
 def test_determinism_and_batch_invariance(scenes):
     a = walk.rollout(jax.random.key(3), scenes, CFG, scene_ids=jnp.array([11, 12]))
     b = walk.rollout(jax.random.key(3), scenes, CFG, scene_ids=jnp.array([11, 12]))
-    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
         assert np.asarray(x).tobytes() == np.asarray(y).tobytes()
     # walk 5 of scene 12 alone, in a batch of one scene and one walk
     one = walk.rollout(jax.random.key(3), jax.tree.map(lambda x: x[1:2], scenes),
                        WalkConfig(steps=64, walks_per_scene=1), scene_ids=jnp.array([12]),
                        walk_ids=jnp.array([5]))
-    for x, y in zip(jax.tree.leaves(one), jax.tree.leaves(a)):
+    for x, y in zip(jax.tree.leaves(one), jax.tree.leaves(a), strict=True):
         assert np.array_equal(np.asarray(x)[0, 0], np.asarray(y)[1, 5])
     # and in a big batch of 512 walks
     big = walk.rollout(jax.random.key(3), scenes, WalkConfig(steps=64, walks_per_scene=512),
@@ -87,14 +88,18 @@ def test_policy_statistics(scenes):
     tr = walk.rollout(jax.random.key(1), scenes, WalkConfig(steps=400, walks_per_scene=64))
     a = np.asarray(tr.action)
     c = np.asarray(tr.collided)
-    after = np.zeros_like(c); after[..., 1:] = c[..., :-1]
+    after = np.zeros_like(c)
+    after[..., 1:] = c[..., :-1]
     assert np.all(a[after] == 3), "turn around right after a collision"
     free = a[~after]
     frac = np.bincount(free, minlength=4)[:3] / free.size
     np.testing.assert_allclose(frac, [0.6, 0.2, 0.2], atol=0.01)
     assert np.all(a[~after] != 3)
-    laser = walk.rollout(jax.random.key(1), scenes, WalkConfig(steps=100, walks_per_scene=4, policy="laser"))
-    la = np.asarray(laser.action); lafter = np.zeros_like(la, bool); lafter[..., 1:] = np.asarray(laser.collided)[..., :-1]
+    laser = walk.rollout(jax.random.key(1), scenes,
+                         WalkConfig(steps=100, walks_per_scene=4, policy="laser"))
+    la = np.asarray(laser.action)
+    lafter = np.zeros_like(la, bool)
+    lafter[..., 1:] = np.asarray(laser.collided)[..., :-1]
     assert np.all(la[~lafter] == 0)
 
 
@@ -134,7 +139,8 @@ def test_the_plain_form_is_another_program_with_the_same_walks(scenes):
     assert np.asarray(a.collided).any()
 
     def ops(form):
-        text = jax.jit(lambda k: walk.rollout(k, scenes, CFG, scene_ids=ids, form=form)).lower(key).as_text()
+        text = jax.jit(lambda k: walk.rollout(k, scenes, CFG, scene_ids=ids, form=form)).lower(
+            key).as_text()
         return text.count("stablehlo.reduce"), text.count("stablehlo.gather")
 
     (reduce_cpu, gather_cpu), (reduce_plain, gather_plain) = ops("cpu"), ops("plain")
@@ -210,7 +216,8 @@ def test_hitting_times_match_absorbing_markov_chain():
     starts = [(1, 1, 0), (3, 4, 0), (6, 7, 2), (5, 2, 1)]  # (row y, col x, heading)
     poses = jnp.array([[[(x + 0.5) * cell, (y + 0.5) * cell, k * np.pi / 2]] * cfg.walks_per_scene
                        for (y, x, k) in starts], jnp.float32)
-    tr = walk.rollout(jax.random.key(0), stack_scenes([scene] * len(starts)), cfg, start_poses=poses)
+    tr = walk.rollout(jax.random.key(0), stack_scenes([scene] * len(starts)), cfg,
+                      start_poses=poses)
     act = np.asarray(tr.action)
     coll = np.asarray(tr.collided)
     for i, s in enumerate(starts):
@@ -236,7 +243,8 @@ def test_sharded_over_two_host_devices_gives_the_same_walks(scenes, tmp_path):
         sys.path.insert(0, {os.path.dirname(__file__)!r})
         # the parent's compiler flags plus two host devices: bitwise equality is only
         # meaningful under the same compiler settings
-        os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                                   + " --xla_force_host_platform_device_count=2")
         import jax, numpy as np
         from crjax import walk
         from crjax.config import WalkConfig

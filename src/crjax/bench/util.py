@@ -29,8 +29,6 @@ def cpu_child_env(devices: int | None = None) -> dict:
     """This environment for a child process on the CPU backend alone, with `devices` XLA
     host devices (None: no count, for a child that sets its own), the parent's other XLA
     flags kept."""
-    import os
-
     flags = re.sub(r"--xla_force_host_platform_device_count=\d+", "",
                    os.environ.get("XLA_FLAGS", "")).strip()
     if devices is not None:
@@ -114,5 +112,5 @@ def table(rows: list[dict], cols: list[str] | None = None) -> str:
 
     cells = [[fmt(r.get(c, "")) for c in cols] for r in rows]
     w = [max(len(c), *(len(x[i]) for x in cells)) for i, c in enumerate(cols)]
-    line = lambda xs: "  ".join(x.rjust(n) for x, n in zip(xs, w))  # noqa: E731
+    line = lambda xs: "  ".join(x.rjust(n) for x, n in zip(xs, w, strict=True))  # noqa: E731
     return "\n".join([line(cols), line(["-" * n for n in w])] + [line(x) for x in cells])

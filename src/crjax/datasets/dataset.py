@@ -67,7 +67,7 @@ identical bytes).
 
 | name | shape | dtype | meaning |
 |---|---|---|---|
-| scene_seed | (S,) | int64 | procedural seed (`crjax.scene.procedural`); an imported scene's walk id |
+| scene_seed | (S,) | int64 | procedural seed (`crjax.scene.procedural`); imported: its walk id |
 | height | (S, H, W) | float32 | occupied height per cell (m), 0 = open floor, border sealed |
 | material | (S, H, W) | int8 | material id (`crjax.scene.materials`) |
 | cell | (S,) | float32 | cell size (m) |
@@ -84,16 +84,17 @@ identical bytes).
 | final_est_pose | (S, N, 3) | float32 | estimated pose after the last step |
 | rgb | (S, N, T, h, w, 3) | uint8 | only with images: the frame seen at `pose` |
 | depth | (S, N, T, h, w) | float16 | only with images: z-depth (m) |
-| scene_name | (S,) | unicode | only with scenes of its own: the name ("procedural-SEED" for a procedural home) |
-| obstacle_dist | (S, 2H+1, 2W+1) | float32 | only with scenes of its own: the collision field (m, `crjax.scene.collision`) |
+| scene_name | (S,) | unicode | only with own scenes: its name ("procedural-SEED" if generated) |
+| obstacle_dist | (S, 2H+1, 2W+1) | float32 | only with own scenes: the collision field (m) |
 
 The scene's distance field and start cells are not stored: `make_scene(height,
 material, cell=..., origin=..., ceiling=..., floor_clearance=..., agent_radius=...,
 max_dist=...)` recomputes them exactly and deterministically
-(`crjax.datasets.dataset.scenes_from_chunk`); an imported scene's collision field comes from
-finer cells than its heightfield, so it is stored (`obstacle_dist`) and replaces the
-recomputed one, and its start cells are recomputed from it. Images (h x w from `config.camera`) are rendered
-by `crjax.render.make_renderer(config.camera)`, jitted and vmapped over the T poses of
+(`crjax.datasets.dataset.scenes_from_chunk`); an imported scene's collision field
+(`crjax.scene.collision`) comes from finer cells than its heightfield, so it is stored
+(`obstacle_dist`) and replaces the recomputed one, and its start cells are recomputed
+from it. Images (h x w from `config.camera`) are rendered by
+`crjax.render.make_renderer(config.camera)`, jitted and vmapped over the T poses of
 one walk; `crjax.datasets.dataset.render_walks(scene, pose, camera)` re-renders them exactly
 from scene + pose, so storing them is optional (they dominate the size: about
 T x h x w x 5 bytes per walk).
@@ -116,7 +117,6 @@ import os
 import sys
 import zlib
 from pathlib import Path
-
 from typing import Any, Mapping
 
 import numpy as np
@@ -126,14 +126,33 @@ from crjax.atomic import atomic_write as _atomic_write
 from crjax.atomic import sha256_file, write_npz  # noqa: F401 (sha256_file re-exported)
 from crjax.config import WalkConfig
 from crjax.datasets.manifest import (  # noqa: F401 (the manifest's names, re-exported)
-    DEPTH_DTYPE, FORMAT_FILE, FORMAT_NAME, FORMAT_VERSION, LEGACY_CODE, LEGACY_HOMES, MANIFEST,
-    SPLIT_NAMES, DatasetError, fingerprint, load_manifest, own_records, read_manifest,
-    split_counts)
+    DEPTH_DTYPE,
+    FORMAT_FILE,
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    LEGACY_CODE,
+    LEGACY_HOMES,
+    MANIFEST,
+    SPLIT_NAMES,
+    DatasetError,
+    fingerprint,
+    load_manifest,
+    own_records,
+    read_manifest,
+    split_counts,
+)
 from crjax.datasets.plan import DEFAULT_SPLITS, PAPER_SPLITS, Plan, check_grid, claim, make_plan  # noqa: F401
 from crjax.datasets.reading import load_chunk, load_split, scenes_from_chunk, verify  # noqa: F401
 from crjax.scene.core import DEFAULT_MAX_DIST, Scene, stack_scenes
-from crjax.scene.files import (COLLISION_KEY, INFO_KEY, load_scene, load_scene_info,  # noqa: F401
-                               save_scene, scene_arrays, scene_from_arrays)
+from crjax.scene.files import (  # noqa: F401
+    COLLISION_KEY,
+    INFO_KEY,
+    load_scene,
+    load_scene_info,
+    save_scene,
+    scene_arrays,
+    scene_from_arrays,
+)
 
 DEFAULT_CELL = 0.05
 DEFAULT_HOMES = "gibson"  # == crjax.scene.procedural.DEFAULT_HOMES

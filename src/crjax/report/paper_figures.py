@@ -28,8 +28,8 @@ def _plain(obj):
 
 
 def topography_stage(out: Path, data: dict, frames: int, progress: bool) -> dict | None:
-    from crjax.report import figures
     from crjax.evaluate.topo_eval import topography
+    from crjax.report import figures
 
     rep = out / "report"
     f = rep / "topography.json"
@@ -59,9 +59,9 @@ def _nearest(headings: np.ndarray, degs) -> list[int]:
 
 
 def figures_stage(out: Path, data: dict, results: dict, progress: bool) -> list[str]:
-    from crjax.report import figures
     from crjax.evaluate import run as run_mod
     from crjax.evaluate.predict import predict_egocentric, predict_remote
+    from crjax.report import figures
     from crjax.train.config import TrainConfig
 
     rep = out / "report"
@@ -75,7 +75,8 @@ def figures_stage(out: Path, data: dict, results: dict, progress: bool) -> list[
     fr = run_mod.eval_frames(test.shape, 3, 7, "test")
     cls_ok = (runs / "cls" / "final.json").is_file()
     if cls_ok:
-        cfg = TrainConfig.from_dict(json.loads((runs / "cls" / "config.json").read_text())["config"])
+        cfg = TrainConfig.from_dict(
+            json.loads((runs / "cls" / "config.json").read_text())["config"])
         rc = cfg.replay_config()
         pred = predict_remote(runs / "cls", data["noise"], fr)
         hs = pred["headings"]

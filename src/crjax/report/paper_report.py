@@ -8,8 +8,14 @@ from pathlib import Path
 
 from crjax.atomic import atomic_write_bytes
 from crjax.report import paper_breakdown, paper_budget
-from crjax.report.paper_plan import (EGO_RUNS, PUBLISHED, PUBLISHED_CHANCE_MAE, RUNS, data_specs,
-                                     get_scale)
+from crjax.report.paper_plan import (
+    EGO_RUNS,
+    PUBLISHED,
+    PUBLISHED_CHANCE_MAE,
+    RUNS,
+    data_specs,
+    get_scale,
+)
 from crjax.report.paper_tables import TOPO_GOAL, fmt, goals, reference
 
 
@@ -26,7 +32,7 @@ def curves_figure(out: Path, path: Path) -> str | None:
     rows = -(-len(curves) // cols)
     fig = new_figure(4.0 * cols, 3.0 * rows)
     axes = fig.subplots(rows, cols, squeeze=False, gridspec_kw={"hspace": 0.6, "wspace": 0.35})
-    for ax, (r, c) in zip(axes.ravel(), curves):
+    for ax, (r, c) in zip(axes.ravel(), curves, strict=False):  # the grid may have spare axes
         df_curve(ax, c, label=r.name)
         ax.set_title(f"{r.name}: {r.method}", fontsize=9)
     for ax in axes.ravel()[len(curves):]:

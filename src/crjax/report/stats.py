@@ -93,7 +93,7 @@ def split_points(data, frames, camera, replay, n: int = 64, batch: int = 16):
             f = np.concatenate([f, np.repeat(f[:1], batch - m, 0)])
         cov, *rest = jax.device_get(fn(data.scenes, data.pose, jnp.asarray(f)))
         cov = cov[:m]
-        for lst, x in zip(out, (r[:m] for r in rest)):
+        for lst, x in zip(out, (r[:m] for r in rest), strict=True):
             lst.append(np.asarray(x)[cov])
     return tuple(np.concatenate(x) if x else np.zeros(0) for x in out)
 
@@ -131,9 +131,9 @@ def dataset_stats(data_dir, *, splits=None, frames: int = DEFAULT_FRAMES, seed: 
     `CameraConfig` and a `ReplayConfig` (default the remote models' camera and square);
     n: the grid side. Raises `DatasetError` for a missing dataset or split."""
     from crjax.datasets.dataset import DatasetError, load_manifest
+    from crjax.datasets.replay import ReplayConfig
     from crjax.evaluate.calibrate import CHANCE_FRAMES
     from crjax.evaluate.frames import eval_frames, load_split_data
-    from crjax.datasets.replay import ReplayConfig
     from crjax.train.config import REMOTE_CAMERA, REMOTE_REPLAY
 
     camera = REMOTE_CAMERA if camera is None else camera

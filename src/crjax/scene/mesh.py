@@ -57,8 +57,14 @@ import numpy as np
 
 from . import materials as mat
 from .collision import fine_obstacle_dist, valid_subcells, with_obstacle_dist
-from .core import (DEFAULT_CEILING, DEFAULT_FLOOR_CLEARANCE, DEFAULT_MAX_DIST, Scene,
-                   SceneError, make_scene)
+from .core import (
+    DEFAULT_CEILING,
+    DEFAULT_FLOOR_CLEARANCE,
+    DEFAULT_MAX_DIST,
+    Scene,
+    SceneError,
+    make_scene,
+)
 from .heightmap import check_grid, from_heightmap, pad_to_grid, positive
 from .levels import Level, find_ceiling, floor_levels, orient, turn_floor_up
 from .raster import rasterise
@@ -237,8 +243,8 @@ def _materials(material, height, occupied, has_floor, body_height, ceiling, orig
             height, m, origin = pad_to_grid(height, m, origin, cell, grid, ceiling, f"mesh {name}")
         return height, m, origin
     if grid is not None:
-        height, _, origin = pad_to_grid(height, np.zeros(height.shape, np.int32), origin, cell, grid,
-                                 ceiling, f"mesh {name}")
+        height, _, origin = pad_to_grid(height, np.zeros(height.shape, np.int32), origin, cell,
+                                        grid, ceiling, f"mesh {name}")
     m = np.asarray(material)
     if m.shape != height.shape:
         raise SceneError(f"material shape {m.shape} differs from the scene grid "
