@@ -111,10 +111,12 @@ def test_every_python_snippet_runs(page, tmp_path):
 
 
 def test_the_site_builds_without_warnings(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--quiet",
+    # not --quiet: it hides the warnings that --strict counts
+    r = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict",
                         "--site-dir", str(tmp_path / "site")], cwd=ROOT,
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
+    assert "WARNING" not in r.stderr, r.stderr[-4000:]
     for page in ("index.html", "getting-started/index.html", "api/sim/index.html"):
         assert (tmp_path / "site" / page).is_file(), page
     api = (tmp_path / "site" / "api" / "sim" / "index.html").read_text()
