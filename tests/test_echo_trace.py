@@ -1,0 +1,81 @@
+"""`crjax.echo.trace` against a brute-force march written here (NumPy, tiny steps along
+the ray, the occupancy rule of a heightfield), and against distances worked by hand in
+a box room."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from crjax.echo.trace import CEILING, trace
+from crjax.scene import make_scene
+
+CELL = 0.1
+
+
+def _box(h=30, w=40, ceiling=2.5):
+    height = np.zeros((h, w), np.float32)
+    return make_scene(height, cell=CELL, ceiling=ceiling)
+
+
+def test_a_box_room_by_hand():
+    scene = _box()  # the sealed border: walls at x = 0.1 and 3.9, y = 0.1 and 2.9 (m)
+    fn = jax.jit(lambda o, d: trace(scene, o, d))
+    o = jnp.array([1.0, 1.2, 1.5])
+    cases = [((1, 0, 0), 2.9, 0, -1), ((-1, 0, 0), 0.9, 0, 1), ((0, 1, 0), 1.7, 1, -1),
+             ((0, -1, 0), 1.1, 1, 1), ((0, 0, 1), 1.0, 2, -1), ((0, 0, -1), 1.5, 2, 1)]
+    for d, t, axis, sign in cases:
+        hit = fn(o, jnp.array(d, jnp.float32))
+        assert float(hit.t) == pytest.approx(t, abs=1e-5), d
+        assert (int(hit.axis), int(hit.sign)) == (axis, sign), d
+    assert int(fn(o, jnp.array([0.0, 0.0, 1.0])).material) == CEILING
+    # a diagonal ray to the corner region: the wall it reaches first
+    d = jnp.array([3.0, 1.0, 0.0]) / jnp.sqrt(10.0)
+    hit = fn(o, d)
+    assert float(hit.t) == pytest.approx(2.9 * np.sqrt(10.0) / 3.0, abs=1e-5)
+    assert int(hit.axis) == 0
+
+
+def _reference(height, material, cell, ceiling, o, d, dt=2e-4, t_max=12.0):
+    """(t, axis, sign, material) of the first occupied sample along the ray."""
+    prev = o
+    for k in range(1, int(t_max / dt)):
+        p = o + d * (k * dt)
+        i, j = int(np.floor(p[1] / cell)), int(np.floor(p[0] / cell))
+        if p[2] >= ceiling:
+            return k * dt, 2, -1, CEILING
+        h = height[i, j]
+        if p[2] <= 0.0 or p[2] < h:
+            pi, pj = int(np.floor(prev[1] / cell)), int(np.floor(prev[0] / cell))
+            if (pi, pj) != (i, j) and prev[2] >= 0 and prev[2] < h:
+                axis = 0 if pj != j else 1
+                sign = -int(np.sign(d[axis]))
+            else:
+                axis, sign = 2, 1
+            return k * dt, axis, sign, int(material[i, j])
+        prev = p
+    return np.inf, -1, 0, -1
+
+
+def test_random_rooms_against_a_brute_force_march():
+    rng = np.random.default_rng(0)
+    for room in range(3):
+        h = rng.choice([0.0] * 6 + [0.4, 0.9, 3.0], size=(20, 24)).astype(np.float32)
+        mat = rng.integers(1, 30, size=h.shape).astype(np.int32)
+        scene = make_scene(h, mat, cell=CELL, ceiling=2.4, agent_radius=0.04)
+        height, material = np.asarray(scene.height), np.asarray(scene.material)
+        free = np.argwhere(height == 0)
+        n = 40
+        pick = free[rng.integers(0, len(free), n)]
+        origins = np.stack([(pick[:, 1] + rng.uniform(0.1, 0.9, n)) * CELL,
+                            (pick[:, 0] + rng.uniform(0.1, 0.9, n)) * CELL,
+                            rng.uniform(0.05, 2.3, n)], axis=1).astype(np.float32)
+        dirs = rng.normal(size=(n, 3)).astype(np.float32)
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        hits = jax.jit(jax.vmap(lambda o, d: trace(scene, o, d)))(origins, dirs)
+        for k in range(n):
+            t, axis, sign, m = _reference(height, material, CELL, 2.4, origins[k], dirs[k])
+            assert float(hits.t[k]) == pytest.approx(t, abs=5e-4), (room, k)
+            assert (int(hits.axis[k]), int(hits.sign[k]), int(hits.material[k])) == \
+                (axis, sign, m), (room, k)
+            np.testing.assert_allclose(np.asarray(hits.point[k]),
+                                       origins[k] + dirs[k] * float(hits.t[k]), atol=1e-5)
