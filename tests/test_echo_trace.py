@@ -10,6 +10,7 @@ from crjax.echo.trace import CEILING, trace
 from crjax.scene import make_scene
 
 CELL = 0.1
+TRACE = jax.jit(jax.vmap(trace, in_axes=(None, 0, 0)))  # one compile for every room
 
 
 def _box(h=30, w=40, ceiling=2.5):
@@ -71,7 +72,7 @@ def test_random_rooms_against_a_brute_force_march():
                             rng.uniform(0.05, 2.3, n)], axis=1).astype(np.float32)
         dirs = rng.normal(size=(n, 3)).astype(np.float32)
         dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-        hits = jax.jit(jax.vmap(lambda o, d: trace(scene, o, d)))(origins, dirs)
+        hits = TRACE(scene, origins, dirs)
         for k in range(n):
             t, axis, sign, m = _reference(height, material, CELL, 2.4, origins[k], dirs[k])
             assert float(hits.t[k]) == pytest.approx(t, abs=5e-4), (room, k)
