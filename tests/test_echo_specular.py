@@ -16,7 +16,7 @@ C = 343.0
 
 
 def _ours(scene, source, receiver, alpha, order=2, rays=2048):
-    refl = jnp.full(33, np.sqrt(1.0 - alpha), jnp.float32)
+    refl = jnp.full((33, 1), np.sqrt(1.0 - alpha), jnp.float32)  # one band
     dirs = jnp.asarray(specular.sphere_directions(rays))
     src, rcv = jnp.asarray(source, jnp.float32), jnp.asarray(receiver, jnp.float32)
 
@@ -27,7 +27,7 @@ def _ours(scene, source, receiver, alpha, order=2, rays=2048):
 
     a = run(src, rcv)
     keep = np.asarray(a.valid)
-    return (np.asarray(a.length)[keep], np.asarray(a.gain)[keep], np.asarray(a.order)[keep])
+    return (np.asarray(a.length)[keep], np.asarray(a.gain)[keep, 0], np.asarray(a.order)[keep])
 
 
 def _pra(dims, source, receiver, alpha, order=2):

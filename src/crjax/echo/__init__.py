@@ -6,4 +6,10 @@ per module:
 - `trace`: rays in three dimensions through a heightfield scene, to the first surface.
 - `specular`: the specular reflections to a given order, as image sources found by rays
   and checked path by path (visibility included).
+- `bands`: what depends on frequency, in octave bands: the materials' absorption (a
+  table with its source), the air's, the head's shadow at each ear.
+- `response`: the binaural impulse response at a pose, and the chirp's recording.
+
+Not yet here: the diffuse tail (stochastic ray tracing), the spectrogram the models take,
+stored echoes in datasets, and the echo models.
 """

@@ -46,11 +46,14 @@ plane (and how close two candidates' planes are the same plane)."""
 class Arrivals(NamedTuple):
     """The sound paths from the source to one receiver, one entry per candidate (the
     direct path first, then every ray's candidates of order 1 to N): length (m), gain
-    (the amplitude relative to 1 m from the source in free field: 1 / (4 pi length) times
-    the reflection coefficients), order, valid (a sound path, kept once)."""
+    (..., bands: the amplitude relative to 1 m from the source in free field, 1 / (4 pi
+    length) times the reflection coefficients, per band of `reflection`), direction (the
+    unit vector from the receiver towards where the sound comes from: its last image),
+    order, valid (a sound path, kept once)."""
 
     length: jax.Array
     gain: jax.Array
+    direction: jax.Array
     order: jax.Array
     valid: jax.Array
 
@@ -119,7 +122,7 @@ def _leg(scene, start, target, axis, coord):
 def _path(scene, source, receiver, images, axis, coord, n: int, reflection):
     """(valid, amplitude factor) of the order-n candidate whose images and planes are
     given (step 3)."""
-    ok, gain, q = jnp.bool_(True), jnp.float32(1.0), receiver
+    ok, gain, q = jnp.bool_(True), jnp.ones(reflection.shape[1:], jnp.float32), receiver
     for m in range(n - 1, -1, -1):
         good, hit = _leg(scene, q, images[m], axis[m], coord[m])
         ok = ok & good
@@ -143,21 +146,26 @@ def _first_valid(images: jax.Array, ok: jax.Array) -> jax.Array:
 def arrivals(scene, source: jax.Array, receiver: jax.Array, axis, coord, found,
              reflection: jax.Array) -> Arrivals:
     """The sound paths from `source` to `receiver` (3,) among the candidates of
-    `ray_planes` (axis, coord, found), with `reflection`, the amplitude reflection
-    coefficient of each material id (its last entry the ceiling's)."""
+    `ray_planes` (axis, coord, found), with `reflection` (materials + 1, bands), the
+    amplitude reflection coefficient of each material id per band (its last row the
+    ceiling's)."""
     order = axis.shape[1]
     images = image_sources(source, axis, coord)
-    direct = trace(scene, receiver, (source - receiver) / jnp.linalg.norm(source - receiver))
     d0 = jnp.linalg.norm(source - receiver)
-    lengths, gains, orders, valids = [d0[None]], [jnp.ones(1)], [jnp.zeros(1, jnp.int32)], [
-        (direct.t >= d0 - TOL)[None]]
+    direct = trace(scene, receiver, (source - receiver) / d0)
+    bands = reflection.shape[1:]
+    ends = [source[None]]
+    lengths, gains, orders = [d0[None]], [jnp.ones((1,) + bands)], [jnp.zeros(1, jnp.int32)]
+    valids = [(direct.t >= d0 - TOL)[None]]
     for n in range(1, order + 1):
         ok, g = jax.vmap(lambda im, ax, c, n=n: _path(scene, source, receiver, im, ax, c, n,
                                                        reflection))(images, axis, coord)
+        ends.append(images[:, n - 1])
         lengths.append(jnp.linalg.norm(images[:, n - 1] - receiver, axis=-1))
         gains.append(g)
         orders.append(jnp.full(axis.shape[0], n, jnp.int32))
         valids.append(_first_valid(images[:, n - 1], ok & found[:, :n].all(axis=1)))
     length = jnp.concatenate(lengths)
-    return Arrivals(length, jnp.concatenate(gains) / (4.0 * jnp.pi * length),
-                    jnp.concatenate(orders), jnp.concatenate(valids))
+    direction = (jnp.concatenate(ends) - receiver) / length[:, None]
+    return Arrivals(length, jnp.concatenate(gains) / (4.0 * jnp.pi * length[:, None]),
+                    direction, jnp.concatenate(orders), jnp.concatenate(valids))

@@ -1,0 +1,96 @@
+"""The binaural response of a scene at a pose: what each ear records of the chirp.
+
+The agent at pose (x, y, yaw) emits from (x, y, ear_height); its ears sit ear_spacing
+apart on the line through it perpendicular to its heading, the left one on the left.
+Each ear is a receiver of the specular paths (`specular.arrivals`), so the delay between
+the ears comes from the geometry; each path's amplitude in each octave band is its
+reflection coefficients' product over 4 pi times its length, the air's absorption over
+that length (`bands.air`) and the head's shadow for the direction it arrives from
+(`bands.head_shadow`). The impulse response is built per band, a fractional-delay
+impulse (linear interpolation between the two nearest samples) per path, and the bands
+are joined by `bands.band_weights` in the frequency domain. The recording is the impulse
+response convolved with the chirp.
+
+    ir = binaural_ir(scene, pose, config)           # (2, samples): left, right
+    rec = record(ir, config)                          # (2, samples), the chirp's echo
+
+Pure and of fixed shapes: jit it, vmap it over poses (and scenes of one grid).
+`check_pose` refuses, with the reason, a pose outside the scene's grid.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import bands, specular
+from .signal import EchoConfig, chirp
+
+
+def check_pose(scene, pose) -> None:
+    """ValueError naming the problem for a pose (3,) (concrete) outside the scene's grid
+    or an ear height outside the room."""
+    p = np.asarray(pose, np.float64)
+    if p.shape != (3,) or not np.isfinite(p).all():
+        raise ValueError(f"a pose is (x, y, yaw) of finite numbers (got {p!r})")
+    x0, y0 = (float(v) for v in np.asarray(scene.origin))
+    gh, gw = scene.height.shape[-2:]
+    c = float(scene.cell)
+    if not (x0 < p[0] < x0 + gw * c and y0 < p[1] < y0 + gh * c):
+        raise ValueError(f"the pose ({p[0]:.3f}, {p[1]:.3f}) m lies outside the scene's grid "
+                         f"x in ({x0:.3f}, {x0 + gw * c:.3f}), y in ({y0:.3f}, {y0 + gh * c:.3f})")
+
+
+def ears(pose: jax.Array, config: EchoConfig):
+    """(source (3,), ears (2, 3): left then right, their outward axes (2, 3))."""
+    x, y, yaw = pose[0], pose[1], pose[2]
+    src = jnp.stack([x, y, jnp.float32(config.ear_height)])
+    left = jnp.stack([-jnp.sin(yaw), jnp.cos(yaw), jnp.float32(0.0)])
+    axes = jnp.stack([left, -left])
+    return src, src + 0.5 * config.ear_spacing * axes, axes
+
+
+def band_gains(arr: specular.Arrivals, axis: jax.Array, config: EchoConfig) -> jax.Array:
+    """(paths, bands) amplitude of each path at an ear of outward `axis`, 0 where it is
+    not a sound path."""
+    g = arr.gain * bands.air(arr.length, jnp) * bands.head_shadow(
+        arr.direction @ axis, config.speed, jnp)
+    return jnp.where(arr.valid[:, None], g, 0.0)
+
+
+def impulse_response(length: jax.Array, gains: jax.Array, config: EchoConfig) -> jax.Array:
+    """(samples,) of paths of `length` (m) and amplitudes `gains` (paths, bands)."""
+    n = config.samples
+    at = length / config.speed * config.fs
+    k = jnp.floor(at).astype(jnp.int32)
+    frac = at - k
+    per_band = jnp.zeros((gains.shape[1], n + 1), jnp.float32)
+    k0, k1 = jnp.clip(k, 0, n), jnp.clip(k + 1, 0, n)  # beyond the recording: sample n
+    per_band = per_band.at[:, k0].add((gains * (1.0 - frac)[:, None]).T)
+    per_band = per_band.at[:, k1].add((gains * frac[:, None]).T)
+    per_band = per_band[:, :n]
+    w = jnp.asarray(bands.band_weights(np.fft.rfftfreq(n, 1.0 / config.fs)))
+    return jnp.fft.irfft((jnp.fft.rfft(per_band, axis=-1) * w).sum(0), n)
+
+
+def binaural_ir(scene, pose: jax.Array, config: EchoConfig) -> jax.Array:
+    """(2, samples): the left and right ears' impulse responses at `pose` (x, y, yaw)."""
+    src, ear_pos, axes = ears(jnp.asarray(pose, jnp.float32), config)
+    dirs = jnp.asarray(specular.sphere_directions(config.rays))
+    axis, coord, found = specular.ray_planes(scene, src, dirs, config.max_order)
+    refl = jnp.asarray(bands.reflection_table())
+
+    def one(ear, ear_axis):
+        arr = specular.arrivals(scene, src, ear, axis, coord, found, refl)
+        return impulse_response(arr.length, band_gains(arr, ear_axis, config), config)
+
+    return jax.vmap(one)(ear_pos, axes)
+
+
+def record(ir: jax.Array, config: EchoConfig) -> jax.Array:
+    """(..., samples): the impulse responses (..., samples) convolved with the chirp, cut
+    to the recording's length."""
+    x = jnp.asarray(chirp(config))
+    n = ir.shape[-1] + x.shape[0]
+    y = jnp.fft.irfft(jnp.fft.rfft(ir, n) * jnp.fft.rfft(x, n), n)
+    return y[..., :ir.shape[-1]]
