@@ -78,3 +78,18 @@ def test_a_pose_outside_the_grid_is_refused():
     with pytest.raises(ValueError, match="finite numbers"):
         response.check_pose(ROOM, [np.nan, 1.0, 0.0])
     response.check_pose(ROOM, [4.0, 4.0, 0.3])
+
+
+def test_the_spectrogram_is_scipys_stft():
+    from scipy.signal import stft
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(2, CFG.samples)).astype(np.float32)
+    ours = np.asarray(response.spectrogram(jnp.asarray(x)))
+    _, _, z = stft(x, window="hann", nperseg=256, noverlap=256 - 64, boundary="zeros",
+                   padded=False, scaling="spectrum", detrend=False)
+    ref = np.log(np.abs(z) * 128 + 1e-6)  # scipy scales by the window's sum (128)
+    assert ours.shape == ref.shape == (2, 129, CFG.samples // 64 + 1)
+    np.testing.assert_allclose(ours, ref, atol=2e-3)
+    rec = response.record(IR(jnp.array([[4.1, 7.1, 0.0]] * 2, jnp.float32))[0], CFG)
+    assert rec.shape == (2, CFG.samples) and np.isfinite(np.asarray(rec)).all()

@@ -8,8 +8,9 @@ per module:
   and checked path by path (visibility included).
 - `bands`: what depends on frequency, in octave bands: the materials' absorption (a
   table with its source), the air's, the head's shadow at each ear.
-- `response`: the binaural impulse response at a pose, and the chirp's recording.
+- `response`: the binaural impulse response at a pose, the chirp's recording and its
+  log-magnitude spectrogram.
 
-Not yet here: the diffuse tail (stochastic ray tracing), the spectrogram the models take,
+Not yet here: the diffuse tail (stochastic ray tracing),
 stored echoes in datasets, and the echo models.
 """

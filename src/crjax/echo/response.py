@@ -94,3 +94,18 @@ def record(ir: jax.Array, config: EchoConfig) -> jax.Array:
     n = ir.shape[-1] + x.shape[0]
     y = jnp.fft.irfft(jnp.fft.rfft(ir, n) * jnp.fft.rfft(x, n), n)
     return y[..., :ir.shape[-1]]
+
+
+def spectrogram(x: jax.Array, n_fft: int = 256, hop: int = 64, floor: float = 1e-6) -> jax.Array:
+    """(..., n_fft // 2 + 1, frames) log-magnitude spectrogram log(|STFT| + floor) of
+    recordings x (..., samples): periodic Hann windows of n_fft samples every hop
+    samples, the signal padded with n_fft // 2 zeros at both ends (frames = samples //
+    hop + 1), what the echo models take."""
+    n = x.shape[-1]
+    pad = [(0, 0)] * (x.ndim - 1) + [(n_fft // 2, n_fft // 2)]
+    xp = jnp.pad(x, pad)
+    frames = n // hop + 1
+    idx = jnp.arange(frames)[:, None] * hop + jnp.arange(n_fft)[None, :]
+    window = 0.5 - 0.5 * jnp.cos(2 * jnp.pi * jnp.arange(n_fft) / n_fft)
+    spec = jnp.fft.rfft(xp[..., idx] * window, axis=-1)
+    return jnp.log(jnp.abs(spec) + floor).swapaxes(-1, -2)
