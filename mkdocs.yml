@@ -20,6 +20,7 @@ nav:
       - crjax.scene: api/scene.md
       - crjax.sim: api/sim.md
       - crjax.render: api/render.md
+      - crjax.echo: api/echo.md
       - crjax.datasets: api/datasets.md
       - crjax.models: api/models.md
       - crjax.train: api/train.md

@@ -15,8 +15,8 @@ __version__ = "0.1.0"
 
 from . import config  # noqa: E402,F401
 
-STAGES = ("config", "scene", "sim", "render", "datasets", "models", "train", "evaluate",
-          "report", "bench", "cli")
+STAGES = ("config", "scene", "sim", "render", "echo", "datasets", "models", "train",
+          "evaluate", "report", "bench", "cli")
 """The subpackages (and modules) `crjax.<name>` imports on first use."""
 
 

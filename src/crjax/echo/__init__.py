@@ -11,6 +11,6 @@ per module:
 - `response`: the binaural impulse response at a pose, the chirp's recording and its
   log-magnitude spectrogram.
 
-Not yet here: the diffuse tail (stochastic ray tracing),
-stored echoes in datasets, and the echo models.
+Not yet here: the diffuse tail (stochastic ray tracing), stored echoes in datasets, and
+the echo models.
 """
