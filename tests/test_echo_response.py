@@ -10,7 +10,7 @@ from crjax.echo import bands, response, specular
 from crjax.echo.signal import EchoConfig
 from crjax.scene import make_scene
 
-CFG = EchoConfig(rays=1024)
+CFG = EchoConfig(rays=512)  # every first-order path of these rooms is found
 ROOM = make_scene(np.zeros((82, 82), np.float32), cell=0.1, ceiling=2.6)  # 8 x 8 m inside
 IR = jax.jit(jax.vmap(lambda p: response.binaural_ir(ROOM, p, CFG)))
 
