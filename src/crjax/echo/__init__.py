@@ -10,7 +10,9 @@ per module:
   table with its source), the air's, the head's shadow at each ear.
 - `response`: the binaural impulse response at a pose, the chirp's recording and its
   log-magnitude spectrogram.
+- `diffuse`: stochastic ray tracing of sound energy (the diffuse tail, in bands) and
+  the reverberation time it decays at (T30).
 
-Not yet here: the diffuse tail (stochastic ray tracing), stored echoes in datasets, and
+Not yet here: the tail joined to the impulse response, stored echoes in datasets, and
 the echo models.
 """

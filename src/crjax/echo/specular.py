@@ -71,7 +71,7 @@ def _reflect(v: jax.Array, axis: jax.Array) -> jax.Array:
     return v * jnp.where(jnp.arange(3) == axis, -1.0, 1.0)
 
 
-def _off_surface(hit) -> jax.Array:
+def off_surface(hit) -> jax.Array:
     """The hit point moved NUDGE back into the air along the surface's normal."""
     return hit.point + jnp.where(jnp.arange(3) == hit.axis, hit.sign * NUDGE, 0.0)
 
@@ -87,7 +87,7 @@ def ray_planes(scene, source: jax.Array, directions: jax.Array, order: int):
             axes.append(hit.axis)
             coords.append(hit.point[hit.axis])
             found.append(jnp.isfinite(hit.t))
-            p, d = _off_surface(hit), _reflect(d, hit.axis)
+            p, d = off_surface(hit), _reflect(d, hit.axis)
         return jnp.stack(axes), jnp.stack(coords), jnp.stack(found)
 
     return jax.vmap(one)(directions)
@@ -127,7 +127,7 @@ def _path(scene, source, receiver, images, axis, coord, n: int, reflection):
         good, hit = _leg(scene, q, images[m], axis[m], coord[m])
         ok = ok & good
         gain = gain * reflection[jnp.where(hit.material == CEILING, -1, hit.material)]
-        q = _off_surface(hit)
+        q = off_surface(hit)
     u = source - q
     dist = jnp.linalg.norm(u)
     last = trace(scene, q, u / dist)
