@@ -23,3 +23,30 @@ def test_a_diffuse_shoebox_decays_as_eyring_says(alpha):
     eyring = 0.161 * v / (-s * np.log(1.0 - alpha))
     got = float(diffuse.t30(hist, 1e-3)[0])
     assert got == pytest.approx(eyring, rel=0.10), (got, eyring)
+
+
+def test_t30_matches_pyroomacoustics_ray_tracer_in_the_same_room():
+    """The same room, materials (absorption 0.3, fully scattering) and receiver sphere
+    (0.5 m) as pyroomacoustics' ray tracer (its image sources off); its T30 is the
+    median of 3 runs."""
+    pra = pytest.importorskip("pyroomacoustics")
+    alpha, src, mic = 0.3, np.array([1.5, 1.6, 1.5]), np.array([3.8, 2.7, 1.2])
+    ref = []
+    for seed in range(3):
+        np.random.seed(seed)
+        room = pra.ShoeBox([5.0, 4.0, 2.6], fs=16000, materials=pra.Material(alpha, 1.0),
+                           max_order=0, ray_tracing=True, air_absorption=False)
+        room.set_ray_tracing(n_rays=20000, receiver_radius=0.5, energy_thres=1e-9,
+                             time_thres=2.0)
+        room.add_source(src)
+        room.add_microphone(mic)
+        room.compute_rir()
+        ref.append(float(room.measure_rt60(decay_db=30)[0, 0]))
+    scene = make_scene(np.zeros((42, 52), np.float32), cell=0.1, ceiling=2.6)
+    inner = np.array([0.1, 0.1, 0.0])  # pyroomacoustics' room starts at 0
+    hist = diffuse.energy_histogram(scene, jnp.asarray(src + inner, jnp.float32),
+                                    jnp.asarray(mic + inner, jnp.float32), jax.random.key(0),
+                                    jnp.full((33, 1), alpha, jnp.float32), rays=4096,
+                                    bounces=80, scattering=1.0)
+    got = float(diffuse.t30(hist, 1e-3)[0])
+    assert got == pytest.approx(float(np.median(ref)), rel=0.10), (got, ref)
