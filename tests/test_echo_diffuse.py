@@ -50,3 +50,32 @@ def test_t30_matches_pyroomacoustics_ray_tracer_in_the_same_room():
                                     bounces=80, scattering=1.0)
     got = float(diffuse.t30(hist, 1e-3)[0])
     assert got == pytest.approx(float(np.median(ref)), rel=0.10), (got, ref)
+
+
+def test_t30_per_octave_band_matches_pyroomacoustics_energy_histograms():
+    """Absorption rising from 0.15 at 125 Hz to 0.45 at 8 kHz on every surface: each
+    band's T30 within 10 % of the one read (the same Schroeder fit) from
+    pyroomacoustics' ray-traced energy histograms of that band."""
+    pra = pytest.importorskip("pyroomacoustics")
+    coeffs = [0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45]  # at 125, 250, ..., 8000 Hz
+    src, mic = np.array([1.5, 1.6, 1.5]), np.array([3.8, 2.7, 1.2])
+    np.random.seed(0)
+    m = pra.Material(energy_absorption={"coeffs": coeffs, "center_freqs": [
+        125, 250, 500, 1000, 2000, 4000, 8000]}, scattering=1.0)
+    room = pra.ShoeBox([5.0, 4.0, 2.6], fs=16000, materials=m, max_order=0, ray_tracing=True,
+                       air_absorption=False)
+    room.set_ray_tracing(n_rays=20000, receiver_radius=0.5, energy_thres=1e-9, time_thres=2.0,
+                         hist_bin_size=1e-3)
+    room.add_source(src)
+    room.add_microphone(mic)
+    room.compute_rir()
+    ref = diffuse.t30(np.asarray(room.rt_histograms[0][0])[0], 1e-3)
+    scene = make_scene(np.zeros((42, 52), np.float32), cell=0.1, ceiling=2.6)
+    inner = np.array([0.1, 0.1, 0.0])
+    hist = diffuse.energy_histogram(scene, jnp.asarray(src + inner, jnp.float32),
+                                    jnp.asarray(mic + inner, jnp.float32), jax.random.key(0),
+                                    jnp.tile(jnp.asarray(coeffs, jnp.float32), (33, 1)),
+                                    rays=4096, bounces=80, scattering=1.0)
+    got = diffuse.t30(hist, 1e-3)
+    assert ref.shape == got.shape == (7,) and (np.diff(ref) < 0).all()
+    np.testing.assert_allclose(got, ref, rtol=0.10)
