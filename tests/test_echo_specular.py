@@ -15,17 +15,19 @@ FS = 16000
 C = 343.0
 
 
-def _ours(scene, source, receiver, alpha, order=2, rays=2048):
+@jax.jit
+def _run(scene, src, rcv, refl, dirs):
+    axis, coord, found = specular.ray_planes(scene, src, dirs, 2)
+    return specular.arrivals(scene, src, rcv, axis, coord, found, refl)
+
+
+def _ours(scene, source, receiver, alpha, rays=2048):
+    """(length, gain, order) of the sound paths to second order (one compile for every
+    room of the same grid)."""
     refl = jnp.full((33, 1), np.sqrt(1.0 - alpha), jnp.float32)  # one band
     dirs = jnp.asarray(specular.sphere_directions(rays))
-    src, rcv = jnp.asarray(source, jnp.float32), jnp.asarray(receiver, jnp.float32)
-
-    @jax.jit
-    def run(src, rcv):
-        axis, coord, found = specular.ray_planes(scene, src, dirs, order)
-        return specular.arrivals(scene, src, rcv, axis, coord, found, refl)
-
-    a = run(src, rcv)
+    a = _run(scene, jnp.asarray(source, jnp.float32), jnp.asarray(receiver, jnp.float32),
+             refl, dirs)
     keep = np.asarray(a.valid)
     return (np.asarray(a.length)[keep], np.asarray(a.gain)[keep, 0], np.asarray(a.order)[keep])
 
