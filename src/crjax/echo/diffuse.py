@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .specular import off_surface
+from .specular import off_surface, reflect
 from .trace import CEILING, trace
 
 
@@ -62,7 +62,7 @@ def energy_histogram(scene, source, receiver, key, absorption, *, rays: int = 40
             energy = energy * jnp.exp(-air_m * hit.t) * (1.0 - absorption[mat])
             k1, k2 = jax.random.split(k)
             diffuse = jax.random.uniform(k1) < scattering
-            specular = d * jnp.where(jnp.arange(3) == hit.axis, -1.0, 1.0)
+            specular = reflect(d, hit.axis)
             d = jnp.where(diffuse, _lambert(k2, hit.axis, hit.sign), specular)
             return (off_surface(hit), d, energy, travelled + hit.t), (b, jnp.where(
                 seen, arrive, 0.0))

@@ -67,7 +67,8 @@ def sphere_directions(n: int) -> np.ndarray:
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1).astype(np.float32)
 
 
-def _reflect(v: jax.Array, axis: jax.Array) -> jax.Array:
+def reflect(v: jax.Array, axis: jax.Array) -> jax.Array:
+    """v mirrored in a plane normal to `axis` (its component along it negated)."""
     return v * jnp.where(jnp.arange(3) == axis, -1.0, 1.0)
 
 
@@ -87,7 +88,7 @@ def ray_planes(scene, source: jax.Array, directions: jax.Array, order: int):
             axes.append(hit.axis)
             coords.append(hit.point[hit.axis])
             found.append(jnp.isfinite(hit.t))
-            p, d = off_surface(hit), _reflect(d, hit.axis)
+            p, d = off_surface(hit), reflect(d, hit.axis)
         return jnp.stack(axes), jnp.stack(coords), jnp.stack(found)
 
     return jax.vmap(one)(directions)
