@@ -32,18 +32,29 @@ def test_the_bands_split_a_spectrum_without_changing_it():
     assert float(bands.head_shadow(np.float32(-0.866))[-1]) < 0.2  # behind: -14.7 dB at 8 kHz
 
 
-def _wall_path(pose, ear):
-    """(length, band amplitudes) of the first-order path from the wall at y = 8.1 m."""
-    src, ears, axes = response.ears(jnp.asarray(pose, jnp.float32), CFG)
+@jax.jit
+def _paths(pose):
+    """Both ears' arrivals and band amplitudes at `pose` (one compile)."""
+    src, ears, axes = response.ears(pose, CFG)
     axis, coord, found = specular.ray_planes(ROOM, src, jnp.asarray(
         specular.sphere_directions(CFG.rays)), CFG.max_order)
-    arr = specular.arrivals(ROOM, src, ears[ear], axis, coord, found,
-                            jnp.asarray(bands.reflection_table()))
-    g = np.asarray(response.band_gains(arr, axes[ear], CFG))
-    pick = np.flatnonzero(np.asarray(arr.valid) & (np.asarray(arr.order) == 1)
-                          & (np.asarray(arr.direction)[:, 1] > 0.9))
+
+    def one(ear, ear_axis):
+        arr = specular.arrivals(ROOM, src, ear, axis, coord, found,
+                                jnp.asarray(bands.reflection_table()))
+        return arr, response.band_gains(arr, ear_axis, CFG)
+
+    return jax.vmap(one)(ears, axes)
+
+
+def _wall_path(pose, ear):
+    """(length, band amplitudes) of the first-order path from the wall at y = 8.1 m."""
+    arr, g = _paths(jnp.asarray(pose, jnp.float32))
+    valid, order, direction = (np.asarray(x)[ear] for x in (arr.valid, arr.order,
+                                                              arr.direction))
+    pick = np.flatnonzero(valid & (order == 1) & (direction[:, 1] > 0.9))
     assert len(pick) == 1
-    return float(arr.length[pick[0]]), g[pick[0]]
+    return float(np.asarray(arr.length)[ear, pick[0]]), np.asarray(g)[ear, pick[0]]
 
 
 def test_a_wall_on_the_left_reaches_the_left_ear_first_and_louder():
@@ -93,3 +104,38 @@ def test_the_spectrogram_is_scipys_stft():
     np.testing.assert_allclose(ours, ref, atol=2e-3)
     rec = response.record(IR(jnp.array([[4.1, 7.1, 0.0]] * 2, jnp.float32))[0], CFG)
     assert rec.shape == (2, CFG.samples) and np.isfinite(np.asarray(rec)).all()
+
+
+def test_the_diffuse_tail_decays_as_its_energy_histogram():
+    from crjax.echo import diffuse
+
+    cfg = EchoConfig(duration_s=0.4)
+    room = make_scene(np.zeros((42, 52), np.float32), cell=0.1, ceiling=2.6)
+    absorption = jnp.tile(jnp.asarray([0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55]), (33, 1))
+    hist = jax.jit(lambda k: diffuse.energy_histogram(
+        room, jnp.array([1.6, 1.7, 1.5]), jnp.array([3.9, 2.8, 1.2]), k, absorption,
+        rays=2048, bounces=64, scattering=1.0, bins=400))(jax.random.key(0))
+    want = diffuse.t30(hist, 1e-3)
+    m = int(1e-3 * cfg.fs)
+    tail = jax.jit(lambda h: response.diffuse_tail(h, 1e-3, jax.random.key(1), cfg,
+                                                   start_s=0.0, fade_s=1e-4))
+    for b in (0, 3, 6):  # one band at a time: its tail's energy per millisecond decays so
+        p = np.asarray(tail(hist * (jnp.arange(7) == b)[:, None]))
+        e = (p[: (cfg.samples // m) * m] ** 2).reshape(1, -1, m).sum(-1)
+        assert float(diffuse.t30(e, m / cfg.fs)[0]) == pytest.approx(want[b], rel=0.10), b
+    # and its level: the tail's energy is the histogram's over 4 pi
+    p = np.asarray(tail(hist))
+    assert float((p ** 2).sum()) == pytest.approx(float(hist.sum()) / (4 * np.pi), rel=0.15)
+
+
+def test_the_tail_joins_the_response_deterministically_for_a_key():
+    cfg = EchoConfig(rays=256, tail_rays=128, tail_bounces=12)
+    fn = jax.jit(lambda k: response.binaural_ir(ROOM, jnp.array([4.1, 7.1, 0.0]), cfg, k))
+    a, b = np.asarray(fn(jax.random.key(3))), np.asarray(fn(jax.random.key(3)))
+    np.testing.assert_array_equal(a, b)
+    dry = np.asarray(IR(jnp.array([[4.1, 7.1, 0.0]] * 2, jnp.float32))[0])
+    late = slice(int(0.03 * cfg.fs), None)  # where the paths of order <= 2 thin out
+    assert (dry[:, late] ** 2).sum() < 0.05 * (a[:, late] ** 2).sum()  # the tail dominates
+    assert np.abs(a - np.asarray(fn(jax.random.key(4)))).max() > 0
+    with pytest.raises(ValueError, match="needs a key"):
+        response.binaural_ir(ROOM, jnp.array([4.1, 7.1, 0.0]), cfg)

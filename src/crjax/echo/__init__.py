@@ -13,6 +13,5 @@ per module:
 - `diffuse`: stochastic ray tracing of sound energy (the diffuse tail, in bands) and
   the reverberation time it decays at (T30).
 
-Not yet here: the tail joined to the impulse response, stored echoes in datasets, and
-the echo models.
+Not yet here: stored echoes in datasets, and the echo models.
 """

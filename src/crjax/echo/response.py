@@ -8,7 +8,8 @@ reflection coefficients' product over 4 pi times its length, the air's absorptio
 that length (`bands.air`) and the head's shadow for the direction it arrives from
 (`bands.head_shadow`). The impulse response is built per band, a fractional-delay
 impulse (linear interpolation between the two nearest samples) per path, and the bands
-are joined by `bands.band_weights` in the frequency domain. The recording is the impulse
+are joined by `bands.band_weights` in the frequency domain. With `tail_rays`, the
+diffuse tail (`diffuse_tail`) is added from `tail_from_s` on. The recording is the impulse
 response convolved with the chirp.
 
     ir = binaural_ir(scene, pose, config)           # (2, samples): left, right
@@ -23,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import bands, specular
+from . import bands, diffuse, specular
 from .signal import EchoConfig, chirp
 
 
@@ -73,8 +74,10 @@ def impulse_response(length: jax.Array, gains: jax.Array, config: EchoConfig) ->
     return jnp.fft.irfft((jnp.fft.rfft(per_band, axis=-1) * w).sum(0), n)
 
 
-def binaural_ir(scene, pose: jax.Array, config: EchoConfig) -> jax.Array:
-    """(2, samples): the left and right ears' impulse responses at `pose` (x, y, yaw)."""
+def binaural_ir(scene, pose: jax.Array, config: EchoConfig, key=None) -> jax.Array:
+    """(2, samples): the left and right ears' impulse responses at `pose` (x, y, yaw):
+    the specular paths, and with config.tail_rays > 0 the diffuse tail
+    (`diffuse.energy_histogram` to each ear, `diffuse_tail`), drawn from `key`."""
     src, ear_pos, axes = ears(jnp.asarray(pose, jnp.float32), config)
     dirs = jnp.asarray(specular.sphere_directions(config.rays))
     axis, coord, found = specular.ray_planes(scene, src, dirs, config.max_order)
@@ -84,7 +87,25 @@ def binaural_ir(scene, pose: jax.Array, config: EchoConfig) -> jax.Array:
         arr = specular.arrivals(scene, src, ear, axis, coord, found, refl)
         return impulse_response(arr.length, band_gains(arr, ear_axis, config), config)
 
-    return jax.vmap(one)(ear_pos, axes)
+    ir = jax.vmap(one)(ear_pos, axes)
+    if config.tail_rays == 0:
+        return ir
+    if key is None:
+        raise ValueError("binaural_ir: a diffuse tail (tail_rays > 0) needs a key")
+    return ir + jax.vmap(lambda ear, k: _tail(scene, src, ear, k, config))(
+        ear_pos, jax.random.split(key, 2))
+
+
+def _tail(scene, src, ear, key, config: EchoConfig) -> jax.Array:
+    """One ear's diffuse tail: its energy histogram in the scene's materials and air."""
+    bin_s = 1e-3
+    hist = diffuse.energy_histogram(scene, src, ear, key, jnp.asarray(bands.absorption_table()),
+                            rays=config.tail_rays, bounces=config.tail_bounces,
+                            scattering=config.scattering, bin_s=bin_s,
+                            bins=int(np.ceil(config.duration_s / bin_s)), speed=config.speed,
+                            air_m=jnp.asarray(bands.AIR_DB_PER_KM) * 1e-3 * np.log(10) / 10)
+    return diffuse_tail(hist, bin_s, jax.random.fold_in(key, 7), config,
+                        start_s=config.tail_from_s)
 
 
 def record(ir: jax.Array, config: EchoConfig) -> jax.Array:
@@ -109,3 +130,24 @@ def spectrogram(x: jax.Array, n_fft: int = 256, hop: int = 64, floor: float = 1e
     window = 0.5 - 0.5 * jnp.cos(2 * jnp.pi * jnp.arange(n_fft) / n_fft)
     spec = jnp.fft.rfft(xp[..., idx] * window, axis=-1)
     return jnp.log(jnp.abs(spec) + floor).swapaxes(-1, -2)
+
+
+def diffuse_tail(hist: jax.Array, bin_s: float, key, config: EchoConfig,
+                 start_s: float = 0.010, fade_s: float = 0.002) -> jax.Array:
+    """(samples,) pressure of an energy histogram (bands, bins of bin_s seconds;
+    `diffuse.energy_histogram`): per band, white noise limited to the band
+    (`bands.band_weights`, scaled to unit power), times the square root of the band's
+    energy per sample in each bin over 4 pi (pressure squared relative to 1 m from the
+    source, as the specular paths' amplitudes are), faded in from start_s over fade_s
+    (the specular paths stand before it). Deterministic for a given key."""
+    n = config.samples
+    nb = hist.shape[0]
+    w = jnp.asarray(bands.band_weights(np.fft.rfftfreq(n, 1.0 / config.fs)))
+    noise = jnp.fft.irfft(jnp.fft.rfft(jax.random.normal(key, (nb, n)), axis=-1) * w, n)
+    noise = noise / jnp.sqrt(jnp.mean(noise ** 2, axis=-1, keepdims=True))
+    per_bin = max(1, int(round(bin_s * config.fs)))
+    k = jnp.clip(jnp.arange(n) // per_bin, 0, hist.shape[1] - 1)
+    env = jnp.sqrt(jnp.maximum(hist[:, k], 0.0) / (4.0 * jnp.pi * per_bin))
+    t = jnp.arange(n) / config.fs
+    fade = jnp.clip((t - start_s) / fade_s, 0.0, 1.0)
+    return (noise * env).sum(0) * fade

@@ -21,7 +21,9 @@ class EchoConfig:
     between the ears (m), on the line through the agent perpendicular to its heading;
     ear_height: their height above the floor (m); speed: the speed of sound (m/s);
     max_order: the highest order of the specular reflections; rays: the rays whose
-    reflections find them (`specular`)."""
+    reflections find them (`specular`); tail_rays, tail_bounces, scattering,
+    tail_from_s: the diffuse tail's rays (0: none), their reflections, the share of
+    reflections scattered, and when it starts (`diffuse`, `response.diffuse_tail`)."""
 
     fs: int = 44100
     chirp_s: float = 0.003
@@ -33,6 +35,10 @@ class EchoConfig:
     speed: float = 343.0
     max_order: int = 2
     rays: int = 2048
+    tail_rays: int = 0
+    tail_bounces: int = 32
+    scattering: float = 0.5
+    tail_from_s: float = 0.010
 
     def __post_init__(self):
         for name in ("fs", "chirp_s", "f0", "f1", "duration_s", "ear_spacing", "ear_height",
@@ -49,7 +55,10 @@ class EchoConfig:
         if self.chirp_s >= self.duration_s:
             raise ValueError(f"EchoConfig: the chirp ({self.chirp_s} s) must be shorter "
                              f"than the recording ({self.duration_s} s)")
-        for name in ("max_order", "rays"):
+        if not (0.0 <= self.scattering <= 1.0 and self.tail_rays >= 0):
+            raise ValueError(f"EchoConfig: scattering must lie in [0, 1] and tail_rays be "
+                             f">= 0 (got {self.scattering!r}, {self.tail_rays!r})")
+        for name in ("max_order", "rays", "tail_bounces"):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
                 raise ValueError(f"EchoConfig.{name} must be a positive integer (got {v!r})")
