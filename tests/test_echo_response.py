@@ -36,12 +36,11 @@ def test_the_bands_split_a_spectrum_without_changing_it():
 def _paths(pose):
     """Both ears' arrivals and band amplitudes at `pose` (one compile)."""
     src, ears, axes = response.ears(pose, CFG)
-    axis, coord, found = specular.ray_planes(ROOM, src, jnp.asarray(
-        specular.sphere_directions(CFG.rays)), CFG.max_order)
+    cands = specular.distinct(src, *specular.ray_planes(ROOM, src, jnp.asarray(
+        specular.sphere_directions(CFG.rays)), CFG.max_order), CFG.paths)
 
     def one(ear, ear_axis):
-        arr = specular.arrivals(ROOM, src, ear, axis, coord, found,
-                                jnp.asarray(bands.reflection_table()))
+        arr = specular.arrivals(ROOM, src, ear, cands, jnp.asarray(bands.reflection_table()))
         return arr, response.band_gains(arr, ear_axis, CFG)
 
     return jax.vmap(one)(ears, axes)

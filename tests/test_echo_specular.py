@@ -17,8 +17,8 @@ C = 343.0
 
 @jax.jit
 def _run(scene, src, rcv, refl, dirs):
-    axis, coord, found = specular.ray_planes(scene, src, dirs, 2)
-    return specular.arrivals(scene, src, rcv, axis, coord, found, refl)
+    cands = specular.distinct(src, *specular.ray_planes(scene, src, dirs, 2), 128)
+    return specular.arrivals(scene, src, rcv, cands, refl)
 
 
 def _ours(scene, source, receiver, alpha, rays=2048):

@@ -6,11 +6,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from crjax.echo.trace import CEILING, trace
+from crjax.echo.trace import CEILING, clearance, trace, trace_rays
 from crjax.scene import make_scene
 
 CELL = 0.1
-TRACE = jax.jit(jax.vmap(trace, in_axes=(None, 0, 0)))  # one compile for every room
+TRACE = jax.jit(jax.vmap(trace, in_axes=(None, 0, 0)))  # one compile per grid shape
+TRACE_RAYS = jax.jit(trace_rays)
 
 
 def _box(h=30, w=40, ceiling=2.5):
@@ -57,22 +58,38 @@ def _reference(height, material, cell, ceiling, o, d, dt=2e-4, t_max=12.0):
     return np.inf, -1, 0, -1
 
 
-def test_random_rooms_against_a_brute_force_march():
-    rng = np.random.default_rng(0)
-    for room in range(3):
+def test_clearance_is_the_chebyshev_distance_to_the_nearest_column():
+    h = np.zeros((9, 11), np.float32)
+    h[2, 3] = h[7, 9] = 0.5
+    r = np.asarray(clearance(jnp.asarray(h), cap=4))
+    i, j = np.indices(h.shape)
+    want = np.minimum(np.maximum(np.abs(i - 2), np.abs(j - 3)),
+                      np.maximum(np.abs(i - 7), np.abs(j - 9)))
+    np.testing.assert_array_equal(r, np.minimum(want, 4))
+
+
+@pytest.mark.parametrize("room", [0, 1, 2, 3])
+def test_random_rooms_against_a_brute_force_march(room):
+    """Cluttered rooms (rays cross one cell at a time) and an open one (rays leap across
+    open floor), by `trace` and by `trace_rays`."""
+    rng = np.random.default_rng(room)
+    if room < 3:
         h = rng.choice([0.0] * 6 + [0.4, 0.9, 3.0], size=(20, 24)).astype(np.float32)
-        mat = rng.integers(1, 30, size=h.shape).astype(np.int32)
-        scene = make_scene(h, mat, cell=CELL, ceiling=2.4, agent_radius=0.04)
-        height, material = np.asarray(scene.height), np.asarray(scene.material)
-        free = np.argwhere(height == 0)
-        n = 40
-        pick = free[rng.integers(0, len(free), n)]
-        origins = np.stack([(pick[:, 1] + rng.uniform(0.1, 0.9, n)) * CELL,
-                            (pick[:, 0] + rng.uniform(0.1, 0.9, n)) * CELL,
-                            rng.uniform(0.05, 2.3, n)], axis=1).astype(np.float32)
-        dirs = rng.normal(size=(n, 3)).astype(np.float32)
-        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-        hits = TRACE(scene, origins, dirs)
+    else:
+        h = rng.choice([0.0] * 200 + [0.4, 0.9, 3.0], size=(60, 70)).astype(np.float32)
+    mat = rng.integers(1, 30, size=h.shape).astype(np.int32)
+    scene = make_scene(h, mat, cell=CELL, ceiling=2.4, agent_radius=0.04)
+    height, material = np.asarray(scene.height), np.asarray(scene.material)
+    free = np.argwhere(height == 0)
+    n = 40
+    pick = free[rng.integers(0, len(free), n)]
+    origins = np.stack([(pick[:, 1] + rng.uniform(0.1, 0.9, n)) * CELL,
+                        (pick[:, 0] + rng.uniform(0.1, 0.9, n)) * CELL,
+                        rng.uniform(0.05, 2.3, n)], axis=1).astype(np.float32)
+    dirs = rng.normal(size=(n, 3)).astype(np.float32)
+    dirs[: n // 4, 2] *= 0.02  # nearly level: long rays across the room
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    for hits in (TRACE(scene, origins, dirs), TRACE_RAYS(scene, origins, dirs)):
         for k in range(n):
             t, axis, sign, m = _reference(height, material, CELL, 2.4, origins[k], dirs[k])
             assert float(hits.t[k]) == pytest.approx(t, abs=5e-4), (room, k)

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import bands, diffuse, specular
+from . import bands, diffuse, specular, trace
 from .signal import EchoConfig, chirp
 
 
@@ -79,12 +79,14 @@ def binaural_ir(scene, pose: jax.Array, config: EchoConfig, key=None) -> jax.Arr
     the specular paths, and with config.tail_rays > 0 the diffuse tail
     (`diffuse.energy_histogram` to each ear, `diffuse_tail`), drawn from `key`."""
     src, ear_pos, axes = ears(jnp.asarray(pose, jnp.float32), config)
+    grid = trace.prepare(scene)
     dirs = jnp.asarray(specular.sphere_directions(config.rays))
-    axis, coord, found = specular.ray_planes(scene, src, dirs, config.max_order)
+    cands = specular.distinct(src, *specular.ray_planes(grid, src, dirs, config.max_order),
+                              config.paths)
     refl = jnp.asarray(bands.reflection_table())
 
     def one(ear, ear_axis):
-        arr = specular.arrivals(scene, src, ear, axis, coord, found, refl)
+        arr = specular.arrivals(grid, src, ear, cands, refl)
         return impulse_response(arr.length, band_gains(arr, ear_axis, config), config)
 
     ir = jax.vmap(one)(ear_pos, axes)

@@ -21,7 +21,9 @@ class EchoConfig:
     between the ears (m), on the line through the agent perpendicular to its heading;
     ear_height: their height above the floor (m); speed: the speed of sound (m/s);
     max_order: the highest order of the specular reflections; rays: the rays whose
-    reflections find them (`specular`); tail_rays, tail_bounces, scattering,
+    reflections find them (`specular`); paths: the most distinct paths of the highest
+    order checked at each ear, half as many of each order below (the nearest images
+    where the rays found more); tail_rays, tail_bounces, scattering,
     tail_from_s: the diffuse tail's rays (0: none), their reflections, the share of
     reflections scattered, and when it starts (`diffuse`, `response.diffuse_tail`)."""
 
@@ -35,6 +37,7 @@ class EchoConfig:
     speed: float = 343.0
     max_order: int = 2
     rays: int = 2048
+    paths: int = 128
     tail_rays: int = 0
     tail_bounces: int = 32
     scattering: float = 0.5
@@ -58,7 +61,7 @@ class EchoConfig:
         if not (0.0 <= self.scattering <= 1.0 and self.tail_rays >= 0):
             raise ValueError(f"EchoConfig: scattering must lie in [0, 1] and tail_rays be "
                              f">= 0 (got {self.scattering!r}, {self.tail_rays!r})")
-        for name in ("max_order", "rays", "tail_bounces"):
+        for name in ("max_order", "rays", "paths", "tail_bounces"):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
                 raise ValueError(f"EchoConfig.{name} must be a positive integer (got {v!r})")

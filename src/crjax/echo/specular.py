@@ -4,7 +4,7 @@ path by path.
 Every surface of a heightfield scene lies in an axis-aligned plane, so a specular
 reflection is an image source: the source mirrored in the planes of its reflections in
 turn. Which sequences of planes a sound can actually follow depends on the room (walls
-end, furniture hides a wall), so they are found and checked in three steps, all of
+end, furniture hides a wall), so they are found and checked in four steps, all of
 fixed shapes:
 
 1. `ray_planes`: `rays` rays from the source in directions spread evenly over the sphere
@@ -12,15 +12,17 @@ fixed shapes:
    planes each ray meets are the candidate plane sequences, of every order up to
    `order`.
 2. `image_sources`: each candidate's images (the source mirrored in its planes in turn).
-3. `arrivals`: for a receiver, each candidate's path is traced back from the receiver
+3. `distinct`: the distinct plane sequences of each order (many rays follow the same
+   planes), at most `paths` of them per order, the nearest images first.
+4. `arrivals`: for a receiver, each candidate's path is traced back from the receiver
    towards its last image: the first surface met must be that plane where the straight
    line meets it, from there towards the previous image the previous plane, and so on,
    and the last leg must reach the source unobstructed. A candidate that passes is a
    sound path; its length is the receiver's distance to the last image, its amplitude
    1 / (4 pi length) times the reflection coefficient sqrt(1 - absorption) of the
-   material at each reflection point. Candidates of the same image (rays that found the
-   same planes, or perpendicular planes in the other order) are kept once. The direct
-   path is order 0.
+   material at each reflection point. Candidates of the same image (perpendicular
+   planes in the other order give the same image) are kept once. The direct path is
+   order 0.
 
 A path is found if one of the rays follows its sequence of planes; with rays spread
 over the sphere that holds for every path whose bundle of rays from the source is wider
@@ -34,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .trace import CEILING, trace
+from .trace import CEILING, prepare, trace, trace_rays
 
 NUDGE = 1e-4
 """m: a reflected ray starts this far off its surface, back in the air."""
@@ -80,18 +82,16 @@ def off_surface(hit) -> jax.Array:
 def ray_planes(scene, source: jax.Array, directions: jax.Array, order: int):
     """(axis, coordinate, found) of the planes each ray meets, (rays, order) each: the
     candidate plane sequences (module docstring, step 1)."""
-
-    def one(d):
-        p, axes, coords, found = source, [], [], []
-        for _ in range(order):
-            hit = trace(scene, p, d)
-            axes.append(hit.axis)
-            coords.append(hit.point[hit.axis])
-            found.append(jnp.isfinite(hit.t))
-            p, d = off_surface(hit), reflect(d, hit.axis)
-        return jnp.stack(axes), jnp.stack(coords), jnp.stack(found)
-
-    return jax.vmap(one)(directions)
+    scene = prepare(scene)
+    p = jnp.broadcast_to(source, directions.shape)
+    d, axes, coords, found = directions, [], [], []
+    for _ in range(order):
+        hit = trace_rays(scene, p, d)
+        axes.append(hit.axis)
+        coords.append(jnp.take_along_axis(hit.point, hit.axis[:, None], axis=1)[:, 0])
+        found.append(jnp.isfinite(hit.t))
+        p, d = jax.vmap(off_surface)(hit), jax.vmap(reflect)(d, hit.axis)
+    return jnp.stack(axes, 1), jnp.stack(coords, 1), jnp.stack(found, 1)
 
 
 def image_sources(source: jax.Array, axis: jax.Array, coord: jax.Array) -> jax.Array:
@@ -109,29 +109,32 @@ def image_sources(source: jax.Array, axis: jax.Array, coord: jax.Array) -> jax.A
 
 
 def _leg(scene, start, target, axis, coord):
-    """Trace from `start` towards `target`: (the first surface is the plane (axis,
-    coord) where the line meets it, the hit)."""
+    """Trace from each `start` (k, 3) towards its `target`: (the first surface is the
+    plane (axis, coord) where the line meets it, the hit), (k,) each."""
     u = target - start
-    u = u / jnp.linalg.norm(u)
-    hit = trace(scene, start, u)
-    along = u[axis]
-    t_star = (coord - start[axis]) / jnp.where(along != 0, along, 1.0)
+    u = u / jnp.linalg.norm(u, axis=-1, keepdims=True)
+    hit = trace_rays(scene, start, u)
+    along = jnp.take_along_axis(u, axis[:, None], axis=1)[:, 0]
+    s0 = jnp.take_along_axis(start, axis[:, None], axis=1)[:, 0]
+    t_star = (coord - s0) / jnp.where(along != 0, along, 1.0)
     ok = (hit.axis == axis) & (along != 0) & (t_star > 0) & (jnp.abs(hit.t - t_star) < TOL)
     return ok, hit
 
 
-def _path(scene, source, receiver, images, axis, coord, n: int, reflection):
-    """(valid, amplitude factor) of the order-n candidate whose images and planes are
-    given (step 3)."""
-    ok, gain, q = jnp.bool_(True), jnp.ones(reflection.shape[1:], jnp.float32), receiver
+def _paths(scene, source, receiver, cand, reflection):
+    """(valid, amplitude factors (k, bands)) of the order-n candidates `cand` (step 4)."""
+    k, n = cand.axis.shape
+    ok = jnp.ones(k, bool)
+    gain = jnp.ones((k,) + reflection.shape[1:], jnp.float32)
+    q = jnp.broadcast_to(receiver, (k, 3))
     for m in range(n - 1, -1, -1):
-        good, hit = _leg(scene, q, images[m], axis[m], coord[m])
+        good, hit = _leg(scene, q, cand.images[:, m], cand.axis[:, m], cand.coord[:, m])
         ok = ok & good
         gain = gain * reflection[jnp.where(hit.material == CEILING, -1, hit.material)]
-        q = off_surface(hit)
+        q = jax.vmap(off_surface)(hit)
     u = source - q
-    dist = jnp.linalg.norm(u)
-    last = trace(scene, q, u / dist)
+    dist = jnp.linalg.norm(u, axis=-1)
+    last = trace_rays(scene, q, u / dist[:, None])
     return ok & (last.t >= dist - TOL), gain
 
 
@@ -144,28 +147,70 @@ def _first_valid(images: jax.Array, ok: jax.Array) -> jax.Array:
     return ok & ~earlier.any(axis=1)
 
 
-def arrivals(scene, source: jax.Array, receiver: jax.Array, axis, coord, found,
-             reflection: jax.Array) -> Arrivals:
-    """The sound paths from `source` to `receiver` (3,) among the candidates of
-    `ray_planes` (axis, coord, found), with `reflection` (materials + 1, bands), the
-    amplitude reflection coefficient of each material id per band (its last row the
-    ceiling's)."""
-    order = axis.shape[1]
+class Candidates(NamedTuple):
+    """The distinct plane sequences of one order n that the rays found (`distinct`):
+    axis, coord (k, n), the planes in turn; images (k, n, 3), the source mirrored in
+    them in turn; ok (k,), a candidate (False: padding)."""
+
+    axis: jax.Array
+    coord: jax.Array
+    images: jax.Array
+    ok: jax.Array
+
+
+def _plane_keys(axis: jax.Array, coord: jax.Array) -> jax.Array:
+    """(rays, n) int32 keys, equal for the same plane (its axis, its coordinate to TOL)."""
+    return axis.astype(jnp.int32) + 4 * jnp.round(coord / TOL).astype(jnp.int32)
+
+
+def distinct(source: jax.Array, axis: jax.Array, coord: jax.Array, found: jax.Array,
+             paths: int) -> list[Candidates]:
+    """For each order n = 1..N of the rays' planes (`ray_planes`: axis, coord, found,
+    (rays, N)), the distinct sequences of n planes (rays that met the same planes in the
+    same order count once), at most paths / 2^(N - n) of them (fewer sequences of
+    fewer planes exist): those whose last image lies nearest the source (the shortest,
+    loudest paths) where there are more."""
+    rays, order = axis.shape
     images = image_sources(source, axis, coord)
+    out = []
+    for n in range(1, order + 1):
+        k = min(max(1, int(paths) >> (order - n)), rays)
+        ok = found[:, :n].all(axis=1)
+        keys = jnp.where(ok[:, None], _plane_keys(axis[:, :n], coord[:, :n]),
+                         jnp.iinfo(jnp.int32).max)
+        perm = jnp.lexsort(tuple(keys[:, m] for m in range(n - 1, -1, -1)))
+        ks = keys[perm]
+        first = jnp.concatenate([jnp.ones(1, bool), (ks[1:] != ks[:-1]).any(axis=1)])
+        dist = jnp.where(first & ok[perm],
+                         jnp.linalg.norm(images[perm, n - 1] - source, axis=-1), jnp.inf)
+        neg, idx = jax.lax.top_k(-dist, k)
+        sel = perm[idx]
+        out.append(Candidates(axis[sel, :n], coord[sel, :n], images[sel, :n],
+                              jnp.isfinite(neg)))
+    return out
+
+
+def arrivals(scene, source: jax.Array, receiver: jax.Array, candidates: list[Candidates],
+             reflection: jax.Array) -> Arrivals:
+    """The sound paths from `source` to `receiver` (3,) among `candidates` (`distinct`,
+    one entry per order), with `reflection` (materials + 1, bands), the amplitude
+    reflection coefficient of each material id per band (its last row the ceiling's).
+    `scene` may be its `trace.Grid`."""
+    scene = prepare(scene)
     d0 = jnp.linalg.norm(source - receiver)
     direct = trace(scene, receiver, (source - receiver) / d0)
     bands = reflection.shape[1:]
     ends = [source[None]]
     lengths, gains, orders = [d0[None]], [jnp.ones((1,) + bands)], [jnp.zeros(1, jnp.int32)]
     valids = [(direct.t >= d0 - TOL)[None]]
-    for n in range(1, order + 1):
-        ok, g = jax.vmap(lambda im, ax, c, n=n: _path(scene, source, receiver, im, ax, c, n,
-                                                       reflection))(images, axis, coord)
-        ends.append(images[:, n - 1])
-        lengths.append(jnp.linalg.norm(images[:, n - 1] - receiver, axis=-1))
+    for n, cand in enumerate(candidates, start=1):
+        ok, g = _paths(scene, source, receiver, cand, reflection)
+        last = cand.images[:, -1]
+        ends.append(last)
+        lengths.append(jnp.linalg.norm(last - receiver, axis=-1))
         gains.append(g)
-        orders.append(jnp.full(axis.shape[0], n, jnp.int32))
-        valids.append(_first_valid(images[:, n - 1], ok & found[:, :n].all(axis=1)))
+        orders.append(jnp.full(cand.ok.shape[0], n, jnp.int32))
+        valids.append(_first_valid(last, ok & cand.ok))
     length = jnp.concatenate(lengths)
     direction = (jnp.concatenate(ends) - receiver) / length[:, None]
     return Arrivals(length, jnp.concatenate(gains) / (4.0 * jnp.pi * length[:, None]),

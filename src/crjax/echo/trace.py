@@ -10,10 +10,17 @@ ceiling within the cell. The first surface met is returned with its exact distan
 point, outward normal (an axis and a sign: every surface of a heightfield is
 axis-aligned) and material; the ceiling's material is `CEILING`.
 
-A pure function of fixed shapes: a fixed number of cell steps (the most cells a ray can
-cross, height + width of the grid), so it jit-compiles once per grid shape and vmaps over
-rays, poses and scenes. The grid's border is sealed at full height (`make_scene`), so a
-ray from inside the scene always ends on a surface.
+Across open floor a ray leaps: where a cell's `clearance` (its Chebyshev distance to
+the nearest column) is r >= 2, every cell within r - 1 of it is open floor, so the ray
+crosses that square at once, only the floor and the ceiling can stop it there.
+
+A pure function of fixed shapes: `trace` takes a fixed number of steps (the most cells a
+ray can cross, height + width of the grid), so it jit-compiles once per grid shape and
+vmaps over rays, poses and scenes; `trace_rays` gives the same hits for a batch of rays
+in less time (most rays end within a few steps, and only those that do not take more).
+The grid's border is sealed at full height (`make_scene`), so a ray from inside the scene
+always ends on a surface. `prepare` makes the `Grid` a scene is walked as (heights cut
+at the ceiling, clearance) once, for many calls.
 """
 from __future__ import annotations
 
@@ -67,42 +74,184 @@ def _cell_hit(h, mat, t_in, t_out, entered, o, d, ceiling, step_x, step_y):
     return side | top | ceil, t, axis, sign, material
 
 
-def trace(scene, origin: jax.Array, direction: jax.Array) -> Hit:
-    """The first surface the ray from `origin` (3,) along `direction` (3,), a unit
-    vector, meets in the unbatched `scene` (module docstring). vmap it for many rays."""
+class _Ray(NamedTuple):
+    """A ray's walk through the grid: its origin o and direction d; the cell (i, j) it is
+    in, the t of its next x and y boundaries (tx, ty), their spacing (dtx, dty) and its
+    step (sx, sy); where it entered the cell (t_in, through the side of axis `entered`,
+    -1 at the origin); and, once `done`, what it met (t_hit, axis, sign, mat)."""
+
+    o: jax.Array
+    d: jax.Array
+    i: jax.Array
+    j: jax.Array
+    tx: jax.Array
+    ty: jax.Array
+    dtx: jax.Array
+    dty: jax.Array
+    sx: jax.Array
+    sy: jax.Array
+    t_in: jax.Array
+    entered: jax.Array
+    done: jax.Array
+    t_hit: jax.Array
+    axis: jax.Array
+    sign: jax.Array
+    mat: jax.Array
+
+
+_FLOOR = -2  # a hit on the floor of a cell a leap crossed: its material comes from the point
+LEAP = 24
+"""The most cells of open floor around a cell that `clearance` counts (a ray crosses at
+most LEAP - 1 cells of them at a time)."""
+
+
+def _dilate(a: jax.Array) -> jax.Array:
+    """a's 3 x 3 maximum filter (the border's outside counts as 0)."""
+    p = jnp.pad(a, 1)
+    rows = jnp.maximum(jnp.maximum(p[:-2], p[1:-1]), p[2:])
+    return jnp.maximum(jnp.maximum(rows[:, :-2], rows[:, 1:-1]), rows[:, 2:])
+
+
+def clearance(height: jax.Array, cap: int = LEAP) -> jax.Array:
+    """(gh, gw) int32: each cell's Chebyshev distance, in cells, to the nearest column
+    (height > 0), at most `cap`: the cells within distance r - 1 of a cell of clearance r
+    are open floor."""
+    near = (height > 0).astype(jnp.float32)
+    r = jnp.full(height.shape, cap, jnp.int32)
+    for k in range(cap):
+        r = jnp.where((near > 0) & (r == cap), k, r)
+        near = _dilate(near)
+    return r
+
+
+class Grid(NamedTuple):
+    """A scene as `trace` walks it (`prepare`): heights cut at the ceiling, materials,
+    `clearance`, cell size, origin and ceiling height."""
+
+    height: jax.Array
+    material: jax.Array
+    clear: jax.Array
+    cell: jax.Array
+    origin: jax.Array
+    ceiling: jax.Array
+
+
+def prepare(scene) -> Grid:
+    """The `Grid` of a scene (a Grid is returned as it is): prepare a scene once when
+    many calls of `trace` or `trace_rays` walk it."""
+    if isinstance(scene, Grid):
+        return scene
+    h = jnp.minimum(scene.height, scene.ceiling)
+    return Grid(h, scene.material, clearance(h), scene.cell, scene.origin, scene.ceiling)
+
+
+def _start(g: Grid, origin, direction) -> _Ray:
     o = jnp.asarray(origin, jnp.float32)
     d = jnp.asarray(direction, jnp.float32)
-    gh, gw = scene.height.shape
-    cell, ox, oy = scene.cell, scene.origin[0], scene.origin[1]
-    ceiling = scene.ceiling
+    gh, gw = g.height.shape
+    cell, ox, oy = g.cell, g.origin[0], g.origin[1]
     j = jnp.clip(jnp.floor((o[0] - ox) / cell).astype(jnp.int32), 0, gw - 1)
     i = jnp.clip(jnp.floor((o[1] - oy) / cell).astype(jnp.int32), 0, gh - 1)
     tx, dtx, sx = _first_boundary(o[0], d[0], ox + j * cell, cell)
     ty, dty, sy = _first_boundary(o[1], d[1], oy + i * cell, cell)
-    height = jnp.minimum(scene.height, ceiling)
-    init = (i, j, tx, ty, jnp.float32(0.0), jnp.int32(-1), jnp.bool_(False),
-            jnp.float32(jnp.inf), jnp.int32(2), jnp.int32(1), jnp.int32(0))
+    return _Ray(o, d, i, j, tx, ty, dtx, dty, sx, sy, jnp.float32(0.0), jnp.int32(-1),
+                jnp.bool_(False), jnp.float32(jnp.inf), jnp.int32(2), jnp.int32(1),
+                jnp.int32(0))
 
-    def body(_, s):
-        i, j, tx, ty, t_in, entered, done, t_hit, axis, sign, mat = s
-        inside = (i >= 0) & (i < gh) & (j >= 0) & (j < gw)
-        ic, jc = jnp.clip(i, 0, gh - 1), jnp.clip(j, 0, gw - 1)
-        t_out = jnp.minimum(tx, ty)
-        hit, t, ax, sg, m = _cell_hit(height[ic, jc], scene.material[ic, jc], t_in, t_out,
-                                      entered, o, d, ceiling, sx, sy)
-        new = ~done & inside & hit
-        t_hit, axis = jnp.where(new, t, t_hit), jnp.where(new, ax, axis)
-        sign, mat = jnp.where(new, sg, sign), jnp.where(new, m, mat)
-        done = done | new | ~inside
-        along_x = tx < ty
-        i = jnp.where(along_x, i, i + sy)
-        j = jnp.where(along_x, j + sx, j)
-        t_in = t_out
-        tx = jnp.where(along_x, tx + dtx, tx)
-        ty = jnp.where(along_x, ty, ty + dty)
-        entered = jnp.where(along_x, 0, 1).astype(jnp.int32)
-        return i, j, tx, ty, t_in, entered, done, t_hit, axis, sign, mat
 
-    s = jax.lax.fori_loop(0, gh + gw + 2, body, init)
-    t_hit, axis, sign, mat = s[7], s[8], s[9], s[10]
-    return Hit(t_hit, o + d * t_hit, axis, sign, mat)
+def _boundary_t(o, d, lo_index, step, origin, cell):
+    """t at which the ray coordinate o moving at d reaches the far side (in the direction
+    of `step`) of cell `lo_index`."""
+    x = origin + (lo_index + (step > 0)) * cell
+    return jnp.where(d != 0, (x - o) / jnp.where(d != 0, d, 1.0), jnp.inf)
+
+
+def _leap(g: Grid, r: _Ray, ic, jc, reach):
+    """The ray carried across the open floor within `reach` cells of its cell (ic, jc):
+    (the cell and boundaries where it leaves that square, and the axis it leaves by);
+    only the floor and the ceiling can stop it there."""
+    tx_far = _boundary_t(r.o[0], r.d[0], jc + r.sx * reach, r.sx, g.origin[0], g.cell)
+    ty_far = _boundary_t(r.o[1], r.d[1], ic + r.sy * reach, r.sy, g.origin[1], g.cell)
+    t_exit = jnp.minimum(tx_far, ty_far)
+    by_x = tx_far < ty_far
+    y = r.o[1] + r.d[1] * t_exit
+    x = r.o[0] + r.d[0] * t_exit
+    i_y = jnp.clip(jnp.floor((y - g.origin[1]) / g.cell).astype(jnp.int32), ic - reach, ic + reach)
+    j_x = jnp.clip(jnp.floor((x - g.origin[0]) / g.cell).astype(jnp.int32), jc - reach, jc + reach)
+    i = jnp.where(by_x, i_y, ic + r.sy * (reach + 1))
+    j = jnp.where(by_x, jc + r.sx * (reach + 1), j_x)
+    tx = _boundary_t(r.o[0], r.d[0], j, r.sx, g.origin[0], g.cell)
+    ty = _boundary_t(r.o[1], r.d[1], i, r.sy, g.origin[1], g.cell)
+    return t_exit, i, j, tx, ty, jnp.where(by_x, 0, 1).astype(jnp.int32)
+
+
+def _step(g: Grid, r: _Ray) -> _Ray:
+    """One cell further, or across the open floor around it (a finished ray keeps what
+    it met)."""
+    gh, gw = g.height.shape
+    inside = (r.i >= 0) & (r.i < gh) & (r.j >= 0) & (r.j < gw)
+    ic, jc = jnp.clip(r.i, 0, gh - 1), jnp.clip(r.j, 0, gw - 1)
+    reach = g.clear[ic, jc] - 1
+    leap = reach >= 1
+    t_exit, li, lj, ltx, lty, lent = _leap(g, r, ic, jc, jnp.maximum(reach, 1))
+    t_out = jnp.where(leap, t_exit, jnp.minimum(r.tx, r.ty))
+    h = jnp.where(leap, 0.0, g.height[ic, jc])
+    hit, t, ax, sg, m = _cell_hit(h, g.material[ic, jc], r.t_in, t_out,
+                                  jnp.where(leap, -1, r.entered), r.o, r.d, g.ceiling,
+                                  r.sx, r.sy)
+    new = ~r.done & inside & hit
+    m = jnp.where(leap & (ax == 2) & (sg == 1), _FLOOR, m)  # the floor of another cell
+    along_x = r.tx < r.ty
+    return r._replace(
+        i=jnp.where(leap, li, jnp.where(along_x, r.i, r.i + r.sy)),
+        j=jnp.where(leap, lj, jnp.where(along_x, r.j + r.sx, r.j)),
+        tx=jnp.where(leap, ltx, jnp.where(along_x, r.tx + r.dtx, r.tx)),
+        ty=jnp.where(leap, lty, jnp.where(along_x, r.ty, r.ty + r.dty)),
+        t_in=t_out, entered=jnp.where(leap, lent, jnp.where(along_x, 0, 1)).astype(jnp.int32),
+        done=r.done | new | ~inside, t_hit=jnp.where(new, t, r.t_hit),
+        axis=jnp.where(new, ax, r.axis), sign=jnp.where(new, sg, r.sign),
+        mat=jnp.where(new, m, r.mat))
+
+
+def _hit(g: Grid, r: _Ray) -> Hit:
+    """What the ray met; the floor's material, where it met the floor within a leap,
+    from the cell under the point."""
+    point = r.o + r.d * r.t_hit[..., None]
+    gh, gw = g.height.shape
+    j = jnp.clip(jnp.floor((point[..., 0] - g.origin[0]) / g.cell).astype(jnp.int32), 0, gw - 1)
+    i = jnp.clip(jnp.floor((point[..., 1] - g.origin[1]) / g.cell).astype(jnp.int32), 0, gh - 1)
+    mat = jnp.where(r.mat == _FLOOR, g.material[i, j], r.mat)
+    return Hit(r.t_hit, point, r.axis, r.sign, mat)
+
+
+def trace(scene, origin: jax.Array, direction: jax.Array) -> Hit:
+    """The first surface the ray from `origin` (3,) along `direction` (3,), a unit
+    vector, meets in the unbatched `scene` (or its `Grid`; module docstring). vmap it for many rays;
+    `trace_rays` traces a batch of rays faster."""
+    g = prepare(scene)
+    gh, gw = g.height.shape
+    r = jax.lax.fori_loop(0, gh + gw + 2, lambda _, r: _step(g, r), _start(g, origin, direction))
+    return _hit(g, r)
+
+
+def trace_rays(scene, origins: jax.Array, directions: jax.Array, *, steps: int = 16,
+               share: int = 16, more: int = 16) -> Hit:
+    """`trace` of each of the rays (n, 3) from `origins` along `directions`, with the
+    same results, in less time: every ray takes `steps` steps; then, while some have not
+    met a surface, n / `share` of those take `more` steps more. Most rays end within a
+    few metres, so the few that cross a room alone take the grid's full walk. vmap it
+    over poses and scenes as `trace`."""
+    g = prepare(scene)
+    n = origins.shape[0]
+    k = max(1, -(-n // share))
+    step = jax.vmap(lambda r: _step(g, r))
+    r = jax.vmap(lambda o, d: _start(g, o, d))(origins, directions)
+    r = jax.lax.fori_loop(0, steps, lambda _, r: step(r), r)
+
+    def rest(r):
+        idx = jnp.nonzero(~r.done, size=k, fill_value=0)[0]
+        sub = jax.lax.fori_loop(0, more, lambda _, s: step(s),
+                                jax.tree.map(lambda a: a[idx], r))
+        return jax.tree.map(lambda a, b: a.at[idx].set(b), r, sub)
+
+    return _hit(g, jax.lax.while_loop(lambda r: ~r.done.all(), rest, r))
