@@ -8,7 +8,7 @@ with probability `scattering` in a direction drawn from Lambert's cosine law abo
 surface's normal. Every leg that passes within `radius` of the receiver adds the ray's
 energy, divided by the sphere's cross-section, to the time bin of its arrival there:
 the energy density's decay, the room's energy impulse response in bands. A pure function
-of fixed shapes (rays x bounces traces), deterministic for a given key.
+of fixed shapes (bounces batches of `rays` traces), deterministic for a given key.
 
 `t30` reads the reverberation time from a histogram's Schroeder integral: the fit of
 its decay from -5 to -35 dB, extended to 60 dB.
@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .specular import off_surface, reflect
-from .trace import CEILING, trace
+from .trace import CEILING, prepare, trace_rays
 
 
 def _lambert(key, axis, sign):
@@ -43,34 +43,37 @@ def energy_histogram(scene, source, receiver, key, absorption, *, rays: int = 40
     (default none)."""
     nb = absorption.shape[1]
     air_m = jnp.zeros(nb) if air_m is None else jnp.asarray(air_m)
+    grid = prepare(scene)
     dirs = jax.random.normal(key, (rays, 3))
     dirs = dirs / jnp.linalg.norm(dirs, axis=1, keepdims=True)
     keys = jax.random.split(jax.random.fold_in(key, 1), (rays, bounces))
 
-    def one(d, ks):
-        def bounce(carry, k):
-            p, d, energy, travelled = carry
-            hit = trace(scene, p, d)
-            # the receiver's distance to this leg, and where along it that is
-            along = jnp.clip(jnp.dot(receiver - p, d), 0.0, hit.t)
-            miss = jnp.linalg.norm(p + d * along - receiver)
-            at = travelled + along
-            seen = (miss < radius) & jnp.isfinite(hit.t)
-            arrive = energy * jnp.exp(-air_m * along)
-            b = jnp.clip((at / speed / bin_s).astype(jnp.int32), 0, bins)
-            mat = jnp.where(hit.material == CEILING, -1, hit.material)
-            energy = energy * jnp.exp(-air_m * hit.t) * (1.0 - absorption[mat])
-            k1, k2 = jax.random.split(k)
-            diffuse = jax.random.uniform(k1) < scattering
-            specular = reflect(d, hit.axis)
-            d = jnp.where(diffuse, _lambert(k2, hit.axis, hit.sign), specular)
-            return (off_surface(hit), d, energy, travelled + hit.t), (b, jnp.where(
-                seen, arrive, 0.0))
+    def leg(p, d, energy, travelled, hit, k):
+        """One ray's leg to `hit`: (what it adds and where, its state after the bounce)."""
+        # the receiver's distance to this leg, and where along it that is
+        along = jnp.clip(jnp.dot(receiver - p, d), 0.0, hit.t)
+        miss = jnp.linalg.norm(p + d * along - receiver)
+        at = travelled + along
+        seen = (miss < radius) & jnp.isfinite(hit.t)
+        arrive = energy * jnp.exp(-air_m * along)
+        b = jnp.clip((at / speed / bin_s).astype(jnp.int32), 0, bins)
+        mat = jnp.where(hit.material == CEILING, -1, hit.material)
+        energy = energy * jnp.exp(-air_m * hit.t) * (1.0 - absorption[mat])
+        k1, k2 = jax.random.split(k)
+        diffuse = jax.random.uniform(k1) < scattering
+        d = jnp.where(diffuse, _lambert(k2, hit.axis, hit.sign), reflect(d, hit.axis))
+        return (b, jnp.where(seen, arrive, 0.0)), (off_surface(hit), d, energy,
+                                                     travelled + hit.t)
 
-        init = (source, d, jnp.full(nb, 1.0 / rays), jnp.float32(0.0))
-        return jax.lax.scan(bounce, init, ks)[1]
+    def bounce(carry, ks):
+        p, d, energy, travelled = carry
+        hit = trace_rays(grid, p, d)
+        out, carry = jax.vmap(leg)(p, d, energy, travelled, hit, ks)
+        return carry, out
 
-    b, e = jax.vmap(one)(dirs, keys)  # (rays, bounces), (rays, bounces, bands)
+    init = (jnp.broadcast_to(source, (rays, 3)), dirs, jnp.full((rays, nb), 1.0 / rays),
+            jnp.zeros(rays))
+    b, e = jax.lax.scan(bounce, init, jnp.swapaxes(keys, 0, 1))[1]  # (bounces, rays, ...)
     hist = jnp.zeros((nb, bins + 1)).at[:, b.reshape(-1)].add(e.reshape(-1, nb).T)
     return hist[:, :bins] / (np.pi * radius ** 2)
 
