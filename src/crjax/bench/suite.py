@@ -1,8 +1,8 @@
 """`make bench`: agent steps/s and RGB-D frames/s, each beside a reference measured in the
 same run (a NumPy loop doing the same walk; trimesh + embree ray casting of the same mesh),
 training throughput per model with the share of time spent waiting for input, the
-multi-process training path against one process, and the evaluation's point decoding in
-its factored form against the plain one.
+multi-process training path against one process, the evaluation's point decoding in its
+factored form against the plain one, and binaural echo responses against pyroomacoustics.
 
     python -m crjax.bench [--out out/bench.json] [--quick] [--sections walk render ...]
                           [--against-cpu]
@@ -26,7 +26,7 @@ import sys
 
 from crjax.bench.util import cpu_model, table
 
-SECTIONS = ("walk", "render", "train", "processes", "eval")
+SECTIONS = ("walk", "render", "train", "processes", "eval", "echo")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -130,8 +130,19 @@ def _eval(result: dict, quick: bool) -> None:
     print(table(result["eval_decode"]), flush=True)
 
 
+def _echo(result: dict, quick: bool) -> None:
+    from crjax.bench.echo import bench_echo
+
+    print("\nbinaural echo responses per second (crjax.echo) against pyroomacoustics in the "
+          "same shoebox, same image-source order and rays; a gibson home at the model's "
+          "settings", flush=True)
+    result["echo"] = bench_echo(rays=(512,) if quick else (512, 2048),
+                                repeats=2 if quick else 3)
+    print(table(result["echo"]), flush=True)
+
+
 _SECTIONS = {"walk": _walk, "render": _render, "train": _train, "processes": _processes,
-             "eval": _eval}
+             "eval": _eval, "echo": _echo}
 
 
 def _against_cpu(result: dict) -> None:
