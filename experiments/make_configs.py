@@ -36,14 +36,21 @@ def remote(loss, angle, scale):
             "log_every": 10 if cpu else 100, "val_frames": 256 if cpu else 2048}
 
 
-def egocentric(loss, scale):
+SENSES = {"rgb": "32 x 32 RGB", "echo": "binaural echo spectrogram",
+          "fused": "binaural echoes and 32 x 32 RGB"}
+
+
+def egocentric(loss, scale, sensor="rgb"):
     cpu = scale == "cpu"
     batch = 64 if cpu else 256
     steps = 3000 if cpu else 5 * FRAMES // batch
-    return {"comment": f"egocentric {loss}, {scale} scale (32 x 32 RGB, use a 45-degree "
+    model = {"kind": "egocentric", "base_width": 16 if cpu else 64}
+    if sensor != "rgb":
+        model["sensor"] = sensor
+    return {"comment": f"egocentric {loss}, {scale} scale ({SENSES[sensor]}, use a 45-degree "
                        f"turn dataset: crjax data --egocentric)",
             "task": "egocentric", "loss": loss,
-            "model": {"kind": "egocentric", "base_width": 16 if cpu else 64},
+            "model": model,
             "camera": {"width": 32, "height": 32, "hfov_deg": 90.0, "height_m": 1.5,
                        "pitch_deg": 0.0},
             "steps": steps, "batch_frames": batch, "checkpoint_every": 500 if cpu else 5000,
@@ -96,6 +103,9 @@ def main():
         files["remote_free_space.json"] = remote("free_space", False, scale)
         for loss in EGO_LOSSES:
             files[f"egocentric_{loss}.json"] = egocentric(loss, scale)
+        for sensor in ("echo", "fused"):
+            for loss in ("classification", "regression_l1"):
+                files[f"egocentric_{sensor}_{loss}.json"] = egocentric(loss, scale, sensor)
         files["supervised.json"] = supervised(scale)
         files["depth_prediction.json"] = depth(scale)
         for name, cfg in files.items():

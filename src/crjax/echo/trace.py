@@ -148,15 +148,17 @@ def prepare(scene) -> Grid:
 def _start(g: Grid, origin, direction) -> _Ray:
     o = jnp.asarray(origin, jnp.float32)
     d = jnp.asarray(direction, jnp.float32)
+    # inside shard_map, every part of the state varies over the devices as the inputs do
+    o, d = o + 0.0 * d[0], d + 0.0 * o[0]
     gh, gw = g.height.shape
     cell, ox, oy = g.cell, g.origin[0], g.origin[1]
     j = jnp.clip(jnp.floor((o[0] - ox) / cell).astype(jnp.int32), 0, gw - 1)
     i = jnp.clip(jnp.floor((o[1] - oy) / cell).astype(jnp.int32), 0, gh - 1)
     tx, dtx, sx = _first_boundary(o[0], d[0], ox + j * cell, cell)
     ty, dty, sy = _first_boundary(o[1], d[1], oy + i * cell, cell)
-    return _Ray(o, d, i, j, tx, ty, dtx, dty, sx, sy, jnp.float32(0.0), jnp.int32(-1),
-                jnp.bool_(False), jnp.float32(jnp.inf), jnp.int32(2), jnp.int32(1),
-                jnp.int32(0))
+    zero, none = jnp.zeros_like(o[0]), jnp.zeros_like(i)
+    return _Ray(o, d, i, j, tx, ty, dtx, dty, sx, sy, zero, none - 1, none > 0, zero + jnp.inf,
+                none + 2, none + 1, none)
 
 
 def _boundary_t(o, d, lo_index, step, origin, cell):

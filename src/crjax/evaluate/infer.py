@@ -255,20 +255,25 @@ def remote_fn(config, n: int, A: int, B: int, outputs_fn: Callable = model_outpu
 def ego_fn(config, B: int, outputs_fn: Callable = model_outputs):
     """jit fn(variables, scenes, pose, frames) -> dict(summary: probs (B, 3, K) or steps
     (B, 3), gt_distance (B,)) of an egocentric model."""
+    from ..echo.features import features
     from ..models import make_model
     from ..render import cached_renderer
 
     model = make_model(config.model_config())
     render = cached_renderer(config.camera)
 
+    hears = config.model_config().sensor != "rgb"
+
     def one_frame(scenes, pose, f):
         scene = index_scene(scenes, f[0])
         p = pose[f[0], f[1], f[2]]
-        return render(scene, p).rgb, distance_at(scene, p[:2])
+        echo = features(scene, p) if hears else jnp.zeros((0,))
+        return render(scene, p).rgb, echo, distance_at(scene, p[:2])
 
     def fn(variables, scenes, pose, frames):
-        rgb, gt = jax.vmap(lambda f: one_frame(scenes, pose, f))(frames)
-        out = outputs_fn(lambda: model.apply(variables, rgb, train=False),
+        rgb, echo, gt = jax.vmap(lambda f: one_frame(scenes, pose, f))(frames)
+        args = (rgb, echo) if hears else (rgb,)
+        out = outputs_fn(lambda: model.apply(variables, *args, train=False),
                          dict(image=rgb, gt_distance=gt))
         if config.loss == "classification":
             s = jax.nn.softmax(out["logits"].astype(jnp.float32), -1)

@@ -37,10 +37,15 @@ def make_model(config: ModelConfig):
 
 
 def dummy_inputs(config: ModelConfig, image_shape=None, points: int = 1) -> tuple:
-    """Zero inputs of the right shapes for `init` / `eval_shape`: (images,) or, for the
-    remote model, (images, pixel, heading, depth) with `points` points per image."""
+    """Zero inputs of the right shapes for `init` / `eval_shape`: (images,), for an
+    egocentric model that hears (images, echo), or, for the remote model, (images,
+    pixel, heading, depth) with `points` points per image."""
     shape = _image_shape(config, image_shape)
     images = jnp.zeros(shape, jnp.uint8)
+    if config.kind == "egocentric" and config.sensor != "rgb":
+        from crjax.echo.features import feature_shape
+
+        return images, jnp.zeros((shape[0],) + feature_shape(), jnp.float32)
     if config.kind != "remote":
         return (images,)
     b = shape[0]

@@ -31,6 +31,7 @@ from crjax.checks import checker, fields_of
 KINDS = ("remote", "egocentric", "supervised", "depth")
 NORMS = ("group", "batch")
 STEMS = ("imagenet", "small")
+SENSORS = ("rgb", "echo", "fused")
 
 _DEFAULT_STAGES = {"remote": (2, 2, 2, 2), "supervised": (2, 2, 2, 2), "egocentric": (2, 2, 2),
                    "depth": (2, 2, 2, 2)}
@@ -87,6 +88,8 @@ class ModelConfig:
         with n >= 1 upsampling stages from a 4 x 4 seed.
     decoder_channels: channels of the supervised decoder's first upsampling stage
         (halved at each later stage, at least 8).
+    sensor: what an egocentric model perceives: "rgb" (the frame), "echo" (the binaural
+        spectrogram of `crjax.echo.features`) or "fused" (both); other kinds take "rgb".
     """
 
     kind: str = "remote"
@@ -104,6 +107,7 @@ class ModelConfig:
     embed_dim: int = 2048
     out_size: int = 64
     decoder_channels: int = 128
+    sensor: str = "rgb"
 
     def __post_init__(self):
         _check(self.kind in KINDS, "kind", f"must be one of {KINDS}", self.kind)
@@ -140,6 +144,9 @@ class ModelConfig:
                "must be 4 * 2**n with n >= 1 (8, 16, 32, 64, ...)", self.out_size)
         _check(_is_int(self.decoder_channels) and self.decoder_channels >= 1,
                "decoder_channels", "must be a positive integer", self.decoder_channels)
+        _check(self.sensor in SENSORS, "sensor", f"must be one of {SENSORS}", self.sensor)
+        _check(self.sensor == "rgb" or self.kind == "egocentric", "sensor",
+               "only an egocentric model hears echoes ('rgb' for this kind)", self.sensor)
 
     @property
     def total_stride(self) -> int:

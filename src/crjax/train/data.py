@@ -15,7 +15,10 @@ depth (B,P) m, z-depth of the floor point; label (B,P) int32 steps to collision
 visible (B,P) bool (the point is not occluded in the frame); frame (B,3) int32 the
 (scene, walk, step) the frame was rendered from.
 Egocentric batch: image (B,h,w,3) uint8; action (B,) int32 next action (0 left,
-1 forward, 2 right); label (B,) int32; mask (B,) bool; frame (B,3) int32.
+1 forward, 2 right); label (B,) int32; mask (B,) bool; frame (B,3) int32; and for a
+model that hears (`model.sensor` echo or fused) echo (B,F,T,2) float32, the binaural
+spectrogram at the frame's pose (`crjax.echo.features`), its ears exchanged where the
+frame is mirrored.
 Supervised batch (the encoder-decoder baseline, n = model.out_size): image (B,H,W,3)
 uint8; target (B,n,n) float32 = 1 - gt_free: 1 where the `crjax.evaluate.eval_grid`
 point (of the run's replay square, same orientation: row 0 far, column 0 left) is not
@@ -50,6 +53,7 @@ from crjax.datasets.dataset import load_split, scenes_from_chunk
 from crjax.datasets.grid import eval_grid, frame_targets
 
 from ..config import TURN_AROUND
+from ..echo.features import features, swap_ears
 from ..render import cached_renderer
 from ..scene.core import Scene, index_scene
 from .config import BATCH_FIELDS, TrainConfig
@@ -234,9 +238,13 @@ def _ego_frame(key, data: WalkData, config: TrainConfig, render_fn, train: bool)
     flip, dx = _flip_shift(k_aug, config, train)
     a = ego.next_action[i]
     a = jnp.where(flip, 2 - a, a)  # mirrored: a left turn looks like a right turn
-    return {"image": _augment_image(out.rgb, flip, dx), "action": a.astype(jnp.int32),
-            "label": ego.label[i], "mask": ego.valid[i],
-            "frame": jnp.stack([s, n, i]).astype(jnp.int32)}
+    batch = {"image": _augment_image(out.rgb, flip, dx), "action": a.astype(jnp.int32),
+             "label": ego.label[i], "mask": ego.valid[i],
+             "frame": jnp.stack([s, n, i]).astype(jnp.int32)}
+    if config.model_config().sensor != "rgb":  # mirrored: the ears change places
+        batch["echo"] = swap_ears(features(index_scene(data.scenes, s), data.pose[s, n, i]),
+                                  flip)
+    return batch
 
 
 def supervised_grid(config: TrainConfig) -> jax.Array:

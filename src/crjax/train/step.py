@@ -132,6 +132,8 @@ def apply_model(config: TrainConfig, model, variables, batch: dict, train: bool)
     """Model outputs for `batch`; returns (outputs, new batch_stats or None)."""
     if config.task == "remote":
         args = (batch["image"], batch["pixel"], batch["heading"], batch["depth"])
+    elif "echo" in batch:
+        args = (batch["image"], batch["echo"])
     else:
         args = (batch["image"],)
     if train and "batch_stats" in variables:
