@@ -6,12 +6,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import TINY_EGO, eval_data, tiny
 
 from crjax.echo.features import feature_shape, features, swap_ears
 from crjax.models import dummy_inputs, init_params, make_model
 from crjax.models.config import ModelConfig
 from crjax.scene import make_scene
+from helpers import TINY_EGO, eval_data, tiny
 
 FEATURES = jax.jit(features)
 
