@@ -11,6 +11,7 @@ nav:
   - Training: training.md
   - Evaluation and the reproduction: evaluation.md
   - More than one machine: cluster.md
+  - Echoes: echo.md
   - Speed: speed.md
   - The dataset format: dataset-format.md
   - Architecture: architecture.md

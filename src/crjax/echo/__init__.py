@@ -12,6 +12,6 @@ per module:
   log-magnitude spectrogram.
 - `diffuse`: stochastic ray tracing of sound energy (the diffuse tail, in bands) and
   the reverberation time it decays at (T30).
-
-Not yet here: stored echoes in datasets, and the echo models.
+- `features`: what the echo models hear, the binaural spectrogram at a pose, computed on
+  the fly from scene and pose as frames are (datasets store no sound).
 """
