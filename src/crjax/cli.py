@@ -301,7 +301,8 @@ def _paper_parser(sub) -> None:
     p.add_argument("--runs", default=None, metavar="NAME,NAME,...",
                    help="train and evaluate only these runs (must include cls; default "
                         "all: cls, l1, cls_noangle, cls_nonoise, free_space, supervised, "
-                        "ego_cls, ego_l1, l1_noangle, l1_nonoise, l2, l2_noangle, "
+                        "ego_cls, ego_l1, ego_echo_cls, ego_fused_cls, ego_echo_l1, "
+                        "ego_fused_l1, l1_noangle, l1_nonoise, l2, l2_noangle, "
                         "depth_pred); the report lists the others as missing")
     p.add_argument("--report-only", action="store_true",
                    help="rebuild OUT/report from the results that exist (a partial run)")

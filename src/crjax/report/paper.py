@@ -18,7 +18,8 @@ latest checkpoint; re-running the command continues where it stopped):
    the analytical depthmap baseline.
 4. the budget study of the main method (`crjax.report.paper_budget`), and where the main
    runs' DF error comes from (`crjax.report.paper_breakdown`).
-5. tables: Table 1 and the egocentric table as Markdown and CSV, the published numbers
+5. tables: Table 1, the egocentric table and the echolocation table (`paper_echo`) as
+   Markdown and CSV, the published numbers
    beside ours, the main method's goals against the trivial baselines and the trend
    statements, each with a paired bootstrap interval over the shared test frames.
 6. topography (AUROC of "same location type" from predicted P(t | alpha)), figures 2-7,
@@ -49,7 +50,14 @@ from pathlib import Path
 from typing import Any
 
 from crjax.atomic import atomic_write_bytes
-from crjax.report import paper_breakdown, paper_budget, paper_domain, paper_jobs, paper_scaled
+from crjax.report import (
+    paper_breakdown,
+    paper_budget,
+    paper_domain,
+    paper_echo,
+    paper_jobs,
+    paper_scaled,
+)
 from crjax.report.paper_plan import (  # noqa: F401
     EGO_RUNS,
     PUBLISHED,
@@ -273,6 +281,7 @@ def run_paper(out: str | Path, *, scale: str = "cpu", frames: int = 256,
                      timing))
     other_res = _on_other(out, r, other, report_only, frames, grid, cls_cfg, progress, timing)
     md1, md2 = write_tables(rep, r.res, other_res, other)
+    md2 = md2 + "\n\n" + paper_echo.write_echo(rep, r.res)
     statements = trends(r.res)
     topo, figs = _figures(out, r, frames, progress, timing) if figures else (None, [])
     missing = [x.name for x in RUNS + EGO_RUNS if x.name not in r.res]

@@ -56,6 +56,15 @@ RUNS = (  # in the order they are trained (the most telling first, for partial r
 EGO_RUNS = (
     Run("ego_cls", "egocentric_classification.json", "ego", "Classification", "-", "yes"),
     Run("ego_l1", "egocentric_regression_l1.json", "ego", "Regression-L1", "-", "yes"),
+    # the final version's echolocation, and echoes with vision (`paper_echo`)
+    Run("ego_echo_cls", "egocentric_echo_classification.json", "ego", "Classification, echo",
+        "-", "yes"),
+    Run("ego_fused_cls", "egocentric_fused_classification.json", "ego",
+        "Classification, echo + vision", "-", "yes"),
+    Run("ego_echo_l1", "egocentric_echo_regression_l1.json", "ego", "Regression-L1, echo",
+        "-", "yes"),
+    Run("ego_fused_l1", "egocentric_fused_regression_l1.json", "ego",
+        "Regression-L1, echo + vision", "-", "yes"),
 )
 
 

@@ -58,12 +58,14 @@ def table1(results: dict, other: dict | None = None,
         if other is not None:
             cells += [fmt(x["other_mae"]), fmt(x["other_iou"])]
         lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines), _csv(rows), rows
+    return "\n".join(lines), as_csv(rows), rows
 
 
 def ego_table(results: dict) -> tuple[str, str, list[dict]]:
     rows = []
     for r in EGO_RUNS:
+        if r.name not in PUBLISHED:  # the models that hear: `paper_echo`
+            continue
         x = results.get(r.name)
         pub = PUBLISHED[r.name]
         rows.append({"row": r.name, "method": r.method,
@@ -78,10 +80,10 @@ def ego_table(results: dict) -> tuple[str, str, list[dict]]:
                                         fmt(x["paper_mae"]), fmt(x["paper_rmse"]),
                                         fmt(x["paper_within"]), fmt(x["paper_overestimate"])])
                      + " |")
-    return "\n".join(lines), _csv(rows), rows
+    return "\n".join(lines), as_csv(rows), rows
 
 
-def _csv(rows: list[dict]) -> str:
+def as_csv(rows: list[dict]) -> str:
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(rows[0].keys()))
     w.writeheader()

@@ -1,0 +1,40 @@
+"""The echolocation table of `crjax paper`, on results made up here: every row in its
+place beside the paper's figures, predicting 0 and chance from the egocentric results,
+and each comparison's verdict with its paired interval (the worse model loses)."""
+import numpy as np
+
+from crjax.report import paper_echo
+
+
+def _result(errors, zero=0.9, chance=0.7):
+    e = np.asarray(errors, float)
+    return {"metrics": {"mae": float(e.mean()), "rmse": float(np.sqrt((e ** 2).mean())),
+                        "within": float((e <= 0.25).mean()), "overestimate": 0.5},
+            "per_frame": {"abs_err": e.tolist(), "count": [1] * len(e)},
+            "frames": len(e), "seed": 0, "zero": {"mae": zero}, "chance": {"mae": chance}}
+
+
+def test_the_table_and_its_comparisons(tmp_path):
+    rng = np.random.default_rng(0)
+    base = rng.uniform(0.2, 1.0, 200)
+    res = {"ego_cls": _result(base), "ego_echo_cls": _result(base * 0.8),
+           "ego_fused_cls": _result(base * 0.8 + 0.0001 * rng.standard_normal(200)),
+           "ego_l1": _result(base * 1.5)}
+    md, rows = paper_echo.echo_table(res)
+    by = {r["row"]: r for r in rows}
+    assert [r["row"] for r in rows] == ["ego_cls", "ego_echo_cls", "ego_fused_cls", "ego_l1",
+                                        "ego_echo_l1", "ego_fused_l1", "zero", "chance"]
+    assert by["ego_echo_cls"]["mae"] == np.float64(base.mean() * 0.8)
+    assert by["ego_echo_cls"]["paper_mae"] == 0.58 and by["ego_cls"]["paper_mae"] == 0.64
+    assert by["ego_echo_l1"]["mae"] is None and by["ego_l1"]["paper_mae"] is None
+    assert by["zero"]["mae"] == 0.9 and by["chance"]["mae"] == 0.7
+    assert md.count("\n") == len(rows) + 1 and "| Classification, echo |" in md
+    lines = paper_echo.echo_lines(res)
+    echo_vs_vision, fused_vs_echo = lines[0], lines[1]
+    assert echo_vs_vision.startswith("Echo beats vision (Classification): holds")
+    assert "significant" in echo_vs_vision and "within the noise" not in echo_vs_vision
+    assert "within the noise" in fused_vs_echo  # a tie is no win
+    assert lines[3].endswith("not measured.")  # no echo regression run
+    text = paper_echo.write_echo(tmp_path, res)
+    assert text.startswith("## Echolocation") and (tmp_path / "echolocation.csv").is_file()
+    assert (tmp_path / "echolocation.md").read_text().startswith("| method |")
