@@ -67,3 +67,10 @@ def test_an_egocentric_run_that_hears_trains_and_is_evaluated(tmp_path_factory):
     res = evaluate_run(wd, data, frames=8, grid=16, headings=8, progress=False)
     assert res["task"] == "egocentric" and res["metrics"]["count"] == 8
     assert np.isfinite(res["metrics"]["mae"]) and np.isfinite(res["chance"]["mae"])
+    from PIL import Image
+
+    from crjax.report.paper_figures import echo_figure
+
+    png = echo_figure(wd, data, wd / "fig_echolocation.png")
+    w, h = Image.open(png).size
+    assert w > 1000 and h > 500  # six frames across, three rows

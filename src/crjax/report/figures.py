@@ -172,6 +172,41 @@ def fig7_egocentric(images: np.ndarray, probs: np.ndarray, gt: np.ndarray,
     return save_png(fig, path, 100)
 
 
+def fig_echolocation(images: np.ndarray, spectrograms: np.ndarray, probs: np.ndarray,
+                     gt: np.ndarray, pred: np.ndarray, path: str | os.PathLike) -> str:
+    """Echolocation, per frame: the RGB frame (what the vision model sees), the binaural
+    spectrogram (what the echo model hears: the left ear above the right, frequency up,
+    time to the right) and the echo model's P(t | action) for left / forward / right.
+    images (N, h, w, 3), spectrograms (N, F, T, 2), probs (N, 3, K), gt and predicted
+    DF (N,) m."""
+    N, _, K = probs.shape
+    fig = new_figure(2.3 * N, 6.4)
+    axes = np.array(fig.subplots(3, N)).reshape(3, N)
+    lo, hi = np.percentile(spectrograms, [5, 99.5])
+    for i in range(N):
+        axes[0, i].imshow(images[i], interpolation="nearest")
+        axes[0, i].axis("off")
+        axes[0, i].set_title(f"GT {gt[i]:.2f} m\npred {pred[i]:.2f} m", fontsize=8)
+        both = np.concatenate([spectrograms[i, ::-1, :, 0], spectrograms[i, ::-1, :, 1]], 0)
+        axes[1, i].imshow(both, aspect="auto", vmin=lo, vmax=hi, cmap="magma")
+        axes[1, i].axhline(spectrograms.shape[1] - 0.5, color="w", lw=0.8)
+        axes[1, i].set_xticks([])
+        axes[1, i].set_yticks([])
+        if i == 0:
+            axes[1, i].set_ylabel("right ear | left ear", fontsize=8)
+        for a, (c, name) in enumerate(zip(("#2ca02c", "#1f77b4", "#d62728"),
+                                          ("left", "forward", "right"), strict=True)):
+            axes[2, i].plot(np.arange(K), probs[i, a], color=c, label=name)
+        axes[2, i].set_xlabel("t")
+        axes[2, i].set_ylim(0.0, 1.1 * float(probs.max()))
+        if i == 0:
+            axes[2, i].set_ylabel("P(t | action)")
+            axes[2, i].legend(fontsize=7)
+        else:
+            axes[2, i].set_yticklabels([])
+    return save_png(fig, path, 100)
+
+
 def prediction_panels(rows: Sequence[dict], path: str | os.PathLike, *,
                       square_near: float = 1.5, square_size: float = 4.0,
                       title: str = "") -> str:
