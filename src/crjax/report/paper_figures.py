@@ -60,7 +60,7 @@ def _nearest(headings: np.ndarray, degs) -> list[int]:
 
 def figures_stage(out: Path, data: dict, results: dict, progress: bool) -> list[str]:
     from crjax.evaluate import run as run_mod
-    from crjax.evaluate.predict import predict_egocentric, predict_remote
+    from crjax.evaluate.predict import predict_remote
     from crjax.report import figures
     from crjax.train.config import TrainConfig
 
@@ -129,17 +129,25 @@ def figures_stage(out: Path, data: dict, results: dict, progress: bool) -> list[
     if (rep / "fig6_neighbours.png").is_file():
         made.append(str(rep / "fig6_neighbours.png"))
     if (runs / "ego_cls" / "final.json").is_file():
-        p = rep / "fig7_egocentric.png"
-        if not p.is_file():
-            ego = run_mod.load_split_data(data["ego"], "test")
-            efr = run_mod.eval_frames(ego.shape, 8, 7, "test")
-            e = predict_egocentric(runs / "ego_cls", data["ego"], efr)
-            figures.fig7_egocentric(e["image"], e["probs"], e["gt"], e["df_pred"], p)
-        made.append(str(p))
+        made.append(_ego_figure(runs / "ego_cls", data["ego"], rep / "fig7_egocentric.png"))
     if (runs / "ego_echo_cls" / "final.json").is_file():
         made.append(echo_figure(runs / "ego_echo_cls", data["ego"],
                                  rep / "fig_echolocation.png"))
     return made
+
+
+def _ego_figure(run: Path, ego_data: Path, path: Path) -> str:
+    """Fig. 7, the vision model's predictions on eight egocentric test frames, unless
+    drawn already."""
+    if not path.is_file():
+        from crjax.evaluate import run as run_mod
+        from crjax.evaluate.predict import predict_egocentric
+        from crjax.report import figures
+
+        ego = run_mod.load_split_data(ego_data, "test")
+        e = predict_egocentric(run, ego_data, run_mod.eval_frames(ego.shape, 8, 7, "test"))
+        figures.fig7_egocentric(e["image"], e["probs"], e["gt"], e["df_pred"], path)
+    return str(path)
 
 
 def echo_figure(run: Path, ego_data: Path, path: Path) -> str:
