@@ -13,7 +13,8 @@ fixed shapes:
    `order`.
 2. `image_sources`: each candidate's images (the source mirrored in its planes in turn).
 3. `distinct`: the distinct plane sequences of each order (many rays follow the same
-   planes), at most `paths` of them per order, the nearest images first.
+   planes), at most `paths` of the highest order and half as many of each order below,
+   the nearest images first.
 4. `arrivals`: for a receiver, each candidate's path is traced back from the receiver
    towards its last image: the first surface met must be that plane where the straight
    line meets it, from there towards the previous image the previous plane, and so on,
