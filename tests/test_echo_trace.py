@@ -58,14 +58,16 @@ def _reference(height, material, cell, ceiling, o, d, dt=2e-4, t_max=12.0):
     return np.inf, -1, 0, -1
 
 
-def test_clearance_is_the_chebyshev_distance_to_the_nearest_column():
-    h = np.zeros((9, 11), np.float32)
-    h[2, 3] = h[7, 9] = 0.5
-    r = np.asarray(clearance(jnp.asarray(h), cap=4))
+def test_clearance_is_the_chebyshev_distance_to_the_nearest_column_rounded_down():
+    h = np.zeros((30, 41), np.float32)
+    h[2, 3] = h[17, 29] = h[25, 5] = 0.5
     i, j = np.indices(h.shape)
-    want = np.minimum(np.maximum(np.abs(i - 2), np.abs(j - 3)),
-                      np.maximum(np.abs(i - 7), np.abs(j - 9)))
-    np.testing.assert_array_equal(r, np.minimum(want, 4))
+    dist = np.min([np.maximum(np.abs(i - a), np.abs(j - b))
+                   for a, b in ((2, 3), (17, 29), (25, 5))], axis=0)
+    for cap in (4, 8, 32):
+        r = np.asarray(clearance(jnp.asarray(h), cap=cap))
+        want = np.where(dist == 0, 0, 2 ** np.floor(np.log2(np.maximum(dist, 1))))
+        np.testing.assert_array_equal(r, np.minimum(want, cap).astype(int), err_msg=str(cap))
 
 
 @pytest.mark.parametrize("room", [0, 1, 2, 3])

@@ -100,27 +100,31 @@ class _Ray(NamedTuple):
 
 
 _FLOOR = -2  # a hit on the floor of a cell a leap crossed: its material comes from the point
-LEAP = 24
+LEAP = 32
 """The most cells of open floor around a cell that `clearance` counts (a ray crosses at
-most LEAP - 1 cells of them at a time)."""
+most LEAP - 1 cells of them at a time); a power of two."""
 
 
-def _dilate(a: jax.Array) -> jax.Array:
-    """a's 3 x 3 maximum filter (the border's outside counts as 0)."""
-    p = jnp.pad(a, 1)
-    rows = jnp.maximum(jnp.maximum(p[:-2], p[1:-1]), p[2:])
-    return jnp.maximum(jnp.maximum(rows[:, :-2], rows[:, 1:-1]), rows[:, 2:])
+def _dilate(a: jax.Array, s: int) -> jax.Array:
+    """The maximum of `a` and its copies shifted by s cells along each axis and both
+    (outside the grid counts as 0): a set of Chebyshev radius s - 1 grows to 2s - 1."""
+    p = jnp.pad(a, s)
+    rows = jnp.maximum(jnp.maximum(p[:-2 * s], p[s:-s]), p[2 * s:])
+    return jnp.maximum(jnp.maximum(rows[:, :-2 * s], rows[:, s:-s]), rows[:, 2 * s:])
 
 
 def clearance(height: jax.Array, cap: int = LEAP) -> jax.Array:
     """(gh, gw) int32: each cell's Chebyshev distance, in cells, to the nearest column
-    (height > 0), at most `cap`: the cells within distance r - 1 of a cell of clearance r
-    are open floor."""
-    near = (height > 0).astype(jnp.float32)
-    r = jnp.full(height.shape, cap, jnp.int32)
-    for k in range(cap):
-        r = jnp.where((near > 0) & (r == cap), k, r)
-        near = _dilate(near)
+    (height > 0), rounded down to a power of two (0 on a column) and at most `cap` (a
+    power of two): the cells within distance r - 1 of a cell of clearance r are open
+    floor. The rounding keeps that true and takes log2(cap) dilations instead of cap."""
+    near = (height > 0).astype(jnp.float32)  # within distance 0, then 1, 3, 7, ...
+    r = jnp.where(near > 0, 0, cap).astype(jnp.int32)
+    s = 1
+    while s < cap:
+        near = _dilate(near, s)  # within distance 2s - 1
+        r = jnp.where((near > 0) & (r == cap), s, r)
+        s *= 2
     return r
 
 
