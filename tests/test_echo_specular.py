@@ -32,15 +32,19 @@ def _ours(scene, source, receiver, alpha, rays=2048):
     return (np.asarray(a.length)[keep], np.asarray(a.gain)[keep, 0], np.asarray(a.order)[keep])
 
 
-def _pra(dims, source, receiver, alpha, order=2):
-    room = pra.ShoeBox(dims, fs=FS, materials=pra.Material(alpha), max_order=order,
-                       air_absorption=False)
+def _images(room, source, receiver):
+    """(distance, amplitude, order) of pyroomacoustics' image sources in `room`."""
     room.add_source(source)
     room.add_microphone(receiver)
     room.image_source_model()
     s = room.sources[0]
     dist = np.linalg.norm(s.images - np.asarray(receiver)[:, None], axis=0)
     return dist, s.damping[0] / (4 * np.pi * dist), s.orders
+
+
+def _pra(dims, source, receiver, alpha, order=2):
+    return _images(pra.ShoeBox(dims, fs=FS, materials=pra.Material(alpha), max_order=order,
+                               air_absorption=False), source, receiver)
 
 
 @pytest.mark.parametrize("alpha", [0.2, 0.5])
@@ -64,12 +68,7 @@ def _pra_l_room(corners, ceiling, source, receiver, alpha, order=2):
     room = pra.Room.from_corners(np.array(corners, float).T, fs=FS, max_order=order,
                                  materials=pra.Material(alpha), air_absorption=False)
     room.extrude(ceiling, materials=pra.Material(alpha))
-    room.add_source(source)
-    room.add_microphone(receiver)
-    room.image_source_model()
-    s = room.sources[0]
-    dist = np.linalg.norm(s.images - np.asarray(receiver)[:, None], axis=0)
-    return dist, s.damping[0] / (4 * np.pi * dist), s.orders
+    return _images(room, source, receiver)
 
 
 def test_an_l_shaped_room_checks_each_image_for_visibility():

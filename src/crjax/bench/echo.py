@@ -5,14 +5,15 @@
 Rows (median wall time of repeats after a warm-up; responses/s):
 
 - shoebox: the 5 x 4 x 2.6 m room pyroomacoustics builds natively (every surface
-  absorbing 0.2), agent poses spread over it at 1.5 m, two ears 0.2 m apart. crjax:
+  absorbing 0.2), agent poses in its reachable cells (`bench.render.bench_poses`), two
+  ears 0.2 m apart. crjax:
   `jax.jit(jax.vmap(binaural_ir))` over a batch of poses, image sources to order 2
   found by `rays` rays (and with `tail_rays` the diffuse tail); pyroomacoustics 0.11,
   one process: a room per pose with the source at the agent and two microphones at the
   ears, `compute_rir()`, image sources to the same order, alone and with its ray tracer
   given the same number of rays (the closest thing it has to the rays crjax spends).
   The ratio is crjax's rate over pyroomacoustics' for the same order and rays.
-- home: a gibson-preset home (288 x 288 cells of 5 cm), poses on its navigable floor,
+- home: a gibson-preset home (288 x 288 cells of 5 cm), poses in its reachable cells,
   the model's settings (`EchoConfig()` with `rays` as given); pyroomacoustics has no
   room of this shape (it needs a polygon floor and no furniture), so no reference.
 
@@ -25,16 +26,11 @@ import time
 
 import numpy as np
 
+from crjax.bench.render import bench_poses
 from crjax.bench.util import cpu_model, median_time, table
 
 SHOEBOX = (5.0, 4.0, 2.6)
 ALPHA = 0.2
-
-
-def _poses(n: int, lo, hi, seed: int = 0) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    xy = rng.uniform(lo, hi, (n, 2))
-    return np.concatenate([xy, rng.uniform(-np.pi, np.pi, (n, 1))], 1).astype(np.float32)
 
 
 def shoebox_scene(cell: float = 0.1):
@@ -89,12 +85,11 @@ def pra_rate(poses: np.ndarray, config, order: int, rays: int, repeats: int) -> 
 def bench_echo(rays=(512, 2048), batch: int = 64, pra_poses: int = 8,
                repeats: int = 3) -> list[dict]:
     from crjax.echo.signal import EchoConfig
-    from crjax.scene import navigable
     from crjax.scene.procedural import procedural_scene
 
     rows = []
     box = shoebox_scene()
-    poses = _poses(batch, 0.6, np.array(SHOEBOX[:2]) - 0.6)
+    poses = bench_poses(box, batch)
     try:
         import pyroomacoustics  # noqa: F401
         have_pra = True
@@ -111,11 +106,7 @@ def bench_echo(rays=(512, 2048), batch: int = 64, pra_poses: int = 8,
                          "pra_per_s": round(ref, 1), "ratio": round(ours / ref, 1)})
             print(table(rows[-1:]), flush=True)
     home = procedural_scene(3, (288, 288), 0.05, homes="gibson")
-    ii, jj = np.nonzero(np.asarray(navigable(home)))
-    pick = np.random.default_rng(0).choice(len(ii), batch)
-    o, c = np.asarray(home.origin, np.float64), float(home.cell)
-    hp = np.stack([o[0] + (jj[pick] + 0.5) * c, o[1] + (ii[pick] + 0.5) * c,
-                   np.linspace(-np.pi, np.pi, batch)], 1).astype(np.float32)
+    hp = bench_poses(home, batch)
     for r in rays:
         cfg = EchoConfig(rays=r)
         rows.append({"room": "gibson home 14.4x14.4 m", "order": cfg.max_order, "rays": r,

@@ -94,14 +94,15 @@ def binaural_ir(scene, pose: jax.Array, config: EchoConfig, key=None) -> jax.Arr
         return ir
     if key is None:
         raise ValueError("binaural_ir: a diffuse tail (tail_rays > 0) needs a key")
-    return ir + jax.vmap(lambda ear, k: _tail(scene, src, ear, k, config))(
+    return ir + jax.vmap(lambda ear, k: _tail(grid, src, ear, k, config))(
         ear_pos, jax.random.split(key, 2))
 
 
-def _tail(scene, src, ear, key, config: EchoConfig) -> jax.Array:
-    """One ear's diffuse tail: its energy histogram in the scene's materials and air."""
+def _tail(grid, src, ear, key, config: EchoConfig) -> jax.Array:
+    """One ear's diffuse tail: its energy histogram in the scene's materials and air
+    (`grid`: the scene's `trace.Grid`, prepared once for both ears and the specular part)."""
     bin_s = 1e-3
-    hist = diffuse.energy_histogram(scene, src, ear, key, jnp.asarray(bands.absorption_table()),
+    hist = diffuse.energy_histogram(grid, src, ear, key, jnp.asarray(bands.absorption_table()),
                             rays=config.tail_rays, bounces=config.tail_bounces,
                             scattering=config.scattering, bin_s=bin_s,
                             bins=int(np.ceil(config.duration_s / bin_s)), speed=config.speed,
