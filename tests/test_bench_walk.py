@@ -1,7 +1,6 @@
 """`crjax.bench.walk`: its figures are the measured work over the measured times, its NumPy
 side is tests/reference_walk.py (crjax's walks are checked against that reference in
 tests/test_reference_walk.py), and it reports crjax alone where the reference is absent."""
-import time
 import types
 
 import jax
@@ -9,6 +8,7 @@ import numpy as np
 import pytest
 
 import reference_walk as R
+from crjax.bench import util as bench_util
 from crjax.bench import walk as bench
 from crjax.scene import make_scene
 from crjax.sim import walk
@@ -21,43 +21,51 @@ def room():
 
 
 def test_bench_rows_are_the_measured_work_over_the_measured_times(room, monkeypatch):
-    """Every call of either side is timed here on its own (a wrapper around
-    `walk.rollout` and around the reference's `reference_walks`, which also records the
-    walks and steps it was asked for): each row's steps/s must be walks x steps over the
-    median of those times, the NumPy side's steps capped by numpy_steps, and its ratio
-    the ratio of the two."""
-    times = {"crjax": [], "numpy": []}
+    """The bench's clock is replaced by a virtual one that only the two sides' calls move:
+    each call of `walk.rollout` or of the reference's `reference_walks` (which also
+    records the walks and steps it was asked for) does its real work, then advances the
+    clock by a duration set here, different for every call and not evenly spaced (so a
+    mean would not pass for the median). Each row's steps/s must then
+    be walks x steps over the median of its own timed calls' durations, exactly (the
+    first crjax call of a row warms up and is not timed), the NumPy side's steps capped by
+    numpy_steps, and its ratio the ratio of the two."""
+    clock = [100.0]
+    durations = {"crjax": [], "numpy": []}
     asked = []
     real_rollout = walk.rollout
 
+    def advance(side):
+        d = {"crjax": 0.001, "numpy": 0.01}[side] * (1 + 7 * len(durations[side]) % 11)
+        durations[side].append(d)
+        clock[0] += d
+
     def timed_rollout(*a, **kw):
-        t0 = time.perf_counter()
         out = jax.block_until_ready(real_rollout(*a, **kw))
-        times["crjax"].append(time.perf_counter() - t0)
+        advance("crjax")
         return out
 
     def timed_reference(height, cell, origin, starts, steps, **kw):
         asked.append((len(starts), steps, kw["noise"], np.asarray(height).shape))
-        t0 = time.perf_counter()
         out = R.reference_walks(height, cell, origin, starts, steps, **kw)
-        times["numpy"].append(time.perf_counter() - t0)
         assert out["pose"].shape == (len(starts), steps, 3)
+        advance("numpy")
         return out
 
     ref = types.SimpleNamespace(reference_walks=timed_reference, scene_arrays=R.scene_arrays,
                                 load_noise=R.load_noise)
     monkeypatch.setattr(walk, "rollout", timed_rollout)
+    monkeypatch.setattr(bench_util, "time", types.SimpleNamespace(perf_counter=lambda: clock[0]))
     rows = bench.bench_walk(walks=(1, 8), steps=20, repeats=3, numpy_repeats=3, numpy_steps=12,
                             scene=room, reference=ref)
     assert [r["walks"] for r in rows] == [1, 8] and all(r["steps"] == 20 for r in rows)
     assert asked == [(1, 12, "ans", (64, 64))] * 3 + [(8, 12, "ans", (64, 64))] * 3
+    assert len(durations["crjax"]) == 8 and len(set(durations["crjax"])) == 8
     for i, r in enumerate(rows):
-        t_c = np.median(times["crjax"][4 * i + 1:4 * i + 4])  # the first call warms up
-        t_n = np.median(times["numpy"][3 * i:3 * i + 3])
-        # (the bench's own clock also holds the wrapper's few microseconds)
-        assert r["crjax_steps_per_s"] == pytest.approx(r["walks"] * 20 / t_c, rel=0.05)
-        assert r["numpy_steps_per_s"] == pytest.approx(r["walks"] * 12 / t_n, rel=0.05)
-        assert r["ratio"] == pytest.approx((20 / t_c) / (12 / t_n), rel=0.1)
+        t_c = np.median(durations["crjax"][4 * i + 1:4 * i + 4])  # the first call warms up
+        t_n = np.median(durations["numpy"][3 * i:3 * i + 3])
+        assert r["crjax_steps_per_s"] == pytest.approx(r["walks"] * 20 / t_c, rel=1e-9)
+        assert r["numpy_steps_per_s"] == pytest.approx(r["walks"] * 12 / t_n, rel=1e-9)
+        assert r["ratio"] == pytest.approx((20 / t_c) / (12 / t_n), rel=1e-9)
 
 
 def test_bench_cli_prints_the_table_and_without_the_reference_crjax_alone(room, monkeypatch,
