@@ -55,6 +55,29 @@ def test_models_that_hear_take_the_features(sensor):
         make_model(cfg).apply(variables, images)
 
 
+def test_walks_for_a_model_that_hears_keep_each_scenes_clearance(tmp_path_factory):
+    """The echoes of every training frame walk its scene's grid: the walk data keep each
+    scene's clearance once (the Chebyshev clearance of tests/test_echo_trace.py, of the
+    heights cut at the ceiling), and the Grid made from it is the one computed afresh."""
+    from crjax.echo import trace
+    from crjax.scene.core import index_scene
+    from crjax.train.data import load_walk_data
+
+    data = eval_data(tmp_path_factory)
+    hears = tiny(task="egocentric", model={**TINY_EGO, "sensor": "echo"})
+    walks = load_walk_data(data, "train", hears)
+    assert load_walk_data(data, "train", tiny(task="egocentric", model=TINY_EGO)).clear is None
+    assert walks.clear.dtype == jnp.int8
+    assert walks.clear.shape == walks.scenes.height.shape
+    for s in range(walks.clear.shape[0]):
+        scene = index_scene(walks.scenes, s)
+        fresh = trace.prepare(scene)
+        np.testing.assert_array_equal(np.asarray(walks.clear[s]), np.asarray(fresh.clear))
+        kept = trace.prepare(scene, walks.clear[s])
+        for a, b in zip(kept, fresh, strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
 def test_an_egocentric_run_that_hears_trains_and_is_evaluated(tmp_path_factory):
     from crjax.evaluate.run import evaluate_run
     from crjax.train import train_and_evaluate

@@ -31,7 +31,8 @@ def feature_shape(config: EchoConfig = MODEL_ECHO) -> tuple[int, int, int]:
 
 def features(scene, pose: jax.Array, config: EchoConfig = MODEL_ECHO) -> jax.Array:
     """(frequencies, frames, 2) float32: the binaural spectrogram at `pose` (x, y, yaw)
-    in the unbatched `scene` (module docstring). Pure; vmap it over poses."""
+    in the unbatched `scene`, or its `trace.Grid` (module docstring). Pure; vmap it
+    over poses."""
     rec = record(binaural_ir(scene, pose, config), config)
     return jnp.moveaxis(spectrogram(rec, N_FFT, HOP), 0, -1)
 

@@ -140,13 +140,22 @@ class Grid(NamedTuple):
     ceiling: jax.Array
 
 
-def prepare(scene) -> Grid:
+def prepare(scene, clear: jax.Array | None = None) -> Grid:
     """The `Grid` of a scene (a Grid is returned as it is): prepare a scene once when
-    many calls of `trace` or `trace_rays` walk it."""
+    many calls of `trace` or `trace_rays` walk it. clear: the scene's
+    `scene_clearance`, where it was computed and kept beforehand (default: computed
+    here)."""
     if isinstance(scene, Grid):
         return scene
     h = jnp.minimum(scene.height, scene.ceiling)
-    return Grid(h, scene.material, clearance(h), scene.cell, scene.origin, scene.ceiling)
+    clear = clearance(h) if clear is None else jnp.asarray(clear, jnp.int32)
+    return Grid(h, scene.material, clear, scene.cell, scene.origin, scene.ceiling)
+
+
+def scene_clearance(scene) -> jax.Array:
+    """(gh, gw) int8: the clearance `prepare` computes for the scene, small enough to be
+    kept beside a stack of scenes (vmap it over them) whose frames are heard many times."""
+    return clearance(jnp.minimum(scene.height, scene.ceiling)).astype(jnp.int8)
 
 
 def _start(g: Grid, origin, direction) -> _Ray:

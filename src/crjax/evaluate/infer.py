@@ -254,7 +254,8 @@ def remote_fn(config, n: int, A: int, B: int, outputs_fn: Callable = model_outpu
 @cached(fields=EVAL_FIELDS)
 def ego_fn(config, B: int, outputs_fn: Callable = model_outputs):
     """jit fn(variables, scenes, pose, frames) -> dict(summary: probs (B, 3, K) or steps
-    (B, 3), gt_distance (B,)) of an egocentric model."""
+    (B, 3), gt_distance (B,), and for a model that hears echo (B, F, T, 2), the features
+    it heard) of an egocentric model."""
     from ..echo.features import features
     from ..models import make_model
     from ..render import cached_renderer
@@ -279,7 +280,7 @@ def ego_fn(config, B: int, outputs_fn: Callable = model_outputs):
             s = jax.nn.softmax(out["logits"].astype(jnp.float32), -1)
         else:
             s = decode_steps(config, out["regression"])
-        return dict(summary=s, gt_distance=gt)
+        return dict(summary=s, gt_distance=gt, **({"echo": echo} if hears else {}))
 
     return jax.jit(fn)
 

@@ -241,7 +241,8 @@ def predict_egocentric(workdir, data_dir, frames, split: str = "test", *,
     (F, 3) (regression; else None); df_pred (F,) m decoded as `evaluate_run` does
     (classification: `df_from_distribution(probs, epsilon)` with the stored epsilon;
     regression: `df_from_regression(steps)`); gt (F,) m the DF at the camera
-    (`distance_at`); frames, epsilon, step, loss."""
+    (`distance_at`); echo (F, freqs, frames, 2) float32, the features a model that hears
+    took (`crjax.echo.features`; else None); frames, epsilon, step, loss."""
     config, variables, step = _load(workdir, "egocentric")
     data = load_split_data(data_dir, split)
     frames = _check_frames(frames, data.shape)
@@ -252,16 +253,19 @@ def predict_egocentric(workdir, data_dir, frames, split: str = "test", *,
     B = EVAL_BATCH
     fn = ego_fn(config, B, model_outputs)
     imgs_fn = _ego_images_fn(config, B)
-    summ, gts, imgs = [], [], []
+    summ, gts, imgs, echo = [], [], [], []
     for f, valid in batches(frames, B):
         b = int(np.asarray(valid).sum())
         out = jax.device_get(fn(variables, data.scenes, data.pose, f))
         summ.append(np.asarray(out["summary"])[:b])
         gts.append(np.asarray(out["gt_distance"])[:b])
         imgs.append(np.asarray(imgs_fn(data.scenes, data.pose, f))[:b])
+        if "echo" in out:
+            echo.append(np.asarray(out["echo"], np.float32)[:b])
     s = np.concatenate(summ).astype(np.float32)
     res = dict(image=np.concatenate(imgs), probs=None, steps=None,
-               gt=np.concatenate(gts).astype(np.float32), frames=frames, epsilon=eps,
+               gt=np.concatenate(gts).astype(np.float32),
+               echo=np.concatenate(echo) if echo else None, frames=frames, epsilon=eps,
                step=step, loss=config.loss)
     if config.loss == "classification":
         res.update(probs=s, df_pred=np.asarray(df_from_distribution(s, eps), np.float32))

@@ -152,21 +152,16 @@ def _ego_figure(run: Path, ego_data: Path, path: Path) -> str:
 
 def echo_figure(run: Path, ego_data: Path, path: Path) -> str:
     """The echo model's predictions on six egocentric test frames beside their frames
-    and spectrograms (`figures.fig_echolocation`), unless drawn already."""
+    and the spectrograms it heard (`figures.fig_echolocation`), unless drawn already."""
     if path.is_file():
         return str(path)
-    import jax
-
-    from crjax.echo.features import features
     from crjax.evaluate import run as run_mod
     from crjax.evaluate.predict import predict_egocentric
     from crjax.report import figures
-    from crjax.scene.core import index_scene
 
     ego = run_mod.load_split_data(ego_data, "test")
-    fr = run_mod.eval_frames(ego.shape, 6, 7, "test")
-    e = predict_egocentric(run, ego_data, fr)
-    feat = jax.jit(features)
-    spec = np.stack([np.asarray(feat(index_scene(ego.scenes, int(s)), ego.pose[s, n, i]))
-                     for s, n, i in np.asarray(fr)])
-    return figures.fig_echolocation(e["image"], spec, e["probs"], e["gt"], e["df_pred"], path)
+    e = predict_egocentric(run, ego_data, run_mod.eval_frames(ego.shape, 6, 7, "test"))
+    if e["echo"] is None:
+        raise ValueError(f"echo_figure: the run in {run} does not hear (model.sensor rgb)")
+    return figures.fig_echolocation(e["image"], e["echo"], e["probs"], e["gt"], e["df_pred"],
+                                    path)

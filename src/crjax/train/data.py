@@ -54,6 +54,7 @@ from crjax.datasets.grid import eval_grid, frame_targets
 
 from ..config import TURN_AROUND
 from ..echo.features import features, swap_ears
+from ..echo.trace import prepare, scene_clearance
 from ..render import cached_renderer
 from ..scene.core import Scene, index_scene
 from .config import BATCH_FIELDS, TrainConfig
@@ -68,7 +69,9 @@ class WalkData:
     est_pose: (S,N,T,3); action (S,N,T) int32; collided (S,N,T) bool; label (S,N,T)
     int32 steps to collision; valid (S,N,T) bool usable collision-replay samples;
     free_valid (S,N,T) bool usable free-space samples (every step but turn-arounds);
-    ego_index (F,) int32 flat indices of the frames with a valid egocentric sample."""
+    ego_index (F,) int32 flat indices of the frames with a valid egocentric sample;
+    clear (S, gh, gw) int8 each scene's `crjax.echo.trace.scene_clearance`, kept for a
+    model that hears (the echoes of every frame walk its scene's grid), else None."""
 
     scenes: Scene
     pose: jax.Array
@@ -79,6 +82,7 @@ class WalkData:
     valid: jax.Array
     free_valid: jax.Array
     ego_index: jax.Array
+    clear: jax.Array | None = None
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -105,10 +109,14 @@ def load_walk_data(path: str | Path, split: str, config: TrainConfig, *,
     ego_index = np.flatnonzero(np.asarray(ego.valid).reshape(-1)).astype(np.int32)
     if ego_index.size == 0:
         ego_index = np.zeros((1,), np.int32)
+    clear = None
+    if config.model_config().sensor != "rgb":
+        clear = jax.jit(lambda sc: jax.lax.map(scene_clearance, sc))(scenes)
     return WalkData(scenes=scenes, pose=jnp.asarray(arrays["pose"]),
                     est_pose=jnp.asarray(arrays["est_pose"]), action=action,
                     collided=collided, label=label, valid=valid,
-                    free_valid=action != TURN_AROUND, ego_index=jnp.asarray(ego_index))
+                    free_valid=action != TURN_AROUND, ego_index=jnp.asarray(ego_index),
+                    clear=clear)
 
 
 # ------------------------------------------------------------------ augmentation
@@ -242,8 +250,9 @@ def _ego_frame(key, data: WalkData, config: TrainConfig, render_fn, train: bool)
              "label": ego.label[i], "mask": ego.valid[i],
              "frame": jnp.stack([s, n, i]).astype(jnp.int32)}
     if config.model_config().sensor != "rgb":  # mirrored: the ears change places
-        batch["echo"] = swap_ears(features(index_scene(data.scenes, s), data.pose[s, n, i]),
-                                  flip)
+        scene = index_scene(data.scenes, s)
+        heard = scene if data.clear is None else prepare(scene, data.clear[s])
+        batch["echo"] = swap_ears(features(heard, data.pose[s, n, i]), flip)
     return batch
 
 
