@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .trace import CEILING, prepare, trace_rays
+from .trace import CEILING, prepare, trace, trace_rays
 
 NUDGE = 1e-4
 """m: a reflected ray starts this far off its surface, back in the air."""
@@ -111,51 +111,30 @@ def image_sources(source: jax.Array, axis: jax.Array, coord: jax.Array) -> jax.A
     return jax.vmap(one)(axis, coord)
 
 
-def _stack(source, receiver, candidates: list[Candidates]):
-    """Every candidate of every order in one stack, (K, N) with N the highest order, its
-    planes from the left (padding beyond its order), the direct path first as order 0:
-    (axis, coord, images, order, ok)."""
-    N = len(candidates)
-    pad = lambda x, n, v: jnp.pad(x, ((0, 0), (0, N - n)) + ((0, 0),) * (x.ndim - 2),  # noqa: E731
-                                  constant_values=v)
-    axis = [jnp.zeros((1, N), jnp.int32)]
-    coord, images = [jnp.zeros((1, N))], [jnp.broadcast_to(receiver, (1, N, 3))]
-    order, ok = [jnp.zeros(1, jnp.int32)], [jnp.ones(1, bool)]
-    for n, c in enumerate(candidates, start=1):
-        axis.append(pad(c.axis.astype(jnp.int32), n, 0))
-        coord.append(pad(c.coord, n, 0.0))
-        images.append(pad(c.images, n, 0.0))
-        order.append(jnp.full(c.ok.shape[0], n, jnp.int32))
-        ok.append(c.ok)
-    return tuple(jnp.concatenate(x) for x in (axis, coord, images, order, ok))
+def _leg(scene, start, target, axis, coord):
+    """Trace from each `start` (k, 3) towards its `target`: (the first surface is the
+    plane (axis, coord) where the line meets it, the hit), (k,) each."""
+    u = target - start
+    u = u / jnp.linalg.norm(u, axis=-1, keepdims=True)
+    hit = trace_rays(scene, start, u)
+    along = jnp.take_along_axis(u, axis[:, None], axis=1)[:, 0]
+    s0 = jnp.take_along_axis(start, axis[:, None], axis=1)[:, 0]
+    t_star = (coord - s0) / jnp.where(along != 0, along, 1.0)
+    ok = (hit.axis == axis) & (along != 0) & (t_star > 0) & (jnp.abs(hit.t - t_star) < TOL)
+    return ok, hit
 
 
-def _legs(scene, source, receiver, axis, coord, images, order, reflection):
-    """(valid path, amplitude factors (K, bands)) of the stacked candidates (`_stack`)
-    by step 4 of the module docstring, all orders together: leg m of every candidate
-    that has an m-th plane, for m = N - 1 down to 0, then the last legs to the source."""
-    K, N = axis.shape
-
-    def leg(carry, plane):
-        q, ok, gain = carry
-        ax, c, target, m = plane
-        active = m < order
-        u = jnp.where(active[:, None], target - q, jnp.array([1.0, 0.0, 0.0]))
-        u = u / jnp.linalg.norm(u, axis=-1, keepdims=True)
-        hit = trace_rays(scene, q, u)
-        along = jnp.take_along_axis(u, ax[:, None], axis=1)[:, 0]
-        s0 = jnp.take_along_axis(q, ax[:, None], axis=1)[:, 0]
-        t_star = (c - s0) / jnp.where(along != 0, along, 1.0)
-        good = (hit.axis == ax) & (along != 0) & (t_star > 0) & (jnp.abs(hit.t - t_star) < TOL)
-        g = reflection[jnp.where(hit.material == CEILING, -1, hit.material)]
-        return (jnp.where(active[:, None], jax.vmap(off_surface)(hit), q), ok & (good | ~active),
-                gain * jnp.where(active[:, None], g, 1.0)), None
-
-    planes = (axis.T[::-1], coord.T[::-1], jnp.moveaxis(images, 1, 0)[::-1],
-              jnp.arange(N)[::-1])
-    start = (jnp.broadcast_to(receiver, (K, 3)), jnp.ones(K, bool),
-             jnp.ones((K,) + reflection.shape[1:], jnp.float32))
-    q, ok, gain = jax.lax.scan(leg, start, planes)[0]
+def _paths(scene, source, receiver, cand, reflection):
+    """(valid, amplitude factors (k, bands)) of the order-n candidates `cand` (step 4)."""
+    k, n = cand.axis.shape
+    ok = jnp.ones(k, bool)
+    gain = jnp.ones((k,) + reflection.shape[1:], jnp.float32)
+    q = jnp.broadcast_to(receiver, (k, 3))
+    for m in range(n - 1, -1, -1):
+        good, hit = _leg(scene, q, cand.images[:, m], cand.axis[:, m], cand.coord[:, m])
+        ok = ok & good
+        gain = gain * reflection[jnp.where(hit.material == CEILING, -1, hit.material)]
+        q = jax.vmap(off_surface)(hit)
     u = source - q
     dist = jnp.linalg.norm(u, axis=-1)
     last = trace_rays(scene, q, u / dist[:, None])
@@ -221,15 +200,21 @@ def arrivals(scene, source: jax.Array, receiver: jax.Array, candidates: list[Can
     reflection coefficient of each material id per band (its last row the ceiling's).
     `scene` may be its `trace.Grid`."""
     scene = prepare(scene)
-    axis, coord, images, order, cand_ok = _stack(source, receiver, candidates)
-    ok, gain = _legs(scene, source, receiver, axis, coord, images, order, reflection)
-    last = jnp.take_along_axis(images, jnp.maximum(order - 1, 0)[:, None, None], axis=1)[:, 0]
-    last = jnp.where((order == 0)[:, None], source, last)
-    length = jnp.linalg.norm(last - receiver, axis=-1)
-    valid, start = [ok[:1]], 1
-    for cand in candidates:  # each image once within its order
-        end = start + cand.ok.shape[0]
-        valid.append(_first_valid(last[start:end], (ok & cand_ok)[start:end]))
-        start = end
-    return Arrivals(length, gain / (4.0 * jnp.pi * length[:, None]),
-                    (last - receiver) / length[:, None], order, jnp.concatenate(valid))
+    d0 = jnp.linalg.norm(source - receiver)
+    direct = trace(scene, receiver, (source - receiver) / d0)
+    bands = reflection.shape[1:]
+    ends = [source[None]]
+    lengths, gains, orders = [d0[None]], [jnp.ones((1,) + bands)], [jnp.zeros(1, jnp.int32)]
+    valids = [(direct.t >= d0 - TOL)[None]]
+    for n, cand in enumerate(candidates, start=1):
+        ok, g = _paths(scene, source, receiver, cand, reflection)
+        last = cand.images[:, -1]
+        ends.append(last)
+        lengths.append(jnp.linalg.norm(last - receiver, axis=-1))
+        gains.append(g)
+        orders.append(jnp.full(cand.ok.shape[0], n, jnp.int32))
+        valids.append(_first_valid(last, ok & cand.ok))
+    length = jnp.concatenate(lengths)
+    direction = (jnp.concatenate(ends) - receiver) / length[:, None]
+    return Arrivals(length, jnp.concatenate(gains) / (4.0 * jnp.pi * length[:, None]),
+                    direction, jnp.concatenate(orders), jnp.concatenate(valids))
