@@ -87,6 +87,15 @@ def test_an_egocentric_run_that_hears_trains_and_is_evaluated(tmp_path_factory):
     cfg = tiny(task="egocentric", model={**TINY_EGO, "sensor": "fused"}, steps=2,
                checkpoint_every=2)
     train_and_evaluate(cfg, data, wd, progress=False, tensorboard=False, force=True)
+    # a batch split over the devices (shard_map, as a run on several devices makes it) is
+    # the batch made in one piece, bit for bit
+    from crjax.train.data import load_walk_data, make_batch_fn, step_key
+
+    walks, key = load_walk_data(data, "train", cfg), step_key(0, 1)
+    whole, split = make_batch_fn(cfg)(walks, key), make_batch_fn(cfg, sharded=True)(walks, key)
+    assert whole.keys() == split.keys() and "echo" in whole
+    for k in whole:
+        np.testing.assert_array_equal(np.asarray(split[k]), np.asarray(whole[k]), err_msg=k)
     res = evaluate_run(wd, data, frames=8, grid=16, headings=8, progress=False)
     assert res["task"] == "egocentric" and res["metrics"]["count"] == 8
     assert np.isfinite(res["metrics"]["mae"]) and np.isfinite(res["chance"]["mae"])

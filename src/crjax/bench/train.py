@@ -39,6 +39,9 @@ from crjax.bench.util import cpu_model, median_time, table
 
 CONFIGS = ("cpu/remote_classification.json", "cpu/egocentric_classification.json",
            "cpu/remote_classification.json@paper_width")
+HEARING = ("cpu/egocentric_echo_classification.json", "cpu/egocentric_fused_classification.json")
+"""The egocentric models that hear (`--configs`; not run by default): their batches
+compute the echo features of every frame."""
 PAPER_CONFIG = "paper/remote_classification.json"  # 256 x 256, batch 64: for accelerators
 # name@paper_width: the same config with the paper's ResNet-18 width (64) and FPN (256)
 PAPER_WIDTH = {"base_width": 64, "fpn_dim": 256, "mlp": [512, 256, 128]}
@@ -173,8 +176,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--scenes", type=int, default=8, help="training scenes of the dataset")
     ap.add_argument("--configs", nargs="+", default=list(CONFIGS),
-                    choices=CONFIGS + (PAPER_CONFIG,), metavar="CONFIG",
-                    help=f"any of {', '.join(CONFIGS + (PAPER_CONFIG,))}")
+                    choices=CONFIGS + HEARING + (PAPER_CONFIG,), metavar="CONFIG",
+                    help=f"any of {', '.join(CONFIGS + HEARING + (PAPER_CONFIG,))}")
     ap.add_argument("--host-devices", type=int, default=os.cpu_count() or 1,
                     help="split the CPU into N XLA host devices (one per core by default, as "
                          "in `make bench` and `crjax train`); set before JAX starts")

@@ -84,17 +84,15 @@ def ray_planes(scene, source: jax.Array, directions: jax.Array, order: int):
     """(axis, coordinate, found) of the planes each ray meets, (rays, order) each: the
     candidate plane sequences (module docstring, step 1)."""
     scene = prepare(scene)
-
-    def reflection(ray, _):
-        p, d = ray
+    p = jnp.broadcast_to(source, directions.shape)
+    d, axes, coords, found = directions, [], [], []
+    for _ in range(order):
         hit = trace_rays(scene, p, d)
-        coord = jnp.take_along_axis(hit.point, hit.axis[:, None], axis=1)[:, 0]
-        ray = (jax.vmap(off_surface)(hit), jax.vmap(reflect)(d, hit.axis))
-        return ray, (hit.axis, coord, jnp.isfinite(hit.t))
-
-    start = (jnp.broadcast_to(source, directions.shape), directions)
-    planes = jax.lax.scan(reflection, start, None, length=order)[1]  # (order, rays) each
-    return tuple(jnp.moveaxis(x, 0, 1) for x in planes)
+        axes.append(hit.axis)
+        coords.append(jnp.take_along_axis(hit.point, hit.axis[:, None], axis=1)[:, 0])
+        found.append(jnp.isfinite(hit.t))
+        p, d = jax.vmap(off_surface)(hit), jax.vmap(reflect)(d, hit.axis)
+    return jnp.stack(axes, 1), jnp.stack(coords, 1), jnp.stack(found, 1)
 
 
 def image_sources(source: jax.Array, axis: jax.Array, coord: jax.Array) -> jax.Array:
