@@ -128,7 +128,7 @@ def test_the_diffuse_tail_decays_as_its_energy_histogram():
 
 
 def test_the_tail_joins_the_response_deterministically_for_a_key():
-    cfg = EchoConfig(rays=256, tail_rays=128, tail_bounces=12)
+    cfg = EchoConfig(rays=256, tail_rays=128, tail_bounces=12, max_order=1)  # (compiles sooner)
     fn = jax.jit(lambda k: response.binaural_ir(ROOM, jnp.array([4.1, 7.1, 0.0]), cfg, k))
     a, b = np.asarray(fn(jax.random.key(3))), np.asarray(fn(jax.random.key(3)))
     np.testing.assert_array_equal(a, b)
