@@ -253,9 +253,11 @@ def remote_fn(config, n: int, A: int, B: int, outputs_fn: Callable = model_outpu
 
 @cached(fields=EVAL_FIELDS)
 def ego_fn(config, B: int, outputs_fn: Callable = model_outputs):
-    """jit fn(variables, scenes, pose, frames) -> dict(summary: probs (B, 3, K) or steps
+    """fn(variables, scenes, pose, frames) -> dict(summary: probs (B, 3, K) or steps
     (B, 3), gt_distance (B,), and for a model that hears echo (B, F, T, 2), the features
-    it heard) of an egocentric model."""
+    it heard) of an egocentric model. Each frame's scene and pose are picked before the
+    jitted part, so one compiled program serves every split and dataset of the same grid
+    (a model that hears compiles its echoes once, not per split)."""
     from ..echo.features import features
     from ..models import make_model
     from ..render import cached_renderer
@@ -265,14 +267,13 @@ def ego_fn(config, B: int, outputs_fn: Callable = model_outputs):
 
     hears = config.model_config().sensor != "rgb"
 
-    def one_frame(scenes, pose, f):
-        scene = index_scene(scenes, f[0])
-        p = pose[f[0], f[1], f[2]]
+    def one_frame(scene, p):
         echo = features(scene, p) if hears else jnp.zeros((0,))
         return render(scene, p).rgb, echo, distance_at(scene, p[:2])
 
-    def fn(variables, scenes, pose, frames):
-        rgb, echo, gt = jax.vmap(lambda f: one_frame(scenes, pose, f))(frames)
+    @jax.jit
+    def core(variables, frame_scenes, frame_poses):
+        rgb, echo, gt = jax.vmap(one_frame)(frame_scenes, frame_poses)
         args = (rgb, echo) if hears else (rgb,)
         out = outputs_fn(lambda: model.apply(variables, *args, train=False),
                          dict(image=rgb, gt_distance=gt))
@@ -282,7 +283,12 @@ def ego_fn(config, B: int, outputs_fn: Callable = model_outputs):
             s = decode_steps(config, out["regression"])
         return dict(summary=s, gt_distance=gt, **({"echo": echo} if hears else {}))
 
-    return jax.jit(fn)
+    def fn(variables, scenes, pose, frames):
+        f = jnp.asarray(frames)
+        return core(variables, jax.tree.map(lambda a: a[f[:, 0]], scenes),
+                    pose[f[:, 0], f[:, 1], f[:, 2]])
+
+    return fn
 
 
 def _image_model_fn(config, n: int, B: int, outputs_fn, summarize: Callable):
