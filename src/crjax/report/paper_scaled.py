@@ -134,18 +134,21 @@ def curves(out: Path, sub: Path, scale: str) -> dict[str, list[tuple[int, dict]]
     return {k: sorted(v.items()) for k, v in pts.items()}
 
 
-def _auroc(result: dict) -> float | None:
+def _auroc(result: dict, of: str = "the run") -> float | None:
+    """The AUROC of "free" of the run's breakdown at the result's step (`of`: "the run",
+    its expected steps, or "visible in the frame", visibility alone)."""
     f = Path(result.get("run", "")) / "eval" / "breakdown_test.json"
     if not f.is_file():
         return None
     b = json.loads(f.read_text())
-    return b["free_auroc"]["the run"] if b.get("step") == result.get("step") else None
+    return b["free_auroc"][of] if b.get("step") == result.get("step") else None
 
 
 def figure(pts: dict, depthmap: dict | None, path: Path) -> str:
     """budget_frames.png: test DF MAE (left) and the AUROC of "free" (right) against
     training frames (log axis) of every run with more than one budget, the simulated
-    depthmap and predicting 0 as lines, the paper's training size marked."""
+    depthmap and predicting 0 as lines on the left, visibility alone's AUROC (what the
+    goal compares with) on the right, the paper's training size marked."""
     from crjax.report.plots import new_figure, save_png
 
     fig = new_figure(11, 4.2)
@@ -163,6 +166,10 @@ def figure(pts: dict, depthmap: dict | None, path: Path) -> str:
                               "simulated depthmap")):
         if v is not None:
             ax1.axhline(v, color=colour, ls="--", lw=1, label=label)
+    seen = next((v for p in many.values() for _, r in p
+                 if (v := _auroc(r, "visible in the frame")) is not None), None)
+    if seen is not None:  # the same test points for every run
+        ax2.axhline(seen, color="#9467bd", ls="--", lw=1, label="visible in the frame")
     for ax in (ax1, ax2):
         ax.axvline(PAPER_FRAMES, color="grey", ls=":", lw=1, label="the paper's training")
         ax.set_xscale("log")
