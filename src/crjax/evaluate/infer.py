@@ -254,10 +254,11 @@ def remote_fn(config, n: int, A: int, B: int, outputs_fn: Callable = model_outpu
 @cached(fields=EVAL_FIELDS)
 def ego_fn(config, B: int, outputs_fn: Callable = model_outputs):
     """fn(variables, scenes, pose, frames) -> dict(summary: probs (B, 3, K) or steps
-    (B, 3), gt_distance (B,), and for a model that hears echo (B, F, T, 2), the features
-    it heard) of an egocentric model. Each frame's scene and pose are picked before the
-    jitted part, so one compiled program serves every split and dataset of the same grid
-    (a model that hears compiles its echoes once, not per split)."""
+    (B, 3), gt_distance (B,), image (B, h, w, 3) uint8, the frames it saw, and for a model
+    that hears echo (B, F, T, 2), the features it heard) of an egocentric model. Each
+    frame's scene and pose are picked before the jitted part, so one compiled program
+    serves every split and dataset of the same grid (a model that hears compiles its
+    echoes once, not per split)."""
     from ..echo.features import features
     from ..models import make_model
     from ..render import cached_renderer
@@ -281,7 +282,7 @@ def ego_fn(config, B: int, outputs_fn: Callable = model_outputs):
             s = jax.nn.softmax(out["logits"].astype(jnp.float32), -1)
         else:
             s = decode_steps(config, out["regression"])
-        return dict(summary=s, gt_distance=gt, **({"echo": echo} if hears else {}))
+        return dict(summary=s, gt_distance=gt, image=rgb, **({"echo": echo} if hears else {}))
 
     def fn(variables, scenes, pose, frames):
         f = jnp.asarray(frames)

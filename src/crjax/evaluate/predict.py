@@ -36,9 +36,6 @@ import numpy as np
 
 from crjax.datasets.grid import grid_cell
 
-from ..scene.core import index_scene
-from ..train.config import EVAL_FIELDS
-from ..train.memo import cached
 from . import runs
 from .calibrate import CALIBRATION_VERSION
 from .decode import df_from_distribution, df_from_regression, first_step, floorplan_from_df
@@ -218,21 +215,6 @@ def predict_remote(workdir, data_dir, frames, *, split: str = "test", grid: int 
 
 
 # ------------------------------------------------------------------ egocentric
-@cached(fields=EVAL_FIELDS)
-def _ego_images_fn(config, B: int):
-    """jit fn(scenes, pose, frames (B, 3)) -> the frames' images (B, h, w, 3) uint8."""
-    from ..render import cached_renderer
-
-    render = cached_renderer(config.camera)
-
-    def fn(scenes, pose, frames):
-        def one(f):
-            return render(index_scene(scenes, f[0]), pose[f[0], f[1], f[2]]).rgb
-        return jax.vmap(one)(frames)
-
-    return jax.jit(fn)
-
-
 def predict_egocentric(workdir, data_dir, frames, split: str = "test", *,
                        calibrate: bool = False) -> dict:
     """Predictions of the egocentric run in `workdir` on `frames` (F, 3) of `split`:
@@ -252,14 +234,13 @@ def predict_egocentric(workdir, data_dir, frames, split: str = "test", *,
                                      calibrate=calibrate)["epsilon"])
     B = EVAL_BATCH
     fn = ego_fn(config, B, model_outputs)
-    imgs_fn = _ego_images_fn(config, B)
     summ, gts, imgs, echo = [], [], [], []
     for f, valid in batches(frames, B):
         b = int(np.asarray(valid).sum())
         out = jax.device_get(fn(variables, data.scenes, data.pose, f))
         summ.append(np.asarray(out["summary"])[:b])
         gts.append(np.asarray(out["gt_distance"])[:b])
-        imgs.append(np.asarray(imgs_fn(data.scenes, data.pose, f))[:b])
+        imgs.append(np.asarray(out["image"])[:b])
         if "echo" in out:
             echo.append(np.asarray(out["echo"], np.float32)[:b])
     s = np.concatenate(summ).astype(np.float32)
