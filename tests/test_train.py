@@ -321,12 +321,16 @@ def test_resume_equals_uninterrupted_and_checkpoints_round_trip(data_dir, tmp_pa
     recs = [json.loads(line)
             for line in (tmp_path / "part" / METRICS_FILE).read_text().splitlines()]
     assert [r["step"] for r in recs if r["kind"] == "train"] == [2, 3, 4, 6]
-    # round trip: a finished run restores its last checkpoint bit for bit
+    # round trip: a finished run restores its last checkpoint bit for bit, and running
+    # it again evaluates nothing and rewrites none of its records
+    records = {p: (tmp_path / "full" / p).read_bytes() for p in ("final.json", METRICS_FILE)}
     again = train_and_evaluate(cfg, data_dir, tmp_path / "full", progress=False,
                                tensorboard=False)
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(_params(again["state"])), strict=True):
         np.testing.assert_array_equal(x, y)
-    assert (tmp_path / "full" / "final.json").is_file()
+    assert again["already_trained"] and again["val"] == full["val"]
+    assert again["train_seconds"] == full["train_seconds"] > 0
+    assert {p: (tmp_path / "full" / p).read_bytes() for p in records} == records
     assert list((tmp_path / "full").glob("events.out.tfevents.*")) == []
 
 
@@ -392,6 +396,9 @@ def test_cli_train_trains_resumes_and_reports(data_dir, tmp_path, capsys):
     assert "trained 6 steps" in out and "label-frequency prior" in out
     final = json.loads((wd / "final.json").read_text())
     assert final["step"] == 6 and final["val"]["samples"] > 0
+    assert main(argv) == 0  # a finished run: its summary, nothing trained or evaluated again
+    assert "already trained: trained 6 steps" in capsys.readouterr().out
+    assert json.loads((wd / "final.json").read_text()) == final
     # a different config in the same workdir is refused with one error line
     assert main(argv + ["--steps", "5"]) == 2
     err = capsys.readouterr().err.strip().splitlines()

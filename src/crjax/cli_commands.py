@@ -278,6 +278,8 @@ def _train_summary(summary: dict, workdir) -> str:
     v = summary.get("val", {})
     lines = [f"trained {summary['step']} steps in {summary['train_seconds']:.0f} s "
              f"on {summary['devices']} device(s); run directory {workdir}"]
+    if summary.get("already_trained"):
+        lines[0] = f"already trained: {lines[0]} (its final.json; nothing was run again)"
     if v:
         lines.append(f"validation: loss {v['loss']:.4f} on {v['samples']:.0f} samples")
     if "nll" in v:

@@ -407,6 +407,29 @@ def _finish(run: _Run, state: TrainState, train_s: float, final: bool) -> dict:
     return summary
 
 
+def _finished_run(workdir: Path, config: TrainConfig, record: dict) -> dict | None:
+    """The summary of a run in `workdir` that has trained all of `config.steps` and
+    written final.json, with its last checkpoint's state and `already_trained` True;
+    None when there is still something to do. So running a finished run again neither
+    evaluates it again nor rewrites its summary (whose train_seconds would read 0). In
+    one process only: a run of several processes goes through the loop (zero steps and
+    the final evaluation), as every process must take the same path."""
+    final = workdir / FINAL_FILE
+    if cluster.process_count() > 1 or not final.is_file():
+        return None
+    summary = json.loads(final.read_text())
+    if summary.get("step", -1) < config.steps or summary.get("steps") != config.steps:
+        return None
+    mngr = checkpoint_manager(workdir, config)
+    try:
+        if mngr.latest_step() != summary["step"]:
+            return None
+        state = _start_state(mngr, config, record)
+    finally:
+        mngr.close()
+    return {**summary, "state": state, "already_trained": True}
+
+
 def _progress_bar(config: TrainConfig, start: int):
     from tqdm.auto import tqdm
 
@@ -430,7 +453,9 @@ def train_and_evaluate(config: TrainConfig, data_dir: str | Path, workdir: str |
     waiting for its input on a 2-core CPU; results do not depend on it).
     The steps' metrics reach the host only at log lines, evaluations, checkpoints and
     the last step (a non-finite step is reported there, before anything is written).
-    Returns the summary (the final one is also written to workdir/final.json).
+    Returns the summary (the final one is also written to workdir/final.json; a run that
+    has already finished returns that one with its state and `already_trained`, in one
+    process without evaluating again).
     In a multi-process run (`crjax.cluster.join`) every process calls this with the same
     arguments; `TrainError` when another process is lost."""
     workdir = Path(workdir)
@@ -462,6 +487,10 @@ def _train(config: TrainConfig, data_dir, workdir: Path, *, force, progress, sto
            tensorboard, max_scenes, prefetch, probe) -> dict:
     record = run_record(config, data_dir)
     _claim_workdir(workdir, record, data_dir, force)
+    if stop_after is None:
+        done = _finished_run(workdir, config, record)
+        if done is not None:
+            return done
     train, val, prior, load_s = _load_data(config, data_dir, max_scenes)
     mngr = checkpoint_manager(workdir, config)
     state = _start_state(mngr, config, record)
