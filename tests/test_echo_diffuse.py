@@ -77,3 +77,27 @@ def test_t30_per_octave_band_matches_pyroomacoustics_energy_histograms():
     got = diffuse.t30(hist, 1e-3)
     assert ref.shape == got.shape == (7,) and (np.diff(ref) < 0).all()
     np.testing.assert_allclose(got, ref, rtol=0.10)
+
+
+def test_the_histogram_runs_split_over_devices_as_in_one_piece():
+    """Under shard_map (a batch of sources split over the devices, as a training batch
+    that hears is made on several devices) the ray state the bounces carry must be
+    device-varying; its histograms are the vmapped ones."""
+    from jax.sharding import Mesh
+    from jax.sharding import PartitionSpec as PS
+
+    src = jnp.array([[1.6, 1.7, 1.5], [3.1, 2.2, 1.0]])
+    keys = jax.random.split(jax.random.key(3), 2)
+    absorption = jnp.full((33, 2), 0.3, jnp.float32)
+
+    def hists(s, k):
+        return jax.vmap(lambda s1, k1: diffuse.energy_histogram(
+            SCENE, s1, jnp.array([3.9, 2.8, 1.2]), k1, absorption, rays=16, bounces=3,
+            bins=40))(s, k)
+
+    mesh = Mesh(np.array(jax.devices()[:1]), ("b",))
+    split = jax.jit(jax.shard_map(hists, mesh=mesh, in_specs=(PS("b"), PS("b")),
+                                  out_specs=PS("b")))(src, keys)
+    whole = jax.jit(hists)(src, keys)
+    assert float(whole.sum()) > 0
+    np.testing.assert_allclose(np.asarray(split), np.asarray(whole), rtol=1e-6, atol=0)

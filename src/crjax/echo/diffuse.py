@@ -71,8 +71,11 @@ def energy_histogram(scene, source, receiver, key, absorption, *, rays: int = 40
         out, carry = jax.vmap(leg)(p, d, energy, travelled, hit, ks)
         return carry, out
 
-    init = (jnp.broadcast_to(source, (rays, 3)), dirs, jnp.full((rays, nb), 1.0 / rays),
-            jnp.zeros(rays))
+    # the energies and lengths start from the drawn directions' zeros, so that under
+    # shard_map (poses split over devices) the carry is device-varying, as its updates are
+    zero = jnp.zeros_like(dirs[:, 0])
+    init = (jnp.broadcast_to(source, (rays, 3)), dirs,
+            jnp.broadcast_to(zero[:, None] + 1.0 / rays, (rays, nb)), zero)
     b, e = jax.lax.scan(bounce, init, jnp.swapaxes(keys, 0, 1))[1]  # (bounces, rays, ...)
     hist = jnp.zeros((nb, bins + 1)).at[:, b.reshape(-1)].add(e.reshape(-1, nb).T)
     return hist[:, :bins] / (np.pi * radius ** 2)
