@@ -38,3 +38,31 @@ def test_the_table_and_its_comparisons(tmp_path):
     text = paper_echo.write_echo(tmp_path, res)
     assert text.startswith("## Echolocation") and (tmp_path / "echolocation.csv").is_file()
     assert (tmp_path / "echolocation.md").read_text().startswith("| method |")
+
+
+def test_the_validation_nll_of_each_classification_run_beside_its_mae(tmp_path):
+    """The runs' final.json validation NLL in the table (the prior in the chance row),
+    and in words with the lowest NLL beside the lowest MAE, which may differ."""
+    import json
+
+    rng = np.random.default_rng(1)
+    base = rng.uniform(0.2, 1.0, 100)
+    res = {}
+    for name, scale, nll in (("ego_cls", 1.0, 1.817), ("ego_echo_cls", 0.8, 1.991),
+                             ("ego_fused_cls", 0.9, 1.784)):
+        run = tmp_path / name
+        run.mkdir()
+        (run / "final.json").write_text(json.dumps(
+            {"val": {"loss": nll, "nll": nll, "prior_nll": 2.122}}))
+        res[name] = {**_result(base * scale), "run": str(run)}
+    res["ego_l1"] = {**_result(base * 1.5), "run": str(tmp_path / "missing")}
+    md, rows = paper_echo.echo_table(res)
+    by = {r["row"]: r for r in rows}
+    assert by["ego_cls"]["val_nll"] == 1.817 and by["ego_fused_cls"]["val_nll"] == 1.784
+    assert by["ego_l1"]["val_nll"] is None and by["chance"]["val_nll"] == 2.122
+    assert "| val NLL |" in md and "| Classification, echo + vision | " in md
+    line = paper_echo.nll_line(rows)
+    assert "prior 2.122): vision 1.817, echo 1.991, echo + vision 1.784" in line
+    assert "lowest: echo + vision, where the lowest test MAE is echo's" in line
+    assert paper_echo.nll_line(paper_echo.echo_table({})[1]) is None
+    assert line in paper_echo.write_echo(tmp_path, res)

@@ -4,11 +4,13 @@ scored on the same test frames, beside predicting 0, chance and the published pa
 figures (its final version; SoundSpaces on Matterport3D, classification only).
 
     md, rows = echo_table(res)        # res: the suite's results by run name
-    lines = echo_lines(res)           # the comparisons, with paired bootstrap intervals
+    lines = echo_lines(res)           # the comparisons, with paired bootstrap intervals,
+                                      # and the classification runs' validation NLL
     md = write_echo(rep, res)         # report/echolocation.md and .csv; the section
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from crjax.atomic import atomic_write_bytes
@@ -31,26 +33,64 @@ def _value(r: dict | None, key: str, field: str):
     return None if v is None else float(v)
 
 
+def final_val(r: dict | None) -> dict:
+    """The last validation of the run a test result came from (its final.json's "val":
+    loss, and for classification nll beside prior_nll, the label-frequency prior on the
+    same points); {} where there is none."""
+    f = None if r is None or "run" not in r else Path(r["run"]) / "final.json"
+    if f is None or not f.is_file():
+        return {}
+    return json.loads(f.read_text()).get("val", {})
+
+
 def echo_table(res: dict) -> tuple[str, list[dict]]:
     """(Markdown, rows): one row per loss and sense, then predicting 0 and chance on the
-    same frames (from the first egocentric result that has them)."""
+    same frames (from the first egocentric result that has them). val_nll: a
+    classification run's validation NLL of the steps to a collision after the next
+    action (`final_val`); the chance row carries the label-frequency prior's."""
     rows = []
     for loss, names in RUNS_BY_LOSS.items():
         for (sense, label), name in zip(SENSES, names, strict=True):
             pub = PUBLISHED_ECHO.get(sense, {}) if loss == "Classification" else {}
             rows.append({"row": name, "method": f"{loss}, {label}",
                          **{k: _value(res.get(name), "metrics", k) for k in FIELDS},
+                         "val_nll": final_val(res.get(name)).get("nll"),
                          **{f"paper_{k}": pub.get(k) for k in FIELDS[:3]}})
     first = next((res[n] for names in RUNS_BY_LOSS.values() for n in names if n in res), None)
+    prior = next((v["prior_nll"] for n in RUNS_BY_LOSS["Classification"]
+                  if "prior_nll" in (v := final_val(res.get(n)))), None)
     for key, label in (("zero", "Predicting 0"), ("chance", "Chance (training mean)")):
         rows.append({"row": key, "method": label, **{k: _value(first, key, k) for k in FIELDS},
+                     "val_nll": prior if key == "chance" else None,
                      **{f"paper_{k}": None for k in FIELDS[:3]}})
-    head = ["| method | MAE | RMSE | % <= 0.25 m | overestimates | paper MAE | paper RMSE | "
-            "paper % <= t |", "|" + "---|" * 8]
-    body = ["| " + " | ".join([x["method"], *(fmt(x[k]) for k in FIELDS),
+    head = ["| method | MAE | RMSE | % <= 0.25 m | overestimates | val NLL | paper MAE | "
+            "paper RMSE | paper % <= t |", "|" + "---|" * 9]
+    body = ["| " + " | ".join([x["method"], *(fmt(x[k]) for k in FIELDS + ("val_nll",)),
                                *(fmt(x[f"paper_{k}"]) for k in FIELDS[:3])]) + " |"
             for x in rows]
     return "\n".join(head + body), rows
+
+
+def nll_line(rows: list[dict]) -> str | None:
+    """The classification runs' validation NLL in words beside the MAE's ranking (None
+    before any has one): the two can disagree, as they score different things."""
+    by = {r["row"]: r for r in rows}
+    have = [(label, by[n]) for (_, label), n in zip(SENSES, RUNS_BY_LOSS["Classification"],
+                                                    strict=True)
+            if by[n]["val_nll"] is not None]
+    if not have:
+        return None
+    prior = by["chance"]["val_nll"]
+    nll = ", ".join(f"{label} {fmt(r['val_nll'], 3)}" for label, r in have)
+    best_nll = min(have, key=lambda lr: lr[1]["val_nll"])[0]
+    scored = [(label, r) for label, r in have if r["mae"] is not None]
+    best_mae = min(scored, key=lambda lr: lr[1]["mae"])[0] if scored else None
+    return (f"Validation NLL of the steps to a collision after the next action "
+            f"(Classification; the label-frequency prior {fmt(prior, 3)}): {nll}; lowest: "
+            f"{best_nll}, where the lowest test MAE is {best_mae or 'not measured'}'s. The "
+            f"NLL scores the distribution along the next action, the MAE the distance "
+            f"function at the agent: its nearest obstacle in any direction, which an echo "
+            f"hears and a 90-degree view may not show.")
 
 
 def echo_lines(res: dict) -> list[str]:
@@ -67,7 +107,8 @@ def write_echo(rep: Path, res: dict) -> str:
     """report/echolocation.md (the table and the comparisons) and echolocation.csv; the
     report's section in Markdown."""
     md, rows = echo_table(res)
-    text = md + "\n\n" + "\n".join(f"- {x}" for x in echo_lines(res))
+    lines = echo_lines(res) + [x for x in (nll_line(rows),) if x is not None]
+    text = md + "\n\n" + "\n".join(f"- {x}" for x in lines)
     atomic_write_bytes(Path(rep) / "echolocation.md", (text + "\n").encode())
     atomic_write_bytes(Path(rep) / "echolocation.csv", as_csv(rows).encode())
     return "## Echolocation (egocentric, the same walks and test frames)\n\n" + text
