@@ -361,6 +361,35 @@ def test_refuses_other_runs_and_bad_checkpoints(data_dir, tmp_path):
     assert int(out["state"].step) == other_cfg.steps
 
 
+def _edit_records(wd, edit) -> int:
+    """Apply `edit` to the model config of every run record in `wd` (config.json and
+    each checkpoint's); returns how many were edited."""
+    files = [wd / "config.json", *sorted(wd.glob(f"{CKPT_DIR}/*/record/metadata"))]
+    for f in files:
+        rec = json.loads(f.read_text())
+        edit(rec["config"]["model"])
+        f.write_text(json.dumps(rec))
+    return len(files)
+
+
+def test_a_run_begun_before_a_config_field_existed_resumes(data_dir, tmp_path):
+    """Records written before `ModelConfig.sensor` existed (as a run begun on an older
+    crjax has them) are the same run when the field's default is what it did; a record
+    whose value differs is another run."""
+    cfg = tiny()
+    wd = tmp_path / "old"
+    train_and_evaluate(cfg, data_dir, wd, progress=False, stop_after=3, tensorboard=False)
+    assert _edit_records(wd, lambda m: m.pop("sensor")) == 2
+    out = train_and_evaluate(cfg, data_dir, wd, progress=False, tensorboard=False)
+    assert int(out["state"].step) == cfg.steps
+    assert json.loads((wd / "config.json").read_text())["config"]["model"]["sensor"] == "rgb"
+    other = tmp_path / "other"
+    train_and_evaluate(cfg, data_dir, other, progress=False, stop_after=3, tensorboard=False)
+    _edit_records(other, lambda m: m.update(sensor="echo"))
+    with pytest.raises(TrainError, match="different training run"):
+        train_and_evaluate(cfg, data_dir, other, progress=False, tensorboard=False)
+
+
 def test_non_finite_loss_stops_and_keeps_last_good_checkpoint(data_dir, tmp_path):
     # metrics are checked where they are fetched (here every 2 steps): a blow-up between
     # two fetches is found at the next, before it logs or saves anything

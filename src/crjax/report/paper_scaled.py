@@ -21,6 +21,7 @@ from crjax.report import paper_budget
 from crjax.report.paper_plan import RUNS, get_scale, load_config, scaled
 from crjax.report.paper_stages import collect
 from crjax.report.paper_tables import best_replay, paired
+from crjax.train.config import TrainConfig
 
 PAPER_FRAMES = 20 * 360 * 10 * 500
 """The paper's training frames: 20 epochs (its implementation details) of a dataset of
@@ -59,7 +60,8 @@ def _reuse_main(out: Path, sub: Path, scale: str) -> None:
     f = src / "config.json"
     if dst.exists() or dst.is_symlink() or not f.is_file():
         return
-    if json.loads(f.read_text()).get("config") == json.loads(json.dumps(cfg.to_dict())):
+    if TrainConfig.current_form(json.loads(f.read_text()).get("config")) == json.loads(
+            json.dumps(cfg.to_dict())):
         _link(dst, src)
 
 

@@ -219,6 +219,17 @@ class TrainConfig:
         return TrainConfig(**d)
 
     @staticmethod
+    def current_form(d) -> dict | None:
+        """The config dict `d` (a run's record, perhaps written by an older crjax) as
+        this version writes it (JSON types): fields added since take their defaults,
+        which reproduce what runs did before the fields existed; None where `d` is not
+        a config this version reads (a field removed or invalid)."""
+        try:
+            return json.loads(json.dumps(TrainConfig.from_dict(d).to_dict()))
+        except (ConfigError, TypeError, ValueError):
+            return None
+
+    @staticmethod
     def load(path: str | Path, **overrides) -> "TrainConfig":
         """Read a JSON config file; `overrides` replace top-level fields."""
         p = Path(path)

@@ -70,6 +70,20 @@ def run_record(config: TrainConfig, data_dir: str | Path) -> dict:
     return {"config": config.to_dict(), "dataset_fingerprint": m.get("fingerprint")}
 
 
+def same_run(saved, record: dict) -> bool:
+    """Whether a saved run record (a workdir's config.json, a checkpoint's) is the run
+    `record` describes: equal, or equal once its config is read by this version
+    (`TrainConfig.current_form`: a run begun before a config field existed resumes
+    after an upgrade)."""
+    if saved == record:
+        return True
+    if not isinstance(saved, dict) or set(saved) != set(record) or \
+            saved.get("dataset_fingerprint") != record.get("dataset_fingerprint"):
+        return False
+    now = TrainConfig.current_form(saved.get("config"))
+    return now is not None and now == json.loads(json.dumps(record["config"]))
+
+
 def trained_on(workdir: str | Path) -> Path | None:
     """Where the run in `workdir` found its training dataset (`TRAINED_ON_FILE`), or None
     (runs from before it was recorded). Not part of the run's identity: the dataset may
@@ -113,7 +127,7 @@ def restore_checkpoint(mngr, config: TrainConfig, record: dict, step: int) -> Tr
     except Exception as e:  # orbax raises many types for unreadable files
         raise TrainError(f"checkpoint {where} is corrupt or unreadable: "
                          f"{type(e).__name__}: {str(e).splitlines()[0][:200]}") from None
-    if saved_record != record:
+    if not same_run(saved_record, record):
         raise TrainError(f"checkpoint {where} belongs to a different run (config or "
                          f"dataset differ); use another workdir or --force")
     # restore onto this process's devices (replicated), whatever devices saved it
@@ -252,7 +266,7 @@ def _check_workdir(workdir: Path, record: dict, force: bool) -> None:
             old = json.loads(cfg_file.read_text())
         except json.JSONDecodeError:
             old = None
-        if old != record:
+        if not same_run(old, record):
             if not force:
                 raise TrainError(f"{workdir} holds a different training run (config or "
                                  f"dataset differ); use another workdir or --force")
