@@ -378,5 +378,13 @@ def test_decode_rules_match_a_numpy_decoding(remote_run, data_dir):
         test = preds["test"]
         assert r["mae"] == pytest.approx(mae(reduce(test["probs"]), r["epsilon"], test),
                                          abs=1e-6)
+        # each test frame's summed error over its covered points, pooled back to the MAE
+        err = np.abs(_np_df(reduce(test["probs"]), r["epsilon"]) - test["gt"])
+        per = err[:, test["covered"]]
+        np.testing.assert_allclose(r["per_frame"]["abs_err"], per.sum(1), rtol=1e-5)
+        assert r["per_frame"]["count"] == [int(test["covered"].sum())] * 8
+        assert sum(r["per_frame"]["abs_err"]) / sum(r["per_frame"]["count"]) == \
+            pytest.approx(r["mae"], rel=1e-5)
+    assert d["rules"][d["chosen"]]["val_mae"] == min(r["val_mae"] for r in d["rules"].values())
     t = preds["test"]
     assert d["zero_mae"] == pytest.approx(float(t["gt"][:, t["covered"]].mean()))

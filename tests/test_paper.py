@@ -80,7 +80,13 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
             str(j.data.resolve()), j.name
     assert "Learning rate: the cls run with 5x" in md
     assert "Only 1 budget evaluated so far" in md  # no verdict on a curve of one point
-    assert "| 3 | " in md.split("Where each budget's error comes from")[1]
+    budget_part = md.split("Where each budget's error comes from")[1]
+    assert "| 3 | " in budget_part
+    # the decoding chosen on validation against the depthmap on the same frames and grid
+    assert re.search(r"\| (paper|mean over headings): \d\.\d\d \[\d\.\d\d, \d\.\d\d\] \|",
+                     budget_part)
+    assert "At the largest budget (3 steps) the decoding chosen on validation" in budget_part
+    assert (out / "report" / "depthmap_grid16.json").is_file()
     rules = json.loads((out / "runs" / "cls" / "eval" / "decode_rules_test.json").read_text())
     assert rules["step"] == 3 and rules["frames"] == 4 and set(rules["rules"]) == {
         "paper", "mean over headings"}
@@ -554,6 +560,6 @@ def test_budget_table_gives_both_rules_the_parts_and_auroc():
                          3000: detail(0.21, 0.20, 0.1, 0.05, 0.06, 0.66)},
                         {3000: {"metrics": {"iou": 0.473}}})
     lines = t.splitlines()
-    assert lines[2] == ("| 3000 | 0.210 | 0.200 | 0.100 | 0.050 | 0.060 (0.400) | "
-                        "0.660 (0.698) | 0.473 |")
+    assert lines[2] == ("| 3000 | 0.210 | 0.200 | - | 0.100 | 0.050 | 0.060 (0.400) | "
+                        "0.660 (0.698) | 0.473 |")  # no per-frame errors: no ratio
     assert lines[3].startswith("| 24000 | 0.180 | 0.170 |") and lines[3].endswith("| - |")

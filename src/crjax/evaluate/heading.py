@@ -78,18 +78,23 @@ def _split_probs(workdir, data_dir, split, frames, grid, headings, seed) -> dict
                           calibrate=True)
 
 
-def _mae(probs, eps, pred: dict) -> float:
+def _errors(probs, eps, pred: dict) -> tuple[float, dict]:
+    """(MAE over the covered points of every frame, per_frame {"abs_err": the sum of
+    each frame's errors, "count": its covered points}) of the DF decoded from probs."""
     from .decode import df_from_distribution
 
     df = np.asarray(df_from_distribution(probs, float(eps)))
-    return float(np.abs(df - pred["gt"])[:, pred["covered"]].mean())
+    err = np.abs(df - pred["gt"])[:, pred["covered"]]
+    return float(err.mean()), {"abs_err": err.sum(1).astype(float).tolist(),
+                               "count": [int(err.shape[1])] * int(err.shape[0])}
 
 
 def decode_rules(workdir: str | Path, data_dir: str | Path, *, frames: int = 256,
                  grid: int = 32, headings: int = 8, seed: int = 0) -> dict:
-    """{"rules": {rule: {"epsilon", "val_mae", "mae"}}, "zero_mae", "frames", "grid",
-    "headings" (used), "step"} of the remote classification run in `workdir` (module
-    docstring); `EvalError` for other runs."""
+    """{"rules": {rule: {"epsilon", "val_mae", "mae", "per_frame": {"abs_err", "count"}
+    of the test frames (`_errors`)}}, "chosen" (the rule of the lowest val_mae),
+    "zero_mae", "frames", "grid", "headings" (used), "seed", "step"} of the remote
+    classification run in `workdir` (module docstring); `EvalError` for other runs."""
     from .calibrate import EPS_CANDIDATES
     from .decode import choose_epsilon
     from .runs import EvalError
@@ -103,8 +108,11 @@ def decode_rules(workdir: str | Path, data_dir: str | Path, *, frames: int = 256
     for name, reduce in RULES.items():
         _, maes = choose_epsilon(reduce(val["probs"]), val["gt"], mask, EPS_CANDIDATES)
         eps = EPS_CANDIDATES[int(np.argmin(maes))]  # the candidate, not its float32 image
-        rules[name] = {"epsilon": eps, "val_mae": float(np.min(maes)),
-                       "mae": _mae(reduce(test["probs"]), eps, test)}
-    return {"rules": rules, "zero_mae": float(test["gt"][:, test["covered"]].mean()),
+        mae, per_frame = _errors(reduce(test["probs"]), eps, test)
+        rules[name] = {"epsilon": eps, "val_mae": float(np.min(maes)), "mae": mae,
+                       "per_frame": per_frame}
+    return {"rules": rules, "chosen": min(rules, key=lambda r: rules[r]["val_mae"]),
+            "zero_mae": float(test["gt"][:, test["covered"]].mean()),
             "frames": int(len(test["frames"])), "grid": int(grid),
-            "headings": int(test["probs"].shape[-2]), "step": int(test["step"])}
+            "headings": int(test["probs"].shape[-2]), "seed": int(seed),
+            "step": int(test["step"])}

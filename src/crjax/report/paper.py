@@ -158,7 +158,7 @@ def _run_stages(out: Path, scale: str, chosen, frames: int, grid: int, homes: st
     heads = timed("heading information", lambda: paper_breakdown.headings(
         out, res, data["noise"], say, nf, grid))
     detail = timed("budget study breakdown", lambda: paper_breakdown.budget_stage(
-        out, cls_cfg.steps, budget_res, data["noise"], nf, grid, say))
+        out, cls_cfg, budget_res, data["noise"], nf, grid, say))
     return _Results(res, data, budget_res, lr_res, stats_res, breakdown, heads, detail)
 
 

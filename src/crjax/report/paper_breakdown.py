@@ -101,8 +101,8 @@ def kept_rules(wd: Path, result: dict, data_dir: Path, frames: int, grid: int,
 
     f = Path(wd) / "eval" / RULES_FILE
     old = json.loads(f.read_text()) if f.is_file() else None
-    if old and (old.get("step"), old.get("frames"), old.get("grid")) == (
-            result.get("step"), result.get("frames"), grid):
+    if old and "chosen" in old and (old.get("step"), old.get("frames"), old.get("grid")) == (
+            result.get("step"), result.get("frames"), grid):  # (older files: no per frame)
         return old
     say(f"decoding rules of {Path(wd).name}")
     done = decode_rules(wd, data_dir, frames=frames, grid=grid)
@@ -110,30 +110,37 @@ def kept_rules(wd: Path, result: dict, data_dir: Path, frames: int, grid: int,
     return done
 
 
-def budget_stage(out: Path, main_steps: int, budget_res: dict, data_dir: Path, frames: int,
+def budget_stage(out: Path, cls_config, budget_res: dict, data_dir: Path, frames: int,
                  grid: int, say: Callable[[str], None]) -> dict:
-    """{budget: {"breakdown", "rules"}} of every budget run of the budget study
-    (`paper_budget.stage_budget`'s results; `main_steps`: the main config's budget, the
-    cls run), on the suite's test frames of `data_dir` and a grid of at most MAX_GRID,
-    each kept beside the run's evaluation."""
+    """{budget: {"breakdown", "rules", "depthmap"}} of every budget run of the budget
+    study (`paper_budget.stage_budget`'s results; `cls_config`: the main config, whose
+    budget is the cls run's), on the suite's test frames of `data_dir` and a grid of at
+    most MAX_GRID, each kept beside the run's evaluation; "depthmap": the simulated
+    depthmap on the same frames and grid (`paper_decoding.kept_depthmap`)."""
     from crjax.report.paper_budget import budget_dirs
+    from crjax.report.paper_decoding import kept_depthmap
 
     n = min(int(grid), MAX_GRID)
-    dirs = budget_dirs(out, main_steps, budget_res)
+    dirs = budget_dirs(out, cls_config.steps, budget_res)
+    dm = kept_depthmap(out, data_dir, cls_config, frames, n, say) if budget_res else None
     return {b: {"breakdown": kept_breakdown(dirs[b], r, data_dir, frames, n, say),
-                "rules": kept_rules(dirs[b], r, data_dir, frames, n, say)}
+                "rules": kept_rules(dirs[b], r, data_dir, frames, n, say), "depthmap": dm}
             for b, r in sorted(budget_res.items())}
 
 
 def existing_budget(out: Path, budget_res: dict) -> dict:
-    """{budget: {"breakdown", "rules"}} of the budget runs whose files both exist."""
+    """{budget: {"breakdown", "rules", "depthmap" (None if not kept)}} of the budget runs
+    whose files both exist."""
+    from crjax.report.paper_decoding import existing_depthmap
+
     found = {}
     for b, r in sorted(budget_res.items()):
         wd = Path(r["run"])
         f, g = wd / "eval" / FILE, wd / "eval" / RULES_FILE
         if f.is_file() and g.is_file():
-            found[b] = {"breakdown": json.loads(f.read_text()),
-                        "rules": json.loads(g.read_text())}
+            rules = json.loads(g.read_text())
+            found[b] = {"breakdown": json.loads(f.read_text()), "rules": rules,
+                        "depthmap": existing_depthmap(out, rules.get("grid", MAX_GRID))}
     return found
 
 
@@ -142,15 +149,18 @@ def budget_table(detail: dict, res: dict) -> str:
     mean over headings (each on the breakdown's frames and grid), the parts of the
     paper rule's MAE, the AUROC of "free" and the floor IoU (`res`: {budget: test
     result})."""
-    lines = ["| steps | DF MAE, paper's rule | mean over headings | occupied | visible free "
-             "| occluded free (predicting 0's) | AUROC of free (visibility alone) | "
-             "floor IoU |", "|---|---|---|---|---|---|---|---|"]
+    from crjax.report.paper_decoding import chosen_cell
+
+    lines = ["| steps | DF MAE, paper's rule | mean over headings | chosen on val: / "
+             "depthmap | occupied | visible free | occluded free (predicting 0's) | AUROC "
+             "of free (visibility alone) | floor IoU |", "|---|---|---|---|---|---|---|---|---|"]
     for b, d in sorted(detail.items()):
         rules, rows = d["rules"]["rules"], d["breakdown"]["rows"]
         a, parts = d["breakdown"]["free_auroc"], rows[1]["parts"]
         iou = (res.get(b) or {}).get("metrics", {}).get("iou")
         lines.append("| " + " | ".join([
             str(b), f"{rules['paper']['mae']:.3f}", f"{rules['mean over headings']['mae']:.3f}",
+            chosen_cell(d["rules"], d.get("depthmap")),
             f"{parts['occupied']:.3f}", f"{parts['visible free']:.3f}",
             f"{parts['occluded free']:.3f} ({rows[0]['parts']['occluded free']:.3f})",
             f"{a['the run']:.3f} ({a['visible in the frame']:.3f})",

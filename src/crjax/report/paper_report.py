@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from crjax.atomic import atomic_write_bytes
-from crjax.report import paper_breakdown, paper_budget
+from crjax.report import paper_breakdown, paper_budget, paper_decoding
 from crjax.report.paper_plan import (
     EGO_RUNS,
     PUBLISHED,
@@ -89,10 +89,14 @@ def _report_budget(extra: dict) -> list[str]:
                   f"{d['grid']} x {d['grid']} grid, `crjax breakdown`): the DF MAE decoded by "
                   "the paper's rule (the max over headings) and with the headings' "
                   "distributions averaged first (epsilon chosen on val for each), the "
-                  "paper rule's MAE in the parts of occupied, visible free and occluded "
-                  "free points, and the AUROC with which the run's expected steps tell "
-                  "free from occupied points.", "",
+                  "rule of the two that validation chooses with its MAE over the "
+                  "simulated depthmap's on the same frames and grid (paired 95 % "
+                  "interval), the paper rule's MAE in the parts of occupied, visible "
+                  "free and occluded free points, and the AUROC with which the run's "
+                  "expected steps tell free from occupied points.", "",
                   paper_breakdown.budget_table(detail, res)]
+        goal = paper_decoding.goal_line(detail)
+        lines += [] if goal is None else ["", goal]
     lines += [""] + extra.get("lr_lines", []) + ["![budget study](budget.png)", ""]
     return lines
 
