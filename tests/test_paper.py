@@ -35,6 +35,11 @@ def test_tiny_paper_suite_runs_end_to_end_and_resumes(tmp_path):
     ego = list(csv.DictReader(open(rep / "egocentric.csv")))
     assert [r["row"] for r in ego] == ["ego_cls", "ego_l1"]
     assert ego[0]["mae"] != "" and ego[1]["mae"] == ""
+    # the egocentric model's validation NLL at its true next actions is its own final one
+    act = json.loads((out / "runs" / "ego_cls" / "eval" / "action_val.json").read_text())
+    fin = json.loads((out / "runs" / "ego_cls" / "final.json").read_text())
+    assert act["nll_true"] == pytest.approx(fin["val"]["nll"], rel=1e-5)
+    assert act["samples"] > 0 and "Does the model use the next action?" in md
     for f in ("fig2_gridworld.png", "fig3_collision_maps.png", "fig4_distance_functions.png",
               "fig6_neighbours.png", "fig7_egocentric.png"):
         assert (rep / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", f

@@ -66,3 +66,36 @@ def test_the_validation_nll_of_each_classification_run_beside_its_mae(tmp_path):
     assert "lowest: echo + vision, where the lowest test MAE is echo's" in line
     assert paper_echo.nll_line(paper_echo.echo_table({})[1]) is None
     assert line in paper_echo.write_echo(tmp_path, res)
+
+
+def test_action_information_is_kept_and_stated(tmp_path, monkeypatch):
+    """The stage computes each classification run's action information once per
+    checkpoint (kept beside its evaluation) and the section states it."""
+    import json
+
+    from crjax.evaluate import heading
+
+    calls = []
+
+    def fake(run, data_dir):
+        calls.append(run)
+        return {"nll_true": 1.8, "nll_other": 1.9 if "rgb" in run else 1.8001,
+                "gain": 0.1 if "rgb" in run else 0.0001, "samples": 10, "step": 5}
+
+    monkeypatch.setattr(heading, "action_information", fake)
+    res = {}
+    for name, run in (("ego_cls", "rgb"), ("ego_echo_cls", "echo")):
+        (tmp_path / run / "eval").mkdir(parents=True)
+        res[name] = {**_result(np.full(10, 0.3)), "run": str(tmp_path / run), "step": 5}
+    paper_echo.action_stage(res, tmp_path, lambda m: None)
+    paper_echo.action_stage(res, tmp_path, lambda m: None)  # kept: nothing redone
+    assert sorted(calls) == [str(tmp_path / "echo"), str(tmp_path / "rgb")]
+    kept = json.loads((tmp_path / "rgb" / "eval" / paper_echo.ACTION_FILE).read_text())
+    assert kept["gain"] == 0.1
+    line = paper_echo.action_line(res)
+    assert "vision 1.800 against 1.900 (gain +0.100); echo 1.800 against 1.800 (gain " \
+           "+0.000)" in line
+    res["ego_cls"]["step"] = 6  # another checkpoint: redone
+    paper_echo.action_stage(res, tmp_path, lambda m: None)
+    assert len(calls) == 3
+    assert paper_echo.action_line({}) is None

@@ -1,8 +1,11 @@
 """How much a remote classification run takes from the heading it is conditioned on, and
-how much of it the paper's decoding keeps.
+how much of it the paper's decoding keeps; how much an egocentric one takes from the
+next action.
 
     r = heading_information(workdir, data_dir)
     r["nll_true"], r["nll_random"], r["gain"], r["samples"]
+    a = action_information(workdir, data_dir)    # an egocentric classification run
+    a["nll_true"], a["nll_other"], a["gain"]
     d = decode_rules(workdir, data_dir, frames=256)
     d["rules"]["paper"]["mae"], d["rules"]["mean over headings"]["mae"], d["zero_mae"]
 
@@ -12,6 +15,12 @@ with headings drawn uniformly at random for the same points. The difference (nat
 sample) is what the model has learned from the heading: 0 for a model that ignores it,
 and the larger, the more the angle can change its decoded distance function. It is the
 measurement behind the paper suite's "angle helps" statement (`crjax.report.paper_breakdown`).
+
+`action_information` is the same measurement for an egocentric classification run,
+whose outputs are one distribution per next action (turn left, forward, turn right):
+the validation NLL read at each frame's true next action and at each of the other two
+(the mean of both). A model that predicts the same distribution whatever it does next
+(one that hears how far the nearest surface is but not where) has gain 0.
 
 `decode_rules` decodes the run's per-heading distributions on `frames` val and test
 frames two ways, each with its own epsilon chosen on val (`decode.choose_epsilon` over
@@ -67,6 +76,41 @@ def heading_information(workdir: str | Path, data_dir: str | Path) -> dict:
     return {"nll_true": true["nll"], "nll_random": rand["nll"],
             "gain": rand["nll"] - true["nll"], "samples": true["samples"],
             "use_angle": bool(config.model_config().use_angle), "step": int(state.step)}
+
+
+def other_action(batch_fn, shift: int):
+    """batch_fn with every frame's next action replaced by the one `shift` places on
+    (mod 3): its distribution is then scored against the true action's label."""
+
+    def fn(data, key):
+        b = dict(batch_fn(data, key))
+        b["action"] = (b["action"] + shift) % 3
+        return b
+
+    return fn
+
+
+def action_information(workdir: str | Path, data_dir: str | Path) -> dict:
+    """{"nll_true", "nll_other" (the mean over the other two actions), "gain" (= other -
+    true), "samples", "step"} of the egocentric classification run in `workdir` on the
+    val split of `data_dir` (module docstring). `EvalError` for any other kind of run."""
+    from ..train.data import load_walk_data, make_batch_fn
+    from ..train.loop import evaluate
+    from . import runs
+    from .runs import EvalError
+
+    config, state, _ = runs.load_run(workdir)
+    if config.task != "egocentric" or config.loss != "classification":
+        raise EvalError(f"{workdir}: action information needs an egocentric classification "
+                        f"run (this one is {config.task} / {config.loss})")
+    val = load_walk_data(data_dir, "val", config)
+    prior = jnp.zeros((config.replay_config().cap + 1,), jnp.float32)  # unused here
+    base = make_batch_fn(config, train=False)
+    nll = [evaluate(config, state, val, prior, batch_fn=other_action(base, k))
+           for k in (0, 1, 2)]
+    other = 0.5 * (nll[1]["nll"] + nll[2]["nll"])
+    return {"nll_true": nll[0]["nll"], "nll_other": other, "gain": other - nll[0]["nll"],
+            "samples": nll[0]["samples"], "step": int(state.step)}
 
 
 def _split_probs(workdir, data_dir, split, frames, grid, headings, seed) -> dict:

@@ -155,6 +155,7 @@ def _run_stages(out: Path, scale: str, chosen, frames: int, grid: int, homes: st
     breakdown = timed("error breakdown", lambda: paper_breakdown.stage(
         out, res, data["noise"], nf, grid, say, cls_cfg if budgets else None,
         progress))
+    timed("action information", lambda: paper_echo.action_stage(res, data["ego"], say))
     heads = timed("heading information", lambda: paper_breakdown.headings(
         out, res, data["noise"], say, nf, grid))
     detail = timed("budget study breakdown", lambda: paper_breakdown.budget_stage(

@@ -6,6 +6,8 @@ figures (its final version; SoundSpaces on Matterport3D, classification only).
     md, rows = echo_table(res)        # res: the suite's results by run name
     lines = echo_lines(res)           # the comparisons, with paired bootstrap intervals,
                                       # and the classification runs' validation NLL
+    action_stage(res, data_dir, say)  # each classification run's action information,
+                                      # kept in runs/<name>/eval/ACTION_FILE
     md = write_echo(rep, res)         # report/echolocation.md and .csv; the section
 """
 from __future__ import annotations
@@ -26,6 +28,51 @@ RUNS_BY_LOSS = {"Classification": ("ego_cls", "ego_echo_cls", "ego_fused_cls"),
 FIELDS = ("mae", "rmse", "within", "overestimate")
 CLAIMS = (("Echo beats vision", 1, 0), ("Echo and vision beat echo alone", 2, 1),
           ("Echo and vision beat vision alone", 2, 0))
+ACTION_FILE = "action_val.json"
+"""In runs/<name>/eval/: `evaluate.heading.action_information` of a classification run."""
+
+
+def _action_file(r: dict | None) -> Path | None:
+    return None if r is None or "run" not in r else Path(r["run"]) / "eval" / ACTION_FILE
+
+
+def action_stage(res: dict, data_dir, say) -> dict:
+    """{run: action information} of the egocentric classification runs evaluated in
+    `res`, on the val split of `data_dir`, kept beside each run's evaluation and redone
+    only for another checkpoint."""
+    from crjax.atomic import atomic_write_bytes
+    from crjax.evaluate.heading import action_information
+
+    out = {}
+    for name in RUNS_BY_LOSS["Classification"]:
+        f = _action_file(res.get(name))
+        if f is None:
+            continue
+        old = json.loads(f.read_text()) if f.is_file() else None
+        if old is None or old.get("step") != res[name].get("step"):
+            say(f"action information of {name}")
+            old = action_information(res[name]["run"], data_dir)
+            atomic_write_bytes(f, (json.dumps(old, indent=1) + "\n").encode())
+        out[name] = old
+    return out
+
+
+def action_line(res: dict) -> str | None:
+    """The kept action information of the classification runs in words (None before
+    any is kept)."""
+    parts = []
+    for (_, label), name in zip(SENSES, RUNS_BY_LOSS["Classification"], strict=True):
+        f = _action_file(res.get(name))
+        if f is not None and f.is_file():
+            a = json.loads(f.read_text())
+            parts.append(f"{label} {a['nll_true']:.3f} against {a['nll_other']:.3f} "
+                         f"(gain {a['gain']:+.3f})")
+    if not parts:
+        return None
+    return ("Does the model use the next action? Validation NLL read at each frame's true "
+            "next action against the other two actions' (Classification): "
+            + "; ".join(parts) + ". A gain near 0: the same distribution whatever the "
+            "agent does next.")
 
 
 def _value(r: dict | None, key: str, field: str):
@@ -107,7 +154,7 @@ def write_echo(rep: Path, res: dict) -> str:
     """report/echolocation.md (the table and the comparisons) and echolocation.csv; the
     report's section in Markdown."""
     md, rows = echo_table(res)
-    lines = echo_lines(res) + [x for x in (nll_line(rows),) if x is not None]
+    lines = echo_lines(res) + [x for x in (nll_line(rows), action_line(res)) if x is not None]
     text = md + "\n\n" + "\n".join(f"- {x}" for x in lines)
     atomic_write_bytes(Path(rep) / "echolocation.md", (text + "\n").encode())
     atomic_write_bytes(Path(rep) / "echolocation.csv", as_csv(rows).encode())
