@@ -131,10 +131,11 @@ def nll_line(rows: list[dict]) -> str | None:
     nll = ", ".join(f"{label} {fmt(r['val_nll'], 3)}" for label, r in have)
     best_nll = min(have, key=lambda lr: lr[1]["val_nll"])[0]
     scored = [(label, r) for label, r in have if r["mae"] is not None]
-    best_mae = min(scored, key=lambda lr: lr[1]["mae"])[0] if scored else None
+    best_mae = (f"the lowest test MAE is {min(scored, key=lambda lr: lr[1]['mae'])[0]}'s"
+                if scored else "no test MAE is measured yet")
     return (f"Validation NLL of the steps to a collision after the next action "
             f"(Classification; the label-frequency prior {fmt(prior, 3)}): {nll}; lowest: "
-            f"{best_nll}, where the lowest test MAE is {best_mae or 'not measured'}'s. The "
+            f"{best_nll}, where {best_mae}. The "
             f"NLL scores the distribution along the next action, the MAE the distance "
             f"function at the agent: its nearest obstacle in any direction, which an echo "
             f"hears and a 90-degree view may not show.")
