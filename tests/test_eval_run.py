@@ -344,6 +344,11 @@ def test_heading_information_compares_true_and_random_headings(shared_run, data_
         dataclasses.replace(real(wd)[0], loss="regression_l1"),) + real(wd)[1:])
     with pytest.raises(EvalError, match="remote classification"):
         heading_information(shared_run, data_dir)
+    from crjax.evaluate.heading import action_information
+
+    with pytest.raises(EvalError, match="action information needs an egocentric "
+                                         "classification run"):
+        action_information(shared_run, data_dir)  # a remote run
 
 
 def _np_df(probs, eps):

@@ -55,24 +55,34 @@ def random_headings(batch_fn):
     return fn
 
 
-def heading_information(workdir: str | Path, data_dir: str | Path) -> dict:
-    """{"nll_true", "nll_random", "gain" (= random - true), "samples", "use_angle",
-    "step"} of the remote classification run in `workdir` on the val split of
-    `data_dir`. `EvalError` for any other kind of run."""
+def _val_nlls(workdir, data_dir, task: str, what: str, variants) -> tuple:
+    """(config, state, [evaluate result of each variant]) of the `task` classification
+    run in `workdir` on the val split of `data_dir`: its validation NLL with the batches
+    of `variant(base batch_fn)` for each of `variants`. `EvalError` naming `what` for
+    any other kind of run."""
     from ..train.data import load_walk_data, make_batch_fn
     from ..train.loop import evaluate
     from . import runs
     from .runs import EvalError
 
     config, state, _ = runs.load_run(workdir)
-    if config.task != "remote" or config.loss != "classification":
-        raise EvalError(f"{workdir}: heading information needs a remote classification "
-                        f"run (this one is {config.task} / {config.loss})")
+    if config.task != task or config.loss != "classification":
+        article = "an" if task[0] in "aeiou" else "a"
+        raise EvalError(f"{workdir}: {what} needs {article} {task} classification run (this "
+                        f"one is {config.task} / {config.loss})")
     val = load_walk_data(data_dir, "val", config)
     prior = jnp.zeros((config.replay_config().cap + 1,), jnp.float32)  # unused here
     base = make_batch_fn(config, train=False)
-    true = evaluate(config, state, val, prior, batch_fn=base)
-    rand = evaluate(config, state, val, prior, batch_fn=random_headings(base))
+    return config, state, [evaluate(config, state, val, prior, batch_fn=v(base))
+                           for v in variants]
+
+
+def heading_information(workdir: str | Path, data_dir: str | Path) -> dict:
+    """{"nll_true", "nll_random", "gain" (= random - true), "samples", "use_angle",
+    "step"} of the remote classification run in `workdir` on the val split of
+    `data_dir`. `EvalError` for any other kind of run."""
+    config, state, (true, rand) = _val_nlls(workdir, data_dir, "remote", "heading information",
+                                            (lambda b: b, random_headings))
     return {"nll_true": true["nll"], "nll_random": rand["nll"],
             "gain": rand["nll"] - true["nll"], "samples": true["samples"],
             "use_angle": bool(config.model_config().use_angle), "step": int(state.step)}
@@ -94,20 +104,8 @@ def action_information(workdir: str | Path, data_dir: str | Path) -> dict:
     """{"nll_true", "nll_other" (the mean over the other two actions), "gain" (= other -
     true), "samples", "step"} of the egocentric classification run in `workdir` on the
     val split of `data_dir` (module docstring). `EvalError` for any other kind of run."""
-    from ..train.data import load_walk_data, make_batch_fn
-    from ..train.loop import evaluate
-    from . import runs
-    from .runs import EvalError
-
-    config, state, _ = runs.load_run(workdir)
-    if config.task != "egocentric" or config.loss != "classification":
-        raise EvalError(f"{workdir}: action information needs an egocentric classification "
-                        f"run (this one is {config.task} / {config.loss})")
-    val = load_walk_data(data_dir, "val", config)
-    prior = jnp.zeros((config.replay_config().cap + 1,), jnp.float32)  # unused here
-    base = make_batch_fn(config, train=False)
-    nll = [evaluate(config, state, val, prior, batch_fn=other_action(base, k))
-           for k in (0, 1, 2)]
+    _, state, nll = _val_nlls(workdir, data_dir, "egocentric", "action information",
+                              [lambda b, k=k: other_action(b, k) for k in (0, 1, 2)])
     other = 0.5 * (nll[1]["nll"] + nll[2]["nll"])
     return {"nll_true": nll[0]["nll"], "nll_other": other, "gain": other - nll[0]["nll"],
             "samples": nll[0]["samples"], "step": int(state.step)}

@@ -26,18 +26,22 @@ def kept_depthmap(out: Path, data_dir: Path, cls_config, frames: int, grid: int,
     only for another frame count or grid."""
     from crjax.evaluate.depthmap import evaluate_depthmap
 
-    f = Path(out) / "report" / DEPTHMAP_FILE.format(n=int(grid))
-    old = json.loads(f.read_text()) if f.is_file() else None
+    old = existing_depthmap(out, grid)
     if old and (old.get("frames"), old.get("grid")) == (frames, grid):
         return old
     say(f"the simulated depthmap on the {grid} x {grid} grid")
     return evaluate_depthmap(data_dir, camera=cls_config.camera,
                              replay=cls_config.replay_config(), frames=frames, grid=grid,
-                             out=f, progress=False)
+                             out=_depthmap_file(out, grid), progress=False)
+
+
+def _depthmap_file(out: Path, grid: int) -> Path:
+    return Path(out) / "report" / DEPTHMAP_FILE.format(n=int(grid))
 
 
 def existing_depthmap(out: Path, grid: int) -> dict | None:
-    f = Path(out) / "report" / DEPTHMAP_FILE.format(n=int(grid))
+    """The kept depthmap on the grid x grid grid (None: none kept)."""
+    f = _depthmap_file(out, grid)
     return json.loads(f.read_text()) if f.is_file() else None
 
 

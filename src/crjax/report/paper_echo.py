@@ -32,8 +32,9 @@ ACTION_FILE = "action_val.json"
 """In runs/<name>/eval/: `evaluate.heading.action_information` of a classification run."""
 
 
-def _action_file(r: dict | None) -> Path | None:
-    return None if r is None or "run" not in r else Path(r["run"]) / "eval" / ACTION_FILE
+def _run_file(r: dict | None, *parts: str) -> Path | None:
+    """The file `parts` in the run directory a test result came from (None without one)."""
+    return None if r is None or "run" not in r else Path(r["run"]).joinpath(*parts)
 
 
 def action_stage(res: dict, data_dir, say) -> dict:
@@ -45,7 +46,7 @@ def action_stage(res: dict, data_dir, say) -> dict:
 
     out = {}
     for name in RUNS_BY_LOSS["Classification"]:
-        f = _action_file(res.get(name))
+        f = _run_file(res.get(name), "eval", ACTION_FILE)
         if f is None:
             continue
         old = json.loads(f.read_text()) if f.is_file() else None
@@ -62,7 +63,7 @@ def action_line(res: dict) -> str | None:
     any is kept)."""
     parts = []
     for (_, label), name in zip(SENSES, RUNS_BY_LOSS["Classification"], strict=True):
-        f = _action_file(res.get(name))
+        f = _run_file(res.get(name), "eval", ACTION_FILE)
         if f is not None and f.is_file():
             a = json.loads(f.read_text())
             parts.append(f"{label} {a['nll_true']:.3f} against {a['nll_other']:.3f} "
@@ -84,7 +85,7 @@ def final_val(r: dict | None) -> dict:
     """The last validation of the run a test result came from (its final.json's "val":
     loss, and for classification nll beside prior_nll, the label-frequency prior on the
     same points); {} where there is none."""
-    f = None if r is None or "run" not in r else Path(r["run"]) / "final.json"
+    f = _run_file(r, "final.json")
     if f is None or not f.is_file():
         return {}
     return json.loads(f.read_text()).get("val", {})
