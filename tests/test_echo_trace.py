@@ -99,3 +99,38 @@ def test_random_rooms_against_a_brute_force_march(room):
                 (axis, sign, m), (room, k)
             np.testing.assert_allclose(np.asarray(hits.point[k]),
                                        origins[k] + dirs[k] * float(hits.t[k]), atol=1e-5)
+
+
+def _room_rays(room, n=24):
+    """A cluttered 20 x 24 room of seed `room` and n rays from its free cells."""
+    rng = np.random.default_rng(10 + room)
+    h = rng.choice([0.0] * 6 + [0.4, 0.9, 3.0], size=(20, 24)).astype(np.float32)
+    scene = make_scene(h, rng.integers(1, 30, size=h.shape).astype(np.int32), cell=CELL,
+                       ceiling=2.0 + 0.2 * room, agent_radius=0.04)
+    free = np.argwhere(np.asarray(scene.height) == 0)
+    pick = free[rng.integers(0, len(free), n)]
+    origins = np.stack([(pick[:, 1] + rng.uniform(0.1, 0.9, n)) * CELL,
+                        (pick[:, 0] + rng.uniform(0.1, 0.9, n)) * CELL,
+                        rng.uniform(0.05, 1.9, n)], axis=1).astype(np.float32)
+    dirs = rng.normal(size=(n, 3)).astype(np.float32)
+    dirs[: n // 3, 2] *= 0.02
+    return scene, origins, dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+
+
+def test_trace_rays_under_vmap_gives_each_batch_element_its_own_hits():
+    """vmapped, `trace_rays` walks the rays of every element as one batch (over poses of
+    one scene, and over scenes with their own ceilings, nested as the echo models' batches
+    are): each element's hits are those of `trace` on that element alone."""
+    rooms = [_room_rays(r) for r in range(3)]
+    stack = jax.tree.map(lambda *a: jnp.stack(a), *[s for s, _, _ in rooms])
+    O = np.stack([o for _, o, _ in rooms])
+    D = np.stack([d for _, _, d in rooms])
+    per_pose = jax.jit(jax.vmap(trace_rays, (None, 0, 0)))(rooms[0][0], O, D)
+    nested = jax.jit(jax.vmap(jax.vmap(trace_rays, (None, 0, 0)), (0, 0, 0)))(
+        stack, O.reshape(3, 4, 6, 3), D.reshape(3, 4, 6, 3))
+    nested = jax.tree.map(lambda a: a.reshape((3, 24) + a.shape[3:]), nested)
+    for r, (scene, o, d) in enumerate(rooms):
+        for got, ref in ((per_pose, TRACE(rooms[0][0], O[r], D[r])), (nested, TRACE(scene, o, d))):
+            for f in ("t", "axis", "sign", "material"):
+                np.testing.assert_array_equal(np.asarray(getattr(got, f)[r]),
+                                              np.asarray(getattr(ref, f)), err_msg=f"{r} {f}")

@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .trace import CEILING, prepare, trace, trace_rays
+from .trace import CEILING, prepare, trace_rays
 
 NUDGE = 1e-4
 """m: a reflected ray starts this far off its surface, back in the air."""
@@ -199,7 +199,8 @@ def arrivals(scene, source: jax.Array, receiver: jax.Array, candidates: list[Can
     `scene` may be its `trace.Grid`."""
     scene = prepare(scene)
     d0 = jnp.linalg.norm(source - receiver)
-    direct = trace(scene, receiver, (source - receiver) / d0)
+    direct = jax.tree.map(lambda a: a[0], trace_rays(scene, receiver[None],
+                                                     ((source - receiver) / d0)[None]))
     bands = reflection.shape[1:]
     ends = [source[None]]
     lengths, gains, orders = [d0[None]], [jnp.ones((1,) + bands)], [jnp.zeros(1, jnp.int32)]

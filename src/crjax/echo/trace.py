@@ -18,12 +18,18 @@ A pure function of fixed shapes: `trace` takes a fixed number of steps (the most
 ray can cross, height + width of the grid), so it jit-compiles once per grid shape and
 vmaps over rays, poses and scenes; `trace_rays` gives the same hits for a batch of rays
 in less time (most rays end within a few steps, and only those that do not take more).
+Under vmap (over poses, ears, scenes, nested in any order), `trace_rays` walks the rays
+of every batch element as one batch: a custom batching rule flattens them, each ray
+keeping the index of its scene in a stack of the batch's grids, so the few long rays of
+every element share the extra steps instead of each element waiting for its own (the
+hits are the same as element by element, bit for bit).
 The grid's border is sealed at full height (`make_scene`), so a ray from inside the scene
 always ends on a surface. `prepare` makes the `Grid` a scene is walked as (heights cut
 at the ceiling, clearance) once, for many calls.
 """
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -158,13 +164,14 @@ def scene_clearance(scene) -> jax.Array:
     return clearance(jnp.minimum(scene.height, scene.ceiling)).astype(jnp.int8)
 
 
-def _start(g: Grid, origin, direction) -> _Ray:
+def _start(g: Grid, origin, direction, s=0) -> _Ray:
+    """A ray from `origin` along `direction` in scene `s` of the stacked grid `g`."""
     o = jnp.asarray(origin, jnp.float32)
     d = jnp.asarray(direction, jnp.float32)
     # inside shard_map, every part of the state varies over the devices as the inputs do
     o, d = o + 0.0 * d[0], d + 0.0 * o[0]
-    gh, gw = g.height.shape
-    cell, ox, oy = g.cell, g.origin[0], g.origin[1]
+    gh, gw = g.height.shape[-2:]
+    cell, ox, oy = g.cell[s], g.origin[s, 0], g.origin[s, 1]
     j = jnp.clip(jnp.floor((o[0] - ox) / cell).astype(jnp.int32), 0, gw - 1)
     i = jnp.clip(jnp.floor((o[1] - oy) / cell).astype(jnp.int32), 0, gh - 1)
     tx, dtx, sx = _first_boundary(o[0], d[0], ox + j * cell, cell)
@@ -181,38 +188,39 @@ def _boundary_t(o, d, lo_index, step, origin, cell):
     return jnp.where(d != 0, (x - o) / jnp.where(d != 0, d, 1.0), jnp.inf)
 
 
-def _leap(g: Grid, r: _Ray, ic, jc, reach):
+def _leap(g: Grid, r: _Ray, ic, jc, reach, s):
     """The ray carried across the open floor within `reach` cells of its cell (ic, jc):
     (the cell and boundaries where it leaves that square, and the axis it leaves by);
     only the floor and the ceiling can stop it there."""
-    tx_far = _boundary_t(r.o[0], r.d[0], jc + r.sx * reach, r.sx, g.origin[0], g.cell)
-    ty_far = _boundary_t(r.o[1], r.d[1], ic + r.sy * reach, r.sy, g.origin[1], g.cell)
+    cell, ox, oy = g.cell[s], g.origin[s, 0], g.origin[s, 1]
+    tx_far = _boundary_t(r.o[0], r.d[0], jc + r.sx * reach, r.sx, ox, cell)
+    ty_far = _boundary_t(r.o[1], r.d[1], ic + r.sy * reach, r.sy, oy, cell)
     t_exit = jnp.minimum(tx_far, ty_far)
     by_x = tx_far < ty_far
     y = r.o[1] + r.d[1] * t_exit
     x = r.o[0] + r.d[0] * t_exit
-    i_y = jnp.clip(jnp.floor((y - g.origin[1]) / g.cell).astype(jnp.int32), ic - reach, ic + reach)
-    j_x = jnp.clip(jnp.floor((x - g.origin[0]) / g.cell).astype(jnp.int32), jc - reach, jc + reach)
+    i_y = jnp.clip(jnp.floor((y - oy) / cell).astype(jnp.int32), ic - reach, ic + reach)
+    j_x = jnp.clip(jnp.floor((x - ox) / cell).astype(jnp.int32), jc - reach, jc + reach)
     i = jnp.where(by_x, i_y, ic + r.sy * (reach + 1))
     j = jnp.where(by_x, jc + r.sx * (reach + 1), j_x)
-    tx = _boundary_t(r.o[0], r.d[0], j, r.sx, g.origin[0], g.cell)
-    ty = _boundary_t(r.o[1], r.d[1], i, r.sy, g.origin[1], g.cell)
+    tx = _boundary_t(r.o[0], r.d[0], j, r.sx, ox, cell)
+    ty = _boundary_t(r.o[1], r.d[1], i, r.sy, oy, cell)
     return t_exit, i, j, tx, ty, jnp.where(by_x, 0, 1).astype(jnp.int32)
 
 
-def _step(g: Grid, r: _Ray) -> _Ray:
+def _step(g: Grid, r: _Ray, s=0) -> _Ray:
     """One cell further, or across the open floor around it (a finished ray keeps what
-    it met)."""
-    gh, gw = g.height.shape
+    it met), in scene `s` of the stacked grid `g`."""
+    gh, gw = g.height.shape[-2:]
     inside = (r.i >= 0) & (r.i < gh) & (r.j >= 0) & (r.j < gw)
     ic, jc = jnp.clip(r.i, 0, gh - 1), jnp.clip(r.j, 0, gw - 1)
-    reach = g.clear[ic, jc] - 1
+    reach = g.clear[s, ic, jc] - 1
     leap = reach >= 1
-    t_exit, li, lj, ltx, lty, lent = _leap(g, r, ic, jc, jnp.maximum(reach, 1))
+    t_exit, li, lj, ltx, lty, lent = _leap(g, r, ic, jc, jnp.maximum(reach, 1), s)
     t_out = jnp.where(leap, t_exit, jnp.minimum(r.tx, r.ty))
-    h = jnp.where(leap, 0.0, g.height[ic, jc])
-    hit, t, ax, sg, m = _cell_hit(h, g.material[ic, jc], r.t_in, t_out,
-                                  jnp.where(leap, -1, r.entered), r.o, r.d, g.ceiling,
+    h = jnp.where(leap, 0.0, g.height[s, ic, jc])
+    hit, t, ax, sg, m = _cell_hit(h, g.material[s, ic, jc], r.t_in, t_out,
+                                  jnp.where(leap, -1, r.entered), r.o, r.d, g.ceiling[s],
                                   r.sx, r.sy)
     new = ~r.done & inside & hit
     m = jnp.where(leap & (ax == 2) & (sg == 1), _FLOOR, m)  # the floor of another cell
@@ -228,14 +236,15 @@ def _step(g: Grid, r: _Ray) -> _Ray:
         mat=jnp.where(new, m, r.mat))
 
 
-def _hit(g: Grid, r: _Ray) -> Hit:
+def _hit(g: Grid, r: _Ray, s=0) -> Hit:
     """What the ray met; the floor's material, where it met the floor within a leap,
     from the cell under the point."""
     point = r.o + r.d * r.t_hit[..., None]
-    gh, gw = g.height.shape
-    j = jnp.clip(jnp.floor((point[..., 0] - g.origin[0]) / g.cell).astype(jnp.int32), 0, gw - 1)
-    i = jnp.clip(jnp.floor((point[..., 1] - g.origin[1]) / g.cell).astype(jnp.int32), 0, gh - 1)
-    mat = jnp.where(r.mat == _FLOOR, g.material[i, j], r.mat)
+    gh, gw = g.height.shape[-2:]
+    cell, ox, oy = g.cell[s], g.origin[s, 0], g.origin[s, 1]
+    j = jnp.clip(jnp.floor((point[..., 0] - ox) / cell).astype(jnp.int32), 0, gw - 1)
+    i = jnp.clip(jnp.floor((point[..., 1] - oy) / cell).astype(jnp.int32), 0, gh - 1)
+    mat = jnp.where(r.mat == _FLOOR, g.material[s, i, j], r.mat)
     return Hit(r.t_hit, point, r.axis, r.sign, mat)
 
 
@@ -243,8 +252,8 @@ def trace(scene, origin: jax.Array, direction: jax.Array) -> Hit:
     """The first surface the ray from `origin` (3,) along `direction` (3,), a unit
     vector, meets in the unbatched `scene` (or its `Grid`; module docstring). vmap it for many rays;
     `trace_rays` traces a batch of rays faster."""
-    g = prepare(scene)
-    gh, gw = g.height.shape
+    g = _stack(prepare(scene))
+    gh, gw = g.height.shape[-2:]
     r = jax.lax.fori_loop(0, gh + gw + 2, lambda _, r: _step(g, r), _start(g, origin, direction))
     return _hit(g, r)
 
@@ -255,18 +264,68 @@ def trace_rays(scene, origins: jax.Array, directions: jax.Array, *, steps: int =
     same results, in less time: every ray takes `steps` steps; then, while some have not
     met a surface, n / `share` of those take `more` steps more. Most rays end within a
     few metres, so the few that cross a room alone take the grid's full walk. vmap it
-    over poses and scenes as `trace`."""
-    g = prepare(scene)
+    over poses and scenes as `trace`: under vmap the rays of every batch element are
+    walked as one batch (`_batched`), so the few long rays of all of them share the
+    extra steps."""
+    g = _stack(prepare(scene))
+    n = jnp.shape(origins)[0]
+    return _flat(int(steps), int(share), int(more))(g, origins, directions,
+                                                    jnp.zeros(n, jnp.int32))
+
+
+def _stack(g: Grid) -> Grid:
+    """`g` as a stack of one scene (the form `_walk` takes)."""
+    return Grid(*(jnp.asarray(a)[None] for a in g))
+
+
+@functools.cache
+def _flat(steps: int, share: int, more: int):
+    """`_walk` of (stacked grid, origins, directions, scene of each ray) with `_batched`
+    as its vmap rule."""
+    f = jax.custom_batching.custom_vmap(lambda *a: _walk(*a, steps, share, more))
+    f.def_vmap(functools.partial(_batched, f))
+    return f
+
+
+def _batched(f, size, in_batched, g, o, d, s):
+    """The vmap rule of `_flat`: the rays (size, n, 3) of every batch element traced as
+    one batch (size * n, 3) by `f` (so nested vmaps flatten in turn); a batched grid
+    (size, scenes, ...) becomes one stack of size * scenes, each ray's scene index
+    moved to its element's part of it."""
+    def whole(x, b):
+        return x if b else jnp.broadcast_to(x, (size,) + jnp.shape(x))
+
+    g_b, o_b, d_b, s_b = in_batched
+    o, d, s = whole(o, o_b), whole(d, d_b), whole(s, s_b)
+    if any(jax.tree.leaves(g_b)):
+        scenes = g.height.shape[-3]
+        g = Grid(*(whole(a, b).reshape((-1,) + jnp.shape(a)[1 + b:]) for a, b in zip(g, g_b)))
+        s = s + scenes * jnp.arange(size, dtype=jnp.int32)[:, None]
+    hit = f(g, o.reshape(-1, 3), d.reshape(-1, 3), s.reshape(-1))
+    hit = jax.tree.map(lambda a: a.reshape((size, -1) + a.shape[1:]), hit)
+    return hit, jax.tree.map(lambda _: True, hit)
+
+
+def _walk(g: Grid, origins, directions, scene, steps: int, share: int, more: int) -> Hit:
+    """`trace_rays` of the rays (n, 3), each in its `scene` of the stacked grid `g`, as
+    one batch (with one scene in the stack, its index is the constant 0)."""
     n = origins.shape[0]
     k = max(1, -(-n // share))
-    step = jax.vmap(lambda r: _step(g, r))
-    r = jax.vmap(lambda o, d: _start(g, o, d))(origins, directions)
-    r = jax.lax.fori_loop(0, steps, lambda _, r: step(r), r)
+    one = g.height.shape[0] == 1
+    ax = None if one else 0
+
+    def step(r, s):
+        return jax.vmap(lambda r, s: _step(g, r, s), (0, ax))(r, 0 if one else s)
+
+    r = jax.vmap(lambda o, d, s: _start(g, o, d, s), (0, 0, ax))(
+        origins, directions, 0 if one else scene)
+    r = jax.lax.fori_loop(0, steps, lambda _, r: step(r, scene), r)
 
     def rest(r):
         idx = jnp.nonzero(~r.done, size=k, fill_value=0)[0]
-        sub = jax.lax.fori_loop(0, more, lambda _, s: step(s),
+        sub = jax.lax.fori_loop(0, more, lambda _, x: step(x, scene[idx]),
                                 jax.tree.map(lambda a: a[idx], r))
         return jax.tree.map(lambda a, b: a.at[idx].set(b), r, sub)
 
-    return _hit(g, jax.lax.while_loop(lambda r: ~r.done.all(), rest, r))
+    r = jax.lax.while_loop(lambda r: ~r.done.all(), rest, r)
+    return jax.vmap(lambda r, s: _hit(g, r, s), (0, ax))(r, 0 if one else scene)
