@@ -123,14 +123,15 @@ def test_trace_rays_under_vmap_gives_each_batch_element_its_own_hits():
     are): each element's hits are those of `trace` on that element alone."""
     rooms = [_room_rays(r) for r in range(3)]
     stack = jax.tree.map(lambda *a: jnp.stack(a), *[s for s, _, _ in rooms])
-    O = np.stack([o for _, o, _ in rooms])
-    D = np.stack([d for _, _, d in rooms])
-    per_pose = jax.jit(jax.vmap(trace_rays, (None, 0, 0)))(rooms[0][0], O, D)
+    origins = np.stack([o for _, o, _ in rooms])
+    dirs = np.stack([d for _, _, d in rooms])
+    per_pose = jax.jit(jax.vmap(trace_rays, (None, 0, 0)))(rooms[0][0], origins, dirs)
     nested = jax.jit(jax.vmap(jax.vmap(trace_rays, (None, 0, 0)), (0, 0, 0)))(
-        stack, O.reshape(3, 4, 6, 3), D.reshape(3, 4, 6, 3))
+        stack, origins.reshape(3, 4, 6, 3), dirs.reshape(3, 4, 6, 3))
     nested = jax.tree.map(lambda a: a.reshape((3, 24) + a.shape[3:]), nested)
     for r, (scene, o, d) in enumerate(rooms):
-        for got, ref in ((per_pose, TRACE(rooms[0][0], O[r], D[r])), (nested, TRACE(scene, o, d))):
+        alone = TRACE(rooms[0][0], origins[r], dirs[r])  # the poses' rays in room 0
+        for got, ref in ((per_pose, alone), (nested, TRACE(scene, o, d))):
             for f in ("t", "axis", "sign", "material"):
                 np.testing.assert_array_equal(np.asarray(getattr(got, f)[r]),
                                               np.asarray(getattr(ref, f)), err_msg=f"{r} {f}")

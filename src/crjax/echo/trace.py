@@ -299,7 +299,8 @@ def _batched(f, size, in_batched, g, o, d, s):
     o, d, s = whole(o, o_b), whole(d, d_b), whole(s, s_b)
     if any(jax.tree.leaves(g_b)):
         scenes = g.height.shape[-3]
-        g = Grid(*(whole(a, b).reshape((-1,) + jnp.shape(a)[1 + b:]) for a, b in zip(g, g_b)))
+        g = Grid(*(whole(a, b).reshape((-1,) + jnp.shape(a)[1 + b:])
+                   for a, b in zip(g, g_b, strict=True)))
         s = s + scenes * jnp.arange(size, dtype=jnp.int32)[:, None]
     hit = f(g, o.reshape(-1, 3), d.reshape(-1, 3), s.reshape(-1))
     hit = jax.tree.map(lambda a: a.reshape((size, -1) + a.shape[1:]), hit)
