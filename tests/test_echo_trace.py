@@ -70,6 +70,19 @@ def test_clearance_is_the_chebyshev_distance_to_the_nearest_column_rounded_down(
         np.testing.assert_array_equal(r, np.minimum(want, cap).astype(int), err_msg=str(cap))
 
 
+def _rays(rng, height, n: int, z_max: float, level: int):
+    """(origins, unit directions) (n, 3) of n rays from random points above free cells
+    of `height` up to z_max; the first `level` nearly level: long rays across the room."""
+    free = np.argwhere(height == 0)
+    pick = free[rng.integers(0, len(free), n)]
+    origins = np.stack([(pick[:, 1] + rng.uniform(0.1, 0.9, n)) * CELL,
+                        (pick[:, 0] + rng.uniform(0.1, 0.9, n)) * CELL,
+                        rng.uniform(0.05, z_max, n)], axis=1).astype(np.float32)
+    dirs = rng.normal(size=(n, 3)).astype(np.float32)
+    dirs[:level, 2] *= 0.02
+    return origins, dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+
+
 @pytest.mark.parametrize("room", [0, 1, 2, 3])
 def test_random_rooms_against_a_brute_force_march(room):
     """Cluttered rooms (rays cross one cell at a time) and an open one (rays leap across
@@ -82,15 +95,8 @@ def test_random_rooms_against_a_brute_force_march(room):
     mat = rng.integers(1, 30, size=h.shape).astype(np.int32)
     scene = make_scene(h, mat, cell=CELL, ceiling=2.4, agent_radius=0.04)
     height, material = np.asarray(scene.height), np.asarray(scene.material)
-    free = np.argwhere(height == 0)
     n = 40
-    pick = free[rng.integers(0, len(free), n)]
-    origins = np.stack([(pick[:, 1] + rng.uniform(0.1, 0.9, n)) * CELL,
-                        (pick[:, 0] + rng.uniform(0.1, 0.9, n)) * CELL,
-                        rng.uniform(0.05, 2.3, n)], axis=1).astype(np.float32)
-    dirs = rng.normal(size=(n, 3)).astype(np.float32)
-    dirs[: n // 4, 2] *= 0.02  # nearly level: long rays across the room
-    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    origins, dirs = _rays(rng, height, n, z_max=2.3, level=n // 4)
     for hits in (TRACE(scene, origins, dirs), TRACE_RAYS(scene, origins, dirs)):
         for k in range(n):
             t, axis, sign, m = _reference(height, material, CELL, 2.4, origins[k], dirs[k])
@@ -107,14 +113,7 @@ def _room_rays(room, n=24):
     h = rng.choice([0.0] * 6 + [0.4, 0.9, 3.0], size=(20, 24)).astype(np.float32)
     scene = make_scene(h, rng.integers(1, 30, size=h.shape).astype(np.int32), cell=CELL,
                        ceiling=2.0 + 0.2 * room, agent_radius=0.04)
-    free = np.argwhere(np.asarray(scene.height) == 0)
-    pick = free[rng.integers(0, len(free), n)]
-    origins = np.stack([(pick[:, 1] + rng.uniform(0.1, 0.9, n)) * CELL,
-                        (pick[:, 0] + rng.uniform(0.1, 0.9, n)) * CELL,
-                        rng.uniform(0.05, 1.9, n)], axis=1).astype(np.float32)
-    dirs = rng.normal(size=(n, 3)).astype(np.float32)
-    dirs[: n // 3, 2] *= 0.02
-    return scene, origins, dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+    return (scene,) + _rays(rng, np.asarray(scene.height), n, z_max=1.9, level=n // 3)
 
 
 def test_trace_rays_under_vmap_gives_each_batch_element_its_own_hits():
